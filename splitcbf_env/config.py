@@ -1,0 +1,390 @@
+"""Scenario configuration: frozen, validated dataclasses, TOML loading and the built-ins.
+
+A scenario is everything SPEC.md section 1 calls the world (robots, tasks, obstacles, targets,
+connectivity region, sensing) plus the controller constants of eq. 10 and eq. 13. Every class
+validates itself at construction and raises :class:`ScenarioError` naming the offending field.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+import warnings
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field, fields
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+__all__ = [
+    "BUILTIN_SCENARIOS",
+    "Connectivity",
+    "ControllerConfig",
+    "Obstacle",
+    "Robot",
+    "Scenario",
+    "ScenarioError",
+    "Sensing",
+    "Target",
+    "Task",
+    "UnreachableTaskWarning",
+    "builtin_toml",
+    "load_scenario",
+    "scenario_from_dict",
+    "scenario_to_toml",
+]
+
+CLASS_K_NAMES = ("linear", "quadratic", "cubic")
+PROTOCOLS = ("handover", "paper")
+BUILTIN_SCENARIOS = ("paper_s1", "paper_s2", "multi_task")
+
+
+class ScenarioError(ValueError):
+    """A scenario field is missing, malformed or physically impossible."""
+
+
+class UnreachableTaskWarning(UserWarning):
+    """No robot can reach a task before its deadline even at full speed from the start."""
+
+
+def _finite(name: str, value: object) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ScenarioError(f"{name} must be a number, got {value!r}")
+    if not math.isfinite(value):
+        raise ScenarioError(f"{name} must be finite, got {value!r}")
+    return float(value)
+
+
+def _positive(name: str, value: object) -> float:
+    out = _finite(name, value)
+    if out <= 0.0:
+        raise ScenarioError(f"{name} must be > 0, got {value!r}")
+    return out
+
+
+def _non_negative(name: str, value: object) -> float:
+    out = _finite(name, value)
+    if out < 0.0:
+        raise ScenarioError(f"{name} must be >= 0, got {value!r}")
+    return out
+
+
+def _point(name: str, value: object) -> tuple[float, float]:
+    if isinstance(value, str) or not isinstance(value, Sequence) or len(value) != 2:
+        raise ScenarioError(f"{name} must be a pair [x, y], got {value!r}")
+    return (_finite(f"{name}[0]", value[0]), _finite(f"{name}[1]", value[1]))
+
+
+def _set(obj: object, name: str, value: object) -> None:
+    object.__setattr__(obj, name, value)
+
+
+@dataclass(frozen=True, slots=True)
+class Robot:
+    """A disc robot with single-integrator dynamics and speed limit |u| <= v_max (SPEC 1)."""
+
+    position: tuple[float, float]
+    radius: float = 15.0
+    v_max: float = 15.0
+
+    def __post_init__(self) -> None:
+        _set(self, "position", _point("position", self.position))
+        _set(self, "radius", _positive("radius", self.radius))
+        _set(self, "v_max", _positive("v_max", self.v_max))
+
+
+@dataclass(frozen=True, slots=True)
+class Task:
+    """Reach the open disc (center, radius) before ``deadline`` seconds (paper eq. 4-5)."""
+
+    center: tuple[float, float]
+    radius: float
+    deadline: float
+
+    def __post_init__(self) -> None:
+        _set(self, "center", _point("center", self.center))
+        _set(self, "radius", _positive("radius", self.radius))
+        _set(self, "deadline", _positive("deadline", self.deadline))
+
+
+@dataclass(frozen=True, slots=True)
+class Obstacle:
+    """A static disc obstacle, known to a robot only within sensing range (paper III-C-2)."""
+
+    center: tuple[float, float]
+    radius: float
+
+    def __post_init__(self) -> None:
+        _set(self, "center", _point("center", self.center))
+        _set(self, "radius", _positive("radius", self.radius))
+
+
+@dataclass(frozen=True, slots=True)
+class Target:
+    """A point to detect; it enters the coverage utility H once sensed (paper III-B-3)."""
+
+    position: tuple[float, float]
+
+    def __post_init__(self) -> None:
+        _set(self, "position", _point("position", self.position))
+
+
+@dataclass(frozen=True, slots=True)
+class Connectivity:
+    """All robots stay in the disc (center, radius) (paper III-C-1, eq. 15)."""
+
+    center: tuple[float, float]
+    radius: float
+
+    def __post_init__(self) -> None:
+        _set(self, "center", _point("center", self.center))
+        _set(self, "radius", _positive("radius", self.radius))
+
+
+@dataclass(frozen=True, slots=True)
+class Sensing:
+    """Sensing model.
+
+    Attributes:
+        range: obstacles, teammates and targets are sensed when their surface (or point) is
+            within this distance of the robot's centre.
+        detection_radius: a sensed target counts as detected once a robot's centre is this close.
+        footprint: standard deviation sigma of the Gaussian sensor footprint
+            r(x, p) = exp(-|x - p|^2 / (2 sigma^2)) in the coverage utility H; ``None`` means
+            ``range / 2``.
+    """
+
+    range: float = 100.0
+    detection_radius: float = 25.0
+    footprint: float | None = None
+
+    def __post_init__(self) -> None:
+        _set(self, "range", _positive("range", self.range))
+        _set(self, "detection_radius", _positive("detection_radius", self.detection_radius))
+        if self.footprint is not None:
+            _set(self, "footprint", _positive("footprint", self.footprint))
+
+    @property
+    def sigma(self) -> float:
+        """The footprint's standard deviation."""
+        return self.range / 2.0 if self.footprint is None else self.footprint
+
+
+@dataclass(frozen=True, slots=True)
+class ControllerConfig:
+    """Constants of the cost (eq. 13), class-K function and splitting protocol (eq. 9-10).
+
+    Attributes:
+        p1, p2, p3: weights of energy, deadline progress and coverage in eq. 13 (p1 > 0).
+        beta: gain of the coefficient update eq. 10.
+        class_k: extended class-K function: ``linear`` g r, ``quadratic`` g r|r|, ``cubic`` g r^3.
+        gain: the class-K gain g.
+        protocol: ``handover`` (default, SPEC 3 "Hand-over") or ``paper`` (eq. 9-10 with the
+            invariant fixes only).
+        floor_share: share kept by the two robots with the largest h under ``handover``.
+    """
+
+    p1: float = 0.5
+    p2: float = 3.0
+    p3: float = 0.0
+    beta: float = 0.05
+    class_k: str = "linear"
+    gain: float = 1.0
+    protocol: str = "handover"
+    floor_share: float = 0.05
+
+    def __post_init__(self) -> None:
+        _set(self, "p1", _positive("p1", self.p1))
+        _set(self, "p2", _non_negative("p2", self.p2))
+        _set(self, "p3", _non_negative("p3", self.p3))
+        _set(self, "beta", _non_negative("beta", self.beta))
+        _set(self, "gain", _positive("gain", self.gain))
+        if self.class_k not in CLASS_K_NAMES:
+            raise ScenarioError(
+                f"class_k must be one of {CLASS_K_NAMES}, got {self.class_k!r}"
+            )
+        if self.protocol not in PROTOCOLS:
+            raise ScenarioError(
+                f"protocol must be one of {PROTOCOLS}, got {self.protocol!r}"
+            )
+        share = _non_negative("floor_share", self.floor_share)
+        if share >= 0.5:
+            raise ScenarioError(f"floor_share must be < 0.5, got {share!r}")
+        _set(self, "floor_share", share)
+
+
+@dataclass(frozen=True, slots=True)
+class Scenario:
+    """A complete, validated scenario. Times in seconds, lengths and speeds in the paper's units.
+
+    Attributes:
+        name: identifier used for output folders.
+        dt: integration step; horizon: episode length (both > 0, horizon >= dt).
+        deadline_margin: the barrier is enforced on h - margin (SPEC 2), so tasks finish at
+            least this long before their deadlines.
+    """
+
+    name: str
+    robots: tuple[Robot, ...]
+    tasks: tuple[Task, ...]
+    dt: float = 0.05
+    horizon: float = 20.0
+    deadline_margin: float = 0.5
+    controller: ControllerConfig = field(default_factory=ControllerConfig)
+    connectivity: Connectivity | None = None
+    sensing: Sensing = field(default_factory=Sensing)
+    obstacles: tuple[Obstacle, ...] = ()
+    targets: tuple[Target, ...] = ()
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.name, str) or not self.name:
+            raise ScenarioError(f"name must be a non-empty string, got {self.name!r}")
+        _set(self, "dt", _positive("dt", self.dt))
+        _set(self, "horizon", _positive("horizon", self.horizon))
+        _set(self, "deadline_margin", _non_negative("deadline_margin", self.deadline_margin))
+        if self.horizon < self.dt:
+            raise ScenarioError(f"horizon ({self.horizon}) must be >= dt ({self.dt})")
+        for key, kind in (("robots", Robot), ("tasks", Task), ("obstacles", Obstacle),
+                          ("targets", Target)):
+            items = tuple(getattr(self, key))
+            if any(not isinstance(item, kind) for item in items):
+                raise ScenarioError(f"{key} must hold {kind.__name__} objects")
+            _set(self, key, items)
+        if not self.robots:
+            raise ScenarioError("robots must list at least one robot")
+        if not self.tasks:
+            raise ScenarioError("tasks must list at least one task")
+        self._check_geometry()
+        self._warn_unreachable()
+
+    @property
+    def steps(self) -> int:
+        """Number of integration steps in the horizon."""
+        return max(1, round(self.horizon / self.dt))
+
+    def _check_geometry(self) -> None:
+        robots = self.robots
+        for i, a in enumerate(robots):
+            for j in range(i + 1, len(robots)):
+                b = robots[j]
+                if math.dist(a.position, b.position) < a.radius + b.radius:
+                    raise ScenarioError(f"robots[{i}] and robots[{j}] overlap at the start")
+            for k, obs in enumerate(self.obstacles):
+                if math.dist(a.position, obs.center) < a.radius + obs.radius:
+                    raise ScenarioError(f"robots[{i}] starts inside obstacles[{k}]")
+            conn = self.connectivity
+            if conn is not None and math.dist(a.position, conn.center) >= conn.radius:
+                raise ScenarioError(f"robots[{i}] starts outside the connectivity region")
+
+    def _warn_unreachable(self) -> None:
+        for m, task in enumerate(self.tasks):
+            best = min(
+                (math.dist(r.position, task.center) - task.radius) / r.v_max for r in self.robots
+            )
+            if best > task.deadline:
+                warnings.warn(
+                    f"tasks[{m}] cannot be reached before its deadline {task.deadline} s by any "
+                    f"robot at full speed (fastest needs {best:.2f} s)",
+                    UnreachableTaskWarning,
+                    stacklevel=3,
+                )
+
+
+_SECTIONS: dict[str, type] = {
+    "controller": ControllerConfig,
+    "connectivity": Connectivity,
+    "sensing": Sensing,
+}
+_LISTS: dict[str, type] = {"robots": Robot, "tasks": Task, "obstacles": Obstacle, "targets": Target}
+_TOP = ("name", "dt", "horizon", "deadline_margin")
+
+
+def _build(kind: type, where: str, table: object) -> Any:
+    if not isinstance(table, Mapping):
+        raise ScenarioError(f"{where} must be a table, got {table!r}")
+    names = {f.name for f in fields(kind)}
+    unknown = sorted(set(table) - names)
+    if unknown:
+        raise ScenarioError(f"unknown key {unknown[0]!r} in {where}; allowed: {sorted(names)}")
+    try:
+        return kind(**table)
+    except TypeError as exc:
+        raise ScenarioError(f"{where}: {exc}") from None
+    except ScenarioError as exc:
+        raise ScenarioError(f"{where}.{exc}") from None
+
+
+def scenario_from_dict(data: Mapping[str, Any]) -> Scenario:
+    """Build a scenario from the parsed TOML schema; unknown keys are errors."""
+    allowed = set(_TOP) | set(_SECTIONS) | set(_LISTS)
+    unknown = sorted(set(data) - allowed)
+    if unknown:
+        raise ScenarioError(f"unknown top-level key {unknown[0]!r}; allowed: {sorted(allowed)}")
+    kwargs: dict[str, Any] = {k: data[k] for k in _TOP if k in data}
+    for key, kind in _SECTIONS.items():
+        if key in data:
+            kwargs[key] = _build(kind, key, data[key])
+    for key, kind in _LISTS.items():
+        items = data.get(key, [])
+        if not isinstance(items, list):
+            raise ScenarioError(f"{key} must be an array of tables ([[{key}]])")
+        kwargs[key] = tuple(_build(kind, f"{key}[{i}]", t) for i, t in enumerate(items))
+    if "name" not in kwargs:
+        raise ScenarioError("missing required key 'name'")
+    return Scenario(**kwargs)
+
+
+def builtin_toml(name: str) -> str:
+    """Return the TOML text of a built-in scenario."""
+    if name not in BUILTIN_SCENARIOS:
+        raise ScenarioError(f"unknown built-in scenario {name!r}; built-ins: {BUILTIN_SCENARIOS}")
+    return resources.files("splitcbf_env.scenarios").joinpath(f"{name}.toml").read_text("utf-8")
+
+
+def load_scenario(source: str | Path | Scenario) -> Scenario:
+    """Return a scenario from a :class:`Scenario`, a built-in name or a TOML file path."""
+    if isinstance(source, Scenario):
+        return source
+    if isinstance(source, str) and source in BUILTIN_SCENARIOS:
+        text = builtin_toml(source)
+    else:
+        path = Path(source)
+        if not path.is_file():
+            raise ScenarioError(
+                f"scenario {str(source)!r} is neither a built-in {BUILTIN_SCENARIOS} nor a file"
+            )
+        text = path.read_text("utf-8")
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{source}: invalid TOML: {exc}") from None
+    return scenario_from_dict(data)
+
+
+def _toml_value(value: object) -> str:
+    if isinstance(value, str):
+        return f'"{value}"'
+    if isinstance(value, tuple):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    return repr(value)
+
+
+def _toml_table(obj: object) -> list[str]:
+    return [
+        f"{f.name} = {_toml_value(getattr(obj, f.name))}"
+        for f in fields(obj)  # type: ignore[arg-type]
+        if getattr(obj, f.name) is not None
+    ]
+
+
+def scenario_to_toml(scenario: Scenario) -> str:
+    """Serialise a scenario to TOML that :func:`load_scenario` reads back to an equal object."""
+    lines = [f"{k} = {_toml_value(getattr(scenario, k))}" for k in _TOP]
+    for key in _SECTIONS:
+        section = getattr(scenario, key)
+        if section is not None:
+            lines += ["", f"[{key}]", *_toml_table(section)]
+    for key in _LISTS:
+        for item in getattr(scenario, key):
+            lines += ["", f"[[{key}]]", *_toml_table(item)]
+    return "\n".join(lines) + "\n"

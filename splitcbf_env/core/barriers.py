@@ -1,0 +1,97 @@
+"""Barrier functions, their gradients and the class-K functions (paper eq. 6, 15-16; SPEC 2, 4).
+
+Shapes are batch-first: positions ``x`` are ``(B, N, 2)``, times ``t`` are ``(B,)``. Every barrier
+returns its value ``h`` and its gradient with respect to the robot's own position.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..types import FloatArray
+
+__all__ = [
+    "class_k",
+    "connectivity_barrier",
+    "deadline_barrier",
+    "obstacle_barrier",
+    "robot_barrier",
+    "unit_and_norm",
+]
+
+
+def class_k(name: str, gain: float, r: FloatArray) -> FloatArray:
+    """Extended class-K function kappa(r): ``linear`` g r, ``quadratic`` g r|r|, ``cubic`` g r^3.
+
+    The paper's r^2 is not extended class-K (it is not increasing for r < 0), hence r|r| (SPEC 3).
+    """
+    if name == "linear":
+        return gain * r
+    if name == "quadratic":
+        return gain * r * np.abs(r)
+    if name == "cubic":
+        return gain * r**3
+    raise ValueError(f"unknown class_k {name!r}")
+
+
+def unit_and_norm(diff: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Return ``diff / |diff|`` (zero where ``diff`` is zero) and ``|diff|`` over the last axis."""
+    dist = np.sqrt(np.sum(diff * diff, axis=-1))
+    safe = np.where(dist > 0.0, dist, 1.0)
+    return diff / safe[..., None], dist
+
+
+def deadline_barrier(
+    x: FloatArray,
+    t: FloatArray,
+    centers: FloatArray,
+    radii: FloatArray,
+    deadlines: FloatArray,
+    v_max: FloatArray,
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Eq. 6 with SPEC 2's gradient: h = (t_m - t) - (|x - c_m| - r_m) / v.
+
+    Args:
+        x: positions ``(B, N, 2)``; t: times ``(B,)``.
+        centers ``(M, 2)``, radii ``(M,)``, deadlines ``(M,)``: the tasks.
+        v_max: top speeds ``(N,)``.
+
+    Returns:
+        ``h`` ``(B, M, N)``, the unit vectors ``n`` from task centre to robot ``(B, M, N, 2)``
+        (zero for a robot exactly at a centre) and ``dh/dx = -n / v`` ``(B, M, N, 2)``.
+    """
+    n, dist = unit_and_norm(x[:, None, :, :] - centers[None, :, None, :])
+    h = (deadlines[None, :, None] - t[:, None, None]) - (dist - radii[None, :, None]) / v_max
+    return h, n, -n / v_max[:, None]
+
+
+def connectivity_barrier(
+    x: FloatArray, center: FloatArray, radius: float
+) -> tuple[FloatArray, FloatArray]:
+    """Paper III-C-1: h_0 = r_0^2 - |x - x_0|^2 ``(B, N)`` and dh_0/dx = -2 (x - x_0)."""
+    diff = x - center
+    return radius**2 - np.sum(diff * diff, axis=-1), -2.0 * diff
+
+
+def obstacle_barrier(
+    x: FloatArray, robot_radius: FloatArray, centers: FloatArray, radii: FloatArray
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """SPEC 4: h = |x - o_k|^2 - (rho_i + r_k)^2 ``(B, N, K)``.
+
+    Returns ``h``, the gradient ``2 (x - o_k)`` ``(B, N, K, 2)`` and the surface distance
+    ``|x - o_k| - r_k`` ``(B, N, K)`` used for sensing.
+    """
+    diff = x[:, :, None, :] - centers[None, None, :, :]
+    dist2 = np.sum(diff * diff, axis=-1)
+    reach = robot_radius[:, None] + radii[None, :]
+    return dist2 - reach**2, 2.0 * diff, np.sqrt(dist2) - radii
+
+
+def robot_barrier(x: FloatArray, robot_radius: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """SPEC 4: h_ij = |x_i - x_j|^2 - (rho_i + rho_j)^2 ``(B, N, N)`` and 2 (x_i - x_j).
+
+    The diagonal is meaningless (``h_ii = -(2 rho_i)^2``); callers mask it.
+    """
+    diff = x[:, :, None, :] - x[:, None, :, :]
+    reach = robot_radius[:, None] + robot_radius[None, :]
+    return np.sum(diff * diff, axis=-1) - reach**2, 2.0 * diff

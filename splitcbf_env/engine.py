@@ -1,0 +1,100 @@
+"""One world step in Algorithm 1's order: filter, integrate, detect events, update coefficients.
+
+This is the only place the pieces are composed; the simulator, the PettingZoo env and the
+vectorized env all call :func:`step`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from typing import Literal
+
+import numpy as np
+
+from .core.world import Events, World, WorldState, detect_events
+from .core.splitting import update_alpha
+from .safety.assemble import assemble
+from .safety.exact import solve_exact
+from .safety.problem import FilterResult, Status
+from .types import FloatArray
+
+__all__ = ["Backend", "FilterInputError", "StepOutput", "solve", "step"]
+
+Backend = Literal["exact", "qpsolvers"]
+
+
+class FilterInputError(ValueError):
+    """The filter received non-finite data; the message names the robots and their state."""
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class StepOutput:
+    """What one step produced.
+
+    Attributes:
+        u_ref: the reference velocities that were filtered ``(B, N, 2)``.
+        u: the applied (filtered) velocities ``(B, N, 2)``.
+        result: the filter result, flattened over ``B * N`` robots.
+        events: events at the new state.
+        h: eq. 6 barrier values at the new state, without margin ``(B, M, N)``.
+    """
+
+    u_ref: FloatArray
+    u: FloatArray
+    result: FilterResult
+    events: Events
+    h: FloatArray
+
+
+def solve(world: World, state: WorldState, u_ref: FloatArray, backend: Backend = "exact",
+          solver: str = "osqp") -> FilterResult:
+    """Assemble and solve the filter QPs of every robot for ``u_ref`` ``(B, N, 2)``."""
+    problem = assemble(world, state, u_ref)
+    if backend == "exact":
+        return solve_exact(problem)
+    if backend == "qpsolvers":
+        from .safety.qp_backend import solve_qpsolvers
+
+        return solve_qpsolvers(problem, solver)
+    raise ValueError(f"unknown backend {backend!r}; use 'exact' or 'qpsolvers'")
+
+
+def _check(result: FilterResult, state: WorldState, n: int) -> None:
+    bad = np.flatnonzero(result.status == Status.INVALID_INPUT)
+    if bad.size:
+        env, robot = divmod(int(bad[0]), n)
+        raise FilterInputError(
+            f"non-finite filter input for robot {robot} of env {env} at step {state.k[env]}: "
+            f"u_ref={result.problem.u_ref[bad[0]].tolist()}, x={state.x[env, robot].tolist()}"
+        )
+
+
+def step(world: World, state: WorldState, u_ref: FloatArray, backend: Backend = "exact",
+         solver: str = "osqp", safety_filter: bool = True) -> tuple[WorldState, StepOutput]:
+    """Advance every environment by one step.
+
+    Args:
+        world: the static world.
+        state: the current state (B environments).
+        u_ref: reference velocities ``(B, N, 2)`` (eq. 13's u* or a policy's proposal).
+        backend, solver: which solver runs the filter.
+        safety_filter: ``False`` applies ``u_ref`` clipped to the speed disc (ablations only).
+    """
+    batch, n = state.x.shape[:2]
+    u_ref = np.asarray(u_ref, dtype=np.float64)
+    result = solve(world, state, u_ref, backend, solver)
+    _check(result, state, n)
+    if safety_filter:
+        u = result.u.reshape(batch, n, 2)
+    else:
+        speed = np.sqrt(np.sum(u_ref**2, axis=-1, keepdims=True))
+        v = world.v_max[:, None]
+        u = u_ref * np.minimum(1.0, v / np.where(speed > 0.0, speed, 1.0))
+    new_state, events = detect_events(world, state, state.x + world.dt * u)
+    h, _ = world.deadline_h(new_state.x, new_state.time(world.dt))
+    ctrl = world.scenario.controller
+    active = new_state.pending[:, :, None] & (h >= 0.0)
+    floor = ctrl.floor_share if ctrl.protocol == "handover" else 0.0
+    alpha = update_alpha(state.alpha, h, active, ctrl.beta, world.dt, floor)
+    new_state = replace(new_state, alpha=alpha)
+    return new_state, StepOutput(u_ref=u_ref, u=u, result=result, events=events, h=h)

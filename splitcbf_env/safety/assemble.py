@@ -1,0 +1,84 @@
+"""Assemble the per-robot filter rows from the world state (paper eq. 17, SPEC 3-4).
+
+Each barrier's condition h' + kappa(h) >= 0 becomes a row G u <= b in the robot's own velocity:
+
+- obstacle k (sensed: surface within range):  -2 (x - o_k)^T u <= kappa(h_k)
+- robot j (sensed: surface within range):      -2 (x_i - x_j)^T u <= kappa(h_ij) / 2
+- connectivity:                                 2 (x - x_0)^T u <= kappa(h_0)
+- deadline m (pending, alpha > 0):  (alpha / v) n^T u <= kappa(alpha (h - eps)) - alpha
+
+where eps is the deadline margin (SPEC 2) and alpha is frozen over the step (SPEC 3).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..core.barriers import (
+    class_k,
+    connectivity_barrier,
+    obstacle_barrier,
+    robot_barrier,
+)
+from ..core.world import World, WorldState
+from ..types import BoolArray, FloatArray
+from .problem import (
+    KIND_CONNECTIVITY,
+    KIND_DEADLINE,
+    KIND_OBSTACLE,
+    KIND_ROBOT,
+    FilterProblem,
+    compact_rows,
+)
+
+__all__ = ["assemble"]
+
+
+def _block(G: FloatArray, b: FloatArray, valid: BoolArray, kind: int) -> tuple[FloatArray, ...]:
+    """Rows of one kind, shaped ``(B, N, R_kind, ...)``, with their kind and index."""
+    idx = np.broadcast_to(np.arange(b.shape[-1]), b.shape)
+    return G, b, valid, np.full(b.shape, kind), idx
+
+
+def assemble(world: World, state: WorldState, u_ref: FloatArray) -> FilterProblem:
+    """Build the batch of projection problems for ``u_ref`` ``(B, N, 2)`` at ``state``."""
+    s = world.scenario
+    ctrl = s.controller
+
+    def kappa(r: FloatArray) -> FloatArray:
+        return class_k(ctrl.class_k, ctrl.gain, r)
+
+    x = state.x
+    batch, n = x.shape[:2]
+    sense = s.sensing.range
+    blocks = []
+    h_o, grad_o, surf_o = obstacle_barrier(x, world.radius, world.obstacle_center,
+                                           world.obstacle_radius)
+    blocks.append(_block(-grad_o, kappa(h_o), surf_o <= sense, KIND_OBSTACLE))
+    h_r, grad_r = robot_barrier(x, world.radius)
+    centre = np.sqrt(np.maximum(h_r + (world.radius[:, None] + world.radius) ** 2, 0.0))
+    near = (centre - world.radius[None, None, :] <= sense) & ~np.eye(n, dtype=bool)
+    blocks.append(_block(-grad_r, kappa(h_r) / 2.0, near, KIND_ROBOT))
+    if s.connectivity is not None:
+        h_c, grad_c = connectivity_barrier(x, np.asarray(s.connectivity.center),
+                                           s.connectivity.radius)
+        blocks.append(_block(-grad_c[:, :, None, :], kappa(h_c)[..., None],
+                             np.ones((batch, n, 1), dtype=bool), KIND_CONNECTIVITY))
+    h, unit = world.deadline_h(x, state.time(world.dt))
+    alpha = state.alpha
+    use = state.pending[:, :, None] & (alpha > 0.0)
+    G_d = alpha[..., None] * unit / world.v_max[:, None]
+    b_d = kappa(alpha * (h - s.deadline_margin - world.dt)) - alpha
+    blocks.append(_block(np.swapaxes(G_d, 1, 2), np.swapaxes(b_d, 1, 2), np.swapaxes(use, 1, 2),
+                         KIND_DEADLINE))
+    G, b, valid, kind, index = (np.concatenate(parts, axis=2) for parts in zip(*blocks, strict=True))
+    rows = b.shape[-1]
+    G, b, valid, kind, index = compact_rows(
+        G.reshape(-1, rows, 2), b.reshape(-1, rows), valid.reshape(-1, rows),
+        kind.reshape(-1, rows), index.reshape(-1, rows),
+    )
+    return FilterProblem(
+        u_ref=np.asarray(u_ref, dtype=np.float64).reshape(-1, 2),
+        v_max=np.broadcast_to(world.v_max, (batch, n)).reshape(-1).copy(),
+        G=G, b=b, valid=valid, kind=kind, index=index,
+    )

@@ -1,0 +1,118 @@
+"""The per-robot filter QP (paper eq. 19, SPEC 5) as data, and its result.
+
+Every robot solves
+
+    min_u |u - u_ref|^2   s.t.   G_r u <= b_r  (rows r),   |u| <= v_max,
+
+the Euclidean projection of ``u_ref`` onto half-planes intersected with the speed disc. Since
+P = 2 p1 I, eq. 19 with q = -2 p1 u_ref is exactly this problem. Problems are flattened to ``P``
+robots (all robots of all environments) with ``R`` rows each; unused rows have ``valid = False``.
+
+Row kinds and their relaxation priority (SPEC 6, highest first; the speed disc is never relaxed):
+``obstacle`` and ``robot`` (level 0), ``connectivity`` (level 1), ``deadline`` (level 2).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..types import BoolArray, FloatArray, IntArray
+
+__all__ = [
+    "KIND_CONNECTIVITY",
+    "KIND_DEADLINE",
+    "KIND_NAMES",
+    "KIND_OBSTACLE",
+    "KIND_ROBOT",
+    "LEVEL_OF_KIND",
+    "STATUS_NAMES",
+    "FilterProblem",
+    "FilterResult",
+    "Status",
+]
+
+KIND_OBSTACLE, KIND_ROBOT, KIND_CONNECTIVITY, KIND_DEADLINE = 0, 1, 2, 3
+KIND_NAMES = ("obstacle", "robot", "connectivity", "deadline")
+LEVEL_OF_KIND = np.array([0, 0, 1, 2])
+
+
+class Status:
+    """Per-robot filter status codes (SPEC 6)."""
+
+    OK = 0  # every row holds
+    RELAXED = 1  # the set was empty: lowest-priority rows relaxed by the least amount
+    FALLBACK = 2  # the selected backend failed; the exact solver's answer was used
+    INVALID_INPUT = 3  # non-finite problem data; u is NaN and must not be applied
+
+
+STATUS_NAMES = ("ok", "relaxed", "fallback", "invalid_input")
+
+
+@dataclass(frozen=True, slots=True)
+class FilterProblem:
+    """A batch of 2-D projection problems.
+
+    Attributes:
+        u_ref: the point to project ``(P, 2)``; v_max: disc radii ``(P,)``.
+        G: row normals ``(P, R, 2)``; b: right-hand sides ``(P, R)``; valid: used rows ``(P, R)``.
+        kind: row kind codes ``(P, R)``; index: obstacle, robot or task index of the row ``(P, R)``.
+    """
+
+    u_ref: FloatArray
+    v_max: FloatArray
+    G: FloatArray
+    b: FloatArray
+    valid: BoolArray
+    kind: IntArray
+    index: IntArray
+
+    @property
+    def size(self) -> int:
+        """Number of problems P."""
+        return int(self.u_ref.shape[0])
+
+
+@dataclass(frozen=True, slots=True)
+class FilterResult:
+    """Solution of a :class:`FilterProblem` batch.
+
+    Attributes:
+        u: filtered velocities ``(P, 2)`` (NaN where the status is ``invalid_input``).
+        status: :class:`Status` codes ``(P,)``.
+        slack: violation ``max(0, G_r u - b_r) / |G_r|`` of each row in speed units ``(P, R)``.
+        relaxed: rows the solver had to relax ``(P, R)``.
+        problem: the problem that was solved, to name relaxed rows.
+    """
+
+    u: FloatArray
+    status: IntArray
+    slack: FloatArray
+    relaxed: BoolArray
+    problem: FilterProblem
+
+    def relaxed_rows(self, p: int) -> list[str]:
+        """Names like ``"deadline[0]"`` of the rows relaxed in problem ``p``."""
+        rows = np.flatnonzero(self.relaxed[p])
+        return [f"{KIND_NAMES[self.problem.kind[p, r]]}[{self.problem.index[p, r]}]" for r in rows]
+
+    def max_slack(self) -> FloatArray:
+        """Largest slack per problem ``(P,)``."""
+        return np.max(self.slack, axis=-1, initial=0.0)
+
+
+def compact_rows(
+    G: FloatArray, b: FloatArray, valid: BoolArray, kind: IntArray, index: IntArray
+) -> tuple[FloatArray, FloatArray, BoolArray, IntArray, IntArray]:
+    """Move valid rows first and drop columns no problem uses (keeps ``R`` small)."""
+    order = np.argsort(~valid, axis=-1, kind="stable")
+    width = int(np.max(np.sum(valid, axis=-1), initial=0))
+    order = order[:, :width]
+    return (
+        np.take_along_axis(G, order[..., None], axis=1),
+        np.take_along_axis(b, order, axis=1),
+        np.take_along_axis(valid, order, axis=1),
+        np.take_along_axis(kind, order, axis=1),
+        np.take_along_axis(index, order, axis=1),
+    )

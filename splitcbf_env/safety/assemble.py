@@ -34,10 +34,12 @@ from .problem import (
 __all__ = ["assemble"]
 
 
-def _block(G: FloatArray, b: FloatArray, valid: BoolArray, kind: int) -> tuple[FloatArray, ...]:
-    """Rows of one kind, shaped ``(B, N, R_kind, ...)``, with their kind and index."""
+def _block(G: FloatArray, b: FloatArray, valid: BoolArray, kind: int,
+           weight: FloatArray | None = None) -> tuple[FloatArray, ...]:
+    """Rows of one kind, shaped ``(B, N, R_kind, ...)``, with kind, index and relaxation weight."""
     idx = np.broadcast_to(np.arange(b.shape[-1]), b.shape)
-    return G, b, valid, np.full(b.shape, kind), idx
+    w = np.ones(b.shape) if weight is None else weight
+    return G, valid, b, np.full(b.shape, kind), idx, w
 
 
 def assemble(world: World, state: WorldState, u_ref: FloatArray) -> FilterProblem:
@@ -69,16 +71,17 @@ def assemble(world: World, state: WorldState, u_ref: FloatArray) -> FilterProble
     use = state.pending[:, :, None] & (alpha > 0.0)
     G_d = alpha[..., None] * unit / world.v_max[:, None]
     b_d = kappa(alpha * (h - s.deadline_margin - world.dt)) - alpha
+    weight = 1.0 / np.where(use, alpha, 1.0)
     blocks.append(_block(np.swapaxes(G_d, 1, 2), np.swapaxes(b_d, 1, 2), np.swapaxes(use, 1, 2),
-                         KIND_DEADLINE))
-    G, b, valid, kind, index = (np.concatenate(parts, axis=2) for parts in zip(*blocks, strict=True))
-    rows = b.shape[-1]
-    G, b, valid, kind, index = compact_rows(
-        G.reshape(-1, rows, 2), b.reshape(-1, rows), valid.reshape(-1, rows),
-        kind.reshape(-1, rows), index.reshape(-1, rows),
+                         KIND_DEADLINE, np.swapaxes(weight, 1, 2)))
+    G, valid, *cols = (np.concatenate(parts, axis=2) for parts in zip(*blocks, strict=True))
+    rows = valid.shape[-1]
+    G, valid, (b, kind, index, weight) = compact_rows(
+        G.reshape(-1, rows, 2), valid.reshape(-1, rows), *(c.reshape(-1, rows) for c in cols)
     )
     return FilterProblem(
         u_ref=np.asarray(u_ref, dtype=np.float64).reshape(-1, 2),
         v_max=np.broadcast_to(world.v_max, (batch, n)).reshape(-1).copy(),
-        G=G, b=b, valid=valid, kind=kind, index=index,
+        G=G, b=b, valid=valid, kind=kind.astype(np.int64), index=index.astype(np.int64),
+        weight=weight,
     )

@@ -45,7 +45,8 @@ def _candidates(u_ref: FloatArray, g: FloatArray, b: FloatArray, v: FloatArray) 
     foot = u_ref[:, None, :] - viol[..., None] * g
     perp = np.stack([-g[..., 1], g[..., 0]], axis=-1)
     chord2 = v[:, None] ** 2 - b**2
-    chord = np.sqrt(np.where(chord2 >= 0.0, chord2, np.nan))[..., None]
+    graze = -4.0 * FEAS_TOL * ((1.0 + v) * v)[:, None]  # tangent lines within tolerance
+    chord = np.sqrt(np.where(chord2 >= graze, np.maximum(chord2, 0.0), np.nan))[..., None]
     base = b[..., None] * g
     iu, ju = np.triu_indices(r, k=1)
     gi, gj, bi, bj = g[:, iu], g[:, ju], b[:, iu], b[:, ju]
@@ -89,23 +90,23 @@ def project(
 
 
 def _min_level_slack(
-    g: FloatArray, b: FloatArray, rows: BoolArray, v: FloatArray, hi: FloatArray
+    g: FloatArray, b: FloatArray, shift: FloatArray, v: FloatArray, hi: FloatArray
 ) -> FloatArray:
-    """Smallest s in [0, hi] such that {g u <= b + s [rows]} ∩ disc is non-empty (bisection)."""
+    """Smallest s in [0, hi] with {g u <= b + s shift} ∩ disc non-empty (bisection)."""
     lo = np.zeros_like(hi)
     zero = np.zeros((len(v), 2))
     _, ok0 = project(zero, g, b, v)
     hi = np.where(ok0, 0.0, hi)
     for _ in range(_BISECTIONS):
         mid = 0.5 * (lo + hi)
-        _, ok = project(zero, g, b + np.where(rows, mid[:, None], 0.0), v)
+        _, ok = project(zero, g, b + mid[:, None] * shift, v)
         hi = np.where(ok, mid, hi)
         lo = np.where(ok, lo, mid)
     return hi
 
 
 def _relax(
-    u_ref: FloatArray, g: FloatArray, b: FloatArray, live: BoolArray, level: FloatArray,
+    g: FloatArray, b: FloatArray, live: BoolArray, level: FloatArray, weight: FloatArray,
     v: FloatArray,
 ) -> FloatArray:
     """Lexicographic minimal-slack rhs for infeasible problems (SPEC 6 priority order)."""
@@ -117,11 +118,12 @@ def _relax(
         use = live & (level <= lvl)
         bb = np.where(use, relaxed_b, np.inf)
         gg = np.where(use[..., None], g, 0.0)
-        # Every level-lvl row holds at u = 0 after shifting by its own violation there, and
-        # u = 0 lies in the disc, but higher levels may exclude 0: bound by 2 v + max(-b).
-        hi = 2.0 * v + np.max(np.where(rows, np.maximum(-b, 0.0), 0.0), axis=-1)
-        s = _min_level_slack(gg, bb, rows, v, hi)
-        relaxed_b = np.where(rows, relaxed_b + s[:, None], relaxed_b)
+        shift = np.where(rows, weight, 0.0)
+        # Any u in the disc violates a unit row by at most v - b: bound the level's slack by that.
+        need = np.where(rows, (2.0 * v[:, None] + np.maximum(-b, 0.0)) / np.where(rows, weight, 1.0),
+                        0.0)
+        s = _min_level_slack(gg, bb, shift, v, np.max(need, axis=-1))
+        relaxed_b = relaxed_b + s[:, None] * shift
     return relaxed_b
 
 
@@ -142,12 +144,18 @@ def solve_exact(problem: FilterProblem) -> FilterResult:
     bad = ~found & finite
     if np.any(bad):
         level = LEVEL_OF_KIND[problem.kind]
-        rb = _relax(u_ref[bad], g[bad], b[bad], live[bad], level[bad], vv[bad])
-        u[bad], _ = project(u_ref[bad], g[bad], rb, vv[bad])
+        rb = _relax(g[bad], b[bad], live[bad], level[bad], problem.weight[bad], vv[bad])
+        u_bad, ok = project(u_ref[bad], g[bad], rb, vv[bad])
+        u_zero, ok_zero = project(np.zeros_like(u_bad), g[bad], rb, vv[bad])
+        u[bad] = np.where(ok[:, None], u_bad, np.where(ok_zero[:, None], u_zero, 0.0))
+        unsolved = np.zeros_like(found)
+        unsolved[bad] = ~(ok | ok_zero)
     slack = np.where(live, np.maximum(np.einsum("prk,pk->pr", g, u) - b, 0.0), 0.0) + zero_slack
     slack = np.where(finite[:, None], slack, 0.0)
     relaxed = slack > FEAS_TOL * (1.0 + vv)[:, None]
     status = np.where(np.any(relaxed, axis=-1), Status.RELAXED, Status.OK)
+    if np.any(bad):
+        status = np.where(unsolved, Status.FALLBACK, status)
     status = np.where(finite, status, Status.INVALID_INPUT)
     u = np.where(finite[:, None], u, np.nan)
     return FilterResult(u=u, status=status.astype(np.int64), slack=slack, relaxed=relaxed,

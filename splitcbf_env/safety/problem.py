@@ -58,6 +58,9 @@ class FilterProblem:
         u_ref: the point to project ``(P, 2)``; v_max: disc radii ``(P,)``.
         G: row normals ``(P, R, 2)``; b: right-hand sides ``(P, R)``; valid: used rows ``(P, R)``.
         kind: row kind codes ``(P, R)``; index: obstacle, robot or task index of the row ``(P, R)``.
+        weight: how far a row yields per unit of its level's slack when the set is empty
+            ``(P, R)``: 1 for unit rows; 1 / alpha for deadline rows, so a robot relaxes the tasks
+            it holds a small share of first (slack in the units of the split barrier alpha h).
     """
 
     u_ref: FloatArray
@@ -67,6 +70,7 @@ class FilterProblem:
     valid: BoolArray
     kind: IntArray
     index: IntArray
+    weight: FloatArray
 
     @property
     def size(self) -> int:
@@ -103,16 +107,14 @@ class FilterResult:
 
 
 def compact_rows(
-    G: FloatArray, b: FloatArray, valid: BoolArray, kind: IntArray, index: IntArray
-) -> tuple[FloatArray, FloatArray, BoolArray, IntArray, IntArray]:
-    """Move valid rows first and drop columns no problem uses (keeps ``R`` small)."""
+    G: FloatArray, valid: BoolArray, *columns: FloatArray
+) -> tuple[FloatArray, BoolArray, list[FloatArray]]:
+    """Move valid rows first and drop row slots no problem uses (keeps ``R`` small).
+
+    ``G`` is ``(P, R, 2)``; ``valid`` and every extra column are ``(P, R)``.
+    """
     order = np.argsort(~valid, axis=-1, kind="stable")
-    width = int(np.max(np.sum(valid, axis=-1), initial=0))
-    order = order[:, :width]
-    return (
-        np.take_along_axis(G, order[..., None], axis=1),
-        np.take_along_axis(b, order, axis=1),
-        np.take_along_axis(valid, order, axis=1),
-        np.take_along_axis(kind, order, axis=1),
-        np.take_along_axis(index, order, axis=1),
-    )
+    order = order[:, : int(np.max(np.sum(valid, axis=-1), initial=0))]
+    take = [np.take_along_axis(c, order, axis=1) for c in columns]
+    return (np.take_along_axis(G, order[..., None], axis=1),
+            np.take_along_axis(valid, order, axis=1), take)

@@ -46,7 +46,7 @@ def _level_slack(
     u_ref: FloatArray, rows: tuple[FloatArray, FloatArray], shift: FloatArray, v: float,
     solver: str,
 ) -> float:
-    """Minimal uniform slack of the rows flagged by ``shift`` (1) given the others (0)."""
+    """Minimal slack s with rows shifted by ``s * shift`` (0 for higher-priority rows)."""
     g, b = rows
     P = np.diag([2e-8, 2e-8, 2.0])
     q = np.concatenate([-2e-8 * u_ref, [0.0]])
@@ -57,8 +57,8 @@ def _level_slack(
     return float("nan") if x is None else max(float(x[2]), 0.0)
 
 
-def _one(u_ref: FloatArray, g: FloatArray, b: FloatArray, level: FloatArray, v: float,
-         solver: str) -> FloatArray | None:
+def _one(u_ref: FloatArray, g: FloatArray, b: FloatArray, level: FloatArray, weight: FloatArray,
+         v: float, solver: str) -> FloatArray | None:
     rb = b.copy()
     G_all = np.vstack([g, _POLY])
     P, q = 2.0 * np.eye(2), -2.0 * u_ref
@@ -67,10 +67,12 @@ def _one(u_ref: FloatArray, g: FloatArray, b: FloatArray, level: FloatArray, v: 
         return x
     for lvl in range(int(LEVEL_OF_KIND.max()) + 1):
         use = level <= lvl
-        s = _level_slack(u_ref, (g[use], rb[use]), (level[use] == lvl).astype(float), v, solver)
+        shift = np.where(level[use] == lvl, weight[use], 0.0)
+        s = _level_slack(u_ref, (g[use], rb[use]), shift, v, solver)
         if not np.isfinite(s):
             return None
-        rb[level == lvl] += s * (1.0 + 1e-9) + FEAS_TOL * v
+        at = level == lvl
+        rb[at] += s * (1.0 + 1e-9) * weight[at] + FEAS_TOL * v
     return _solve(P, q, G_all, np.concatenate([rb, np.full(len(_POLY), v)]), solver)
 
 
@@ -101,7 +103,8 @@ def solve_qpsolvers(problem: FilterProblem, solver: str = "osqp") -> FilterResul
     for p in np.flatnonzero(exact.status != Status.INVALID_INPUT):
         rows = live[p]
         v = float(problem.v_max[p])
-        x = _one(problem.u_ref[p], g[p, rows], b[p, rows], level[p, rows], v, solver)
+        x = _one(problem.u_ref[p], g[p, rows], b[p, rows], level[p, rows],
+                 problem.weight[p, rows], v, solver)
         slack_bound = b[p, rows] + exact.slack[p, rows]
         if _verified(x, g[p, rows], b[p, rows], v, slack_bound) and x is not None:
             u[p] = x

@@ -1,0 +1,109 @@
+"""Seeded generators of scenario families used to measure the splitting protocols (SPEC 3).
+
+``blocked(seed)``: one task; the robot with the largest initial share (largest h) faces a disc
+obstacle head-on on its straight path; a second robot has a clear path with 6-9 s to spare; 0-3
+further robots have smaller shares and sit off that path.
+
+``unblocked(seed)``: 3-7 robots, 1-3 tasks; each task has its own designated robot (a different one
+per task, so no task needs a robot in two places at once) whose straight path leaves it 3-6 s of
+slack; obstacles stay off every straight robot-to-task path.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .config import ControllerConfig, Obstacle, Robot, Scenario, Sensing, Task
+
+__all__ = ["blocked", "unblocked"]
+
+_RHO, _V = 10.0, 15.0
+
+
+def _segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
+    ab = b - a
+    s = float(np.clip(np.dot(p - a, ab) / max(np.dot(ab, ab), 1e-12), 0.0, 1.0))
+    return float(np.linalg.norm(p - (a + s * ab)))
+
+
+def _polar(center: np.ndarray, angle: float, dist: float) -> np.ndarray:
+    return center + dist * np.array([math.cos(angle), math.sin(angle)])
+
+
+def blocked(seed: int, protocol: str = "handover") -> Scenario:
+    """One scenario of the blocked family (see module docstring)."""
+    rng = np.random.default_rng(seed)
+    c, r_task = np.array([250.0, 250.0]), 40.0
+    deadline = float(rng.uniform(16.0, 22.0))
+    spare_b = float(rng.uniform(6.0, 9.0))
+    spare_a = spare_b + float(rng.uniform(0.5, 2.5))
+    th_a = float(rng.uniform(0, 2 * math.pi))
+    th_b = th_a + float(rng.choice([-1, 1]) * rng.uniform(math.radians(70), math.radians(150)))
+    a = _polar(c, th_a, r_task + _V * (deadline - spare_a))
+    b = _polar(c, th_b, r_task + _V * (deadline - spare_b))
+    r_obs = float(rng.uniform(18.0, 28.0))
+    frac = float(rng.uniform(0.35, 0.6))
+    gap = np.linalg.norm(a - c) - r_task
+    obs = _polar(c, th_a, r_task + r_obs + _RHO + 5.0 + frac * max(gap - 2 * (r_obs + _RHO), 0))
+    positions = [a, b]
+    for _ in range(int(rng.integers(0, 4))):
+        for _try in range(200):
+            spare = float(rng.uniform(-3.0, spare_b - 1.5))
+            p = _polar(c, float(rng.uniform(0, 2 * math.pi)), r_task + _V * (deadline - spare))
+            far = all(np.linalg.norm(p - q) > 4 * _RHO for q in positions)
+            clear = _segment_distance(p, b, c) > 3 * _RHO + 5.0
+            if far and clear and np.linalg.norm(p - obs) > r_obs + 3 * _RHO:
+                positions.append(p)
+                break
+    return Scenario(
+        name=f"blocked_{seed}",
+        dt=0.05,
+        horizon=deadline + 1.0,
+        robots=tuple(Robot(tuple(p), _RHO, _V) for p in positions),
+        tasks=(Task(tuple(c), r_task, deadline),),
+        obstacles=(Obstacle(tuple(obs), r_obs),),
+        controller=ControllerConfig(protocol=protocol),
+        sensing=Sensing(range=100.0),
+    )
+
+
+def unblocked(seed: int, protocol: str = "handover") -> Scenario:
+    """One scenario of the unblocked family (see module docstring)."""
+    rng = np.random.default_rng(seed)
+    n, m = int(rng.integers(3, 8)), int(rng.integers(1, 4))
+    robots: list[np.ndarray] = []
+    while len(robots) < n:
+        p = rng.uniform(0.0, 500.0, size=2)
+        if all(np.linalg.norm(p - q) > 6 * _RHO for q in robots):
+            robots.append(p)
+    tasks: list[tuple[np.ndarray, float, float]] = []
+    while len(tasks) < m:
+        centre, radius = rng.uniform(50.0, 450.0, size=2), float(rng.uniform(30.0, 50.0))
+        if any(np.linalg.norm(centre - q) < radius + _RHO + 5 for q in robots):
+            continue
+        if any(np.linalg.norm(centre - t[0]) < radius + t[1] for t in tasks):
+            continue
+        travel = (np.linalg.norm(robots[len(tasks)] - centre) - radius) / _V
+        tasks.append((centre, radius, travel + float(rng.uniform(3.0, 6.0))))
+    obstacles: list[tuple[np.ndarray, float]] = []
+    for _ in range(200):
+        if len(obstacles) >= int(rng.integers(1, 4)):
+            break
+        o, r_o = rng.uniform(0.0, 500.0, size=2), float(rng.uniform(10.0, 25.0))
+        clear = all(_segment_distance(o, q, t[0]) > r_o + 2 * _RHO + 5 for q in robots
+                    for t in tasks)
+        apart = all(np.linalg.norm(o - t[0]) > r_o + t[1] for t in tasks)
+        if clear and apart:
+            obstacles.append((o, r_o))
+    return Scenario(
+        name=f"unblocked_{seed}",
+        dt=0.05,
+        horizon=max(t[2] for t in tasks) + 1.0,
+        robots=tuple(Robot(tuple(p), _RHO, _V) for p in robots),
+        tasks=tuple(Task(tuple(t[0]), t[1], t[2]) for t in tasks),
+        obstacles=tuple(Obstacle(tuple(o), r) for o, r in obstacles),
+        controller=ControllerConfig(protocol=protocol),
+        sensing=Sensing(range=100.0),
+    )

@@ -1,0 +1,89 @@
+"""Paper-style figures (Fig. 1-3): trajectories with task and safe-set circles, alpha and h."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+from matplotlib.patches import Circle  # noqa: E402
+
+from .config import Scenario  # noqa: E402
+from .simulate import Trajectory  # noqa: E402
+
+__all__ = ["plot_all", "plot_barriers", "plot_coefficients", "plot_trajectories"]
+
+
+def plot_trajectories(scenario: Scenario, traj: Trajectory, path: Path) -> None:
+    """Robot paths, task discs, the safe-set circle at t = 0 and half-way, obstacles, targets."""
+    fig, ax = plt.subplots(figsize=(6.4, 6.4))
+    v = max(r.v_max for r in scenario.robots)
+    for m, task in enumerate(scenario.tasks):
+        ax.add_patch(Circle(task.center, task.radius, color="tab:green", alpha=0.25))
+        for frac, style in ((0.0, "--"), (0.5, ":")):
+            radius = task.radius + v * task.deadline * (1.0 - frac)
+            ax.add_patch(Circle(task.center, radius, fill=False, ls=style, color="tab:green"))
+        ax.annotate(f"task {m}\n$t_m$={task.deadline:g} s", task.center, ha="center",
+                    va="center", fontsize=8)
+    for obs in scenario.obstacles:
+        ax.add_patch(Circle(obs.center, obs.radius, color="0.5"))
+    for target in scenario.targets:
+        ax.plot(*target.position, "kx", ms=6)
+    for i, robot in enumerate(scenario.robots):
+        (line,) = ax.plot(traj.x[:, i, 0], traj.x[:, i, 1], lw=1.5, label=f"robot {i}")
+        ax.add_patch(Circle(traj.x[0, i], robot.radius, fill=False, color=line.get_color()))
+        ax.add_patch(Circle(traj.x[-1, i], robot.radius, color=line.get_color(), alpha=0.6))
+    conn = scenario.connectivity
+    if conn is not None:
+        ax.add_patch(Circle(conn.center, conn.radius, fill=False, color="tab:blue", lw=0.8))
+    ax.set_aspect("equal")
+    ax.autoscale_view()
+    lo = traj.x.reshape(-1, 2).min(0) - 80
+    hi = traj.x.reshape(-1, 2).max(0) + 80
+    ax.set_xlim(min(lo[0], 0), max(hi[0], 500))
+    ax.set_ylim(min(lo[1], 0), max(hi[1], 500))
+    ax.set_title(f"{scenario.name}: trajectories (dashed: safe set at t=0, dotted: t=t_m/2)")
+    ax.legend(fontsize=7, loc="lower left")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _per_task(scenario: Scenario, traj: Trajectory, values: str, path: Path, ylabel: str) -> None:
+    data = getattr(traj, values)
+    m = data.shape[1]
+    fig, axes = plt.subplots(m, 1, figsize=(6.4, 2.6 * m), squeeze=False, sharex=True)
+    for j, ax in enumerate(axes[:, 0]):
+        for i in range(data.shape[2]):
+            ax.plot(traj.t, data[:, j, i], label=f"robot {i}")
+        if values == "alpha":
+            ax.plot(traj.t, data[:, j].sum(-1), "k--", lw=0.8, label="sum")
+        else:
+            ax.axhline(0.0, color="k", lw=0.8)
+        ax.axvline(scenario.tasks[j].deadline, color="tab:red", ls=":", lw=1)
+        ax.set_ylabel(f"{ylabel}, task {j}")
+        ax.legend(fontsize=7, ncol=3)
+    axes[-1, 0].set_xlabel("t (s)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def plot_coefficients(scenario: Scenario, traj: Trajectory, path: Path) -> None:
+    """Splitting coefficients over time (Fig. 3), one panel per task."""
+    _per_task(scenario, traj, "alpha", path, r"$\alpha_{m,i}$")
+
+
+def plot_barriers(scenario: Scenario, traj: Trajectory, path: Path) -> None:
+    """Eq. 6 barrier values h_{m}(x_i, t) over time, one panel per task."""
+    _per_task(scenario, traj, "h", path, r"$h_m(x_i,t)$")
+
+
+def plot_all(scenario: Scenario, traj: Trajectory, out: Path) -> list[Path]:
+    """Write the three figures into ``out``; return their paths."""
+    paths = [out / "trajectories.png", out / "alpha.png", out / "barrier.png"]
+    for fn, p in zip((plot_trajectories, plot_coefficients, plot_barriers), paths, strict=True):
+        fn(scenario, traj, p)
+    return paths

@@ -34,12 +34,17 @@ from .problem import (
 __all__ = ["assemble"]
 
 
+_BASE_LEVEL = (0, 0, 1, 2)
+
+
 def _block(G: FloatArray, b: FloatArray, valid: BoolArray, kind: int,
-           weight: FloatArray | None = None) -> tuple[FloatArray, ...]:
-    """Rows of one kind, shaped ``(B, N, R_kind, ...)``, with kind, index and relaxation weight."""
+           weight: FloatArray | None = None, rank: FloatArray | None = None
+           ) -> tuple[FloatArray, ...]:
+    """Rows of one kind, shaped ``(B, N, R_kind, ...)``, with kind, index, weight and level."""
     idx = np.broadcast_to(np.arange(b.shape[-1]), b.shape)
     w = np.ones(b.shape) if weight is None else weight
-    return G, valid, b, np.full(b.shape, kind), idx, w
+    level = np.full(b.shape, _BASE_LEVEL[kind]) + (0 if rank is None else rank)
+    return G, valid, b, np.full(b.shape, kind), idx, w, level
 
 
 def assemble(world: World, state: WorldState, u_ref: FloatArray) -> FilterProblem:
@@ -72,16 +77,18 @@ def assemble(world: World, state: WorldState, u_ref: FloatArray) -> FilterProble
     G_d = alpha[..., None] * unit / world.v_max[:, None]
     b_d = kappa(alpha * (h - s.deadline_margin - world.dt)) - alpha
     weight = 1.0 / np.where(use, alpha, 1.0)
-    blocks.append(_block(np.swapaxes(G_d, 1, 2), np.swapaxes(b_d, 1, 2), np.swapaxes(use, 1, 2),
-                         KIND_DEADLINE, np.swapaxes(weight, 1, 2)))
+    key = -alpha + 1e-9 * world.deadline[None, :, None] / np.max(world.deadline)
+    rank = np.argsort(np.argsort(key, axis=1, kind="stable"), axis=1, kind="stable")
+    blocks.append(_block(*(np.swapaxes(a, 1, 2) for a in (G_d, b_d, use)), KIND_DEADLINE,
+                         np.swapaxes(weight, 1, 2), np.swapaxes(rank, 1, 2)))
     G, valid, *cols = (np.concatenate(parts, axis=2) for parts in zip(*blocks, strict=True))
     rows = valid.shape[-1]
-    G, valid, (b, kind, index, weight) = compact_rows(
+    G, valid, (b, kind, index, weight, level) = compact_rows(
         G.reshape(-1, rows, 2), valid.reshape(-1, rows), *(c.reshape(-1, rows) for c in cols)
     )
     return FilterProblem(
         u_ref=np.asarray(u_ref, dtype=np.float64).reshape(-1, 2),
         v_max=np.broadcast_to(world.v_max, (batch, n)).reshape(-1).copy(),
         G=G, b=b, valid=valid, kind=kind.astype(np.int64), index=index.astype(np.int64),
-        weight=weight,
+        weight=weight, level=level.astype(np.int64),
     )

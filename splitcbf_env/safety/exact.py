@@ -17,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..types import BoolArray, FloatArray
-from .problem import LEVEL_OF_KIND, FilterProblem, FilterResult, Status
+from .problem import FilterProblem, FilterResult, Status
 
 __all__ = ["FEAS_TOL", "normalise_rows", "project", "solve_exact"]
 
@@ -111,7 +111,7 @@ def _relax(
 ) -> FloatArray:
     """Lexicographic minimal-slack rhs for infeasible problems (SPEC 6 priority order)."""
     relaxed_b = b.copy()
-    for lvl in range(int(LEVEL_OF_KIND.max()) + 1):
+    for lvl in range(int(np.max(np.where(live, level, 0), initial=0)) + 1):
         rows = live & (level == lvl)
         if not np.any(rows):
             continue
@@ -123,7 +123,10 @@ def _relax(
         need = np.where(rows, (2.0 * v[:, None] + np.maximum(-b, 0.0)) / np.where(rows, weight, 1.0),
                         0.0)
         s = _min_level_slack(gg, bb, shift, v, np.max(need, axis=-1))
-        relaxed_b = relaxed_b + s[:, None] * shift
+        # bisection accepts sets that are non-empty only within FEAS_TOL; widen by twice that so
+        # the higher-priority rows hold exactly at the final projection
+        pad = np.where(rows & (s > 0.0)[:, None], 2.0 * FEAS_TOL * (1.0 + v)[:, None], 0.0)
+        relaxed_b = relaxed_b + s[:, None] * shift + pad
     return relaxed_b
 
 
@@ -143,8 +146,7 @@ def solve_exact(problem: FilterProblem) -> FilterResult:
     u, found = project(u_ref, g, b, vv)
     bad = ~found & finite
     if np.any(bad):
-        level = LEVEL_OF_KIND[problem.kind]
-        rb = _relax(g[bad], b[bad], live[bad], level[bad], problem.weight[bad], vv[bad])
+        rb = _relax(g[bad], b[bad], live[bad], problem.level[bad], problem.weight[bad], vv[bad])
         u_bad, ok = project(u_ref[bad], g[bad], rb, vv[bad])
         u_zero, ok_zero = project(np.zeros_like(u_bad), g[bad], rb, vv[bad])
         u[bad] = np.where(ok[:, None], u_bad, np.where(ok_zero[:, None], u_zero, 0.0))

@@ -26,7 +26,6 @@ __all__ = [
     "KIND_NAMES",
     "KIND_OBSTACLE",
     "KIND_ROBOT",
-    "LEVEL_OF_KIND",
     "STATUS_NAMES",
     "FilterProblem",
     "FilterResult",
@@ -35,7 +34,6 @@ __all__ = [
 
 KIND_OBSTACLE, KIND_ROBOT, KIND_CONNECTIVITY, KIND_DEADLINE = 0, 1, 2, 3
 KIND_NAMES = ("obstacle", "robot", "connectivity", "deadline")
-LEVEL_OF_KIND = np.array([0, 0, 1, 2])
 
 
 class Status:
@@ -61,6 +59,9 @@ class FilterProblem:
         weight: how far a row yields per unit of its level's slack when the set is empty
             ``(P, R)``: 1 for unit rows; 1 / alpha for deadline rows, so a robot relaxes the tasks
             it holds a small share of first (slack in the units of the split barrier alpha h).
+        level: relaxation priority ``(P, R)``, lower first kept: obstacle and robot rows 0,
+            connectivity 1, deadline rows 2 + their rank by share (largest alpha first, ties by
+            earlier deadline), so a robot that cannot serve all its tasks commits to one.
     """
 
     u_ref: FloatArray
@@ -71,6 +72,7 @@ class FilterProblem:
     kind: IntArray
     index: IntArray
     weight: FloatArray
+    level: IntArray
 
     @property
     def size(self) -> int:

@@ -1,0 +1,173 @@
+"""Scenario configuration: built-ins, TOML round trips, and every bad field's error."""
+
+import math
+import warnings
+from dataclasses import replace
+
+import pytest
+
+from splitcbf_env.cli import main
+from splitcbf_env.config import (
+    BUILTIN_SCENARIOS,
+    ControllerConfig,
+    Robot,
+    ScenarioError,
+    UnreachableTaskWarning,
+    builtin_toml,
+    load_scenario,
+    scenario_from_dict,
+    scenario_to_toml,
+)
+
+BASE = """
+name = "t"
+dt = 0.05
+horizon = 20.0
+[controller]
+p1 = 0.5
+[sensing]
+range = 100.0
+[[robots]]
+position = [0.0, 0.0]
+[[robots]]
+position = [100.0, 0.0]
+[[tasks]]
+center = [200.0, 0.0]
+radius = 20.0
+deadline = 15.0
+[[obstacles]]
+center = [50.0, 80.0]
+radius = 10.0
+"""
+
+
+def load_text(tmp_path, text):
+    path = tmp_path / "s.toml"
+    path.write_text(text)
+    return load_scenario(path)
+
+
+@pytest.mark.parametrize("name", BUILTIN_SCENARIOS)
+def test_builtin_round_trips_through_toml(name, tmp_path):
+    scenario = load_scenario(name)
+    again = load_text(tmp_path, scenario_to_toml(scenario))
+    assert again == scenario
+
+
+def test_paper_s1_matches_section_iv():
+    s = load_scenario("paper_s1")
+    assert [r.position for r in s.robots] == [(30, 350), (180, 350), (120, 250), (400, 300),
+                                             (400, 180)]
+    assert {r.radius for r in s.robots} == {15.0} and {r.v_max for r in s.robots} == {15.0}
+    assert s.tasks[0].center == (250, 250) and s.tasks[0].radius == 50
+    assert s.tasks[0].deadline == 15
+    c = s.controller
+    assert (c.p1, c.p2, c.p3) == (0.5, 3.0, 0.0)
+
+
+def test_multi_task_has_what_the_issue_asks():
+    s = load_scenario("multi_task")
+    assert len(s.tasks) >= 3 and len({t.deadline for t in s.tasks}) == len(s.tasks)
+    assert len(s.robots) >= 6 and s.obstacles and s.targets
+
+
+def test_minimal_file_takes_documented_defaults(tmp_path):
+    s = load_text(tmp_path, BASE)
+    assert s.deadline_margin == 0.5
+    assert s.controller == ControllerConfig()
+    assert s.connectivity is None and s.targets == ()
+    assert s.robots[0] == Robot((0.0, 0.0), 15.0, 15.0)
+    assert s.sensing.sigma == 50.0
+
+
+BAD = [
+    ("dt = 0.05", "dt = 0.0", "dt"),
+    ("dt = 0.05", "dt = -1.0", "dt"),
+    ("horizon = 20.0", "horizon = 0.0", "horizon"),
+    ("horizon = 20.0", "horizon = nan", "horizon"),
+    ("horizon = 20.0", "horizon = inf", "horizon"),
+    ("deadline = 15.0", "deadline = 0.0", "tasks[0].deadline"),
+    ("deadline = 15.0", "deadline = -3.0", "tasks[0].deadline"),
+    ("radius = 20.0", "radius = 0.0", "tasks[0].radius"),
+    ("radius = 10.0", "radius = -1.0", "obstacles[0].radius"),
+    ("position = [100.0, 0.0]", "position = [100.0, 0.0]\nradius = -2.0", "robots[1].radius"),
+    ("position = [100.0, 0.0]", "position = [100.0, 0.0]\nv_max = 0.0", "robots[1].v_max"),
+    ("position = [100.0, 0.0]", "position = [nan, 0.0]", "robots[1].position"),
+    ("position = [100.0, 0.0]", "position = [inf, 0.0]", "robots[1].position"),
+    ("position = [100.0, 0.0]", "position = [20.0, 0.0]", "robots[0] and robots[1] overlap"),
+    ("center = [50.0, 80.0]", "center = [95.0, 5.0]", "robots[1] starts inside obstacles[0]"),
+    ("p1 = 0.5", "p1 = 0.0", "controller.p1"),
+    ("p1 = 0.5", "p1 = -1.0", "controller.p1"),
+    ("p1 = 0.5", 'p1 = 0.5\nclass_k = "square"', "controller.class_k"),
+    ("p1 = 0.5", 'p1 = 0.5\nprotocol = "magic"', "controller.protocol"),
+    ("p1 = 0.5", "p1 = 0.5\nbeta = nan", "controller.beta"),
+    ("p1 = 0.5", "p1 = 0.5\nfloor_share = 0.7", "controller.floor_share"),
+    ("range = 100.0", "range = 0.0", "sensing.range"),
+    ("p1 = 0.5", "p1 = 0.5\np4 = 1.0", "unknown key 'p4' in controller"),
+    ('name = "t"', 'name = "t"\ncolour = 1', "unknown top-level key 'colour'"),
+    ("deadline = 15.0", "deadline = 15.0\nprize = 1", "unknown key 'prize' in tasks[0]"),
+    ('name = "t"', "", "missing required key 'name'"),
+    ("p1 = 0.5", 'p1 = "half"', "controller.p1 must be a number"),
+    ("position = [0.0, 0.0]", "position = [0.0]", "robots[0].position must be a pair"),
+]
+
+
+@pytest.mark.parametrize(("old", "new", "message"), BAD)
+def test_bad_field_is_named(tmp_path, old, new, message):
+    assert old in BASE
+    with pytest.raises(ScenarioError, match=message.replace("[", r"\[").replace("]", r"\]")):
+        load_text(tmp_path, BASE.replace(old, new, 1))
+
+
+def test_robot_outside_connectivity_is_rejected(tmp_path):
+    text = BASE + "[connectivity]\ncenter = [0.0, 0.0]\nradius = 50.0\n"
+    with pytest.raises(ScenarioError, match=r"robots\[1\] starts outside the connectivity"):
+        load_text(tmp_path, text)
+
+
+def test_no_robots_or_tasks_is_rejected():
+    data = {"name": "x", "robots": [], "tasks": [{"center": [0, 0], "radius": 1, "deadline": 1}]}
+    with pytest.raises(ScenarioError, match="robots"):
+        scenario_from_dict(data)
+
+
+def test_unreachable_task_is_accepted_with_a_warning(tmp_path):
+    with pytest.warns(UnreachableTaskWarning, match=r"tasks\[0\]"):
+        s = load_text(tmp_path, BASE.replace("deadline = 15.0", "deadline = 1.0"))
+    assert s.tasks[0].deadline == 1.0
+
+
+def test_reachable_task_gives_no_warning(tmp_path):
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        load_text(tmp_path, BASE)
+
+
+def test_unknown_scenario_source_lists_builtins():
+    with pytest.raises(ScenarioError, match="paper_s1"):
+        load_scenario("no_such_scenario")
+
+
+def test_frozen():
+    s = load_scenario("paper_s1")
+    with pytest.raises(AttributeError):
+        s.dt = 1.0  # type: ignore[misc]
+    with pytest.raises(ScenarioError, match="dt"):
+        replace(s, dt=math.nan)
+
+
+def test_cli_lists_and_shows(capsys, tmp_path):
+    assert main(["scenarios"]) == 0
+    listing = capsys.readouterr().out
+    assert all(name in listing for name in BUILTIN_SCENARIOS)
+    assert main(["scenario", "show", "paper_s2"]) == 0
+    shown = capsys.readouterr().out
+    assert shown == builtin_toml("paper_s2")
+    assert load_text(tmp_path, shown) == load_scenario("paper_s2")
+
+
+def test_cli_reports_bad_scenario(capsys, tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text(BASE.replace("dt = 0.05", "dt = -1.0"))
+    assert main(["simulate", "--scenario", str(bad), "--out", str(tmp_path / "o")]) == 2
+    assert "dt must be > 0" in capsys.readouterr().err

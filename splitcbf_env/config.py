@@ -8,13 +8,14 @@ validates itself at construction and raises :class:`ScenarioError` naming the of
 from __future__ import annotations
 
 import math
-import tomllib
 import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, fields
 from importlib import resources
 from pathlib import Path
 from typing import Any
+
+import tomllib
 
 __all__ = [
     "BUILTIN_SCENARIOS",

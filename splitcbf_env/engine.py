@@ -11,8 +11,8 @@ from typing import Literal
 
 import numpy as np
 
-from .core.world import Events, World, WorldState, detect_events
 from .core.splitting import update_alpha
+from .core.world import Events, World, WorldState, detect_events
 from .safety.assemble import assemble
 from .safety.exact import solve_exact
 from .safety.problem import FilterResult, Status

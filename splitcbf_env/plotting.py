@@ -7,11 +7,11 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-from matplotlib.patches import Circle  # noqa: E402
+import matplotlib.pyplot as plt
+from matplotlib.patches import Circle
 
-from .config import Scenario  # noqa: E402
-from .simulate import Trajectory  # noqa: E402
+from .config import Scenario
+from .simulate import Trajectory
 
 __all__ = ["plot_all", "plot_barriers", "plot_coefficients", "plot_trajectories"]
 

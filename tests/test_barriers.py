@@ -17,7 +17,7 @@ EPS = 1e-5
 
 def fd_grad(fn, x):
     """Central differences of a scalar-per-robot function over x (1, N, 2)."""
-    grads = np.zeros(fn(x).shape + (2,))
+    grads = np.zeros((*fn(x).shape, 2))
     for k in range(2):
         dx = np.zeros_like(x)
         dx[..., k] = EPS
@@ -32,7 +32,7 @@ def test_deadline_gradient_and_time_derivative(seed):
     c, r, tm = rng.uniform(0, 500, (2, 2)), np.array([30.0, 50.0]), np.array([10.0, 20.0])
     v = rng.uniform(5, 20, 4)
     t = np.array([1.5])
-    h, n, grad = deadline_barrier(x, t, c, r, tm, v)
+    _h, n, grad = deadline_barrier(x, t, c, r, tm, v)
     fd = np.zeros_like(grad)
     for k in range(2):
         dx = np.zeros_like(x)

@@ -30,15 +30,16 @@ def normalise_rows(problem: FilterProblem) -> tuple[FloatArray, FloatArray, Bool
     norm = np.sqrt(np.sum(problem.G**2, axis=-1))
     live = problem.valid & (norm > 1e-12 * (1.0 + np.abs(problem.b)))
     scale = np.where(live, norm, 1.0)
-    g = np.where(live[..., None], problem.G / scale[..., None], 0.0)
-    b = np.where(live, problem.b / scale, np.inf)
+    with np.errstate(invalid="ignore"):
+        g = np.where(live[..., None], problem.G / scale[..., None], 0.0)
+        b = np.where(live, problem.b / scale, np.inf)
     zero_slack = np.where(problem.valid & ~live, np.maximum(-problem.b, 0.0), 0.0)
     return g, b, live, zero_slack
 
 
 def _candidates(u_ref: FloatArray, g: FloatArray, b: FloatArray, v: FloatArray) -> FloatArray:
     """All candidate minimisers ``(P, C, 2)``; impossible ones are NaN."""
-    p, r = b.shape
+    _p, r = b.shape
     norm = np.sqrt(np.sum(u_ref**2, axis=-1))
     radial = u_ref * np.minimum(1.0, v / np.where(norm > 0.0, norm, 1.0))[:, None]
     viol = np.einsum("prk,pk->pr", g, u_ref) - b

@@ -1,0 +1,32 @@
+"""Dependency rules: the math imports no RL stack; the main job does not load torch."""
+
+import ast
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+PACKAGE = Path(__file__).resolve().parents[1] / "splitcbf_env"
+FORBIDDEN = {"gymnasium", "pettingzoo", "supersuit", "stable_baselines3", "torch"}
+
+
+@pytest.mark.parametrize("sub", ["core", "safety"])
+def test_math_modules_import_no_rl_stack(sub):
+    for path in (PACKAGE / sub).glob("*.py"):
+        tree = ast.parse(path.read_text())
+        for node in ast.walk(tree):
+            names = []
+            if isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+                names = [node.module]
+            for name in names:
+                assert name.split(".")[0] not in FORBIDDEN, f"{path.name} imports {name}"
+
+
+def test_main_job_does_not_import_torch(tmp_path):
+    code = ("import sys; from splitcbf_env.cli import main; "
+            f"main(['simulate', '--out', {str(tmp_path)!r}, '--quiet']); "
+            "assert 'torch' not in sys.modules and 'stable_baselines3' not in sys.modules")
+    subprocess.run([sys.executable, "-c", code], check=True, capture_output=True)

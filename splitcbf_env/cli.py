@@ -20,8 +20,10 @@ def _table(summary: dict[str, object]) -> str:
     for m, task in enumerate(summary["tasks"]):  # type: ignore[arg-type]
         at = "-" if task["satisfied_at"] is None else f"{task['satisfied_at']:.2f}"
         by = "-" if task["satisfied_by"] is None else str(task["satisfied_by"])
-        rows.append(f"{m:>4} {task['deadline']:>8.2f} {task['satisfied']!s:>9} {at:>7} {by:>3} "
-                    f"{task['missed']!s:>6}")
+        rows.append(
+            f"{m:>4} {task['deadline']:>8.2f} {task['satisfied']!s:>9} {at:>7} {by:>3} "
+            f"{task['missed']!s:>6}"
+        )
     rows.append(
         f"collisions robot-robot {summary['robot_collisions']}, robot-obstacle "
         f"{summary['obstacle_collisions']}; min clearance robot {summary['min_robot_clearance']:.2f}"
@@ -40,10 +42,12 @@ def _simulate(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario)
     out = Path(args.out or Path("runs") / scenario.name)
     out.mkdir(parents=True, exist_ok=True)
-    with tqdm(total=scenario.steps, desc=scenario.name, unit="step", file=sys.stderr,
-              disable=args.quiet) as bar:
-        traj, summary = simulate(scenario, seed=args.seed, backend=args.backend,
-                                 solver=args.solver, progress=bar.update)
+    with tqdm(
+        total=scenario.steps, desc=scenario.name, unit="step", file=sys.stderr, disable=args.quiet
+    ) as bar:
+        traj, summary = simulate(
+            scenario, seed=args.seed, backend=args.backend, solver=args.solver, progress=bar.update
+        )
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     np.savez(out / "trajectory.npz", **traj.arrays())
     written = plot_all(scenario, traj, out)
@@ -52,16 +56,20 @@ def _simulate(args: argparse.Namespace) -> int:
 
         written.append(write_gif(scenario, traj, out / "episode.gif"))
     print(_table(summary))
-    print(f"wrote {out / 'summary.json'}, {out / 'trajectory.npz'}, "
-          + ", ".join(str(p) for p in written))
+    print(
+        f"wrote {out / 'summary.json'}, {out / 'trajectory.npz'}, "
+        + ", ".join(str(p) for p in written)
+    )
     return 0
 
 
 def _scenarios(_: argparse.Namespace) -> int:
     for name in BUILTIN_SCENARIOS:
         s = load_scenario(name)
-        print(f"{name:12s} {len(s.robots)} robots, {len(s.tasks)} tasks, "
-              f"{len(s.obstacles)} obstacles, {len(s.targets)} targets, horizon {s.horizon:g} s")
+        print(
+            f"{name:12s} {len(s.robots)} robots, {len(s.tasks)} tasks, "
+            f"{len(s.obstacles)} obstacles, {len(s.targets)} targets, horizon {s.horizon:g} s"
+        )
     return 0
 
 

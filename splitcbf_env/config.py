@@ -201,13 +201,9 @@ class ControllerConfig:
         _set(self, "beta", _non_negative("beta", self.beta))
         _set(self, "gain", _positive("gain", self.gain))
         if self.class_k not in CLASS_K_NAMES:
-            raise ScenarioError(
-                f"class_k must be one of {CLASS_K_NAMES}, got {self.class_k!r}"
-            )
+            raise ScenarioError(f"class_k must be one of {CLASS_K_NAMES}, got {self.class_k!r}")
         if self.protocol not in PROTOCOLS:
-            raise ScenarioError(
-                f"protocol must be one of {PROTOCOLS}, got {self.protocol!r}"
-            )
+            raise ScenarioError(f"protocol must be one of {PROTOCOLS}, got {self.protocol!r}")
         share = _non_negative("floor_share", self.floor_share)
         if share >= 0.5:
             raise ScenarioError(f"floor_share must be < 0.5, got {share!r}")
@@ -245,8 +241,12 @@ class Scenario:
         _set(self, "deadline_margin", _non_negative("deadline_margin", self.deadline_margin))
         if self.horizon < self.dt:
             raise ScenarioError(f"horizon ({self.horizon}) must be >= dt ({self.dt})")
-        for key, kind in (("robots", Robot), ("tasks", Task), ("obstacles", Obstacle),
-                          ("targets", Target)):
+        for key, kind in (
+            ("robots", Robot),
+            ("tasks", Task),
+            ("obstacles", Obstacle),
+            ("targets", Target),
+        ):
             items = tuple(getattr(self, key))
             if any(not isinstance(item, kind) for item in items):
                 raise ScenarioError(f"{key} must hold {kind.__name__} objects")

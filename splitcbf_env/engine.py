@@ -46,8 +46,13 @@ class StepOutput:
     h: FloatArray
 
 
-def solve(world: World, state: WorldState, u_ref: FloatArray, backend: Backend = "exact",
-          solver: str = "osqp") -> FilterResult:
+def solve(
+    world: World,
+    state: WorldState,
+    u_ref: FloatArray,
+    backend: Backend = "exact",
+    solver: str = "osqp",
+) -> FilterResult:
     """Assemble and solve the filter QPs of every robot for ``u_ref`` ``(B, N, 2)``."""
     problem = assemble(world, state, u_ref)
     if backend == "exact":
@@ -69,8 +74,14 @@ def _check(result: FilterResult, state: WorldState, n: int) -> None:
         )
 
 
-def step(world: World, state: WorldState, u_ref: FloatArray, backend: Backend = "exact",
-         solver: str = "osqp", safety_filter: bool = True) -> tuple[WorldState, StepOutput]:
+def step(
+    world: World,
+    state: WorldState,
+    u_ref: FloatArray,
+    backend: Backend = "exact",
+    solver: str = "osqp",
+    safety_filter: bool = True,
+) -> tuple[WorldState, StepOutput]:
     """Advance every environment by one step.
 
     Args:

@@ -92,8 +92,9 @@ def unblocked(seed: int, protocol: str = "handover") -> Scenario:
         if len(obstacles) >= int(rng.integers(1, 4)):
             break
         o, r_o = rng.uniform(0.0, 500.0, size=2), float(rng.uniform(10.0, 25.0))
-        clear = all(_segment_distance(o, q, t[0]) > r_o + 2 * _RHO + 5 for q in robots
-                    for t in tasks)
+        clear = all(
+            _segment_distance(o, q, t[0]) > r_o + 2 * _RHO + 5 for q in robots for t in tasks
+        )
         apart = all(np.linalg.norm(o - t[0]) > r_o + t[1] for t in tasks)
         if clear and apart:
             obstacles.append((o, r_o))

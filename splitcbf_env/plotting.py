@@ -25,8 +25,13 @@ def plot_trajectories(scenario: Scenario, traj: Trajectory, path: Path) -> None:
         for frac, style in ((0.0, "--"), (0.5, ":")):
             radius = task.radius + v * task.deadline * (1.0 - frac)
             ax.add_patch(Circle(task.center, radius, fill=False, ls=style, color="tab:green"))
-        ax.annotate(f"task {m}\n$t_m$={task.deadline:g} s", task.center, ha="center",
-                    va="center", fontsize=8)
+        ax.annotate(
+            f"task {m}\n$t_m$={task.deadline:g} s",
+            task.center,
+            ha="center",
+            va="center",
+            fontsize=8,
+        )
     for obs in scenario.obstacles:
         ax.add_patch(Circle(obs.center, obs.radius, color="0.5"))
     for target in scenario.targets:

@@ -64,11 +64,16 @@ class Recorder:
         self._record(state, h[0])
         m = self.world.n_tasks
         self.counts = {
-            "robot_collisions": 0, "obstacle_collisions": 0, "relaxed_steps": 0,
-            "qp_failures": 0, "connectivity_lost_steps": 0,
-            "min_robot_clearance": float("inf"), "min_obstacle_clearance": float("inf"),
+            "robot_collisions": 0,
+            "obstacle_collisions": 0,
+            "relaxed_steps": 0,
+            "qp_failures": 0,
+            "connectivity_lost_steps": 0,
+            "min_robot_clearance": float("inf"),
+            "min_obstacle_clearance": float("inf"),
             "relaxed_by_kind": dict.fromkeys(KIND_NAMES, 0),
-            "warning_at": [None] * m, "targets_detected": int(np.sum(state.detected[0])),
+            "warning_at": [None] * m,
+            "targets_detected": int(np.sum(state.detected[0])),
         }
 
     def _record(self, state: WorldState, h: FloatArray) -> None:
@@ -87,8 +92,9 @@ class Recorder:
         c["obstacle_collisions"] += int(np.sum(ev.obstacle_collision[0]))
         c["connectivity_lost_steps"] += int(np.any(ev.connectivity_lost[0]))
         c["min_robot_clearance"] = min(c["min_robot_clearance"], float(ev.robot_clearance[0]))
-        c["min_obstacle_clearance"] = min(c["min_obstacle_clearance"],
-                                          float(ev.obstacle_clearance[0]))
+        c["min_obstacle_clearance"] = min(
+            c["min_obstacle_clearance"], float(ev.obstacle_clearance[0])
+        )
         status = res.status[:n]
         c["relaxed_steps"] += int(np.any(status == Status.RELAXED))
         c["qp_failures"] += int(np.sum(status == Status.FALLBACK))
@@ -102,8 +108,13 @@ class Recorder:
 
     def trajectory(self) -> Trajectory:
         """The recorded arrays."""
-        return Trajectory(t=np.array(self.t), x=np.array(self.x), u=np.array(self.u),
-                          alpha=np.array(self.alpha), h=np.array(self.h))
+        return Trajectory(
+            t=np.array(self.t),
+            x=np.array(self.x),
+            u=np.array(self.u),
+            alpha=np.array(self.alpha),
+            h=np.array(self.h),
+        )
 
     def summary(self, state: WorldState, seed: int, backend: str) -> dict[str, Any]:
         """The ``summary.json`` content."""
@@ -111,17 +122,26 @@ class Recorder:
         tasks = []
         for m, task in enumerate(s.tasks):
             sat = bool(state.satisfied[0, m])
-            tasks.append({
-                "satisfied": sat,
-                "satisfied_at": float(state.satisfied_at[0, m]) if sat else None,
-                "satisfied_by": int(state.satisfied_by[0, m]) if sat else None,
-                "deadline": task.deadline,
-                "missed": bool(state.missed[0, m]),
-                "warning_at": self.counts["warning_at"][m],
-            })
+            tasks.append(
+                {
+                    "satisfied": sat,
+                    "satisfied_at": float(state.satisfied_at[0, m]) if sat else None,
+                    "satisfied_by": int(state.satisfied_by[0, m]) if sat else None,
+                    "deadline": task.deadline,
+                    "missed": bool(state.missed[0, m]),
+                    "warning_at": self.counts["warning_at"][m],
+                }
+            )
         counts = {k: v for k, v in self.counts.items() if k != "warning_at"}
-        return {"scenario": s.name, "seed": seed, "backend": backend, "dt": s.dt,
-                "steps": len(self.u), "tasks": tasks, **counts}
+        return {
+            "scenario": s.name,
+            "seed": seed,
+            "backend": backend,
+            "dt": s.dt,
+            "steps": len(self.u),
+            "tasks": tasks,
+            **counts,
+        }
 
 
 def simulate(

@@ -26,7 +26,9 @@ def test_math_modules_import_no_rl_stack(sub):
 
 
 def test_main_job_does_not_import_torch(tmp_path):
-    code = ("import sys; from splitcbf_env.cli import main; "
-            f"main(['simulate', '--out', {str(tmp_path)!r}, '--quiet']); "
-            "assert 'torch' not in sys.modules and 'stable_baselines3' not in sys.modules")
+    code = (
+        "import sys; from splitcbf_env.cli import main; "
+        f"main(['simulate', '--out', {str(tmp_path)!r}, '--quiet']); "
+        "assert 'torch' not in sys.modules and 'stable_baselines3' not in sys.modules"
+    )
     subprocess.run([sys.executable, "-c", code], check=True, capture_output=True)

@@ -37,11 +37,14 @@ def test_deadline_gradient_and_time_derivative(seed):
     for k in range(2):
         dx = np.zeros_like(x)
         dx[..., k] = EPS
-        fd[..., k] = (deadline_barrier(x + dx, t, c, r, tm, v)[0]
-                      - deadline_barrier(x - dx, t, c, r, tm, v)[0]) / (2 * EPS)
+        fd[..., k] = (
+            deadline_barrier(x + dx, t, c, r, tm, v)[0]
+            - deadline_barrier(x - dx, t, c, r, tm, v)[0]
+        ) / (2 * EPS)
     np.testing.assert_allclose(grad, fd, atol=1e-7)
-    dt = (deadline_barrier(x, t + EPS, c, r, tm, v)[0]
-          - deadline_barrier(x, t - EPS, c, r, tm, v)[0]) / (2 * EPS)
+    dt = (
+        deadline_barrier(x, t + EPS, c, r, tm, v)[0] - deadline_barrier(x, t - EPS, c, r, tm, v)[0]
+    ) / (2 * EPS)
     np.testing.assert_allclose(dt, -1.0, atol=1e-7)
     np.testing.assert_allclose(np.linalg.norm(n, axis=-1), 1.0)
     # h' = -1 - n.u/v <= 0, reaching 0 only at full speed straight in (SPEC 2)
@@ -58,8 +61,9 @@ def test_deadline_safe_set_is_the_outer_circle():
 
 
 def test_deadline_at_task_centre_is_finite():
-    h, n, grad = deadline_barrier(np.zeros((1, 1, 2)), np.zeros(1), np.zeros((1, 2)),
-                                  np.ones(1), np.ones(1), np.ones(1))
+    h, n, grad = deadline_barrier(
+        np.zeros((1, 1, 2)), np.zeros(1), np.zeros((1, 2)), np.ones(1), np.ones(1), np.ones(1)
+    )
     assert np.all(np.isfinite(h)) and np.all(n == 0) and np.all(grad == 0)
 
 
@@ -70,20 +74,24 @@ def test_connectivity_obstacle_robot_gradients(seed):
     rho = np.array([10.0, 15.0, 12.0])
     centre = np.array([250.0, 250.0])
     _, g_c = connectivity_barrier(x, centre, 400.0)
-    np.testing.assert_allclose(g_c, fd_grad(lambda y: connectivity_barrier(y, centre, 400.0)[0],
-                                            x), rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(
+        g_c, fd_grad(lambda y: connectivity_barrier(y, centre, 400.0)[0], x), rtol=1e-6, atol=1e-6
+    )
     oc, orad = rng.uniform(0, 500, (2, 2)), np.array([20.0, 5.0])
     _, g_o, _ = obstacle_barrier(x, rho, oc, orad)
-    np.testing.assert_allclose(g_o, fd_grad(lambda y: obstacle_barrier(y, rho, oc, orad)[0], x),
-                               rtol=1e-6, atol=1e-5)
+    np.testing.assert_allclose(
+        g_o, fd_grad(lambda y: obstacle_barrier(y, rho, oc, orad)[0], x), rtol=1e-6, atol=1e-5
+    )
     _, g_r = robot_barrier(x, rho)
     for i in range(3):
+
         def h_i(y, i=i):
             moved = x.copy()
             moved[:, i] = y[:, 0]
-            return robot_barrier(moved, rho)[0][:, i:i + 1, :]
-        fd = fd_grad(h_i, x[:, i:i + 1])
-        np.testing.assert_allclose(g_r[:, i:i + 1], fd, rtol=1e-6, atol=1e-5)
+            return robot_barrier(moved, rho)[0][:, i : i + 1, :]
+
+        fd = fd_grad(h_i, x[:, i : i + 1])
+        np.testing.assert_allclose(g_r[:, i : i + 1], fd, rtol=1e-6, atol=1e-5)
 
 
 @pytest.mark.parametrize("seed", range(3))
@@ -93,8 +101,9 @@ def test_coverage_gradient(seed):
     targets = rng.uniform(0, 200, (5, 2))
     weights = rng.random((1, 3, 5)) < 0.7
     _, grad = coverage(x, targets, weights, 40.0)
-    np.testing.assert_allclose(grad, fd_grad(lambda y: coverage(y, targets, weights, 40.0)[0], x),
-                               rtol=1e-6, atol=1e-9)
+    np.testing.assert_allclose(
+        grad, fd_grad(lambda y: coverage(y, targets, weights, 40.0)[0], x), rtol=1e-6, atol=1e-9
+    )
 
 
 def test_coverage_ignores_unweighted_targets():

@@ -56,8 +56,13 @@ def test_builtin_round_trips_through_toml(name, tmp_path):
 
 def test_paper_s1_matches_section_iv():
     s = load_scenario("paper_s1")
-    assert [r.position for r in s.robots] == [(30, 350), (180, 350), (120, 250), (400, 300),
-                                             (400, 180)]
+    assert [r.position for r in s.robots] == [
+        (30, 350),
+        (180, 350),
+        (120, 250),
+        (400, 300),
+        (400, 180),
+    ]
     assert {r.radius for r in s.robots} == {15.0} and {r.v_max for r in s.robots} == {15.0}
     assert s.tasks[0].center == (250, 250) and s.tasks[0].radius == 50
     assert s.tasks[0].deadline == 15

@@ -22,12 +22,17 @@ def outcomes(family, protocol, seeds):
 def test_blocked_family_is_what_it_claims():
     for seed in range(50):
         s = blocked(seed)
-        h0 = [s.tasks[0].deadline - (np.linalg.norm(np.subtract(r.position, s.tasks[0].center))
-                                     - s.tasks[0].radius) / r.v_max for r in s.robots]
+        h0 = [
+            s.tasks[0].deadline
+            - (np.linalg.norm(np.subtract(r.position, s.tasks[0].center)) - s.tasks[0].radius)
+            / r.v_max
+            for r in s.robots
+        ]
         assert int(np.argmax(h0)) == 0  # the blocked robot holds the largest share
         assert 6.0 <= h0[1] <= 9.0  # the clear robot has 6-9 s to spare
-        a, c, o = (np.array(p) for p in (s.robots[0].position, s.tasks[0].center,
-                                        s.obstacles[0].center))
+        a, c, o = (
+            np.array(p) for p in (s.robots[0].position, s.tasks[0].center, s.obstacles[0].center)
+        )
         d, e = c - a, o - a
         assert abs(d[0] * e[1] - d[1] * e[0]) / np.linalg.norm(d) < 1e-9  # head-on
 

@@ -115,8 +115,10 @@ def test_backends_agree_on_paper_s1():
 
 def test_cli_simulate_writes_everything(tmp_path, capsys):
     out = tmp_path / "run"
-    assert main(["simulate", "--scenario", "paper_s1", "--seed", "3", "--out", str(out),
-                 "--quiet"]) == 0
+    assert (
+        main(["simulate", "--scenario", "paper_s1", "--seed", "3", "--out", str(out), "--quiet"])
+        == 0
+    )
     printed = capsys.readouterr().out
     assert "satisfied" in printed and "collisions" in printed
     summary = json.loads((out / "summary.json").read_text())
@@ -124,8 +126,14 @@ def test_cli_simulate_writes_everything(tmp_path, capsys):
     assert summary["steps"] == 400
     task = summary["tasks"][0]
     assert set(task) >= {"satisfied", "satisfied_at", "satisfied_by", "deadline", "missed"}
-    for key in ("robot_collisions", "obstacle_collisions", "min_robot_clearance",
-                "min_obstacle_clearance", "relaxed_steps", "qp_failures"):
+    for key in (
+        "robot_collisions",
+        "obstacle_collisions",
+        "min_robot_clearance",
+        "min_obstacle_clearance",
+        "relaxed_steps",
+        "qp_failures",
+    ):
         assert key in summary
     data = np.load(out / "trajectory.npz")
     assert set(data.files) == {"t", "x", "u", "alpha", "h"}

@@ -25,8 +25,14 @@ def make_problem(u_ref, G, b, kind=None, v=15.0):
     b = np.asarray(b, float).reshape(len(u_ref), -1)
     kind = np.full(b.shape, KIND_OBSTACLE) if kind is None else np.asarray(kind).reshape(b.shape)
     return FilterProblem(
-        u_ref=u_ref, v_max=np.full(len(u_ref), v), G=G, b=b, valid=np.ones(b.shape, bool),
-        kind=kind, index=np.zeros(b.shape, int), weight=np.ones(b.shape),
+        u_ref=u_ref,
+        v_max=np.full(len(u_ref), v),
+        G=G,
+        b=b,
+        valid=np.ones(b.shape, bool),
+        kind=kind,
+        index=np.zeros(b.shape, int),
+        weight=np.ones(b.shape),
         level=LEVEL[kind],
     )
 
@@ -118,12 +124,14 @@ def test_speed_disc_is_exact_and_never_relaxed():
     np.testing.assert_allclose(res.slack[0, 0], 5.0, atol=1e-9)
 
 
-@pytest.mark.parametrize(("low", "name"), [(KIND_DEADLINE, "deadline[0]"),
-                                           (KIND_CONNECTIVITY, "connectivity[0]")])
+@pytest.mark.parametrize(
+    ("low", "name"), [(KIND_DEADLINE, "deadline[0]"), (KIND_CONNECTIVITY, "connectivity[0]")]
+)
 def test_infeasible_relaxes_the_lower_priority_row_by_the_least_amount(low, name):
     # obstacle forbids moving right; the other row demands u_x >= 10
-    problem = make_problem([[5.0, 3.0]], [[1.0, 0.0], [-1.0, 0.0]], [0.0, -10.0],
-                           kind=[KIND_OBSTACLE, low])
+    problem = make_problem(
+        [[5.0, 3.0]], [[1.0, 0.0], [-1.0, 0.0]], [0.0, -10.0], kind=[KIND_OBSTACLE, low]
+    )
     res = solve_exact(problem)
     assert res.status[0] == Status.RELAXED
     assert res.relaxed_rows(0) == [name]
@@ -133,15 +141,20 @@ def test_infeasible_relaxes_the_lower_priority_row_by_the_least_amount(low, name
 
 
 def test_connectivity_outranks_deadline():
-    problem = make_problem([[0.0, 0.0]], [[1.0, 0.0], [-1.0, 0.0]], [0.0, -10.0],
-                           kind=[KIND_CONNECTIVITY, KIND_DEADLINE])
+    problem = make_problem(
+        [[0.0, 0.0]],
+        [[1.0, 0.0], [-1.0, 0.0]],
+        [0.0, -10.0],
+        kind=[KIND_CONNECTIVITY, KIND_DEADLINE],
+    )
     res = solve_exact(problem)
     assert res.relaxed_rows(0) == ["deadline[0]"]
 
 
 def test_qpsolvers_backend_relaxes_the_same_way():
-    problem = make_problem([[5.0, 3.0]], [[1.0, 0.0], [-1.0, 0.0]], [0.0, -10.0],
-                           kind=[KIND_OBSTACLE, KIND_DEADLINE])
+    problem = make_problem(
+        [[5.0, 3.0]], [[1.0, 0.0], [-1.0, 0.0]], [0.0, -10.0], kind=[KIND_OBSTACLE, KIND_DEADLINE]
+    )
     res = solve_qpsolvers(problem)
     assert res.status[0] == Status.RELAXED and res.relaxed_rows(0) == ["deadline[0]"]
     np.testing.assert_allclose(res.u[0], [0.0, 3.0], atol=1e-4)
@@ -173,9 +186,11 @@ def test_degenerate_inputs():
 
 
 def test_invalid_input_is_flagged_never_a_silent_zero():
-    for u_ref, G, b in (([np.nan, 0.0], [[1.0, 0.0]], [1.0]),
-                        ([0.0, 0.0], [[np.inf, 0.0]], [1.0]),
-                        ([0.0, 0.0], [[1.0, 0.0]], [np.nan])):
+    for u_ref, G, b in (
+        ([np.nan, 0.0], [[1.0, 0.0]], [1.0]),
+        ([0.0, 0.0], [[np.inf, 0.0]], [1.0]),
+        ([0.0, 0.0], [[1.0, 0.0]], [np.nan]),
+    ):
         res = solve_exact(make_problem([u_ref], G, b))
         assert res.status[0] == Status.INVALID_INPUT
         assert np.all(np.isnan(res.u[0]))

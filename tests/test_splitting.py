@@ -41,8 +41,9 @@ def test_projection_lands_on_the_simplex(seed):
     # it is the closest such point: no feasible perturbation moves closer
     for _ in range(20):
         d = rng.normal(0, 1e-3, out.shape) * mask
-        d -= np.where(mask, d.sum(-1, keepdims=True) / np.maximum(mask.sum(-1, keepdims=True), 1),
-                      0.0)
+        d -= np.where(
+            mask, d.sum(-1, keepdims=True) / np.maximum(mask.sum(-1, keepdims=True), 1), 0.0
+        )
         moved = out + d
         ok = np.all((moved >= lower) | ~mask, axis=-1) & has
         dist_out = np.sum((out - v) ** 2 * mask, -1)
@@ -75,8 +76,9 @@ def test_update_preserves_the_invariants(seed, floor):
 def test_paper_update_conserves_the_sum_without_projection_when_unsaturated():
     alpha = np.array([[[0.2, 0.3, 0.5]]])
     h = np.array([[[1.0, 2.0, 3.0]]])
-    out = update_alpha(alpha, h, np.ones_like(alpha, dtype=bool), beta=0.01, dt=0.05,
-                       floor_share=0.0)
+    out = update_alpha(
+        alpha, h, np.ones_like(alpha, dtype=bool), beta=0.01, dt=0.05, floor_share=0.0
+    )
     w = alpha * h
     expected = alpha + 0.05 * 0.01 * (3 * w - w.sum())
     np.testing.assert_allclose(out, expected, atol=1e-15)
@@ -85,8 +87,14 @@ def test_paper_update_conserves_the_sum_without_projection_when_unsaturated():
 def test_saturated_robot_does_not_make_the_sum_drift():
     # robot 0 holds everything: gamma is 0 for all, nothing changes (the paper's sum drift)
     alpha = np.array([[[1.0, 0.0, 0.0]]])
-    out = update_alpha(alpha, np.array([[[1.0, 5.0, 5.0]]]), np.ones((1, 1, 3), dtype=bool),
-                       beta=1.0, dt=0.1, floor_share=0.0)
+    out = update_alpha(
+        alpha,
+        np.array([[[1.0, 5.0, 5.0]]]),
+        np.ones((1, 1, 3), dtype=bool),
+        beta=1.0,
+        dt=0.1,
+        floor_share=0.0,
+    )
     np.testing.assert_allclose(out, alpha)
 
 
@@ -109,8 +117,9 @@ def test_handover_floor_goes_to_the_two_largest_h():
 
 def test_permuting_robots_permutes_coefficients():
     rng = np.random.default_rng(3)
-    alpha = project_simplex(rng.random((1, 2, 5)), np.ones((1, 2, 5), dtype=bool),
-                            np.zeros((1, 2, 5)))
+    alpha = project_simplex(
+        rng.random((1, 2, 5)), np.ones((1, 2, 5), dtype=bool), np.zeros((1, 2, 5))
+    )
     h = rng.uniform(0, 5, (1, 2, 5))
     act = np.ones((1, 2, 5), dtype=bool)
     perm = rng.permutation(5)

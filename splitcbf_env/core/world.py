@@ -71,8 +71,9 @@ class World:
 
     def deadline_h(self, x: FloatArray, t: FloatArray) -> tuple[FloatArray, FloatArray]:
         """Eq. 6 at positions ``(B, N, 2)`` and times ``(B,)``: h ``(B, M, N)`` and n."""
-        h, n, _ = deadline_barrier(x, t, self.task_center, self.task_radius, self.deadline,
-                                   self.v_max)
+        h, n, _ = deadline_barrier(
+            x, t, self.task_center, self.task_radius, self.deadline, self.v_max
+        )
         return h, n
 
 
@@ -202,6 +203,14 @@ def detect_events(world: World, state: WorldState, x_new: FloatArray) -> tuple[W
         connectivity_lost=lost,
         detected=detected & ~state.detected,
     )
-    new_state = replace(state, k=k, x=x_new, satisfied=satisfied, missed=missed,
-                        satisfied_by=by.astype(np.int64), satisfied_at=at, detected=detected)
+    new_state = replace(
+        state,
+        k=k,
+        x=x_new,
+        satisfied=satisfied,
+        missed=missed,
+        satisfied_by=by.astype(np.int64),
+        satisfied_at=at,
+        detected=detected,
+    )
     return new_state, events

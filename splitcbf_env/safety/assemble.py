@@ -37,9 +37,14 @@ __all__ = ["assemble"]
 _BASE_LEVEL = (0, 0, 1, 2)
 
 
-def _block(G: FloatArray, b: FloatArray, valid: BoolArray, kind: int,
-           weight: FloatArray | None = None, rank: FloatArray | None = None
-           ) -> tuple[FloatArray, ...]:
+def _block(
+    G: FloatArray,
+    b: FloatArray,
+    valid: BoolArray,
+    kind: int,
+    weight: FloatArray | None = None,
+    rank: FloatArray | None = None,
+) -> tuple[FloatArray, ...]:
     """Rows of one kind, shaped ``(B, N, R_kind, ...)``, with kind, index, weight and level."""
     idx = np.broadcast_to(np.arange(b.shape[-1]), b.shape)
     w = np.ones(b.shape) if weight is None else weight
@@ -59,18 +64,26 @@ def assemble(world: World, state: WorldState, u_ref: FloatArray) -> FilterProble
     batch, n = x.shape[:2]
     sense = s.sensing.range
     blocks = []
-    h_o, grad_o, surf_o = obstacle_barrier(x, world.radius, world.obstacle_center,
-                                           world.obstacle_radius)
+    h_o, grad_o, surf_o = obstacle_barrier(
+        x, world.radius, world.obstacle_center, world.obstacle_radius
+    )
     blocks.append(_block(-grad_o, kappa(h_o), surf_o <= sense, KIND_OBSTACLE))
     h_r, grad_r = robot_barrier(x, world.radius)
     centre = np.sqrt(np.maximum(h_r + (world.radius[:, None] + world.radius) ** 2, 0.0))
     near = (centre - world.radius[None, None, :] <= sense) & ~np.eye(n, dtype=bool)
     blocks.append(_block(-grad_r, kappa(h_r) / 2.0, near, KIND_ROBOT))
     if s.connectivity is not None:
-        h_c, grad_c = connectivity_barrier(x, np.asarray(s.connectivity.center),
-                                           s.connectivity.radius)
-        blocks.append(_block(-grad_c[:, :, None, :], kappa(h_c)[..., None],
-                             np.ones((batch, n, 1), dtype=bool), KIND_CONNECTIVITY))
+        h_c, grad_c = connectivity_barrier(
+            x, np.asarray(s.connectivity.center), s.connectivity.radius
+        )
+        blocks.append(
+            _block(
+                -grad_c[:, :, None, :],
+                kappa(h_c)[..., None],
+                np.ones((batch, n, 1), dtype=bool),
+                KIND_CONNECTIVITY,
+            )
+        )
     h, unit = world.deadline_h(x, state.time(world.dt))
     alpha = state.alpha
     use = state.pending[:, :, None] & (alpha > 0.0)
@@ -79,8 +92,14 @@ def assemble(world: World, state: WorldState, u_ref: FloatArray) -> FilterProble
     weight = 1.0 / np.where(use, alpha, 1.0)
     key = -alpha + 1e-9 * world.deadline[None, :, None] / np.max(world.deadline)
     rank = np.argsort(np.argsort(key, axis=1, kind="stable"), axis=1, kind="stable")
-    blocks.append(_block(*(np.swapaxes(a, 1, 2) for a in (G_d, b_d, use)), KIND_DEADLINE,
-                         np.swapaxes(weight, 1, 2), np.swapaxes(rank, 1, 2)))
+    blocks.append(
+        _block(
+            *(np.swapaxes(a, 1, 2) for a in (G_d, b_d, use)),
+            KIND_DEADLINE,
+            np.swapaxes(weight, 1, 2),
+            np.swapaxes(rank, 1, 2),
+        )
+    )
     G, valid, *cols = (np.concatenate(parts, axis=2) for parts in zip(*blocks, strict=True))
     rows = valid.shape[-1]
     G, valid, (b, kind, index, weight, level) = compact_rows(
@@ -89,6 +108,11 @@ def assemble(world: World, state: WorldState, u_ref: FloatArray) -> FilterProble
     return FilterProblem(
         u_ref=np.asarray(u_ref, dtype=np.float64).reshape(-1, 2),
         v_max=np.broadcast_to(world.v_max, (batch, n)).reshape(-1).copy(),
-        G=G, b=b, valid=valid, kind=kind.astype(np.int64), index=index.astype(np.int64),
-        weight=weight, level=level.astype(np.int64),
+        G=G,
+        b=b,
+        valid=valid,
+        kind=kind.astype(np.int64),
+        index=index.astype(np.int64),
+        weight=weight,
+        level=level.astype(np.int64),
     )

@@ -79,8 +79,9 @@ def project(
     with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
         cand = _candidates(u_ref, g, b, v)
         tol = FEAS_TOL * (1.0 + v)
-        rows_ok = np.all(np.einsum("pck,prk->pcr", cand, g) - b[:, None, :] <= tol[:, None, None],
-                         axis=-1)
+        rows_ok = np.all(
+            np.einsum("pck,prk->pcr", cand, g) - b[:, None, :] <= tol[:, None, None], axis=-1
+        )
         disc_ok = np.sum(cand**2, axis=-1) <= ((v + tol) ** 2)[:, None]
         feasible = rows_ok & disc_ok
         dist = np.where(feasible, np.sum((cand - u_ref[:, None, :]) ** 2, axis=-1), np.inf)
@@ -107,7 +108,11 @@ def _min_level_slack(
 
 
 def _relax(
-    g: FloatArray, b: FloatArray, live: BoolArray, level: FloatArray, weight: FloatArray,
+    g: FloatArray,
+    b: FloatArray,
+    live: BoolArray,
+    level: FloatArray,
+    weight: FloatArray,
     v: FloatArray,
 ) -> FloatArray:
     """Lexicographic minimal-slack rhs for infeasible problems (SPEC 6 priority order)."""
@@ -121,8 +126,9 @@ def _relax(
         gg = np.where(use[..., None], g, 0.0)
         shift = np.where(rows, weight, 0.0)
         # Any u in the disc violates a unit row by at most v - b: bound the level's slack by that.
-        need = np.where(rows, (2.0 * v[:, None] + np.maximum(-b, 0.0)) / np.where(rows, weight, 1.0),
-                        0.0)
+        need = np.where(
+            rows, (2.0 * v[:, None] + np.maximum(-b, 0.0)) / np.where(rows, weight, 1.0), 0.0
+        )
         s = _min_level_slack(gg, bb, shift, v, np.max(need, axis=-1))
         # bisection accepts sets that are non-empty only within FEAS_TOL; widen by twice that so
         # the higher-priority rows hold exactly at the final projection
@@ -161,5 +167,6 @@ def solve_exact(problem: FilterProblem) -> FilterResult:
         status = np.where(unsolved, Status.FALLBACK, status)
     status = np.where(finite, status, Status.INVALID_INPUT)
     u = np.where(finite[:, None], u, np.nan)
-    return FilterResult(u=u, status=status.astype(np.int64), slack=slack, relaxed=relaxed,
-                        problem=problem)
+    return FilterResult(
+        u=u, status=status.astype(np.int64), slack=slack, relaxed=relaxed, problem=problem
+    )

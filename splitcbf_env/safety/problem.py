@@ -118,5 +118,8 @@ def compact_rows(
     order = np.argsort(~valid, axis=-1, kind="stable")
     order = order[:, : int(np.max(np.sum(valid, axis=-1), initial=0))]
     take = [np.take_along_axis(c, order, axis=1) for c in columns]
-    return (np.take_along_axis(G, order[..., None], axis=1),
-            np.take_along_axis(valid, order, axis=1), take)
+    return (
+        np.take_along_axis(G, order[..., None], axis=1),
+        np.take_along_axis(valid, order, axis=1),
+        take,
+    )

@@ -48,9 +48,14 @@ POLYGON_BOUND = float(np.sqrt(2.0 * POLYGON_ERROR + POLYGON_ERROR**2))
 _ANGLES = 2.0 * np.pi * np.arange(POLYGON_SIDES) / POLYGON_SIDES
 _POLY = np.stack([np.cos(_ANGLES), np.sin(_ANGLES)], axis=-1)
 _VERIFY_TOL = 1e-6
-OSQP_SETTINGS: dict[str, Any] = {"eps_abs": 1e-9, "eps_rel": 1e-9, "max_iter": 200000,
-                                 "adaptive_rho_interval": 25, "raise_error": False,
-                                 "polishing": True}
+OSQP_SETTINGS: dict[str, Any] = {
+    "eps_abs": 1e-9,
+    "eps_rel": 1e-9,
+    "max_iter": 200000,
+    "adaptive_rho_interval": 25,
+    "raise_error": False,
+    "polishing": True,
+}
 
 
 @contextlib.contextmanager
@@ -71,13 +76,20 @@ def _quiet_stdout() -> Iterator[None]:
             os.close(saved)
 
 
-def _solve(P: FloatArray, q: FloatArray, G: FloatArray, h: FloatArray, solver: str,
-           settings: dict[str, Any]) -> FloatArray | None:
+def _solve(
+    P: FloatArray,
+    q: FloatArray,
+    G: FloatArray,
+    h: FloatArray,
+    solver: str,
+    settings: dict[str, Any],
+) -> FloatArray | None:
     """One QP through qpsolvers; ``None`` when the solver reports no solution."""
     opts = {**OSQP_SETTINGS, **settings} if solver == "osqp" else settings
     dense = solver not in ("osqp",)
-    problem = qpsolvers.Problem(P if dense else sp.csc_matrix(P), q,
-                                G if dense else sp.csc_matrix(G), h)
+    problem = qpsolvers.Problem(
+        P if dense else sp.csc_matrix(P), q, G if dense else sp.csc_matrix(G), h
+    )
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # failures are read from the solution, not from warnings
         sol = qpsolvers.solve_problem(problem, solver=solver, verbose=False, **opts)
@@ -86,28 +98,55 @@ def _solve(P: FloatArray, q: FloatArray, G: FloatArray, h: FloatArray, solver: s
     return np.asarray(sol.x, dtype=np.float64)
 
 
-def _project(u_ref: FloatArray, g: FloatArray, b: FloatArray, v: float, solver: str,
-             settings: dict[str, Any]) -> FloatArray | None:
+def _project(
+    u_ref: FloatArray, g: FloatArray, b: FloatArray, v: float, solver: str, settings: dict[str, Any]
+) -> FloatArray | None:
     """min |u - u_ref|^2 s.t. g u <= b and the polygon of the speed disc."""
     G = np.vstack([g, _POLY])
-    return _solve(2.0 * np.eye(2), -2.0 * u_ref, G, np.concatenate([b, np.full(len(_POLY), v)]),
-                  solver, settings)
+    return _solve(
+        2.0 * np.eye(2),
+        -2.0 * u_ref,
+        G,
+        np.concatenate([b, np.full(len(_POLY), v)]),
+        solver,
+        settings,
+    )
 
 
-def _level_slack(u_ref: FloatArray, g: FloatArray, b: FloatArray, shift: FloatArray, v: float,
-                 solver: str, settings: dict[str, Any]) -> float:
+def _level_slack(
+    u_ref: FloatArray,
+    g: FloatArray,
+    b: FloatArray,
+    shift: FloatArray,
+    v: float,
+    solver: str,
+    settings: dict[str, Any],
+) -> float:
     """Minimal s >= 0 with rows shifted by ``s * shift`` (0 for higher-priority rows)."""
     P = np.diag([2e-8, 2e-8, 2.0])
     q = np.concatenate([-2e-8 * u_ref, [0.0]])
-    G = np.vstack([np.column_stack([g, -shift]), np.column_stack([_POLY, np.zeros(len(_POLY))]),
-                   [[0.0, 0.0, -1.0]]])
+    G = np.vstack(
+        [
+            np.column_stack([g, -shift]),
+            np.column_stack([_POLY, np.zeros(len(_POLY))]),
+            [[0.0, 0.0, -1.0]],
+        ]
+    )
     h = np.concatenate([b, np.full(len(_POLY), v), [0.0]])
     x = _solve(P, q, G, h, solver, settings)
     return float("nan") if x is None else max(float(x[2]), 0.0)
 
 
-def _one(u_ref: FloatArray, g: FloatArray, b: FloatArray, level: FloatArray, weight: FloatArray,
-         v: float, solver: str, settings: dict[str, Any]) -> FloatArray | None:
+def _one(
+    u_ref: FloatArray,
+    g: FloatArray,
+    b: FloatArray,
+    level: FloatArray,
+    weight: FloatArray,
+    v: float,
+    solver: str,
+    settings: dict[str, Any],
+) -> FloatArray | None:
     x = _project(u_ref, g, b, v, solver, settings)
     if x is not None:
         return x
@@ -125,8 +164,9 @@ def _one(u_ref: FloatArray, g: FloatArray, b: FloatArray, level: FloatArray, wei
     return _project(u_ref, g, rb, v, solver, settings)
 
 
-def _verified(u: FloatArray | None, g: FloatArray, b: FloatArray, v: float,
-              allowed: FloatArray) -> bool:
+def _verified(
+    u: FloatArray | None, g: FloatArray, b: FloatArray, v: float, allowed: FloatArray
+) -> bool:
     """Rows hold up to the allowed slack and the point is in the disc (both to tolerance)."""
     if u is None:
         return False
@@ -135,15 +175,30 @@ def _verified(u: FloatArray | None, g: FloatArray, b: FloatArray, v: float,
     return bool(np.all(g @ u - b <= allowed + tol) and in_disc)
 
 
-def _solve_into(p: int, problem: FilterProblem, rows_data: tuple[FloatArray, FloatArray, Any],
-                exact: FilterResult, u: FloatArray, status: FloatArray, solver: str,
-                settings: dict[str, Any]) -> None:
+def _solve_into(
+    p: int,
+    problem: FilterProblem,
+    rows_data: tuple[FloatArray, FloatArray, Any],
+    exact: FilterResult,
+    u: FloatArray,
+    status: FloatArray,
+    solver: str,
+    settings: dict[str, Any],
+) -> None:
     """Solve problem ``p`` and write its answer (or the fallback status) in place."""
     g, b, live = rows_data
     rows = live[p]
     v = float(problem.v_max[p])
-    x = _one(problem.u_ref[p], g[p, rows], b[p, rows], problem.level[p, rows],
-             problem.weight[p, rows], v, solver, settings)
+    x = _one(
+        problem.u_ref[p],
+        g[p, rows],
+        b[p, rows],
+        problem.level[p, rows],
+        problem.weight[p, rows],
+        v,
+        solver,
+        settings,
+    )
     # relaxed rows may be violated by the exact solver's slack plus the polygon's effect on the
     # level slacks (the relaxation QPs use the polygon, an outer approximation)
     allowed = exact.slack[p, rows] * (1.0 + 1e-3) + 1e-3 * v * (exact.slack[p, rows] > 0)
@@ -153,8 +208,7 @@ def _solve_into(p: int, problem: FilterProblem, rows_data: tuple[FloatArray, Flo
         status[p] = Status.FALLBACK
 
 
-def solve_qpsolvers(problem: FilterProblem, solver: str = "osqp",
-                    **settings: Any) -> FilterResult:
+def solve_qpsolvers(problem: FilterProblem, solver: str = "osqp", **settings: Any) -> FilterResult:
     """Solve every problem with ``qpsolvers.solve_problem``; same result type as the exact solver.
 
     Args:
@@ -163,8 +217,10 @@ def solve_qpsolvers(problem: FilterProblem, solver: str = "osqp",
         settings: solver settings overriding the defaults above.
     """
     if solver not in qpsolvers.available_solvers:
-        raise ValueError(f"qpsolvers solver {solver!r} is not installed; available: "
-                         f"{qpsolvers.available_solvers}")
+        raise ValueError(
+            f"qpsolvers solver {solver!r} is not installed; available: "
+            f"{qpsolvers.available_solvers}"
+        )
     exact = solve_exact(problem)
     g, b, live, zero_slack = normalise_rows(problem)
     u = exact.u.copy()

@@ -24,11 +24,15 @@ def _table(summary: dict[str, object]) -> str:
             f"{m:>4} {task['deadline']:>8.2f} {task['satisfied']!s:>9} {at:>7} {by:>3} "
             f"{task['missed']!s:>6}"
         )
+    def gap(key: str) -> str:
+        value = summary[key]
+        return "-" if value is None else f"{value:.2f}"
+
     rows.append(
         f"collisions robot-robot {summary['robot_collisions']}, robot-obstacle "
-        f"{summary['obstacle_collisions']}; min clearance robot {summary['min_robot_clearance']:.2f}"
-        f", obstacle {summary['min_obstacle_clearance']:.2f}; relaxed steps "
-        f"{summary['relaxed_steps']}; QP failures {summary['qp_failures']}"
+        f"{summary['obstacle_collisions']}; min clearance robot {gap('min_robot_clearance')}, "
+        f"obstacle {gap('min_obstacle_clearance')}; relaxed steps {summary['relaxed_steps']}; "
+        f"QP failures {summary['qp_failures']}"
     )
     return "\n".join(rows)
 

@@ -133,6 +133,9 @@ class Recorder:
                 }
             )
         counts = {k: v for k, v in self.counts.items() if k != "warning_at"}
+        for key in ("min_robot_clearance", "min_obstacle_clearance"):
+            if not np.isfinite(counts[key]):
+                counts[key] = None  # nothing to collide with (strict JSON has no Infinity)
         return {
             "scenario": s.name,
             "seed": seed,

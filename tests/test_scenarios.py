@@ -81,6 +81,7 @@ def test_multi_task_reports_every_task_and_never_collides(runs):
         assert task["satisfied"] == (task["satisfied_at"] is not None)
     assert summary["robot_collisions"] == 0 and summary["obstacle_collisions"] == 0
     assert summary["min_robot_clearance"] >= 0 and summary["min_obstacle_clearance"] >= 0
+    assert json.loads(json.dumps(summary, allow_nan=False)) == summary
     assert all(t["satisfied"] for t in summary["tasks"])
 
 

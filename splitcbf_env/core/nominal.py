@@ -12,7 +12,7 @@ from ..types import FloatArray
 from .coverage import coverage, visible_targets
 from .world import World, WorldState
 
-__all__ = ["cost_reference", "coverage_gradient"]
+__all__ = ["cost_reference", "coverage_gradient", "coverage_velocity", "deadline_pull"]
 
 
 def coverage_gradient(world: World, state: WorldState) -> FloatArray:
@@ -22,10 +22,21 @@ def coverage_gradient(world: World, state: WorldState) -> FloatArray:
     return coverage(state.x, world.targets, weights, sensing.sigma)[1]
 
 
-def cost_reference(world: World, state: WorldState, a: FloatArray) -> FloatArray:
-    """u* of eq. 13 for coverage vectors ``a`` ``(B, N, 2)``; pending tasks only."""
+def deadline_pull(world: World, state: WorldState) -> FloatArray:
+    """The deadline term of u*: ``-p2 sum_m alpha_{m,i} n_m / (2 p1 v)`` ``(B, N, 2)``."""
     ctrl = world.scenario.controller
     _, unit = world.deadline_h(state.x, state.time(world.dt))
     alpha = np.where(state.pending[:, :, None], state.alpha, 0.0)
     pull = np.sum(alpha[..., None] * unit, axis=1) / world.v_max[:, None]
-    return (ctrl.p3 * a - ctrl.p2 * pull) / (2.0 * ctrl.p1)
+    return -ctrl.p2 * pull / (2.0 * ctrl.p1)
+
+
+def coverage_velocity(world: World, a: FloatArray) -> FloatArray:
+    """The coverage term of u*: ``p3 a / (2 p1)`` for coverage vectors ``a`` ``(B, N, 2)``."""
+    ctrl = world.scenario.controller
+    return ctrl.p3 * a / (2.0 * ctrl.p1)
+
+
+def cost_reference(world: World, state: WorldState, a: FloatArray) -> FloatArray:
+    """u* of eq. 13 for coverage vectors ``a`` ``(B, N, 2)``; pending tasks only."""
+    return coverage_velocity(world, a) + deadline_pull(world, state)

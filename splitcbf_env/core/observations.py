@@ -1,0 +1,127 @@
+"""Fixed-size per-robot observations, batch-first, shared by the PettingZoo and vectorized envs.
+
+Layout of one robot's vector (float32, every entry clipped to [-1, 1]); L is the world scale
+(:func:`world_frame`), positions are relative to the world centre c0:
+
+| slice | content |
+|---|---|
+| 0:2 | own position (x - c0) / L |
+| 2:4 | own velocity applied last step / v_max |
+| 4 | time left (horizon - t) / horizon |
+| per task (6 each) | task centre - x (/ L), h / deadline, own alpha, satisfied, warning |
+| per teammate slot (3 each, K nearest) | relative position / L, present (1) or padding (0) |
+| per obstacle slot (4 each, sensed, nearest) | relative centre / L, radius / L, present |
+| per target slot (3 each, sensed and not detected, nearest) | relative position / L, present |
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..types import BoolArray, FloatArray
+from .world import World, WorldState
+
+__all__ = ["ObservationConfig", "observation_size", "observe", "world_frame"]
+
+
+@dataclass(frozen=True, slots=True)
+class ObservationConfig:
+    """How many neighbours of each kind a robot observes (padded slots)."""
+
+    teammates: int = 4
+    obstacles: int = 3
+    targets: int = 4
+
+    def __post_init__(self) -> None:
+        for name in ("teammates", "obstacles", "targets"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+                raise ValueError(f"ObservationConfig.{name} must be an int >= 0, got {value!r}")
+
+
+def world_frame(world: World) -> tuple[FloatArray, float]:
+    """World centre c0 and scale L: everything of the scenario lies within L of c0."""
+    s = world.scenario
+    pts = [world.x0, world.task_center, world.obstacle_center, world.targets]
+    allp = np.concatenate([p.reshape(-1, 2) for p in pts])
+    centre = (np.asarray(s.connectivity.center) if s.connectivity is not None
+              else 0.5 * (allp.min(0) + allp.max(0)))
+    reach = np.max(np.linalg.norm(allp - centre, axis=-1)) + np.max(world.task_radius)
+    if s.connectivity is not None:
+        reach = max(reach, s.connectivity.radius)
+    return centre, float(reach + s.sensing.range)
+
+
+def observation_size(world: World, cfg: ObservationConfig) -> int:
+    """Length of one robot's observation vector."""
+    return 5 + 6 * world.n_tasks + 3 * cfg.teammates + 4 * cfg.obstacles + 3 * cfg.targets
+
+
+def _nearest(feat: FloatArray, dist: FloatArray, ok: BoolArray, k: int) -> FloatArray:
+    """The k nearest valid entries of ``feat`` ``(B, N, E, F)`` plus a present flag, padded.
+
+    Returns ``(B, N, k * (F + 1))``.
+    """
+    d = np.where(ok, dist, np.inf)
+    width = min(k, d.shape[-1])
+    order = np.argsort(d, axis=-1, kind="stable")[..., :width]
+    picked = np.take_along_axis(feat, order[..., None], axis=2)
+    present = np.isfinite(np.take_along_axis(d, order, axis=-1))
+    slots = np.concatenate([np.where(present[..., None], picked, 0.0), present[..., None]], -1)
+    slots = np.pad(slots, ((0, 0), (0, 0), (0, k - width), (0, 0)))
+    return slots.reshape(*slots.shape[:2], -1)
+
+
+def observe(
+    world: World,
+    state: WorldState,
+    u_prev: FloatArray,
+    h: FloatArray,
+    warning: BoolArray,
+    cfg: ObservationConfig,
+) -> np.ndarray:
+    """Observations ``(B, N, D)`` float32 for the layout in the module docstring.
+
+    Args:
+        world, state: the world and its state; u_prev: last applied velocities ``(B, N, 2)``.
+        h: eq. 6 values at ``state`` ``(B, M, N)``; warning: early warnings ``(B, M)``.
+        cfg: neighbour slot counts.
+    """
+    s = world.scenario
+    centre, scale = world_frame(world)
+    x = state.x
+    batch, n = x.shape[:2]
+    t = state.time(world.dt)
+    parts = [
+        (x - centre) / scale,
+        u_prev / world.v_max[:, None],
+        np.broadcast_to(((s.horizon - t) / s.horizon)[:, None, None], (batch, n, 1)),
+    ]
+    rel_task = (world.task_center[None, :, None, :] - x[:, None, :, :]) / scale  # (B, M, N, 2)
+    per_task = np.concatenate(
+        [
+            rel_task,
+            (h / world.deadline[None, :, None])[..., None],
+            state.alpha[..., None],
+            np.broadcast_to(state.satisfied[:, :, None, None], (batch, world.n_tasks, n, 1)),
+            np.broadcast_to(warning[:, :, None, None], (batch, world.n_tasks, n, 1)),
+        ],
+        axis=-1,
+    )
+    parts.append(np.swapaxes(per_task, 1, 2).reshape(batch, n, -1))
+    rel_mate = (x[:, None, :, :] - x[:, :, None, :]) / scale  # (B, N, N, 2): j relative to i
+    dist_mate = np.sum(rel_mate * rel_mate, axis=-1)
+    parts.append(_nearest(rel_mate, dist_mate, ~np.eye(n, dtype=bool)[None], cfg.teammates))
+    rel_obs = (world.obstacle_center[None, None] - x[:, :, None, :]) / scale
+    surface = np.linalg.norm(rel_obs, axis=-1) * scale - world.obstacle_radius
+    radius = np.broadcast_to(world.obstacle_radius / scale, surface.shape)[..., None]
+    parts.append(_nearest(np.concatenate([rel_obs, radius], -1), surface,
+                          surface <= s.sensing.range, cfg.obstacles))
+    rel_tgt = (world.targets[None, None] - x[:, :, None, :]) / scale
+    dist_tgt = np.linalg.norm(rel_tgt, axis=-1) * scale
+    seen = (dist_tgt <= s.sensing.range) & ~state.detected[:, None]
+    parts.append(_nearest(rel_tgt, dist_tgt, seen, cfg.targets))
+    out = np.concatenate([np.asarray(p, dtype=np.float64) for p in parts], axis=-1)
+    return np.clip(out, -1.0, 1.0).astype(np.float32)

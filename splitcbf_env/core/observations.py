@@ -23,7 +23,13 @@ import numpy as np
 from ..types import BoolArray, FloatArray
 from .world import World, WorldState
 
-__all__ = ["ObservationConfig", "observation_size", "observe", "world_frame"]
+__all__ = [
+    "ObservationConfig",
+    "observation_size",
+    "observation_slices",
+    "observe",
+    "world_frame",
+]
 
 
 @dataclass(frozen=True, slots=True)
@@ -56,7 +62,19 @@ def world_frame(world: World) -> tuple[FloatArray, float]:
 
 def observation_size(world: World, cfg: ObservationConfig) -> int:
     """Length of one robot's observation vector."""
-    return 5 + 6 * world.n_tasks + 3 * cfg.teammates + 4 * cfg.obstacles + 3 * cfg.targets
+    return observation_slices(world, cfg)["targets"].stop
+
+
+def observation_slices(world: World, cfg: ObservationConfig) -> dict[str, slice]:
+    """Where each field group sits in a robot's observation vector."""
+    sizes = [("position", 2), ("velocity", 2), ("time_left", 1), ("tasks", 6 * world.n_tasks),
+             ("teammates", 3 * cfg.teammates), ("obstacles", 4 * cfg.obstacles),
+             ("targets", 3 * cfg.targets)]
+    out, start = {}, 0
+    for name, size in sizes:
+        out[name] = slice(start, start + size)
+        start += size
+    return out
 
 
 def _nearest(feat: FloatArray, dist: FloatArray, ok: BoolArray, k: int) -> FloatArray:

@@ -141,3 +141,13 @@ def test_cli_simulate_writes_everything(tmp_path, capsys):
     np.testing.assert_array_equal(data["x"][1:], data["x"][:-1] + 0.05 * data["u"])
     for name in ("trajectories.png", "alpha.png", "barrier.png"):
         assert (out / name).stat().st_size > 10_000
+
+
+def test_cli_gif(tmp_path):
+    from PIL import Image
+
+    out = tmp_path / "gif"
+    assert main(["simulate", "--scenario", "paper_s2", "--out", str(out), "--quiet",
+                 "--gif"]) == 0
+    with Image.open(out / "episode.gif") as gif:
+        assert gif.n_frames == 101  # every 4th of 401 recorded states

@@ -24,8 +24,9 @@ class AdversarialPolicy:
         """Deterministic: nothing to reset."""
         del seed
 
-    def __call__(self, observations: dict[str, np.ndarray], infos: dict[str, dict[str, Any]]
-                 ) -> dict[str, np.ndarray]:
+    def __call__(
+        self, observations: dict[str, np.ndarray], infos: dict[str, dict[str, Any]]
+    ) -> dict[str, np.ndarray]:
         """Unit vector towards the closest present obstacle or teammate."""
         out = {}
         for agent, obs in observations.items():

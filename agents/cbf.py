@@ -31,8 +31,9 @@ class CBFBaseline:
         """Deterministic: nothing to reset."""
         del seed
 
-    def __call__(self, observations: dict[str, np.ndarray], infos: dict[str, dict[str, Any]]
-                 ) -> dict[str, np.ndarray]:
+    def __call__(
+        self, observations: dict[str, np.ndarray], infos: dict[str, dict[str, Any]]
+    ) -> dict[str, np.ndarray]:
         """Coverage velocity in units of v_max for every live agent."""
         out = {}
         for agent in observations:

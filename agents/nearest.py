@@ -24,8 +24,9 @@ class NearestTaskPolicy:
         """Deterministic: nothing to reset."""
         del seed
 
-    def __call__(self, observations: dict[str, np.ndarray], infos: dict[str, dict[str, Any]]
-                 ) -> dict[str, np.ndarray]:
+    def __call__(
+        self, observations: dict[str, np.ndarray], infos: dict[str, dict[str, Any]]
+    ) -> dict[str, np.ndarray]:
         """Unit vector towards the nearest unsatisfied task, zero when none is left."""
         out = {}
         for agent, obs in observations.items():

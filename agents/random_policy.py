@@ -21,7 +21,8 @@ class RandomPolicy:
         if seed is not None:
             self._rng = np.random.default_rng(seed)
 
-    def __call__(self, observations: dict[str, np.ndarray], infos: dict[str, dict[str, Any]]
-                 ) -> dict[str, np.ndarray]:
+    def __call__(
+        self, observations: dict[str, np.ndarray], infos: dict[str, dict[str, Any]]
+    ) -> dict[str, np.ndarray]:
         """Uniform actions, float32 like a learned policy's."""
         return {a: self._rng.uniform(-1, 1, 2).astype(np.float32) for a in sorted(observations)}

@@ -24,6 +24,7 @@ def _table(summary: dict[str, object]) -> str:
             f"{m:>4} {task['deadline']:>8.2f} {task['satisfied']!s:>9} {at:>7} {by:>3} "
             f"{task['missed']!s:>6}"
         )
+
     def gap(key: str) -> str:
         value = summary[key]
         return "-" if value is None else f"{value:.2f}"

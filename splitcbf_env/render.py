@@ -36,10 +36,12 @@ class Renderer:
         ax = self.fig.add_axes((0.02, 0.02, 0.96, 0.96))
         self.ax = ax
         self._v = max(r.v_max for r in scenario.robots)
-        pts = np.array([r.position for r in scenario.robots]
-                       + [t.center for t in scenario.tasks]
-                       + [o.center for o in scenario.obstacles]
-                       + [t.position for t in scenario.targets])
+        pts = np.array(
+            [r.position for r in scenario.robots]
+            + [t.center for t in scenario.tasks]
+            + [o.center for o in scenario.obstacles]
+            + [t.position for t in scenario.targets]
+        )
         margin = 60.0 + max(t.radius for t in scenario.tasks)
         ax.set_xlim(pts[:, 0].min() - margin, pts[:, 0].max() + margin)
         ax.set_ylim(pts[:, 1].min() - margin, pts[:, 1].max() + margin)
@@ -51,18 +53,26 @@ class Renderer:
             ax.add_patch(Circle(c.center, c.radius, fill=False, color="tab:blue", lw=0.6))
         for obs in scenario.obstacles:
             ax.add_patch(Circle(obs.center, obs.radius, color="0.45"))
-        self.tasks = [ax.add_patch(Circle(t.center, t.radius, color="tab:green", alpha=0.25))
-                      for t in scenario.tasks]
-        self.safe = [ax.add_patch(Circle(t.center, t.radius, fill=False, ls="--",
-                                         color="tab:green")) for t in scenario.tasks]
-        self.countdown = [ax.text(*t.center, "", ha="center", va="center", fontsize=8)
-                          for t in scenario.tasks]
+        self.tasks = [
+            ax.add_patch(Circle(t.center, t.radius, color="tab:green", alpha=0.25))
+            for t in scenario.tasks
+        ]
+        self.safe = [
+            ax.add_patch(Circle(t.center, t.radius, fill=False, ls="--", color="tab:green"))
+            for t in scenario.tasks
+        ]
+        self.countdown = [
+            ax.text(*t.center, "", ha="center", va="center", fontsize=8) for t in scenario.tasks
+        ]
         tp = np.array([t.position for t in scenario.targets]).reshape(-1, 2)
         self.targets = ax.scatter(tp[:, 0], tp[:, 1], marker="x", c="k", s=30)
-        self.robots = [ax.add_patch(Circle(r.position, r.radius, color=f"C{i % 10}", alpha=0.8))
-                       for i, r in enumerate(scenario.robots)]
-        self.labels = [ax.text(*r.position, "", fontsize=7, ha="center", va="bottom")
-                       for r in scenario.robots]
+        self.robots = [
+            ax.add_patch(Circle(r.position, r.radius, color=f"C{i % 10}", alpha=0.8))
+            for i, r in enumerate(scenario.robots)
+        ]
+        self.labels = [
+            ax.text(*r.position, "", fontsize=7, ha="center", va="bottom") for r in scenario.robots
+        ]
         x0 = np.array([r.position for r in scenario.robots])
         zeros = np.zeros(len(x0))
         arrow = {"angles": "xy", "scale_units": "xy", "scale": 0.25, "width": 0.004}
@@ -70,9 +80,16 @@ class Renderer:
         self.u_safe = ax.quiver(x0[:, 0], x0[:, 1], zeros, zeros, color="k", **arrow)
         self.clock = ax.text(0.02, 0.97, "", transform=ax.transAxes, va="top", fontsize=9)
 
-    def frame(self, t: float, x: FloatArray, alpha: FloatArray, satisfied: BoolArray,
-              detected: BoolArray, u_safe: FloatArray, u_nominal: FloatArray | None = None
-              ) -> np.ndarray:
+    def frame(
+        self,
+        t: float,
+        x: FloatArray,
+        alpha: FloatArray,
+        satisfied: BoolArray,
+        detected: BoolArray,
+        u_safe: FloatArray,
+        u_nominal: FloatArray | None = None,
+    ) -> np.ndarray:
         """Draw one state and return it as an ``(H, W, 3)`` uint8 array."""
         for m, task in enumerate(self.scenario.tasks):
             left = task.deadline - t
@@ -111,8 +128,9 @@ def write_gif(scenario: Scenario, traj: object, path: Path, every: int = 4) -> P
     x, alpha, u, times = traj.x, traj.alpha, traj.u, traj.t  # type: ignore[attr-defined]
     for k in range(0, len(times), every):
         done = np.zeros(m, dtype=bool) if k == 0 else np.all(alpha[k] == 0, axis=-1)
-        rgb = renderer.frame(float(times[k]), x[k], alpha[k], done, np.zeros(t_count, bool),
-                             u[min(k, len(u) - 1)])
+        rgb = renderer.frame(
+            float(times[k]), x[k], alpha[k], done, np.zeros(t_count, bool), u[min(k, len(u) - 1)]
+        )
         frames.append(Image.fromarray(rgb))
     renderer.close()
     frames[0].save(path, save_all=True, append_images=frames[1:], duration=80, loop=0)

@@ -52,14 +52,18 @@ def test_pettingzoo_checkers(scenario, mode):
     seed_test(lambda: parallel_to_aec(make()), num_cycles=50)
     seed_test(lambda: parallel_to_aec(make(randomize=20.0)), num_cycles=50)
     parallel_seed_test(make, num_cycles=50)
-    max_cycles_test(types.SimpleNamespace(parallel_env=make,
-                                          env=lambda **kw: parallel_to_aec(make(**kw))))
+    max_cycles_test(
+        types.SimpleNamespace(parallel_env=make, env=lambda **kw: parallel_to_aec(make(**kw)))
+    )
 
 
 @pytest.mark.parametrize("scenario", SCENARIOS)
 def test_render_checker(scenario):
-    render_test(lambda render_mode=None: parallel_to_aec(
-        splitcbf_env.parallel_env(scenario, render_mode=render_mode)))
+    render_test(
+        lambda render_mode=None: parallel_to_aec(
+            splitcbf_env.parallel_env(scenario, render_mode=render_mode)
+        )
+    )
 
 
 def test_aec_factories():
@@ -82,21 +86,37 @@ def episode(env, policy, seed):
 
 @pytest.mark.parametrize("scenario", SCENARIOS)
 def test_whole_episode_determinism(scenario):
-    runs = [episode(splitcbf_env.parallel_env(scenario, action_mode="velocity", randomize=25.0),
-                    RandomPolicy(), seed=7) for _ in range(2)]
+    runs = [
+        episode(
+            splitcbf_env.parallel_env(scenario, action_mode="velocity", randomize=25.0),
+            RandomPolicy(),
+            seed=7,
+        )
+        for _ in range(2)
+    ]
     assert len(runs[0]) == len(runs[1]) > 100
     assert data_equivalence(runs[0], runs[1], exact=True)
-    other = episode(splitcbf_env.parallel_env(scenario, action_mode="velocity", randomize=25.0),
-                    RandomPolicy(), seed=8)
+    other = episode(
+        splitcbf_env.parallel_env(scenario, action_mode="velocity", randomize=25.0),
+        RandomPolicy(),
+        seed=8,
+    )
     assert not data_equivalence(runs[0][0][0], other[0][0], exact=True)  # seeds matter
 
 
-@pytest.mark.parametrize("copier", [copy.deepcopy, lambda e: pickle.loads(pickle.dumps(e)),
-                                    lambda e: cloudpickle.loads(cloudpickle.dumps(e))],
-                         ids=["deepcopy", "pickle", "cloudpickle"])
+@pytest.mark.parametrize(
+    "copier",
+    [
+        copy.deepcopy,
+        lambda e: pickle.loads(pickle.dumps(e)),
+        lambda e: cloudpickle.loads(cloudpickle.dumps(e)),
+    ],
+    ids=["deepcopy", "pickle", "cloudpickle"],
+)
 def test_copy_mid_episode_continues_identically(copier):
-    env = splitcbf_env.parallel_env("multi_task", action_mode="velocity", randomize=10.0,
-                                    render_mode="rgb_array")
+    env = splitcbf_env.parallel_env(
+        "multi_task", action_mode="velocity", randomize=10.0, render_mode="rgb_array"
+    )
     policy = RandomPolicy(3)
     obs, infos = env.reset(seed=3)
     for _ in range(50):
@@ -126,8 +146,9 @@ def test_cbf_baseline_reproduces_simulate(scenario):
 
 
 @pytest.mark.parametrize("scenario", ["paper_s1", "paper_s2"])
-@pytest.mark.parametrize("make_policy", [lambda env: RandomPolicy(5), AdversarialPolicy],
-                         ids=["random", "adversarial"])
+@pytest.mark.parametrize(
+    "make_policy", [lambda env: RandomPolicy(5), AdversarialPolicy], ids=["random", "adversarial"]
+)
 def test_filter_on_keeps_everyone_safe_and_on_time(scenario, make_policy):
     env = splitcbf_env.parallel_env(scenario, action_mode="velocity")
     history = rollout(env, make_policy(env), seed=0)
@@ -156,13 +177,23 @@ def test_nearest_task_policy_meets_the_paper_deadline():
 def test_infos_are_fresh_and_deadlines_monotone():
     env = splitcbf_env.parallel_env("paper_s1", action_mode="velocity", safety_filter=False)
     obs, infos = env.reset(seed=0)
-    keys = {"tasks_satisfied", "deadline_missed", "deadline_warning", "alpha", "h", "u_nominal",
-            "u_safe", "filter_status", "slack", "collision"}
+    keys = {
+        "tasks_satisfied",
+        "deadline_missed",
+        "deadline_warning",
+        "alpha",
+        "h",
+        "u_nominal",
+        "u_safe",
+        "filter_status",
+        "slack",
+        "collision",
+    }
     previous_missed = np.zeros(1, bool)
     t = 0.0
     while env.agents:
         old = infos
-        obs, rew, term, trunc, infos = env.step({a: np.zeros(2) for a in env.agents})
+        obs, _rew, _term, _trunc, infos = env.step({a: np.zeros(2) for a in env.agents})
         t += 0.05
         for agent, info in infos.items():
             assert keys <= set(info)
@@ -194,7 +225,7 @@ def test_bad_actions_are_named():
     for actions, message in cases:
         with pytest.raises(ValueError, match=message):
             env.step(actions)
-    obs, rew, *_ , infos = env.step({**good, "robot_0": [5.0, 0.0], "robot_1": np.ones(2)})
+    _obs, _rew, *_, infos = env.step({**good, "robot_0": [5.0, 0.0], "robot_1": np.ones(2)})
     assert infos["robot_0"]["action_clipped"] and not infos["robot_1"]["action_clipped"]
     env.step({a: [0.5, -0.5] for a in env.agents})  # lists are accepted
 
@@ -220,18 +251,21 @@ def test_step_after_the_end_is_an_error():
         env.step({})
 
 
-@pytest.mark.parametrize(("kwargs", "message"), [
-    ({"action_mode": "torque"}, "action_mode"),
-    ({"backend": "gpu"}, "backend"),
-    ({"max_cycles": 0}, "max_cycles"),
-    ({"max_cycles": 2.5}, "max_cycles"),
-    ({"render_mode": "ansi"}, "render_mode"),
-    ({"randomize": -1.0}, "randomize"),
-    ({"randomize": float("nan")}, "randomize"),
-    ({"safety_filter": "yes"}, "safety_filter"),
-])
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"action_mode": "torque"}, "action_mode"),
+        ({"backend": "gpu"}, "backend"),
+        ({"max_cycles": 0}, "max_cycles"),
+        ({"max_cycles": 2.5}, "max_cycles"),
+        ({"render_mode": "ansi"}, "render_mode"),
+        ({"randomize": -1.0}, "randomize"),
+        ({"randomize": float("nan")}, "randomize"),
+        ({"safety_filter": "yes"}, "safety_filter"),
+    ],
+)
 def test_bad_options_are_named(kwargs, message):
-    with pytest.raises(ValueError, match=message):
+    with pytest.raises((TypeError, ValueError), match=message):
         splitcbf_env.parallel_env("paper_s1", **kwargs)
 
 

@@ -6,11 +6,11 @@ import pytest
 pytest.importorskip("stable_baselines3")
 pytest.importorskip("supersuit")
 
-import torch  # noqa: E402
-from stable_baselines3 import PPO  # noqa: E402
+import torch
+from stable_baselines3 import PPO
 
-import splitcbf_env  # noqa: E402
-from splitcbf_env.training.supersuit_bridge import supersuit_vec_env  # noqa: E402
+import splitcbf_env
+from splitcbf_env.training.supersuit_bridge import supersuit_vec_env
 
 
 def make():
@@ -20,8 +20,9 @@ def make():
 def train(seed):
     torch.set_num_threads(1)
     venv = supersuit_vec_env(make, num_envs=2)
-    model = PPO("MlpPolicy", venv, seed=seed, n_steps=32, batch_size=64, n_epochs=2,
-                device="cpu", verbose=0)
+    model = PPO(
+        "MlpPolicy", venv, seed=seed, n_steps=32, batch_size=64, n_epochs=2, device="cpu", verbose=0
+    )
     model.learn(total_timesteps=640)
     return {k: v.detach().clone() for k, v in model.policy.state_dict().items()}
 
@@ -42,7 +43,6 @@ def test_seed_reaches_sub_envs_and_truncation_is_marked():
     again = venv.reset()
     np.testing.assert_array_equal(first, again)
     assert not np.array_equal(first[:5], first[5:])  # copies get different seeds
-    for step in range(40):
+    for _ in range(40):
         _, _, dones, infos = venv.step(np.zeros((10, 2), np.float32))
     assert dones.all() and all(info["TimeLimit.truncated"] for info in infos)
-    del step

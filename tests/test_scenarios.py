@@ -147,7 +147,6 @@ def test_cli_gif(tmp_path):
     from PIL import Image
 
     out = tmp_path / "gif"
-    assert main(["simulate", "--scenario", "paper_s2", "--out", str(out), "--quiet",
-                 "--gif"]) == 0
+    assert main(["simulate", "--scenario", "paper_s2", "--out", str(out), "--quiet", "--gif"]) == 0
     with Image.open(out / "episode.gif") as gif:
         assert gif.n_frames == 101  # every 4th of 401 recorded states

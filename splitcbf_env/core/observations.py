@@ -52,8 +52,11 @@ def world_frame(world: World) -> tuple[FloatArray, float]:
     s = world.scenario
     pts = [world.x0, world.task_center, world.obstacle_center, world.targets]
     allp = np.concatenate([p.reshape(-1, 2) for p in pts])
-    centre = (np.asarray(s.connectivity.center) if s.connectivity is not None
-              else 0.5 * (allp.min(0) + allp.max(0)))
+    centre = (
+        np.asarray(s.connectivity.center)
+        if s.connectivity is not None
+        else 0.5 * (allp.min(0) + allp.max(0))
+    )
     reach = np.max(np.linalg.norm(allp - centre, axis=-1)) + np.max(world.task_radius)
     if s.connectivity is not None:
         reach = max(reach, s.connectivity.radius)
@@ -67,9 +70,15 @@ def observation_size(world: World, cfg: ObservationConfig) -> int:
 
 def observation_slices(world: World, cfg: ObservationConfig) -> dict[str, slice]:
     """Where each field group sits in a robot's observation vector."""
-    sizes = [("position", 2), ("velocity", 2), ("time_left", 1), ("tasks", 6 * world.n_tasks),
-             ("teammates", 3 * cfg.teammates), ("obstacles", 4 * cfg.obstacles),
-             ("targets", 3 * cfg.targets)]
+    sizes = [
+        ("position", 2),
+        ("velocity", 2),
+        ("time_left", 1),
+        ("tasks", 6 * world.n_tasks),
+        ("teammates", 3 * cfg.teammates),
+        ("obstacles", 4 * cfg.obstacles),
+        ("targets", 3 * cfg.targets),
+    ]
     out, start = {}, 0
     for name, size in sizes:
         out[name] = slice(start, start + size)
@@ -135,8 +144,14 @@ def observe(
     rel_obs = (world.obstacle_center[None, None] - x[:, :, None, :]) / scale
     surface = np.linalg.norm(rel_obs, axis=-1) * scale - world.obstacle_radius
     radius = np.broadcast_to(world.obstacle_radius / scale, surface.shape)[..., None]
-    parts.append(_nearest(np.concatenate([rel_obs, radius], -1), surface,
-                          surface <= s.sensing.range, cfg.obstacles))
+    parts.append(
+        _nearest(
+            np.concatenate([rel_obs, radius], -1),
+            surface,
+            surface <= s.sensing.range,
+            cfg.obstacles,
+        )
+    )
     rel_tgt = (world.targets[None, None] - x[:, :, None, :]) / scale
     dist_tgt = np.linalg.norm(rel_tgt, axis=-1) * scale
     seen = (dist_tgt <= s.sensing.range) & ~state.detected[:, None]

@@ -39,7 +39,7 @@ from __future__ import annotations
 
 import functools
 import warnings
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 from gymnasium import spaces
@@ -76,8 +76,12 @@ class SplitCBFParallelEnv(ParallelEnv):
         observation: neighbour slot counts; reward: reward weights.
     """
 
-    metadata = {"name": "splitcbf_v0", "render_modes": ["rgb_array", "human"],
-                "is_parallelizable": True, "render_fps": 20}
+    metadata: ClassVar[dict[str, Any]] = {
+        "name": "splitcbf_v0",
+        "render_modes": ["rgb_array", "human"],
+        "is_parallelizable": True,
+        "render_fps": 20,
+    }
 
     def __init__(
         self,
@@ -99,10 +103,12 @@ class SplitCBFParallelEnv(ParallelEnv):
         if backend not in ("exact", "qpsolvers"):
             raise ValueError(f"backend must be 'exact' or 'qpsolvers', got {backend!r}")
         if not isinstance(safety_filter, bool):
-            raise ValueError(f"safety_filter must be a bool, got {safety_filter!r}")
+            raise TypeError(f"safety_filter must be a bool, got {safety_filter!r}")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None,"
-                             f" got {render_mode!r}")
+            raise ValueError(
+                f"render_mode must be one of {self.metadata['render_modes']} or None,"
+                f" got {render_mode!r}"
+            )
         if not (isinstance(randomize, int | float) and np.isfinite(randomize) and randomize >= 0):
             raise ValueError(f"randomize must be a finite number >= 0, got {randomize!r}")
         self.action_mode = action_mode
@@ -129,12 +135,12 @@ class SplitCBFParallelEnv(ParallelEnv):
         if isinstance(mc, bool) or not isinstance(mc, int | np.integer) or mc <= 0:
             raise ValueError(f"max_cycles must be a positive int, got {mc!r}")
 
-    @functools.cache  # noqa: B019 - parallel_api_test checks the identity of returned spaces
+    @functools.cache  # parallel_api_test checks the identity of returned spaces (B019 off)
     def observation_space(self, agent: str) -> spaces.Box:
         """``Box(-1, 1, (D,), float32)``, the same for every robot."""
         return spaces.Box(-1.0, 1.0, (self._dim,), np.float32)
 
-    @functools.cache  # noqa: B019 - parallel_api_test checks the identity of returned spaces
+    @functools.cache  # parallel_api_test checks the identity of returned spaces (B019 off)
     def action_space(self, agent: str) -> spaces.Box:
         """``Box(-1, 1, (2,), float32)``, the same for every robot."""
         return spaces.Box(-1.0, 1.0, (2,), np.float32)
@@ -156,8 +162,10 @@ class SplitCBFParallelEnv(ParallelEnv):
             x = x0 + rad[:, None] * np.stack([np.cos(ang), np.sin(ang)], -1)
             if self._valid_start(x):
                 return x
-        raise RuntimeError(f"no valid randomized start found in 1000 draws (randomize="
-                           f"{self.randomize}); lower randomize")
+        raise RuntimeError(
+            f"no valid randomized start found in 1000 draws (randomize="
+            f"{self.randomize}); lower randomize"
+        )
 
     def _valid_start(self, x: FloatArray) -> bool:
         w, s = self.world, self.scenario
@@ -174,8 +182,9 @@ class SplitCBFParallelEnv(ParallelEnv):
                 return False
         return True
 
-    def reset(self, seed: int | None = None, options: dict[str, Any] | None = None
-              ) -> tuple[dict[str, np.ndarray], dict[str, dict[str, Any]]]:
+    def reset(
+        self, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[dict[str, np.ndarray], dict[str, dict[str, Any]]]:
         """Start an episode; ``seed`` reseeds the env's RNG (used by ``randomize``)."""
         if seed is not None:
             self._np_random, _ = seeding.np_random(seed)
@@ -198,12 +207,15 @@ class SplitCBFParallelEnv(ParallelEnv):
         if not self.agents:
             raise RuntimeError("the episode is over: call reset() before step()")
         if not isinstance(actions, dict):
-            raise ValueError(f"actions must be a dict of agent -> action, got "
-                             f"{type(actions).__name__}")
+            raise TypeError(
+                f"actions must be a dict of agent -> action, got {type(actions).__name__}"
+            )
         unknown = sorted(set(actions) - set(self.agents))
         if unknown:
-            raise ValueError(f"action given for unknown or finished agent {unknown[0]!r}; "
-                             f"live agents are {self.agents}")
+            raise ValueError(
+                f"action given for unknown or finished agent {unknown[0]!r}; "
+                f"live agents are {self.agents}"
+            )
         missing = [a for a in self.agents if a not in actions]
         if missing:
             raise ValueError(f"no action given for live agent {missing[0]!r}")
@@ -212,7 +224,9 @@ class SplitCBFParallelEnv(ParallelEnv):
             try:
                 act = np.asarray(actions[agent], dtype=np.float64)
             except (TypeError, ValueError):
-                raise ValueError(f"action of {agent!r} is not numeric: {actions[agent]!r}") from None
+                raise ValueError(
+                    f"action of {agent!r} is not numeric: {actions[agent]!r}"
+                ) from None
             if act.shape != (2,):
                 raise ValueError(f"action of {agent!r} must have shape (2,), got {act.shape}")
             if not np.all(np.isfinite(act)):
@@ -228,15 +242,22 @@ class SplitCBFParallelEnv(ParallelEnv):
             return scaled
         return scaled + deadline_pull(self.world, self.world_state)
 
-    def step(self, actions: dict[str, Any]) -> tuple[dict[str, np.ndarray], dict[str, float],
-                                                     dict[str, bool], dict[str, bool],
-                                                     dict[str, dict[str, Any]]]:
+    def step(
+        self, actions: dict[str, Any]
+    ) -> tuple[
+        dict[str, np.ndarray],
+        dict[str, float],
+        dict[str, bool],
+        dict[str, bool],
+        dict[str, dict[str, Any]],
+    ]:
         """Filter, integrate, detect events, update coefficients (Algorithm 1), then report."""
         action, clipped = self._decode(actions)
         state = self.world_state
         u_ref = self.reference(action)
-        new_state, out = step(self.world, state, u_ref, self.backend, self.solver,
-                              self.safety_filter)
+        new_state, out = step(
+            self.world, state, u_ref, self.backend, self.solver, self.safety_filter
+        )
         self._state = new_state
         self._cycles += 1
         self._last = {"u": out.u, "h": out.h, "warning": out.events.warning, "out": out}
@@ -246,17 +267,22 @@ class SplitCBFParallelEnv(ParallelEnv):
         trunc = self._cycles >= self.max_cycles
         infos = self._infos(out, u_ref, clipped)
         agents = self.agents
-        result = ({a: obs[i] for i, a in enumerate(agents)},
-                  {a: float(reward[i]) for i, a in enumerate(agents)},
-                  dict.fromkeys(agents, done), dict.fromkeys(agents, trunc and not done), infos)
+        result = (
+            {a: obs[i] for i, a in enumerate(agents)},
+            {a: float(reward[i]) for i, a in enumerate(agents)},
+            dict.fromkeys(agents, done),
+            dict.fromkeys(agents, trunc and not done),
+            infos,
+        )
         if done or trunc:
             self.agents = []
         if self.render_mode == "human":
             self.render()
         return result
 
-    def _infos(self, out: StepOutput | None, u_ref: FloatArray, clipped: np.ndarray
-               ) -> dict[str, dict[str, Any]]:
+    def _infos(
+        self, out: StepOutput | None, u_ref: FloatArray, clipped: np.ndarray
+    ) -> dict[str, dict[str, Any]]:
         state = self.world_state
         u = self._last["u"][0]
         h = self._last["h"][0]
@@ -293,8 +319,9 @@ class SplitCBFParallelEnv(ParallelEnv):
     def state(self) -> np.ndarray:
         """Global state: every robot's observation concatenated ``(N * D,)`` float32."""
         st = self.world_state
-        return observe(self.world, st, self._last["u"], self._last["h"], self._last["warning"],
-                       self.obs_config)[0].reshape(-1)
+        return observe(
+            self.world, st, self._last["u"], self._last["h"], self._last["warning"], self.obs_config
+        )[0].reshape(-1)
 
     def render(self) -> np.ndarray | None:
         """``rgb_array``: an ``(H, W, 3)`` uint8 frame; ``human``: draw and return None."""
@@ -308,8 +335,15 @@ class SplitCBFParallelEnv(ParallelEnv):
         st = self.world_state
         out = self._last.get("out")
         u_nom = None if out is None else out.u_ref[0]
-        rgb = self._renderer.frame(float(st.time(self.world.dt)[0]), st.x[0], st.alpha[0],
-                                   st.satisfied[0], st.detected[0], self._last["u"][0], u_nom)
+        rgb = self._renderer.frame(
+            float(st.time(self.world.dt)[0]),
+            st.x[0],
+            st.alpha[0],
+            st.satisfied[0],
+            st.detected[0],
+            self._last["u"][0],
+            u_nom,
+        )
         return rgb if self.render_mode == "rgb_array" else None
 
     def close(self) -> None:

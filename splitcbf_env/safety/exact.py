@@ -3,8 +3,9 @@
 The minimiser of |u - u_ref|^2 over a convex set in the plane has at most two active constraints,
 so it is one of finitely many candidates: u_ref itself, its radial projection onto the disc, its
 foot on each row's line, each row-line/circle intersection and each pairwise line intersection.
-The solver enumerates them for all problems at once, keeps the feasible ones and takes the
-closest. An empty feasible set is detected exactly (no candidate is feasible).
+The solver (compiled with numba) returns u_ref at once when it is feasible, otherwise enumerates
+the candidates, keeps the feasible ones and takes the closest. An empty feasible set is detected
+exactly (no candidate is feasible).
 
 Relaxation (SPEC 6): when the set is empty, levels are relaxed in priority order. For each level
 the smallest uniform slack s (speed units, rows normalised to unit normals) that makes that level
@@ -15,6 +16,7 @@ feasibility test; then u_ref is projected onto the relaxed set.
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 from ..types import BoolArray, FloatArray
 from .problem import FilterProblem, FilterResult, Status
@@ -37,35 +39,70 @@ def normalise_rows(problem: FilterProblem) -> tuple[FloatArray, FloatArray, Bool
     return g, b, live, zero_slack
 
 
-def _candidates(u_ref: FloatArray, g: FloatArray, b: FloatArray, v: FloatArray) -> FloatArray:
-    """All candidate minimisers ``(P, C, 2)``; impossible ones are NaN."""
-    _p, r = b.shape
-    norm = np.sqrt(np.sum(u_ref**2, axis=-1))
-    radial = u_ref * np.minimum(1.0, v / np.where(norm > 0.0, norm, 1.0))[:, None]
-    viol = np.einsum("prk,pk->pr", g, u_ref) - b
-    foot = u_ref[:, None, :] - viol[..., None] * g
-    perp = np.stack([-g[..., 1], g[..., 0]], axis=-1)
-    chord2 = v[:, None] ** 2 - b**2
-    graze = -4.0 * FEAS_TOL * ((1.0 + v) * v)[:, None]  # tangent lines within tolerance
-    chord = np.sqrt(np.where(chord2 >= graze, np.maximum(chord2, 0.0), np.nan))[..., None]
-    base = b[..., None] * g
-    iu, ju = np.triu_indices(r, k=1)
-    gi, gj, bi, bj = g[:, iu], g[:, ju], b[:, iu], b[:, ju]
-    det = gi[..., 0] * gj[..., 1] - gi[..., 1] * gj[..., 0]
-    det = np.where(np.abs(det) > 1e-12, det, np.nan)
-    vx = (bi * gj[..., 1] - bj * gi[..., 1]) / det
-    vy = (gi[..., 0] * bj - gj[..., 0] * bi) / det
-    return np.concatenate(
-        [
-            u_ref[:, None, :],
-            radial[:, None, :],
-            foot,
-            base + chord * perp,
-            base - chord * perp,
-            np.stack([vx, vy], axis=-1),
-        ],
-        axis=1,
-    )
+@njit(cache=True, nogil=True)
+def _feasible(cx: float, cy: float, g: FloatArray, b: FloatArray, v: float, tol: float) -> bool:
+    """Is (cx, cy) in the disc and every finite row, to ``tol``?"""
+    if not cx * cx + cy * cy <= (v + tol) * (v + tol):  # written so NaN is infeasible
+        return False
+    for r in range(b.shape[0]):
+        if not g[r, 0] * cx + g[r, 1] * cy - b[r] <= tol:
+            return False
+    return True
+
+
+@njit(cache=True, nogil=True)
+def _project_one(ux: float, uy: float, g: FloatArray, b: FloatArray, v: float
+                 ) -> tuple[float, float, bool]:
+    """Closest feasible candidate to (ux, uy) for one problem (see module docstring)."""
+    tol = FEAS_TOL * (1.0 + v)
+    if _feasible(ux, uy, g, b, v, tol):
+        return ux, uy, True
+    best, bx, by = np.inf, np.nan, np.nan
+    rows = b.shape[0]
+    norm = np.sqrt(ux * ux + uy * uy)
+    cands = np.empty((3 + 3 * rows + rows * (rows - 1) // 2, 2))
+    count = 0
+    if norm > v:
+        cands[count, 0], cands[count, 1] = ux * v / norm, uy * v / norm
+        count += 1
+    graze = -4.0 * FEAS_TOL * (1.0 + v) * v
+    for r in range(rows):
+        if not np.isfinite(b[r]):
+            continue
+        gx, gy = g[r, 0], g[r, 1]
+        viol = gx * ux + gy * uy - b[r]
+        cands[count, 0], cands[count, 1] = ux - viol * gx, uy - viol * gy
+        count += 1
+        chord2 = v * v - b[r] * b[r]
+        if chord2 >= graze:
+            c = np.sqrt(max(chord2, 0.0))
+            cands[count, 0], cands[count, 1] = b[r] * gx - c * gy, b[r] * gy + c * gx
+            cands[count + 1, 0], cands[count + 1, 1] = b[r] * gx + c * gy, b[r] * gy - c * gx
+            count += 2
+        for q in range(r):
+            if not np.isfinite(b[q]):
+                continue
+            det = g[q, 0] * gy - g[q, 1] * gx
+            if abs(det) > 1e-12:
+                cands[count, 0] = (b[q] * gy - b[r] * g[q, 1]) / det
+                cands[count, 1] = (g[q, 0] * b[r] - gx * b[q]) / det
+                count += 1
+    for k in range(count):
+        cx, cy = cands[k, 0], cands[k, 1]
+        d = (cx - ux) * (cx - ux) + (cy - uy) * (cy - uy)
+        if d < best and _feasible(cx, cy, g, b, v, tol):
+            best, bx, by = d, cx, cy
+    return bx, by, np.isfinite(best)
+
+
+@njit(cache=True, nogil=True)
+def _project_batch(u_ref: FloatArray, g: FloatArray, b: FloatArray, v: FloatArray
+                   ) -> tuple[FloatArray, BoolArray]:
+    out = np.empty_like(u_ref)
+    found = np.empty(u_ref.shape[0], dtype=np.bool_)
+    for p in range(u_ref.shape[0]):
+        out[p, 0], out[p, 1], found[p] = _project_one(u_ref[p, 0], u_ref[p, 1], g[p], b[p], v[p])
+    return out, found
 
 
 def project(
@@ -75,20 +112,12 @@ def project(
 
     Rows that do not constrain u carry ``g = 0, b = +inf``. Returns the projection ``(P, 2)``
     and whether the set is non-empty ``(P,)`` (the projection is NaN where it is empty).
+    Compiled with numba; one loop over problems, so one env and a batch of envs run the same code.
     """
-    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-        cand = _candidates(u_ref, g, b, v)
-        tol = FEAS_TOL * (1.0 + v)
-        rows_ok = np.all(
-            np.einsum("pck,prk->pcr", cand, g) - b[:, None, :] <= tol[:, None, None], axis=-1
-        )
-        disc_ok = np.sum(cand**2, axis=-1) <= ((v + tol) ** 2)[:, None]
-        feasible = rows_ok & disc_ok
-        dist = np.where(feasible, np.sum((cand - u_ref[:, None, :]) ** 2, axis=-1), np.inf)
-    best = np.argmin(dist, axis=1)
-    found = np.isfinite(dist[np.arange(len(best)), best])
-    u = cand[np.arange(len(best)), best]
-    return np.where(found[:, None], u, np.nan), found
+    return _project_batch(np.ascontiguousarray(u_ref, dtype=np.float64),
+                          np.ascontiguousarray(g, dtype=np.float64),
+                          np.ascontiguousarray(b, dtype=np.float64),
+                          np.ascontiguousarray(v, dtype=np.float64))
 
 
 def _min_level_slack(

@@ -15,7 +15,7 @@ from ..types import BoolArray, FloatArray, IntArray
 from .barriers import deadline_barrier
 from .splitting import init_alpha
 
-__all__ = ["Events", "World", "WorldState", "detect_events", "initial_state"]
+__all__ = ["Events", "World", "WorldState", "detect_events", "initial_state", "select_envs"]
 
 
 def _arr(values: list[tuple[float, float]] | list[float], shape: tuple[int, ...]) -> FloatArray:
@@ -105,6 +105,11 @@ class WorldState:
     def pending(self) -> BoolArray:
         """Tasks neither satisfied nor missed ``(B, M)``."""
         return ~(self.satisfied | self.missed)
+
+    @property
+    def finished(self) -> BoolArray:
+        """Nothing left to do: every task resolved and every target detected ``(B,)``."""
+        return np.all(~self.pending, axis=-1) & np.all(self.detected, axis=-1)
 
 
 def initial_state(world: World, x: FloatArray) -> WorldState:
@@ -214,3 +219,11 @@ def detect_events(world: World, state: WorldState, x_new: FloatArray) -> tuple[W
         detected=detected,
     )
     return new_state, events
+
+
+def select_envs(mask: BoolArray, new: WorldState, old: WorldState) -> WorldState:
+    """Per environment, ``new`` where ``mask`` ``(B,)`` is set and ``old`` elsewhere."""
+    def pick(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        return np.where(mask.reshape((-1,) + (1,) * (a.ndim - 1)), a, b)
+
+    return WorldState(**{f: pick(getattr(new, f), getattr(old, f)) for f in WorldState.__slots__})

@@ -47,17 +47,17 @@ from gymnasium.utils import seeding
 from pettingzoo import ParallelEnv
 
 from ..config import Scenario, load_scenario
-from ..core.nominal import coverage_gradient, deadline_pull
 from ..core.observations import ObservationConfig, observation_size, observe
 from ..core.rewards import RewardConfig, rewards
+from ..core.starts import random_start
 from ..core.world import World, WorldState, initial_state
-from ..engine import Backend, StepOutput, step
-from ..safety.problem import STATUS_NAMES
+from ..engine import Backend, step
 from ..types import FloatArray
+from .actions import ACTION_MODES, clip_actions, reference
+from .infos import robot_infos
+from .options import EnvOptions, check_max_cycles
 
 __all__ = ["ACTION_MODES", "SplitCBFParallelEnv"]
-
-ACTION_MODES = ("coverage", "velocity")
 
 
 class SplitCBFParallelEnv(ParallelEnv):
@@ -98,29 +98,18 @@ class SplitCBFParallelEnv(ParallelEnv):
     ) -> None:
         """Validate the options and build the spaces (see class docstring)."""
         self.scenario = load_scenario(scenario)
-        if action_mode not in ACTION_MODES:
-            raise ValueError(f"action_mode must be one of {ACTION_MODES}, got {action_mode!r}")
-        if backend not in ("exact", "qpsolvers"):
-            raise ValueError(f"backend must be 'exact' or 'qpsolvers', got {backend!r}")
-        if not isinstance(safety_filter, bool):
-            raise TypeError(f"safety_filter must be a bool, got {safety_filter!r}")
+        self.options = EnvOptions(action_mode, safety_filter, backend, solver, randomize,
+                                  observation or ObservationConfig(), reward or RewardConfig())
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(
                 f"render_mode must be one of {self.metadata['render_modes']} or None,"
                 f" got {render_mode!r}"
             )
-        if not (isinstance(randomize, int | float) and np.isfinite(randomize) and randomize >= 0):
-            raise ValueError(f"randomize must be a finite number >= 0, got {randomize!r}")
         self.action_mode = action_mode
-        self.safety_filter = safety_filter
-        self.backend: Backend = backend
-        self.solver = solver
-        self.max_cycles = self.scenario.steps if max_cycles is None else max_cycles
-        self._check_max_cycles()
+        self.obs_config = self.options.observation
+        self.max_cycles = check_max_cycles(self.scenario.steps if max_cycles is None
+                                           else max_cycles)
         self.render_mode = render_mode
-        self.randomize = float(randomize)
-        self.obs_config = observation or ObservationConfig()
-        self.reward_config = reward or RewardConfig()
         self.world = World.from_scenario(self.scenario)
         self.possible_agents = [f"robot_{i}" for i in range(self.world.n_robots)]
         self.agents: list[str] = []
@@ -129,11 +118,6 @@ class SplitCBFParallelEnv(ParallelEnv):
         self._state: WorldState | None = None
         self._renderer: Any = None
         self._last: dict[str, Any] = {}
-
-    def _check_max_cycles(self) -> None:
-        mc = self.max_cycles
-        if isinstance(mc, bool) or not isinstance(mc, int | np.integer) or mc <= 0:
-            raise ValueError(f"max_cycles must be a positive int, got {mc!r}")
 
     @functools.cache  # parallel_api_test checks the identity of returned spaces (B019 off)
     def observation_space(self, agent: str) -> spaces.Box:
@@ -152,52 +136,23 @@ class SplitCBFParallelEnv(ParallelEnv):
             raise RuntimeError("call reset() before using the environment")
         return self._state
 
-    def _start_positions(self) -> FloatArray:
-        x0 = self.world.x0
-        if self.randomize == 0.0:
-            return x0.copy()
-        for _ in range(1000):
-            ang = self._np_random.uniform(0, 2 * np.pi, len(x0))
-            rad = self.randomize * np.sqrt(self._np_random.uniform(0, 1, len(x0)))
-            x = x0 + rad[:, None] * np.stack([np.cos(ang), np.sin(ang)], -1)
-            if self._valid_start(x):
-                return x
-        raise RuntimeError(
-            f"no valid randomized start found in 1000 draws (randomize="
-            f"{self.randomize}); lower randomize"
-        )
-
-    def _valid_start(self, x: FloatArray) -> bool:
-        w, s = self.world, self.scenario
-        d = np.linalg.norm(x[:, None] - x[None], axis=-1) + np.eye(len(x)) * 1e9
-        if np.any(d < w.radius[:, None] + w.radius[None] + 1e-6):
-            return False
-        if len(w.obstacle_radius):
-            do = np.linalg.norm(x[:, None] - w.obstacle_center[None], axis=-1)
-            if np.any(do <= w.radius[:, None] + w.obstacle_radius[None]):
-                return False
-        if s.connectivity is not None:
-            dc = np.linalg.norm(x - np.asarray(s.connectivity.center), axis=-1)
-            if np.any(dc >= s.connectivity.radius):
-                return False
-        return True
-
     def reset(
         self, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[dict[str, np.ndarray], dict[str, dict[str, Any]]]:
         """Start an episode; ``seed`` reseeds the env's RNG (used by ``randomize``)."""
         if seed is not None:
             self._np_random, _ = seeding.np_random(seed)
-        self._check_max_cycles()
+        check_max_cycles(self.max_cycles)
         self.agents = list(self.possible_agents)
-        self._state = initial_state(self.world, self._start_positions()[None])
+        start = random_start(self.world, self._np_random, self.options.randomize)
+        self._state = initial_state(self.world, start[None])
         self._cycles = 0
         zero = np.zeros((1, self.world.n_robots, 2))
         h, _ = self.world.deadline_h(self._state.x, self._state.time(self.world.dt))
         warning = self._state.pending & (np.max(h, axis=-1) < 0.0)
         self._last = {"u": zero, "h": h, "warning": warning}
         obs = observe(self.world, self._state, zero, h, warning, self.obs_config)[0]
-        infos = self._infos(None, zero, np.zeros(self.world.n_robots, bool))
+        infos = self._infos(zero, np.zeros(self.world.n_robots, bool))
         return {a: obs[i] for i, a in enumerate(self.agents)}, infos
 
     def _decode(self, actions: dict[str, Any]) -> tuple[FloatArray, np.ndarray]:
@@ -232,15 +187,8 @@ class SplitCBFParallelEnv(ParallelEnv):
             if not np.all(np.isfinite(act)):
                 raise ValueError(f"action of {agent!r} contains NaN or inf: {act.tolist()}")
             out[i] = act
-        clipped = np.any(np.abs(out) > 1.0, axis=-1)
-        return np.clip(out, -1.0, 1.0), clipped
-
-    def reference(self, action: FloatArray) -> FloatArray:
-        """Reference velocities ``(1, N, 2)`` for decoded actions ``(N, 2)`` in this mode."""
-        scaled = action[None] * self.world.v_max[None, :, None]
-        if self.action_mode == "velocity":
-            return scaled
-        return scaled + deadline_pull(self.world, self.world_state)
+        clipped, flags = clip_actions(out[None])
+        return clipped[0], flags[0]
 
     def step(
         self, actions: dict[str, Any]
@@ -254,18 +202,17 @@ class SplitCBFParallelEnv(ParallelEnv):
         """Filter, integrate, detect events, update coefficients (Algorithm 1), then report."""
         action, clipped = self._decode(actions)
         state = self.world_state
-        u_ref = self.reference(action)
-        new_state, out = step(
-            self.world, state, u_ref, self.backend, self.solver, self.safety_filter
-        )
+        u_ref = reference(self.world, state, action[None], self.action_mode)
+        opt = self.options
+        new_state, out = step(self.world, state, u_ref, opt.backend, opt.solver, opt.safety_filter)
         self._state = new_state
         self._cycles += 1
         self._last = {"u": out.u, "h": out.h, "warning": out.events.warning, "out": out}
-        reward = rewards(self.world, new_state, out.u, out.events, self.reward_config)[0]
+        reward = rewards(self.world, new_state, out.u, out.events, opt.reward)[0]
         obs = observe(self.world, new_state, out.u, out.h, out.events.warning, self.obs_config)[0]
-        done = bool(np.all(~new_state.pending) and np.all(new_state.detected))
+        done = bool(new_state.finished[0])
         trunc = self._cycles >= self.max_cycles
-        infos = self._infos(out, u_ref, clipped)
+        infos = self._infos(u_ref, clipped)
         agents = self.agents
         result = (
             {a: obs[i] for i, a in enumerate(agents)},
@@ -280,41 +227,10 @@ class SplitCBFParallelEnv(ParallelEnv):
             self.render()
         return result
 
-    def _infos(
-        self, out: StepOutput | None, u_ref: FloatArray, clipped: np.ndarray
-    ) -> dict[str, dict[str, Any]]:
-        state = self.world_state
-        u = self._last["u"][0]
-        h = self._last["h"][0]
-        grad = coverage_gradient(self.world, state)[0]
-        infos = {}
-        for i, agent in enumerate(self.possible_agents):
-            if out is None:
-                status, slack, relaxed, collision = "ok", 0.0, [], False
-            else:
-                res = out.result
-                status = STATUS_NAMES[int(res.status[i])]
-                slack = float(np.max(res.slack[i], initial=0.0))
-                relaxed = res.relaxed_rows(i)
-                ev = out.events
-                collision = bool(ev.robot_collision[0, i] or ev.obstacle_collision[0, i])
-            infos[agent] = {
-                "tasks_satisfied": state.satisfied[0].copy(),
-                "deadline_missed": state.missed[0].copy(),
-                "deadline_warning": self._last["warning"][0].copy(),
-                "alpha": state.alpha[0, :, i].copy(),
-                "h": h[:, i].copy(),
-                "u_nominal": np.array(u_ref[0, i], dtype=np.float64),
-                "u_safe": np.array(u[i], dtype=np.float64),
-                "filter_status": status,
-                "slack": slack,
-                "relaxed": relaxed,
-                "collision": collision,
-                "action_clipped": bool(clipped[i]),
-                "coverage_grad": grad[i].copy(),
-                "targets_detected": int(np.sum(state.detected[0])),
-            }
-        return infos
+    def _infos(self, u_ref: FloatArray, clipped: np.ndarray) -> dict[str, dict[str, Any]]:
+        infos = robot_infos(self.world, self.world_state, self._last, u_ref, clipped[None],
+                            range(1))
+        return dict(zip(self.possible_agents, infos, strict=True))
 
     def state(self) -> np.ndarray:
         """Global state: every robot's observation concatenated ``(N * D,)`` float32."""

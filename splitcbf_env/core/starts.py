@@ -1,0 +1,41 @@
+"""Seeded perturbation of a scenario's start positions (``randomize``), by bounded rejection."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..types import FloatArray
+from .world import World
+
+__all__ = ["random_start"]
+
+_TRIES = 1000
+
+
+def _valid(world: World, x: FloatArray) -> bool:
+    gap = np.linalg.norm(x[:, None] - x[None], axis=-1) + np.eye(len(x)) * 1e9
+    if np.any(gap < world.radius[:, None] + world.radius[None] + 1e-6):
+        return False
+    d_obs = np.linalg.norm(x[:, None] - world.obstacle_center[None], axis=-1)
+    if np.any(d_obs <= world.radius[:, None] + world.obstacle_radius[None]):
+        return False
+    conn = world.scenario.connectivity
+    return conn is None or bool(np.all(np.linalg.norm(x - conn.center, axis=-1) < conn.radius))
+
+
+def random_start(world: World, rng: np.random.Generator, radius: float) -> FloatArray:
+    """Starts moved uniformly within ``radius`` of the scenario's, never overlapping anything.
+
+    Raises ``RuntimeError`` after 1000 rejected draws rather than accept an invalid start.
+    """
+    x0 = world.x0
+    if radius == 0.0:
+        return x0.copy()
+    for _ in range(_TRIES):
+        ang = rng.uniform(0, 2 * np.pi, len(x0))
+        rad = radius * np.sqrt(rng.uniform(0, 1, len(x0)))
+        x = x0 + rad[:, None] * np.stack([np.cos(ang), np.sin(ang)], -1)
+        if _valid(world, x):
+            return x
+    raise RuntimeError(f"no valid randomized start in {_TRIES} draws (randomize={radius}); "
+                       "lower randomize")

@@ -6,9 +6,17 @@ core and the ``splitcbf simulate`` job do not load PettingZoo).
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any
 
 from .config import Scenario, ScenarioError, load_scenario
+
+# The repository's top-level agents/ and training/ are installed as splitcbf_env.agents and
+# splitcbf_env.training. When this package is imported from a source checkout instead (e.g.
+# `python -m pytest` puts the checkout first on sys.path), let those two folders resolve too.
+_ROOT = Path(__file__).resolve().parent.parent
+if (_ROOT / "pyproject.toml").is_file() and not (Path(__file__).parent / "agents").exists():
+    __path__.append(str(_ROOT))
 
 __all__ = ["Scenario", "ScenarioError", "env", "load_scenario", "parallel_env", "raw_env"]
 __version__ = "0.1.0"

@@ -18,7 +18,15 @@ _ROOT = Path(__file__).resolve().parent.parent
 if (_ROOT / "pyproject.toml").is_file() and not (Path(__file__).parent / "agents").exists():
     __path__.append(str(_ROOT))
 
-__all__ = ["Scenario", "ScenarioError", "env", "load_scenario", "parallel_env", "raw_env"]
+__all__ = [
+    "Scenario",
+    "ScenarioError",
+    "env",
+    "load_scenario",
+    "make_vec_env",
+    "parallel_env",
+    "raw_env",
+]
 __version__ = "0.1.0"
 
 
@@ -41,3 +49,13 @@ def raw_env(scenario: Any = "paper_s1", **options: Any) -> Any:
     from .envs import raw_env as make
 
     return make(scenario, **options)
+
+
+def make_vec_env(scenario: Any = "paper_s1", num_envs: int = 1, **options: Any) -> Any:
+    """stable-baselines3 ``VecEnv`` of ``num_envs`` batched copies (needs stable-baselines3).
+
+    See :class:`splitcbf_env.envs.vec_env.SplitCBFVecEnv`.
+    """
+    from .envs.vec_env import make_vec_env as make
+
+    return make(scenario, num_envs, **options)

@@ -37,5 +37,6 @@ def random_start(world: World, rng: np.random.Generator, radius: float) -> Float
         x = x0 + rad[:, None] * np.stack([np.cos(ang), np.sin(ang)], -1)
         if _valid(world, x):
             return x
-    raise RuntimeError(f"no valid randomized start in {_TRIES} draws (randomize={radius}); "
-                       "lower randomize")
+    raise RuntimeError(
+        f"no valid randomized start in {_TRIES} draws (randomize={radius}); lower randomize"
+    )

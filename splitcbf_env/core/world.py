@@ -223,6 +223,7 @@ def detect_events(world: World, state: WorldState, x_new: FloatArray) -> tuple[W
 
 def select_envs(mask: BoolArray, new: WorldState, old: WorldState) -> WorldState:
     """Per environment, ``new`` where ``mask`` ``(B,)`` is set and ``old`` elsewhere."""
+
     def pick(a: np.ndarray, b: np.ndarray) -> np.ndarray:
         return np.where(mask.reshape((-1,) + (1,) * (a.ndim - 1)), a, b)
 

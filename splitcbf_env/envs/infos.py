@@ -47,20 +47,22 @@ def robot_infos(
                 relaxed = out.result.relaxed_rows(p)
                 ev = out.events
                 collision = bool(ev.robot_collision[b, i] or ev.obstacle_collision[b, i])
-            infos.append({
-                "tasks_satisfied": state.satisfied[b].copy(),
-                "deadline_missed": state.missed[b].copy(),
-                "deadline_warning": last["warning"][b].copy(),
-                "alpha": state.alpha[b, :, i].copy(),
-                "h": last["h"][b, :, i].copy(),
-                "u_nominal": np.array(u_ref[b, i], dtype=np.float64),
-                "u_safe": np.array(last["u"][b, i], dtype=np.float64),
-                "filter_status": status,
-                "slack": slack,
-                "relaxed": relaxed,
-                "collision": collision,
-                "action_clipped": bool(clipped[b, i]),
-                "coverage_grad": grad[b, i].copy(),
-                "targets_detected": int(np.sum(state.detected[b])),
-            })
+            infos.append(
+                {
+                    "tasks_satisfied": state.satisfied[b].copy(),
+                    "deadline_missed": state.missed[b].copy(),
+                    "deadline_warning": last["warning"][b].copy(),
+                    "alpha": state.alpha[b, :, i].copy(),
+                    "h": last["h"][b, :, i].copy(),
+                    "u_nominal": np.array(u_ref[b, i], dtype=np.float64),
+                    "u_safe": np.array(last["u"][b, i], dtype=np.float64),
+                    "filter_status": status,
+                    "slack": slack,
+                    "relaxed": relaxed,
+                    "collision": collision,
+                    "action_clipped": bool(clipped[b, i]),
+                    "coverage_grad": grad[b, i].copy(),
+                    "targets_detected": int(np.sum(state.detected[b])),
+                }
+            )
     return infos

@@ -98,8 +98,15 @@ class SplitCBFParallelEnv(ParallelEnv):
     ) -> None:
         """Validate the options and build the spaces (see class docstring)."""
         self.scenario = load_scenario(scenario)
-        self.options = EnvOptions(action_mode, safety_filter, backend, solver, randomize,
-                                  observation or ObservationConfig(), reward or RewardConfig())
+        self.options = EnvOptions(
+            action_mode,
+            safety_filter,
+            backend,
+            solver,
+            randomize,
+            observation or ObservationConfig(),
+            reward or RewardConfig(),
+        )
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(
                 f"render_mode must be one of {self.metadata['render_modes']} or None,"
@@ -107,8 +114,9 @@ class SplitCBFParallelEnv(ParallelEnv):
             )
         self.action_mode = action_mode
         self.obs_config = self.options.observation
-        self.max_cycles = check_max_cycles(self.scenario.steps if max_cycles is None
-                                           else max_cycles)
+        self.max_cycles = check_max_cycles(
+            self.scenario.steps if max_cycles is None else max_cycles
+        )
         self.render_mode = render_mode
         self.world = World.from_scenario(self.scenario)
         self.possible_agents = [f"robot_{i}" for i in range(self.world.n_robots)]
@@ -228,8 +236,9 @@ class SplitCBFParallelEnv(ParallelEnv):
         return result
 
     def _infos(self, u_ref: FloatArray, clipped: np.ndarray) -> dict[str, dict[str, Any]]:
-        infos = robot_infos(self.world, self.world_state, self._last, u_ref, clipped[None],
-                            range(1))
+        infos = robot_infos(
+            self.world, self.world_state, self._last, u_ref, clipped[None], range(1)
+        )
         return dict(zip(self.possible_agents, infos, strict=True))
 
     def state(self) -> np.ndarray:

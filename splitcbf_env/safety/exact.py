@@ -51,8 +51,9 @@ def _feasible(cx: float, cy: float, g: FloatArray, b: FloatArray, v: float, tol:
 
 
 @njit(cache=True, nogil=True)
-def _project_one(ux: float, uy: float, g: FloatArray, b: FloatArray, v: float
-                 ) -> tuple[float, float, bool]:
+def _project_one(
+    ux: float, uy: float, g: FloatArray, b: FloatArray, v: float
+) -> tuple[float, float, bool]:
     """Closest feasible candidate to (ux, uy) for one problem (see module docstring)."""
     tol = FEAS_TOL * (1.0 + v)
     if _feasible(ux, uy, g, b, v, tol):
@@ -96,8 +97,9 @@ def _project_one(ux: float, uy: float, g: FloatArray, b: FloatArray, v: float
 
 
 @njit(cache=True, nogil=True)
-def _project_batch(u_ref: FloatArray, g: FloatArray, b: FloatArray, v: FloatArray
-                   ) -> tuple[FloatArray, BoolArray]:
+def _project_batch(
+    u_ref: FloatArray, g: FloatArray, b: FloatArray, v: FloatArray
+) -> tuple[FloatArray, BoolArray]:
     out = np.empty_like(u_ref)
     found = np.empty(u_ref.shape[0], dtype=np.bool_)
     for p in range(u_ref.shape[0]):
@@ -114,10 +116,12 @@ def project(
     and whether the set is non-empty ``(P,)`` (the projection is NaN where it is empty).
     Compiled with numba; one loop over problems, so one env and a batch of envs run the same code.
     """
-    return _project_batch(np.ascontiguousarray(u_ref, dtype=np.float64),
-                          np.ascontiguousarray(g, dtype=np.float64),
-                          np.ascontiguousarray(b, dtype=np.float64),
-                          np.ascontiguousarray(v, dtype=np.float64))
+    return _project_batch(
+        np.ascontiguousarray(u_ref, dtype=np.float64),
+        np.ascontiguousarray(g, dtype=np.float64),
+        np.ascontiguousarray(b, dtype=np.float64),
+        np.ascontiguousarray(v, dtype=np.float64),
+    )
 
 
 def _min_level_slack(

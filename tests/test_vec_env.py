@@ -1,0 +1,113 @@
+"""The vectorized env equals the PettingZoo env step for step, and behaves as an SB3 VecEnv."""
+
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3")
+
+from gymnasium.utils.env_checker import data_equivalence
+
+import splitcbf_env
+from splitcbf_env.agents import RandomPolicy
+
+
+@pytest.mark.parametrize("scenario", ["paper_s1", "paper_s2", "multi_task"])
+@pytest.mark.parametrize("mode", ["coverage", "velocity"])
+def test_vec_env_equals_pettingzoo_env(scenario, mode):
+    copies, seed, cycles = 3, 11, 60
+    options = {"action_mode": mode, "randomize": 15.0, "max_cycles": cycles}
+    vec = splitcbf_env.make_vec_env(scenario, copies, full_infos=True, **options)
+    envs = [splitcbf_env.parallel_env(scenario, **options) for _ in range(copies)]
+    vec.seed(seed)
+    obs = vec.reset()
+    starts = [env.reset(seed=seed + e) for e, env in enumerate(envs)]
+    n = len(envs[0].possible_agents)
+    for e, (o, infos) in enumerate(starts):
+        for i, agent in enumerate(envs[0].possible_agents):
+            np.testing.assert_array_equal(obs[e * n + i], o[agent])
+            assert data_equivalence(vec.reset_infos[e * n + i], infos[agent], exact=True)
+    rng = np.random.default_rng(0)
+    for k in range(2 * cycles + 5):  # crosses two auto-resets
+        actions = rng.uniform(-1.2, 1.2, (copies * n, 2)).astype(np.float32)
+        obs, rew, dones, infos = vec.step(actions)
+        for e, env in enumerate(envs):
+            acts = {a: actions[e * n + i] for i, a in enumerate(env.possible_agents)}
+            o, r, term, trunc, inf = env.step(acts)
+            for i, agent in enumerate(env.possible_agents):
+                j = e * n + i
+                assert rew[j] == np.float32(r[agent])
+                ended = term[agent] or trunc[agent]
+                assert dones[j] == ended
+                info = dict(infos[j])
+                if ended:
+                    np.testing.assert_array_equal(info.pop("terminal_observation"), o[agent])
+                    assert info.pop("TimeLimit.truncated") == (trunc[agent] and not term[agent])
+                else:
+                    np.testing.assert_array_equal(obs[j], o[agent])
+                assert data_equivalence(info, inf[agent], exact=True), (k, j)
+            if not env.agents:
+                o, _ = env.reset()
+                for i, agent in enumerate(env.possible_agents):
+                    np.testing.assert_array_equal(obs[e * n + i], o[agent])
+
+
+def test_seed_reset_contract():
+    vec = splitcbf_env.make_vec_env("paper_s2", 4, randomize=20.0)
+    assert vec.num_envs == 20
+    assert vec.seed(5) == [5, 6, 7, 8]
+    a = vec.reset()
+    vec.seed(5)
+    b = vec.reset()
+    np.testing.assert_array_equal(a, b)
+    assert not np.array_equal(a[:5], a[5:10])
+
+
+def test_truncation_and_sb3_keys():
+    vec = splitcbf_env.make_vec_env("paper_s1", 2, max_cycles=5)
+    vec.reset()
+    for _ in range(4):
+        _, _, dones, infos = vec.step(np.zeros((10, 2), np.float32))
+        assert not dones.any() and infos[0] == {}
+    _, _, dones, infos = vec.step(np.zeros((10, 2), np.float32))
+    assert dones.all() and all(i["TimeLimit.truncated"] for i in infos)
+    assert infos[3]["terminal_observation"].shape == vec.observation_space.shape
+
+
+def test_bad_actions_name_the_sub_env():
+    vec = splitcbf_env.make_vec_env("paper_s1", 2)
+    with pytest.raises(RuntimeError, match="reset"):
+        vec.step(np.zeros((10, 2), np.float32))
+    vec.reset()
+    act = np.zeros((10, 2))
+    act[7, 1] = np.nan
+    with pytest.raises(ValueError, match=r"sub-env 7 \(copy 1, robot_2\)"):
+        vec.step(act)
+    with pytest.raises(ValueError, match="shape"):
+        vec.step(np.zeros((9, 2)))
+    with pytest.raises(ValueError, match="num_envs"):
+        splitcbf_env.make_vec_env("paper_s1", 0)
+
+
+def test_ppo_learns_on_the_vec_env():
+    import torch
+    from stable_baselines3 import PPO
+
+    torch.set_num_threads(1)
+    weights = []
+    for _ in range(2):
+        vec = splitcbf_env.make_vec_env("paper_s2", 2, max_cycles=30, randomize=10.0)
+        model = PPO("MlpPolicy", vec, seed=0, n_steps=32, batch_size=80, n_epochs=2, device="cpu")
+        model.learn(640)
+        weights.append(model.policy.state_dict())
+    assert all(torch.equal(weights[0][k], weights[1][k]) for k in weights[0])
+
+
+def test_random_policy_keeps_running(tmp_path):
+    vec = splitcbf_env.make_vec_env("multi_task", 8, action_mode="velocity")
+    vec.seed(0)
+    vec.reset()
+    policy = RandomPolicy(0)
+    for _ in range(20):
+        acts = np.stack(list(policy({f"r{i}": None for i in range(vec.num_envs)}, {}).values()))
+        obs, rew, dones, _ = vec.step(acts)
+        assert obs.dtype == np.float32 and np.all(np.abs(obs) <= 1) and rew.shape == (48,)

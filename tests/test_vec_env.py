@@ -109,5 +109,5 @@ def test_random_policy_keeps_running(tmp_path):
     policy = RandomPolicy(0)
     for _ in range(20):
         acts = np.stack(list(policy({f"r{i}": None for i in range(vec.num_envs)}, {}).values()))
-        obs, rew, dones, _ = vec.step(acts)
+        obs, rew, _dones, _ = vec.step(acts)
         assert obs.dtype == np.float32 and np.all(np.abs(obs) <= 1) and rew.shape == (48,)

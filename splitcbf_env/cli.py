@@ -68,6 +68,18 @@ def _simulate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _training_command(args: argparse.Namespace) -> int:
+    """Dispatch ``train``/``evaluate``/``compare`` to the training subpackage (imports SB3)."""
+    from .training import evaluate, train
+
+    runner = {"train": (train.build_parser, train.run),
+              "evaluate": (evaluate.add_evaluate_args, evaluate.run_evaluate),
+              "compare": (evaluate.add_compare_args, evaluate.run_compare)}[args.command]
+    parsed = runner[0](argparse.ArgumentParser(prog=f"splitcbf {args.command}")).parse_args(
+        args.rest)
+    return runner[1](parsed)
+
+
 def _scenarios(_: argparse.Namespace) -> int:
     for name in BUILTIN_SCENARIOS:
         s = load_scenario(name)
@@ -99,6 +111,11 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--gif", action="store_true", help="also write an animation episode.gif")
     sim.add_argument("--quiet", action="store_true", help="no progress bar")
     sim.set_defaults(func=_simulate)
+    for name, helptext in (("train", "train a shared policy with SB3 (needs the train extra)"),
+                           ("evaluate", "evaluate a policy on fixed seeds"),
+                           ("compare", "learned policy with/without filter vs baselines")):
+        cmd = sub.add_parser(name, help=helptext, add_help=False)
+        cmd.set_defaults(func=_training_command, command=name, parser=cmd)
     lst = sub.add_parser("scenarios", help="list the built-in scenarios")
     lst.set_defaults(func=_scenarios)
     scn = sub.add_parser("scenario", help="scenario tools")
@@ -113,7 +130,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``splitcbf`` console script."""
     from .config import ScenarioError
 
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args, rest = parser.parse_known_args(argv)
+    if getattr(args, "func", None) is not _training_command and rest:
+        parser.error(f"unrecognized arguments: {' '.join(rest)}")
+    args.rest = rest
     try:
         return int(args.func(args))
     except ScenarioError as exc:

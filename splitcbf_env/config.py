@@ -37,7 +37,7 @@ __all__ = [
 
 CLASS_K_NAMES = ("linear", "quadratic", "cubic")
 PROTOCOLS = ("handover", "paper")
-BUILTIN_SCENARIOS = ("paper_s1", "paper_s2", "multi_task")
+BUILTIN_SCENARIOS = ("paper_s1", "paper_s2", "multi_task", "search")
 
 
 class ScenarioError(ValueError):

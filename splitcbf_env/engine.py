@@ -15,7 +15,7 @@ from .core.splitting import update_alpha
 from .core.world import Events, World, WorldState, detect_events
 from .safety.assemble import assemble
 from .safety.exact import solve_exact
-from .safety.problem import FilterResult, Status
+from .safety.problem import FilterProblem, FilterResult, Status
 from .types import FloatArray
 
 __all__ = ["Backend", "FilterInputError", "StepOutput", "solve", "step"]
@@ -74,6 +74,18 @@ def _check(result: FilterResult, state: WorldState, n: int) -> None:
         )
 
 
+def _switched_off(u: FloatArray, v_max: FloatArray) -> FilterResult:
+    """The result reported when the filter is off: status ``off``, no rows, no slack."""
+    p = u.shape[0]
+    empty = np.zeros((p, 0))
+    problem = FilterProblem(u_ref=u, v_max=v_max.reshape(-1).copy(), G=np.zeros((p, 0, 2)),
+                            b=empty, valid=empty.astype(bool), kind=empty.astype(np.int64),
+                            index=empty.astype(np.int64), weight=empty,
+                            level=empty.astype(np.int64))
+    return FilterResult(u=u, status=np.full(p, Status.OFF), slack=empty,
+                        relaxed=empty.astype(bool), problem=problem)
+
+
 def step(
     world: World,
     state: WorldState,
@@ -89,18 +101,22 @@ def step(
         state: the current state (B environments).
         u_ref: reference velocities ``(B, N, 2)`` (eq. 13's u* or a policy's proposal).
         backend, solver: which solver runs the filter.
-        safety_filter: ``False`` applies ``u_ref`` clipped to the speed disc (ablations only).
+        safety_filter: ``False`` applies ``u_ref`` clipped to the speed disc and solves nothing
+            (ablations only); the result's status is then ``off``.
     """
     batch, n = state.x.shape[:2]
     u_ref = np.asarray(u_ref, dtype=np.float64)
-    result = solve(world, state, u_ref, backend, solver)
-    _check(result, state, n)
     if safety_filter:
+        result = solve(world, state, u_ref, backend, solver)
+        _check(result, state, n)
         u = result.u.reshape(batch, n, 2)
     else:
+        if not np.all(np.isfinite(u_ref)):
+            raise FilterInputError("non-finite reference velocity with the filter off")
         speed = np.sqrt(np.sum(u_ref**2, axis=-1, keepdims=True))
         v = world.v_max[:, None]
         u = u_ref * np.minimum(1.0, v / np.where(speed > 0.0, speed, 1.0))
+        result = _switched_off(u.reshape(-1, 2), np.broadcast_to(world.v_max, (batch, n)))
     new_state, events = detect_events(world, state, state.x + world.dt * u)
     h, _ = world.deadline_h(new_state.x, new_state.time(world.dt))
     ctrl = world.scenario.controller

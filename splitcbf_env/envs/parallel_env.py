@@ -30,7 +30,7 @@ detected; truncated after ``max_cycles`` steps (default horizon / dt).
 **Infos** (fresh objects every step, no wall-clock values): ``tasks_satisfied``,
 ``deadline_missed``, ``deadline_warning`` (M bools), ``alpha``, ``h`` (M floats, the robot's own
 coefficient and eq. 6 value), ``u_nominal``, ``u_safe`` (2 floats, physical units),
-``filter_status`` (``ok``/``relaxed``/``fallback``), ``slack`` (largest row slack), ``relaxed``
+``filter_status`` (``ok``/``relaxed``/``fallback``, ``off`` without the filter), ``slack`` (largest row slack), ``relaxed``
 (names of relaxed rows), ``collision`` (bool), ``action_clipped`` (bool), ``coverage_grad``
 (dH/dx over sensed targets, 2 floats), ``targets_detected`` (team total).
 """

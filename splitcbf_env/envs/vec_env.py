@@ -10,7 +10,8 @@ Seeding follows SB3: ``seed(s)`` applies at the next ``reset``, copy ``e`` drawi
 ``np_random(s + e)``, exactly as ``SplitCBFParallelEnv.reset(seed=s + e)`` would, so with the same
 actions observations, rewards and (with ``full_infos=True``) infos equal the PettingZoo env's.
 Copies auto-reset when they terminate or reach ``max_cycles``; SB3's ``terminal_observation`` and
-``TimeLimit.truncated`` are set then.
+``TimeLimit.truncated`` are set then. ``last_state`` and ``last_output`` hold the batch's state and
+:class:`~splitcbf_env.engine.StepOutput` of the latest step, before any auto-reset.
 """
 
 from __future__ import annotations
@@ -148,6 +149,7 @@ class SplitCBFVecEnv(VecEnv):
         u_ref = reference(self.world, state, action, opt.action_mode)
         new_state, out = step(self.world, state, u_ref, opt.backend, opt.solver, opt.safety_filter)
         self._state = new_state
+        self.last_state, self.last_output = new_state, out  # before any auto-reset
         self._cycles += 1
         self._last = {"u": out.u, "h": out.h, "warning": out.events.warning, "out": out}
         reward = rewards(self.world, new_state, out.u, out.events, opt.reward).reshape(-1)

@@ -43,9 +43,10 @@ class Status:
     RELAXED = 1  # the set was empty: lowest-priority rows relaxed by the least amount
     FALLBACK = 2  # the selected backend failed; the exact solver's answer was used
     INVALID_INPUT = 3  # non-finite problem data; u is NaN and must not be applied
+    OFF = 4  # the filter is switched off (ablations): nothing was solved
 
 
-STATUS_NAMES = ("ok", "relaxed", "fallback", "invalid_input")
+STATUS_NAMES = ("ok", "relaxed", "fallback", "invalid_input", "off")
 
 
 @dataclass(frozen=True, slots=True)

@@ -1,0 +1,94 @@
+"""Measurements 2 and 3: env-steps/s of one PettingZoo env and of batched envs, with baselines.
+
+Every env gets zero actions: ours proposes no coverage velocity, so the filtered deadline pull
+drives the robots; MPE2 and VMAS apply no force. The PettingZoo envs are reset when
+``env.agents`` is empty, our vectorized env auto-resets, and VMAS ``navigation`` (no
+``max_steps``, goals never reached with zero actions) never ends.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+import splitcbf_env
+
+from .common import Unavailable, rate
+
+__all__ = [
+    "ROBOTS",
+    "mpe2_single",
+    "ours_batch",
+    "ours_single",
+    "vec_rate",
+    "vmas_batch",
+]
+
+ROBOTS = 5  # paper_s1 has five robots; every baseline is built with five agents
+SCENARIO = "paper_s1"
+
+
+def _parallel_rate(env: Any, actions: dict[str, np.ndarray], seconds: float) -> dict[str, Any]:
+    env.reset(seed=0)
+
+    def step() -> None:
+        if not env.agents:
+            env.reset()
+        env.step(actions)
+
+    return rate(step, seconds)
+
+
+def ours_single(seconds: float) -> dict[str, Any]:
+    """``splitcbf_env.parallel_env("paper_s1")``: filter on, coverage mode, zero actions."""
+    env = splitcbf_env.parallel_env(SCENARIO)
+    out = _parallel_rate(env, {a: np.zeros(2) for a in env.possible_agents}, seconds)
+    return {**out, "max_cycles": env.max_cycles}
+
+
+def mpe2_single(seconds: float, max_cycles: int) -> dict[str, Any]:
+    """MPE2 ``simple_spread_v3`` with N = 5 continuous agents, episodes as long as ours."""
+    try:
+        from mpe2 import simple_spread_v3
+    except ImportError as exc:
+        raise Unavailable(f"mpe2 is not installed ({exc})") from None
+    env = simple_spread_v3.parallel_env(N=ROBOTS, continuous_actions=True, max_cycles=max_cycles)
+    actions = {a: np.zeros(env.action_space(a).shape, np.float32) for a in env.possible_agents}
+    out = _parallel_rate(env, actions, seconds)
+    return {**out, "max_cycles": max_cycles}
+
+
+def ours_batch(envs: int) -> tuple[Any, np.ndarray]:
+    """``make_vec_env("paper_s1", envs)`` after reset, and zero actions ``(envs * 5, 2)``."""
+    make = getattr(splitcbf_env, "make_vec_env", None)
+    if make is None:
+        raise Unavailable("splitcbf_env.make_vec_env is not importable")
+    try:
+        env = make(SCENARIO, envs)
+    except ImportError as exc:  # stable-baselines3 is an optional dependency
+        raise Unavailable(f"make_vec_env needs stable-baselines3 ({exc})") from None
+    env.reset()
+    return env, np.zeros((envs * ROBOTS, 2), np.float32)
+
+
+def vmas_batch(envs: int) -> tuple[Any, list[Any]]:
+    """VMAS ``navigation`` with 5 agents on the CPU after reset, and zero actions."""
+    try:
+        import torch
+        import vmas
+    except ImportError as exc:
+        raise Unavailable(f"vmas is not installed ({exc})") from None
+    env = vmas.make_env(
+        "navigation", num_envs=envs, device="cpu", continuous_actions=True, n_agents=ROBOTS
+    )
+    env.reset()
+    return env, [torch.zeros(envs, 2) for _ in range(ROBOTS)]
+
+
+def vec_rate(batch: Callable[[int], tuple[Any, Any]], envs: int, seconds: float) -> dict[str, Any]:
+    """Env-steps/s (envs x steps / s) of ``envs`` batched envs built by ``batch``."""
+    env, actions = batch(envs)
+    out = rate(lambda: env.step(actions), seconds)
+    return {**out, "envs": envs, "env_steps_per_second": envs * out["per_second"]}

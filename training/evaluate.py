@@ -1,0 +1,256 @@
+"""Evaluate policies through the PettingZoo env on fixed seeds, and compare them.
+
+``splitcbf evaluate`` and ``splitcbf compare`` run :func:`evaluate` and :func:`compare`. Episode
+``e`` uses seed ``seed + e`` for the env (randomized starts) and the policy, for every policy, so
+all policies face the same starts. Per-episode metrics are computed from the env's per-step
+infos: targets detected, tasks satisfied, deadlines missed, collisions (robot-steps in contact),
+interventions (mean |u_safe - u_nominal| over robots and steps), relaxed steps (steps in which any
+robot's filter relaxed a row) and energy (sum over steps and robots of |u|^2 / v_max^2 dt).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from splitcbf_env.agents import CBFBaseline, NearestTaskPolicy, RandomPolicy
+from splitcbf_env.config import load_scenario
+from splitcbf_env.envs import parallel_env
+
+__all__ = ["SB3Policy", "compare", "episode_metrics", "evaluate", "main", "summarize"]
+
+METRICS = ("targets_detected", "tasks_satisfied", "deadlines_missed", "collisions",
+           "intervention", "relaxed_steps", "energy")
+
+
+class SB3Policy:
+    """A trained SB3 model as a :class:`~splitcbf_env.agents.Policy` (parameter sharing)."""
+
+    def __init__(self, path: Path) -> None:
+        """Load ``model.zip`` and its ``config.json`` (same folder)."""
+        from stable_baselines3 import PPO, SAC
+
+        self.config = json.loads((path.parent / "config.json").read_text())
+        self.model = {"ppo": PPO, "sac": SAC}[self.config["algo"]].load(path, device="cpu")
+
+    def reset(self, seed: int | None = None) -> None:
+        """Deterministic actions: nothing to reset."""
+        del seed
+
+    def __call__(self, observations: dict[str, np.ndarray], infos: dict[str, Any]
+                 ) -> dict[str, np.ndarray]:
+        """The model's deterministic action for every agent."""
+        agents = sorted(observations, key=lambda a: int(a.split("_")[1]))
+        actions, _ = self.model.predict(np.stack([observations[a] for a in agents]),
+                                        deterministic=True)
+        return dict(zip(agents, actions, strict=True))
+
+
+def episode_metrics(history: list[dict[str, dict[str, Any]]], dt: float,
+                    v_max: np.ndarray) -> dict[str, float]:
+    """Metrics of one episode from its infos (``history[0]`` is the reset's)."""
+    steps = history[1:]
+    agents = sorted(history[0], key=lambda a: int(a.split("_")[1]))
+    final = steps[-1][agents[0]]
+    gaps, energy, collisions, relaxed = [], 0.0, 0, 0
+    for infos in steps:
+        for i, a in enumerate(agents):
+            info = infos[a]
+            gaps.append(float(np.linalg.norm(info["u_safe"] - info["u_nominal"])))
+            energy += float(np.sum(info["u_safe"] ** 2)) / v_max[i] ** 2 * dt
+            collisions += int(info["collision"])
+        relaxed += int(any(infos[a]["filter_status"] == "relaxed" for a in agents))
+    return {"targets_detected": float(final["targets_detected"]),
+            "tasks_satisfied": float(np.sum(final["tasks_satisfied"])),
+            "deadlines_missed": float(np.sum(final["deadline_missed"])),
+            "collisions": float(collisions), "intervention": float(np.mean(gaps)),
+            "relaxed_steps": float(relaxed), "energy": energy}
+
+
+def summarize(episodes: list[dict[str, float]]) -> dict[str, dict[str, float]]:
+    """Mean and 95% confidence half-width (Student t) of every metric."""
+    from scipy import stats
+
+    out = {}
+    for key in METRICS:
+        values = np.array([ep[key] for ep in episodes])
+        n = len(values)
+        half = (float(stats.t.ppf(0.975, n - 1) * values.std(ddof=1) / math.sqrt(n))
+                if n > 1 else float("nan"))
+        out[key] = {"mean": float(values.mean()), "ci95": half, "min": float(values.min()),
+                    "max": float(values.max())}
+    return out
+
+
+def _make_policy(policy: str, env: Any) -> Any:
+    if policy == "cbf":
+        return CBFBaseline(env)
+    if policy == "random":
+        return RandomPolicy(0)
+    if policy == "nearest":
+        return NearestTaskPolicy(env)
+    return SB3Policy(Path(policy))
+
+
+def _mode_and_randomize(policy: str, action_mode: str | None, randomize: float | None
+                        ) -> tuple[str, float]:
+    config: dict[str, Any] = {}
+    if policy not in ("cbf", "random", "nearest"):
+        config = json.loads((Path(policy).parent / "config.json").read_text())
+    default_mode = {"cbf": "coverage", "nearest": "velocity"}.get(policy, "coverage")
+    mode = action_mode or config.get("action_mode", default_mode)
+    return mode, config.get("randomize", 30.0) if randomize is None else randomize
+
+
+def evaluate(scenario: str, policy: str, episodes: int, seed: int, safety_filter: bool = True,
+             action_mode: str | None = None, randomize: float | None = None
+             ) -> dict[str, Any]:
+    """Run ``episodes`` episodes; return per-episode metrics and their summary."""
+    mode, radius = _mode_and_randomize(policy, action_mode, randomize)
+    env = parallel_env(scenario, action_mode=mode, safety_filter=safety_filter,
+                       randomize=radius)
+    agent = _make_policy(policy, env)
+    rows = []
+    for e in range(episodes):
+        agent.reset(seed + e)
+        obs, infos = env.reset(seed=seed + e)
+        history = [infos]
+        while env.agents:
+            obs, _, _, _, infos = env.step(agent(obs, infos))
+            history.append(infos)
+        rows.append(episode_metrics(history, env.world.dt, env.world.v_max))
+    return {"scenario": load_scenario(scenario).name, "policy": policy, "episodes": episodes,
+            "seed": seed, "safety_filter": safety_filter, "action_mode": mode,
+            "randomize": radius, "per_episode": rows, "summary": summarize(rows)}
+
+
+def format_table(results: list[dict[str, Any]], labels: list[str]) -> str:
+    """One row per result: mean ± 95% CI of every metric."""
+    head = f"{'policy':24s}" + "".join(f"{k:>22s}" for k in METRICS)
+    lines = [head]
+    for label, res in zip(labels, results, strict=True):
+        cells = "".join(f"{res['summary'][k]['mean']:>12.3f} ±{res['summary'][k]['ci95']:>8.3f}"
+                        for k in METRICS)
+        lines.append(f"{label:24s}{cells}")
+    return "\n".join(lines)
+
+
+def compare(scenario: str, model: Path, episodes: int, seed: int, out: Path) -> dict[str, Any]:
+    """Learned policy with and without the filter, the CBF baseline and random, same seeds."""
+    runs = [("learned + filter", str(model), True), ("learned, no filter", str(model), False),
+            ("pure CBF baseline", "cbf", True), ("random + filter", "random", True)]
+    results = [evaluate(scenario, pol, episodes, seed, safety_filter=filt)
+               for _, pol, filt in runs]
+    labels = [label for label, _, _ in runs]
+    out.mkdir(parents=True, exist_ok=True)
+    report = {"labels": labels, "results": results}
+    (out / "comparison.json").write_text(json.dumps(report, indent=2) + "\n")
+    _plot_comparison(labels, results, out / "comparison.png")
+    progress = model.parent / "progress.csv"
+    if progress.is_file():
+        _plot_learning_curve(progress, out / "learning_curve.png")
+    print(format_table(results, labels))
+    return report
+
+
+def _plot_comparison(labels: list[str], results: list[dict[str, Any]], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    keys = ("targets_detected", "deadlines_missed", "collisions")
+    fig, axes = plt.subplots(1, len(keys), figsize=(12, 3.6))
+    for ax, key in zip(axes, keys, strict=True):
+        means = [r["summary"][key]["mean"] for r in results]
+        errs = [r["summary"][key]["ci95"] for r in results]
+        ax.bar(range(len(labels)), means, yerr=errs, color=["C0", "C3", "C2", "C7"], capsize=4)
+        ax.set_xticks(range(len(labels)), labels, rotation=20, ha="right", fontsize=8)
+        ax.set_title(f"{key.replace('_', ' ')} per episode")
+    fig.suptitle(f"{results[0]['scenario']}: {results[0]['episodes']} episodes, same seeds, "
+                 "mean ± 95% CI")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _plot_learning_curve(progress: Path, path: Path) -> None:
+    import csv
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    with progress.open() as f:
+        rows = list(csv.DictReader(f))
+    steps = [float(r["timesteps"]) for r in rows]
+    fig, ax = plt.subplots(figsize=(6.4, 3.6))
+    ax.plot(steps, [float(r["targets"]) for r in rows], label="targets detected / episode")
+    ax.plot(steps, [float(r["missed"]) for r in rows], label="deadlines missed / episode")
+    ax.plot(steps, [float(r["collisions"]) for r in rows], label="collisions / episode")
+    ax.set_xlabel("timesteps (robot-steps)")
+    ax.set_title("training through the filter (last 50 episodes per point)")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def add_evaluate_args(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
+    """Arguments of ``splitcbf evaluate``."""
+    p.add_argument("--scenario", default="search")
+    p.add_argument("--policy", default="cbf", help="cbf | random | nearest | PATH to model.zip")
+    p.add_argument("--episodes", type=int, default=50)
+    p.add_argument("--seed", type=int, default=1000)
+    p.add_argument("--no-filter", action="store_true", help="turn the safety filter off")
+    p.add_argument("--action-mode", choices=("coverage", "velocity"), default=None)
+    p.add_argument("--randomize", type=float, default=None)
+    p.add_argument("--out", type=Path, default=None)
+    return p
+
+
+def add_compare_args(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
+    """Arguments of ``splitcbf compare``."""
+    p.add_argument("--scenario", default="search")
+    p.add_argument("--model", type=Path, required=True, help="path to model.zip")
+    p.add_argument("--episodes", type=int, default=50)
+    p.add_argument("--seed", type=int, default=1000)
+    p.add_argument("--out", type=Path, default=None)
+    return p
+
+
+def run_evaluate(args: argparse.Namespace) -> int:
+    """Run a parsed ``evaluate`` command."""
+    res = evaluate(args.scenario, args.policy, args.episodes, args.seed, not args.no_filter,
+                   args.action_mode, args.randomize)
+    out = args.out or Path("runs") / "evaluate" / res["scenario"]
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "evaluation.json").write_text(json.dumps(res, indent=2) + "\n")
+    label = args.policy + ("" if not args.no_filter else " (no filter)")
+    print(format_table([res], [label[-24:]]))
+    print(f"wrote {out / 'evaluation.json'}")
+    return 0
+
+
+def run_compare(args: argparse.Namespace) -> int:
+    """Run a parsed ``compare`` command."""
+    out = args.out or Path("runs") / "compare" / load_scenario(args.scenario).name
+    compare(args.scenario, args.model, args.episodes, args.seed, out)
+    print(f"wrote {out / 'comparison.json'}, {out / 'comparison.png'}")
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m training.evaluate``: the ``evaluate`` command."""
+    return run_evaluate(add_evaluate_args(argparse.ArgumentParser()).parse_args(argv))
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,165 @@
+"""Train a shared policy with stable-baselines3 through the safety filter.
+
+``splitcbf train`` and ``python -m training.train`` (from the repository root) run :func:`main`.
+The vectorized env (every robot of every copy a sub-env, parameter sharing) runs in ``coverage``
+action mode by default: the policy proposes the coverage term and the filter keeps deadlines,
+collisions and connectivity. Starts are randomized at every reset (``--randomize``).
+
+Writes into ``--out``: ``model.zip``, ``config.json`` (the resolved configuration, scenario TOML
+included), ``scenario.toml``, ``progress.csv`` (the learning curve: per rollout the mean episode
+return, targets detected, deadlines missed and collisions of the episodes finished so far),
+``checkpoints/`` and TensorBoard logs in ``tb/``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from stable_baselines3 import PPO, SAC
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback
+from tqdm import tqdm
+
+from splitcbf_env.config import load_scenario, scenario_to_toml
+from splitcbf_env.envs.vec_env import SplitCBFVecEnv
+
+__all__ = ["build_parser", "main", "train"]
+
+ALGOS = {"ppo": PPO, "sac": SAC}
+
+
+class _Progress(BaseCallback):
+    """tqdm progress bar plus the learning curve: episode statistics per rollout, to CSV."""
+
+    def __init__(self, total: int, path: Path, robots: int, quiet: bool) -> None:
+        super().__init__()
+        self.bar = tqdm(total=total, unit="step", disable=quiet)
+        self.path, self.robots = path, robots
+        self.rows: list[dict[str, float]] = []
+        self.window: list[dict[str, float]] = []
+        self.start = time.perf_counter()
+
+    def _on_step(self) -> bool:
+        self.bar.update(self.training_env.num_envs)
+        infos, dones = self.locals["infos"], self.locals["dones"]
+        for k in np.flatnonzero(dones)[:: self.robots]:
+            self.window.append(dict(infos[k]["splitcbf_episode"]))
+        return True
+
+    def _on_rollout_end(self) -> None:
+        recent = self.window[-50:]
+        if not recent:
+            return
+        row = {"timesteps": float(self.num_timesteps),
+               "wall_s": time.perf_counter() - self.start, "episodes": float(len(self.window))}
+        for key in ("return", "targets", "missed", "collisions"):
+            row[key] = float(np.mean([ep[key] for ep in recent]))
+        self.rows.append(row)
+        with self.path.open("w", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=list(row))
+            writer.writeheader()
+            writer.writerows(self.rows)
+
+    def _on_training_end(self) -> None:
+        self.bar.close()
+
+
+class EpisodeStats(SplitCBFVecEnv):
+    """The vec env plus per-copy episode statistics at episode ends (in robot 0's info)."""
+
+    def reset(self) -> np.ndarray:
+        """Reset and clear the running statistics."""
+        self._ret = np.zeros(self.copies)
+        self._coll = np.zeros(self.copies)
+        return super().reset()
+
+    def step_wait(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[dict[str, Any]]]:
+        """Accumulate team return and collisions; report them with targets and misses."""
+        obs, rew, dones, infos = super().step_wait()
+        events, state = self.last_output.events, self.last_state
+        self._coll += np.sum(events.robot_collision | events.obstacle_collision, axis=-1)
+        self._ret += rew.reshape(self.copies, self.n).mean(axis=-1)
+        for e in np.flatnonzero(dones.reshape(self.copies, self.n)[:, 0]):
+            stats = {"return": float(self._ret[e]), "targets": float(np.sum(state.detected[e])),
+                     "missed": float(np.sum(state.missed[e])), "collisions": float(self._coll[e])}
+            infos[e * self.n]["splitcbf_episode"] = stats
+            # SB3's Monitor convention, so rollout/ep_rew_mean reaches TensorBoard
+            infos[e * self.n]["episode"] = {"r": stats["return"], "l": int(state.k[e]), "t": 0.0}
+            self._ret[e] = 0.0
+            self._coll[e] = 0.0
+        return obs, rew, dones, infos
+
+
+def train(scenario: str, algo: str, timesteps: int, num_envs: int, seed: int, out: Path,
+          action_mode: str = "coverage", randomize: float = 30.0, quiet: bool = False,
+          **hyper: Any) -> Path:
+    """Train and save; return the model path (see module docstring for the outputs)."""
+    import torch
+
+    torch.manual_seed(seed)
+    out.mkdir(parents=True, exist_ok=True)
+    sc = load_scenario(scenario)
+    venv = EpisodeStats(sc, num_envs, action_mode=action_mode, randomize=randomize)
+    defaults: dict[str, Any] = {"ppo": {"n_steps": 256, "batch_size": 2048, "n_epochs": 5,
+                                        "learning_rate": 3e-4, "gamma": 0.995,
+                                        "use_sde": True, "sde_sample_freq": 16},
+                                "sac": {"learning_starts": 1000, "batch_size": 256,
+                                        "train_freq": 1, "gradient_steps": 1}}[algo]
+    params = {**defaults, **hyper}
+    model = ALGOS[algo]("MlpPolicy", venv, seed=seed, device="cpu", verbose=0,
+                        tensorboard_log=str(out / "tb"), **params)
+    config = {"scenario": sc.name, "scenario_toml": scenario_to_toml(sc), "algo": algo,
+              "timesteps": timesteps, "num_envs": num_envs, "seed": seed,
+              "action_mode": action_mode, "randomize": randomize, "hyperparameters": params,
+              "robots": venv.n}
+    (out / "config.json").write_text(json.dumps(config, indent=2) + "\n")
+    (out / "scenario.toml").write_text(config["scenario_toml"])
+    progress = _Progress(timesteps, out / "progress.csv", venv.n, quiet)
+    checkpoints = CheckpointCallback(max(timesteps // (5 * venv.num_envs), 1),
+                                     str(out / "checkpoints"), name_prefix=algo)
+    start = time.perf_counter()
+    model.learn(total_timesteps=timesteps, callback=CallbackList([progress, checkpoints]))
+    config["wall_s"] = time.perf_counter() - start
+    (out / "config.json").write_text(json.dumps(config, indent=2) + "\n")
+    model.save(out / "model.zip")
+    return out / "model.zip"
+
+
+def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
+    """Arguments of ``splitcbf train``."""
+    p = parser or argparse.ArgumentParser(prog="splitcbf train", description=__doc__)
+    p.add_argument("--scenario", default="search", help="built-in name or TOML file")
+    p.add_argument("--algo", choices=sorted(ALGOS), default="ppo")
+    p.add_argument("--timesteps", type=int, default=1_000_000, help="robot-steps (SB3 count)")
+    p.add_argument("--num-envs", type=int, default=32, help="scenario copies (x robots)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", type=Path, default=None, help="default runs/train/<scenario>")
+    p.add_argument("--action-mode", choices=("coverage", "velocity"), default="coverage")
+    p.add_argument("--randomize", type=float, default=30.0, help="start perturbation radius")
+    p.add_argument("--quiet", action="store_true")
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point (``python -m training.train``)."""
+    args = build_parser().parse_args(argv)
+    return run(args)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run a parsed ``train`` command."""
+    out = args.out or Path("runs") / "train" / load_scenario(args.scenario).name
+    path = train(args.scenario, args.algo, args.timesteps, args.num_envs, args.seed, out,
+                 args.action_mode, args.randomize, args.quiet)
+    print(f"saved {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

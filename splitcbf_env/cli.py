@@ -72,11 +72,14 @@ def _training_command(args: argparse.Namespace) -> int:
     """Dispatch ``train``/``evaluate``/``compare`` to the training subpackage (imports SB3)."""
     from .training import evaluate, train
 
-    runner = {"train": (train.build_parser, train.run),
-              "evaluate": (evaluate.add_evaluate_args, evaluate.run_evaluate),
-              "compare": (evaluate.add_compare_args, evaluate.run_compare)}[args.command]
+    runner = {
+        "train": (train.build_parser, train.run),
+        "evaluate": (evaluate.add_evaluate_args, evaluate.run_evaluate),
+        "compare": (evaluate.add_compare_args, evaluate.run_compare),
+    }[args.command]
     parsed = runner[0](argparse.ArgumentParser(prog=f"splitcbf {args.command}")).parse_args(
-        args.rest)
+        args.rest
+    )
     return runner[1](parsed)
 
 
@@ -111,9 +114,11 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--gif", action="store_true", help="also write an animation episode.gif")
     sim.add_argument("--quiet", action="store_true", help="no progress bar")
     sim.set_defaults(func=_simulate)
-    for name, helptext in (("train", "train a shared policy with SB3 (needs the train extra)"),
-                           ("evaluate", "evaluate a policy on fixed seeds"),
-                           ("compare", "learned policy with/without filter vs baselines")):
+    for name, helptext in (
+        ("train", "train a shared policy with SB3 (needs the train extra)"),
+        ("evaluate", "evaluate a policy on fixed seeds"),
+        ("compare", "learned policy with/without filter vs baselines"),
+    ):
         cmd = sub.add_parser(name, help=helptext, add_help=False)
         cmd.set_defaults(func=_training_command, command=name, parser=cmd)
     lst = sub.add_parser("scenarios", help="list the built-in scenarios")

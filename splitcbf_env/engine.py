@@ -78,12 +78,20 @@ def _switched_off(u: FloatArray, v_max: FloatArray) -> FilterResult:
     """The result reported when the filter is off: status ``off``, no rows, no slack."""
     p = u.shape[0]
     empty = np.zeros((p, 0))
-    problem = FilterProblem(u_ref=u, v_max=v_max.reshape(-1).copy(), G=np.zeros((p, 0, 2)),
-                            b=empty, valid=empty.astype(bool), kind=empty.astype(np.int64),
-                            index=empty.astype(np.int64), weight=empty,
-                            level=empty.astype(np.int64))
-    return FilterResult(u=u, status=np.full(p, Status.OFF), slack=empty,
-                        relaxed=empty.astype(bool), problem=problem)
+    problem = FilterProblem(
+        u_ref=u,
+        v_max=v_max.reshape(-1).copy(),
+        G=np.zeros((p, 0, 2)),
+        b=empty,
+        valid=empty.astype(bool),
+        kind=empty.astype(np.int64),
+        index=empty.astype(np.int64),
+        weight=empty,
+        level=empty.astype(np.int64),
+    )
+    return FilterResult(
+        u=u, status=np.full(p, Status.OFF), slack=empty, relaxed=empty.astype(bool), problem=problem
+    )
 
 
 def step(

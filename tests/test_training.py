@@ -15,8 +15,27 @@ from splitcbf_env.training.evaluate import episode_metrics, evaluate
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory):
     out = tmp_path_factory.mktemp("train")
-    assert main(["train", "--scenario", "search", "--algo", "ppo", "--timesteps", "4096",
-                 "--num-envs", "2", "--seed", "0", "--out", str(out), "--quiet"]) == 0
+    assert (
+        main(
+            [
+                "train",
+                "--scenario",
+                "search",
+                "--algo",
+                "ppo",
+                "--timesteps",
+                "4096",
+                "--num-envs",
+                "2",
+                "--seed",
+                "0",
+                "--out",
+                str(out),
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     return out
 
 
@@ -32,8 +51,7 @@ def test_train_writes_model_config_and_curve(trained):
 
 def test_evaluate_loads_the_model_and_is_deterministic(trained, tmp_path):
     model = str(trained / "model.zip")
-    argv = ["evaluate", "--scenario", "search", "--policy", model, "--episodes", "2",
-            "--seed", "5"]
+    argv = ["evaluate", "--scenario", "search", "--policy", model, "--episodes", "2", "--seed", "5"]
     assert main([*argv, "--out", str(tmp_path / "a")]) == 0
     assert main([*argv, "--out", str(tmp_path / "b")]) == 0
     a = json.loads((tmp_path / "a" / "evaluation.json").read_text())
@@ -52,11 +70,13 @@ def test_summary_counts_equal_the_per_step_infos():
     assert metrics["collisions"] == sum(h[a]["collision"] for h in history[1:] for a in agents)
     assert metrics["collisions"] > 0
     assert metrics["deadlines_missed"] == np.sum(history[-1]["robot_0"]["deadline_missed"])
-    res = evaluate("paper_s2", "random", 2, 0, safety_filter=True, action_mode="velocity",
-                   randomize=0.0)
+    res = evaluate(
+        "paper_s2", "random", 2, 0, safety_filter=True, action_mode="velocity", randomize=0.0
+    )
     ep = res["per_episode"][0]
-    assert res["summary"]["collisions"]["mean"] == np.mean([e["collisions"]
-                                                          for e in res["per_episode"]])
+    assert res["summary"]["collisions"]["mean"] == np.mean(
+        [e["collisions"] for e in res["per_episode"]]
+    )
     assert ep["tasks_satisfied"] + ep["deadlines_missed"] == 1
 
 
@@ -81,15 +101,46 @@ def test_no_filter_really_turns_the_filter_off(trained, tmp_path):
 
 
 def test_sac_trains(tmp_path):
-    assert main(["train", "--scenario", "paper_s1", "--algo", "sac", "--timesteps", "1500",
-                 "--num-envs", "1", "--out", str(tmp_path), "--quiet"]) == 0
+    assert (
+        main(
+            [
+                "train",
+                "--scenario",
+                "paper_s1",
+                "--algo",
+                "sac",
+                "--timesteps",
+                "1500",
+                "--num-envs",
+                "1",
+                "--out",
+                str(tmp_path),
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     res = evaluate("paper_s1", str(tmp_path / "model.zip"), 1, 0)
     assert res["summary"]["deadlines_missed"]["mean"] == 0.0
 
 
 def test_compare_writes_table_and_figures(trained, tmp_path):
-    assert main(["compare", "--scenario", "search", "--model", str(trained / "model.zip"),
-                 "--episodes", "2", "--out", str(tmp_path)]) == 0
+    assert (
+        main(
+            [
+                "compare",
+                "--scenario",
+                "search",
+                "--model",
+                str(trained / "model.zip"),
+                "--episodes",
+                "2",
+                "--out",
+                str(tmp_path),
+            ]
+        )
+        == 0
+    )
     report = json.loads((tmp_path / "comparison.json").read_text())
     assert report["labels"][1] == "learned, no filter"
     assert report["results"][1]["safety_filter"] is False

@@ -25,8 +25,15 @@ from splitcbf_env.envs import parallel_env
 
 __all__ = ["SB3Policy", "compare", "episode_metrics", "evaluate", "main", "summarize"]
 
-METRICS = ("targets_detected", "tasks_satisfied", "deadlines_missed", "collisions",
-           "intervention", "relaxed_steps", "energy")
+METRICS = (
+    "targets_detected",
+    "tasks_satisfied",
+    "deadlines_missed",
+    "collisions",
+    "intervention",
+    "relaxed_steps",
+    "energy",
+)
 
 
 class SB3Policy:
@@ -43,17 +50,20 @@ class SB3Policy:
         """Deterministic actions: nothing to reset."""
         del seed
 
-    def __call__(self, observations: dict[str, np.ndarray], infos: dict[str, Any]
-                 ) -> dict[str, np.ndarray]:
+    def __call__(
+        self, observations: dict[str, np.ndarray], infos: dict[str, Any]
+    ) -> dict[str, np.ndarray]:
         """The model's deterministic action for every agent."""
         agents = sorted(observations, key=lambda a: int(a.split("_")[1]))
-        actions, _ = self.model.predict(np.stack([observations[a] for a in agents]),
-                                        deterministic=True)
+        actions, _ = self.model.predict(
+            np.stack([observations[a] for a in agents]), deterministic=True
+        )
         return dict(zip(agents, actions, strict=True))
 
 
-def episode_metrics(history: list[dict[str, dict[str, Any]]], dt: float,
-                    v_max: np.ndarray) -> dict[str, float]:
+def episode_metrics(
+    history: list[dict[str, dict[str, Any]]], dt: float, v_max: np.ndarray
+) -> dict[str, float]:
     """Metrics of one episode from its infos (``history[0]`` is the reset's)."""
     steps = history[1:]
     agents = sorted(history[0], key=lambda a: int(a.split("_")[1]))
@@ -66,11 +76,15 @@ def episode_metrics(history: list[dict[str, dict[str, Any]]], dt: float,
             energy += float(np.sum(info["u_safe"] ** 2)) / v_max[i] ** 2 * dt
             collisions += int(info["collision"])
         relaxed += int(any(infos[a]["filter_status"] == "relaxed" for a in agents))
-    return {"targets_detected": float(final["targets_detected"]),
-            "tasks_satisfied": float(np.sum(final["tasks_satisfied"])),
-            "deadlines_missed": float(np.sum(final["deadline_missed"])),
-            "collisions": float(collisions), "intervention": float(np.mean(gaps)),
-            "relaxed_steps": float(relaxed), "energy": energy}
+    return {
+        "targets_detected": float(final["targets_detected"]),
+        "tasks_satisfied": float(np.sum(final["tasks_satisfied"])),
+        "deadlines_missed": float(np.sum(final["deadline_missed"])),
+        "collisions": float(collisions),
+        "intervention": float(np.mean(gaps)),
+        "relaxed_steps": float(relaxed),
+        "energy": energy,
+    }
 
 
 def summarize(episodes: list[dict[str, float]]) -> dict[str, dict[str, float]]:
@@ -81,10 +95,17 @@ def summarize(episodes: list[dict[str, float]]) -> dict[str, dict[str, float]]:
     for key in METRICS:
         values = np.array([ep[key] for ep in episodes])
         n = len(values)
-        half = (float(stats.t.ppf(0.975, n - 1) * values.std(ddof=1) / math.sqrt(n))
-                if n > 1 else float("nan"))
-        out[key] = {"mean": float(values.mean()), "ci95": half, "min": float(values.min()),
-                    "max": float(values.max())}
+        half = (
+            float(stats.t.ppf(0.975, n - 1) * values.std(ddof=1) / math.sqrt(n))
+            if n > 1
+            else float("nan")
+        )
+        out[key] = {
+            "mean": float(values.mean()),
+            "ci95": half,
+            "min": float(values.min()),
+            "max": float(values.max()),
+        }
     return out
 
 
@@ -98,8 +119,9 @@ def _make_policy(policy: str, env: Any) -> Any:
     return SB3Policy(Path(policy))
 
 
-def _mode_and_randomize(policy: str, action_mode: str | None, randomize: float | None
-                        ) -> tuple[str, float]:
+def _mode_and_randomize(
+    policy: str, action_mode: str | None, randomize: float | None
+) -> tuple[str, float]:
     config: dict[str, Any] = {}
     if policy not in ("cbf", "random", "nearest"):
         config = json.loads((Path(policy).parent / "config.json").read_text())
@@ -108,13 +130,18 @@ def _mode_and_randomize(policy: str, action_mode: str | None, randomize: float |
     return mode, config.get("randomize", 30.0) if randomize is None else randomize
 
 
-def evaluate(scenario: str, policy: str, episodes: int, seed: int, safety_filter: bool = True,
-             action_mode: str | None = None, randomize: float | None = None
-             ) -> dict[str, Any]:
+def evaluate(
+    scenario: str,
+    policy: str,
+    episodes: int,
+    seed: int,
+    safety_filter: bool = True,
+    action_mode: str | None = None,
+    randomize: float | None = None,
+) -> dict[str, Any]:
     """Run ``episodes`` episodes; return per-episode metrics and their summary."""
     mode, radius = _mode_and_randomize(policy, action_mode, randomize)
-    env = parallel_env(scenario, action_mode=mode, safety_filter=safety_filter,
-                       randomize=radius)
+    env = parallel_env(scenario, action_mode=mode, safety_filter=safety_filter, randomize=radius)
     agent = _make_policy(policy, env)
     rows = []
     for e in range(episodes):
@@ -125,9 +152,17 @@ def evaluate(scenario: str, policy: str, episodes: int, seed: int, safety_filter
             obs, _, _, _, infos = env.step(agent(obs, infos))
             history.append(infos)
         rows.append(episode_metrics(history, env.world.dt, env.world.v_max))
-    return {"scenario": load_scenario(scenario).name, "policy": policy, "episodes": episodes,
-            "seed": seed, "safety_filter": safety_filter, "action_mode": mode,
-            "randomize": radius, "per_episode": rows, "summary": summarize(rows)}
+    return {
+        "scenario": load_scenario(scenario).name,
+        "policy": policy,
+        "episodes": episodes,
+        "seed": seed,
+        "safety_filter": safety_filter,
+        "action_mode": mode,
+        "randomize": radius,
+        "per_episode": rows,
+        "summary": summarize(rows),
+    }
 
 
 def format_table(results: list[dict[str, Any]], labels: list[str]) -> str:
@@ -135,18 +170,23 @@ def format_table(results: list[dict[str, Any]], labels: list[str]) -> str:
     head = f"{'policy':24s}" + "".join(f"{k:>22s}" for k in METRICS)
     lines = [head]
     for label, res in zip(labels, results, strict=True):
-        cells = "".join(f"{res['summary'][k]['mean']:>12.3f} ±{res['summary'][k]['ci95']:>8.3f}"
-                        for k in METRICS)
+        cells = "".join(
+            f"{res['summary'][k]['mean']:>12.3f} ±{res['summary'][k]['ci95']:>8.3f}"
+            for k in METRICS
+        )
         lines.append(f"{label:24s}{cells}")
     return "\n".join(lines)
 
 
 def compare(scenario: str, model: Path, episodes: int, seed: int, out: Path) -> dict[str, Any]:
     """Learned policy with and without the filter, the CBF baseline and random, same seeds."""
-    runs = [("learned + filter", str(model), True), ("learned, no filter", str(model), False),
-            ("pure CBF baseline", "cbf", True), ("random + filter", "random", True)]
-    results = [evaluate(scenario, pol, episodes, seed, safety_filter=filt)
-               for _, pol, filt in runs]
+    runs = [
+        ("learned + filter", str(model), True),
+        ("learned, no filter", str(model), False),
+        ("pure CBF baseline", "cbf", True),
+        ("random + filter", "random", True),
+    ]
+    results = [evaluate(scenario, pol, episodes, seed, safety_filter=filt) for _, pol, filt in runs]
     labels = [label for label, _, _ in runs]
     out.mkdir(parents=True, exist_ok=True)
     report = {"labels": labels, "results": results}
@@ -173,8 +213,9 @@ def _plot_comparison(labels: list[str], results: list[dict[str, Any]], path: Pat
         ax.bar(range(len(labels)), means, yerr=errs, color=["C0", "C3", "C2", "C7"], capsize=4)
         ax.set_xticks(range(len(labels)), labels, rotation=20, ha="right", fontsize=8)
         ax.set_title(f"{key.replace('_', ' ')} per episode")
-    fig.suptitle(f"{results[0]['scenario']}: {results[0]['episodes']} episodes, same seeds, "
-                 "mean ± 95% CI")
+    fig.suptitle(
+        f"{results[0]['scenario']}: {results[0]['episodes']} episodes, same seeds, mean ± 95% CI"
+    )
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -228,8 +269,15 @@ def add_compare_args(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
 
 def run_evaluate(args: argparse.Namespace) -> int:
     """Run a parsed ``evaluate`` command."""
-    res = evaluate(args.scenario, args.policy, args.episodes, args.seed, not args.no_filter,
-                   args.action_mode, args.randomize)
+    res = evaluate(
+        args.scenario,
+        args.policy,
+        args.episodes,
+        args.seed,
+        not args.no_filter,
+        args.action_mode,
+        args.randomize,
+    )
     out = args.out or Path("runs") / "evaluate" / res["scenario"]
     out.mkdir(parents=True, exist_ok=True)
     (out / "evaluation.json").write_text(json.dumps(res, indent=2) + "\n")

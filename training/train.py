@@ -56,8 +56,11 @@ class _Progress(BaseCallback):
         recent = self.window[-50:]
         if not recent:
             return
-        row = {"timesteps": float(self.num_timesteps),
-               "wall_s": time.perf_counter() - self.start, "episodes": float(len(self.window))}
+        row = {
+            "timesteps": float(self.num_timesteps),
+            "wall_s": time.perf_counter() - self.start,
+            "episodes": float(len(self.window)),
+        }
         for key in ("return", "targets", "missed", "collisions"):
             row[key] = float(np.mean([ep[key] for ep in recent]))
         self.rows.append(row)
@@ -86,8 +89,12 @@ class EpisodeStats(SplitCBFVecEnv):
         self._coll += np.sum(events.robot_collision | events.obstacle_collision, axis=-1)
         self._ret += rew.reshape(self.copies, self.n).mean(axis=-1)
         for e in np.flatnonzero(dones.reshape(self.copies, self.n)[:, 0]):
-            stats = {"return": float(self._ret[e]), "targets": float(np.sum(state.detected[e])),
-                     "missed": float(np.sum(state.missed[e])), "collisions": float(self._coll[e])}
+            stats = {
+                "return": float(self._ret[e]),
+                "targets": float(np.sum(state.detected[e])),
+                "missed": float(np.sum(state.missed[e])),
+                "collisions": float(self._coll[e]),
+            }
             infos[e * self.n]["splitcbf_episode"] = stats
             # SB3's Monitor convention, so rollout/ep_rew_mean reaches TensorBoard
             infos[e * self.n]["episode"] = {"r": stats["return"], "l": int(state.k[e]), "t": 0.0}
@@ -96,9 +103,18 @@ class EpisodeStats(SplitCBFVecEnv):
         return obs, rew, dones, infos
 
 
-def train(scenario: str, algo: str, timesteps: int, num_envs: int, seed: int, out: Path,
-          action_mode: str = "coverage", randomize: float = 30.0, quiet: bool = False,
-          **hyper: Any) -> Path:
+def train(
+    scenario: str,
+    algo: str,
+    timesteps: int,
+    num_envs: int,
+    seed: int,
+    out: Path,
+    action_mode: str = "coverage",
+    randomize: float = 30.0,
+    quiet: bool = False,
+    **hyper: Any,
+) -> Path:
     """Train and save; return the model path (see module docstring for the outputs)."""
     import torch
 
@@ -106,23 +122,46 @@ def train(scenario: str, algo: str, timesteps: int, num_envs: int, seed: int, ou
     out.mkdir(parents=True, exist_ok=True)
     sc = load_scenario(scenario)
     venv = EpisodeStats(sc, num_envs, action_mode=action_mode, randomize=randomize)
-    defaults: dict[str, Any] = {"ppo": {"n_steps": 256, "batch_size": 2048, "n_epochs": 5,
-                                        "learning_rate": 3e-4, "gamma": 0.995,
-                                        "use_sde": True, "sde_sample_freq": 16},
-                                "sac": {"learning_starts": 1000, "batch_size": 256,
-                                        "train_freq": 1, "gradient_steps": 1}}[algo]
+    defaults: dict[str, Any] = {
+        "ppo": {
+            "n_steps": 256,
+            "batch_size": 2048,
+            "n_epochs": 5,
+            "learning_rate": 3e-4,
+            "gamma": 0.995,
+            "use_sde": True,
+            "sde_sample_freq": 16,
+        },
+        "sac": {"learning_starts": 1000, "batch_size": 256, "train_freq": 1, "gradient_steps": 1},
+    }[algo]
     params = {**defaults, **hyper}
-    model = ALGOS[algo]("MlpPolicy", venv, seed=seed, device="cpu", verbose=0,
-                        tensorboard_log=str(out / "tb"), **params)
-    config = {"scenario": sc.name, "scenario_toml": scenario_to_toml(sc), "algo": algo,
-              "timesteps": timesteps, "num_envs": num_envs, "seed": seed,
-              "action_mode": action_mode, "randomize": randomize, "hyperparameters": params,
-              "robots": venv.n}
+    model = ALGOS[algo](
+        "MlpPolicy",
+        venv,
+        seed=seed,
+        device="cpu",
+        verbose=0,
+        tensorboard_log=str(out / "tb"),
+        **params,
+    )
+    config = {
+        "scenario": sc.name,
+        "scenario_toml": scenario_to_toml(sc),
+        "algo": algo,
+        "timesteps": timesteps,
+        "num_envs": num_envs,
+        "seed": seed,
+        "action_mode": action_mode,
+        "randomize": randomize,
+        "hyperparameters": params,
+        "robots": venv.n,
+    }
     (out / "config.json").write_text(json.dumps(config, indent=2) + "\n")
     (out / "scenario.toml").write_text(config["scenario_toml"])
     progress = _Progress(timesteps, out / "progress.csv", venv.n, quiet)
-    checkpoints = CheckpointCallback(max(timesteps // (5 * venv.num_envs), 1),
-                                     str(out / "checkpoints"), name_prefix=algo)
+    checkpoints = CheckpointCallback(
+        max(timesteps // (5 * venv.num_envs), 1), str(out / "checkpoints"), name_prefix=algo
+    )
     start = time.perf_counter()
     model.learn(total_timesteps=timesteps, callback=CallbackList([progress, checkpoints]))
     config["wall_s"] = time.perf_counter() - start
@@ -155,8 +194,17 @@ def main(argv: Sequence[str] | None = None) -> int:
 def run(args: argparse.Namespace) -> int:
     """Run a parsed ``train`` command."""
     out = args.out or Path("runs") / "train" / load_scenario(args.scenario).name
-    path = train(args.scenario, args.algo, args.timesteps, args.num_envs, args.seed, out,
-                 args.action_mode, args.randomize, args.quiet)
+    path = train(
+        args.scenario,
+        args.algo,
+        args.timesteps,
+        args.num_envs,
+        args.seed,
+        out,
+        args.action_mode,
+        args.randomize,
+        args.quiet,
+    )
     print(f"saved {path}")
     return 0
 

@@ -26,13 +26,24 @@ __all__ = ["Renderer", "write_gif"]
 class Renderer:
     """Draws frames of one scenario into a fixed figure."""
 
-    def __init__(self, scenario: Scenario, size: int = 480) -> None:
-        """Build the figure and its artists once."""
+    def __init__(self, scenario: Scenario, size: int = 480, window: bool = False) -> None:
+        """Build the figure and its artists once.
+
+        ``window=True`` (render mode ``human``) shows the figure in a matplotlib window when an
+        interactive backend is active; headless, frames are drawn off-screen only.
+        """
         self.scenario = scenario
-        interactive = matplotlib.get_backend().lower() not in ("agg", "pdf", "svg", "ps", "cairo")
-        self.fig = Figure(figsize=(size / 100, size / 100), dpi=100)
-        self.canvas = FigureCanvasAgg(self.fig)
-        self.interactive = interactive
+        backend = matplotlib.get_backend().lower()
+        self.window = window and backend not in ("agg", "pdf", "svg", "ps", "cairo", "template")
+        if self.window:
+            import matplotlib.pyplot as plt
+
+            self.fig = plt.figure(figsize=(size / 100, size / 100), dpi=100)
+            plt.show(block=False)
+            self.canvas = self.fig.canvas  # the GUI's Agg-based canvas
+        else:
+            self.fig = Figure(figsize=(size / 100, size / 100), dpi=100)
+            self.canvas = FigureCanvasAgg(self.fig)
         ax = self.fig.add_axes((0.02, 0.02, 0.96, 0.96))
         self.ax = ax
         self._v = max(r.v_max for r in scenario.robots)
@@ -111,10 +122,17 @@ class Renderer:
         self.u_nom.set_UVC(nominal[:, 0], nominal[:, 1])
         self.clock.set_text(f"t = {t:.2f} s")
         self.canvas.draw()
-        return np.asarray(self.canvas.buffer_rgba())[..., :3].copy()
+        frame = np.asarray(self.canvas.buffer_rgba())[..., :3].copy()
+        if self.window:
+            self.canvas.flush_events()
+        return frame
 
     def close(self) -> None:
-        """Release the figure."""
+        """Release the figure (and close its window)."""
+        if self.window:
+            import matplotlib.pyplot as plt
+
+            plt.close(self.fig)
         self.fig.clear()
 
 

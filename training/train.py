@@ -7,8 +7,9 @@ collisions and connectivity. Starts are randomized at every reset (``--randomize
 
 Writes into ``--out``: ``model.zip``, ``config.json`` (the resolved configuration, scenario TOML
 included), ``scenario.toml``, ``progress.csv`` (the learning curve: per rollout the mean episode
-return, targets detected, deadlines missed and collisions of the episodes finished so far),
-``checkpoints/`` and TensorBoard logs in ``tb/``.
+return, targets detected, deadlines missed and collisions of the last 50 finished episodes),
+``checkpoints/`` and TensorBoard logs in ``tb/``. ``config.json`` also records the wall time and
+the share of it spent inside the env (``env_share``).
 """
 
 from __future__ import annotations
@@ -76,14 +77,20 @@ class _Progress(BaseCallback):
 class EpisodeStats(SplitCBFVecEnv):
     """The vec env plus per-copy episode statistics at episode ends (in robot 0's info)."""
 
+    env_seconds = 0.0  # wall time spent inside the env (reset and step), for the env share
+
     def reset(self) -> np.ndarray:
         """Reset and clear the running statistics."""
+        start = time.perf_counter()
         self._ret = np.zeros(self.copies)
         self._coll = np.zeros(self.copies)
-        return super().reset()
+        obs = super().reset()
+        self.env_seconds += time.perf_counter() - start
+        return obs
 
     def step_wait(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[dict[str, Any]]]:
         """Accumulate team return and collisions; report them with targets and misses."""
+        start = time.perf_counter()
         obs, rew, dones, infos = super().step_wait()
         events, state = self.last_output.events, self.last_state
         self._coll += np.sum(events.robot_collision | events.obstacle_collision, axis=-1)
@@ -100,6 +107,7 @@ class EpisodeStats(SplitCBFVecEnv):
             infos[e * self.n]["episode"] = {"r": stats["return"], "l": int(state.k[e]), "t": 0.0}
             self._ret[e] = 0.0
             self._coll[e] = 0.0
+        self.env_seconds += time.perf_counter() - start
         return obs, rew, dones, infos
 
 
@@ -165,6 +173,8 @@ def train(
     start = time.perf_counter()
     model.learn(total_timesteps=timesteps, callback=CallbackList([progress, checkpoints]))
     config["wall_s"] = time.perf_counter() - start
+    config["env_s"] = venv.env_seconds
+    config["env_share"] = venv.env_seconds / config["wall_s"]
     (out / "config.json").write_text(json.dumps(config, indent=2) + "\n")
     model.save(out / "model.zip")
     return out / "model.zip"

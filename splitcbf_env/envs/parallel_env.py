@@ -256,7 +256,7 @@ class SplitCBFParallelEnv(ParallelEnv):
         from ..render import Renderer
 
         if self._renderer is None:
-            self._renderer = Renderer(self.scenario)
+            self._renderer = Renderer(self.scenario, window=self.render_mode == "human")
         st = self.world_state
         out = self._last.get("out")
         u_nom = None if out is None else out.u_ref[0]

@@ -32,6 +32,8 @@ def trained(tmp_path_factory):
                 "--out",
                 str(out),
                 "--quiet",
+                "--set",
+                "n_epochs=2",
             ]
         )
         == 0
@@ -42,6 +44,8 @@ def trained(tmp_path_factory):
 def test_train_writes_model_config_and_curve(trained):
     config = json.loads((trained / "config.json").read_text())
     assert config["algo"] == "ppo" and config["action_mode"] == "coverage"
+    assert config["hyperparameters"]["n_epochs"] == 2  # --set reached the algorithm
+    assert 0 < config["env_share"] < 1
     assert config["scenario"] == "search" and "[[robots]]" in config["scenario_toml"]
     assert (trained / "model.zip").is_file() and (trained / "scenario.toml").is_file()
     assert (trained / "progress.csv").read_text().startswith("timesteps,")

@@ -191,8 +191,24 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     p.add_argument("--out", type=Path, default=None, help="default runs/train/<scenario>")
     p.add_argument("--action-mode", choices=("coverage", "velocity"), default="coverage")
     p.add_argument("--randomize", type=float, default=30.0, help="start perturbation radius")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=JSON",
+                   help="override an algorithm hyperparameter, e.g. --set n_epochs=10 "
+                        "--set 'policy_kwargs={\"net_arch\": [128, 128]}'")
     p.add_argument("--quiet", action="store_true")
     return p
+
+
+def _overrides(pairs: list[str]) -> dict[str, Any]:
+    out = {}
+    for pair in pairs:
+        key, sep, value = pair.partition("=")
+        if not sep or not key:
+            raise SystemExit(f"--set expects KEY=JSON, got {pair!r}")
+        try:
+            out[key] = json.loads(value)
+        except json.JSONDecodeError:
+            raise SystemExit(f"--set {key}: value is not JSON: {value!r}") from None
+    return out
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -214,6 +230,7 @@ def run(args: argparse.Namespace) -> int:
         args.action_mode,
         args.randomize,
         args.quiet,
+        **_overrides(args.set),
     )
     print(f"saved {path}")
     return 0

@@ -8,21 +8,19 @@ import numpy as np
 
 from splitcbf_env.core.observations import observation_slices
 
+from .base import EnvPolicy
+
 __all__ = ["AdversarialPolicy"]
 
 
-class AdversarialPolicy:
+class AdversarialPolicy(EnvPolicy):
     """A ``velocity``-mode policy that tries to crash: used to show the filter holds."""
 
     def __init__(self, env: Any) -> None:
         """Bind to an env's observation layout."""
-        base = getattr(env, "unwrapped", env)
-        sl = observation_slices(base.world, base.obs_config)
+        super().__init__(env)
+        sl = observation_slices(self.env.world, self.env.obs_config)
         self.mates, self.obstacles = sl["teammates"], sl["obstacles"]
-
-    def reset(self, seed: int | None = None) -> None:
-        """Deterministic: nothing to reset."""
-        del seed
 
     def __call__(
         self, observations: dict[str, np.ndarray], infos: dict[str, dict[str, Any]]

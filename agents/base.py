@@ -6,7 +6,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-__all__ = ["Policy", "rollout"]
+__all__ = ["EnvPolicy", "Policy", "rollout"]
 
 Obs = dict[str, np.ndarray]
 Infos = dict[str, dict[str, Any]]
@@ -22,6 +22,18 @@ class Policy(Protocol):
     def reset(self, seed: int | None = None) -> None:
         """Start a new episode (reseed if the policy is random)."""
         ...
+
+
+class EnvPolicy:
+    """Base of the deterministic baselines that read an env's world and observation layout."""
+
+    def __init__(self, env: Any) -> None:
+        """Bind to a (possibly wrapped) splitcbf parallel env."""
+        self.env = getattr(env, "unwrapped", env)
+
+    def reset(self, seed: int | None = None) -> None:
+        """Deterministic: nothing to reset."""
+        del seed
 
 
 def rollout(env: Any, policy: Policy, seed: int | None = None) -> list[Infos]:

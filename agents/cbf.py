@@ -8,10 +8,12 @@ import numpy as np
 
 from splitcbf_env.core.nominal import coverage_velocity
 
+from .base import EnvPolicy
+
 __all__ = ["CBFBaseline"]
 
 
-class CBFBaseline:
+class CBFBaseline(EnvPolicy):
     """Proposes the paper's coverage term p3 dH/dx / (2 p1) in ``coverage`` action mode.
 
     dH/dx over the sensed, undetected targets comes from ``info["coverage_grad"]``; the env adds
@@ -21,15 +23,11 @@ class CBFBaseline:
 
     def __init__(self, env: Any) -> None:
         """Bind to an env's scenario; the env must be in ``coverage`` action mode."""
-        base = getattr(env, "unwrapped", env)
-        if base.action_mode != "coverage":
+        super().__init__(env)
+        if self.env.action_mode != "coverage":
             raise ValueError("CBFBaseline needs action_mode='coverage'")
-        self.world = base.world
-        self.agents = list(base.possible_agents)
-
-    def reset(self, seed: int | None = None) -> None:
-        """Deterministic: nothing to reset."""
-        del seed
+        self.world = self.env.world
+        self.agents = list(self.env.possible_agents)
 
     def __call__(
         self, observations: dict[str, np.ndarray], infos: dict[str, dict[str, Any]]

@@ -8,21 +8,19 @@ import numpy as np
 
 from splitcbf_env.core.observations import observation_slices
 
+from .base import EnvPolicy
+
 __all__ = ["NearestTaskPolicy"]
 
 
-class NearestTaskPolicy:
+class NearestTaskPolicy(EnvPolicy):
     """Reads each task's relative position and satisfied flag from the observation."""
 
     def __init__(self, env: Any) -> None:
         """Bind to an env's observation layout."""
-        base = getattr(env, "unwrapped", env)
-        self.tasks = observation_slices(base.world, base.obs_config)["tasks"]
-        self.n_tasks = base.world.n_tasks
-
-    def reset(self, seed: int | None = None) -> None:
-        """Deterministic: nothing to reset."""
-        del seed
+        super().__init__(env)
+        self.tasks = observation_slices(self.env.world, self.env.obs_config)["tasks"]
+        self.n_tasks = self.env.world.n_tasks
 
     def __call__(
         self, observations: dict[str, np.ndarray], infos: dict[str, dict[str, Any]]

@@ -95,29 +95,31 @@ class Robot:
 
 
 @dataclass(frozen=True, slots=True)
-class Task:
-    """Reach the open disc (center, radius) before ``deadline`` seconds (paper eq. 4-5)."""
+class _Disc:
+    """A disc (center, radius > 0)."""
 
     center: tuple[float, float]
     radius: float
-    deadline: float
 
     def __post_init__(self) -> None:
         _set(self, "center", _point("center", self.center))
         _set(self, "radius", _positive("radius", self.radius))
+
+
+@dataclass(frozen=True, slots=True)
+class Task(_Disc):
+    """Reach the open disc (center, radius) before ``deadline`` seconds (paper eq. 4-5)."""
+
+    deadline: float
+
+    def __post_init__(self) -> None:
+        _Disc.__post_init__(self)
         _set(self, "deadline", _positive("deadline", self.deadline))
 
 
 @dataclass(frozen=True, slots=True)
-class Obstacle:
+class Obstacle(_Disc):
     """A static disc obstacle, known to a robot only within sensing range (paper III-C-2)."""
-
-    center: tuple[float, float]
-    radius: float
-
-    def __post_init__(self) -> None:
-        _set(self, "center", _point("center", self.center))
-        _set(self, "radius", _positive("radius", self.radius))
 
 
 @dataclass(frozen=True, slots=True)
@@ -131,15 +133,8 @@ class Target:
 
 
 @dataclass(frozen=True, slots=True)
-class Connectivity:
+class Connectivity(_Disc):
     """All robots stay in the disc (center, radius) (paper III-C-1, eq. 15)."""
-
-    center: tuple[float, float]
-    radius: float
-
-    def __post_init__(self) -> None:
-        _set(self, "center", _point("center", self.center))
-        _set(self, "radius", _positive("radius", self.radius))
 
 
 @dataclass(frozen=True, slots=True)

@@ -191,9 +191,14 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     p.add_argument("--out", type=Path, default=None, help="default runs/train/<scenario>")
     p.add_argument("--action-mode", choices=("coverage", "velocity"), default="coverage")
     p.add_argument("--randomize", type=float, default=30.0, help="start perturbation radius")
-    p.add_argument("--set", action="append", default=[], metavar="KEY=JSON",
-                   help="override an algorithm hyperparameter, e.g. --set n_epochs=10 "
-                        "--set 'policy_kwargs={\"net_arch\": [128, 128]}'")
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=JSON",
+        help="override an algorithm hyperparameter, e.g. --set n_epochs=10 "
+        "--set 'policy_kwargs={\"net_arch\": [128, 128]}'",
+    )
     p.add_argument("--quiet", action="store_true")
     return p
 

@@ -91,14 +91,16 @@ def _nearest(feat: FloatArray, dist: FloatArray, ok: BoolArray, k: int) -> Float
 
     Returns ``(B, N, k * (F + 1))``.
     """
+    batch, n, entries, width_f = feat.shape
     d = np.where(ok, dist, np.inf)
-    width = min(k, d.shape[-1])
+    width = min(k, entries)
     order = np.argsort(d, axis=-1, kind="stable")[..., :width]
-    picked = np.take_along_axis(feat, order[..., None], axis=2)
-    present = np.isfinite(np.take_along_axis(d, order, axis=-1))
-    slots = np.concatenate([np.where(present[..., None], picked, 0.0), present[..., None]], -1)
-    slots = np.pad(slots, ((0, 0), (0, 0), (0, k - width), (0, 0)))
-    return slots.reshape(*slots.shape[:2], -1)
+    bi, ni = np.arange(batch)[:, None, None], np.arange(n)[None, :, None]
+    present = np.isfinite(d[bi, ni, order])
+    out = np.zeros((batch, n, k, width_f + 1))
+    out[:, :, :width, :width_f] = np.where(present[..., None], feat[bi, ni, order], 0.0)
+    out[:, :, :width, width_f] = present
+    return out.reshape(batch, n, -1)
 
 
 def observe(

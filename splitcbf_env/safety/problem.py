@@ -109,15 +109,22 @@ class FilterResult:
         return np.max(self.slack, axis=-1, initial=0.0)
 
 
+_KEEP_ROWS = 16  # below this many row slots, compaction costs more than it saves
+
+
 def compact_rows(
     G: FloatArray, valid: BoolArray, *columns: FloatArray
 ) -> tuple[FloatArray, BoolArray, list[FloatArray]]:
     """Move valid rows first and drop row slots no problem uses (keeps ``R`` small).
 
+    Problems with at most 16 row slots are returned as they are.
+
     ``G`` is ``(P, R, 2)``; ``valid`` and every extra column are ``(P, R)``.
     """
-    order = np.argsort(~valid, axis=-1, kind="stable")
-    order = order[:, : int(np.max(np.sum(valid, axis=-1), initial=0))]
+    width = int(np.max(np.sum(valid, axis=-1), initial=0))
+    if G.shape[1] <= _KEEP_ROWS or width == G.shape[1]:
+        return G, valid, list(columns)  # small enough: unused slots cost the solver nothing
+    order = np.argsort(~valid, axis=-1, kind="stable")[:, :width]
     take = [np.take_along_axis(c, order, axis=1) for c in columns]
     return (
         np.take_along_axis(G, order[..., None], axis=1),

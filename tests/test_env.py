@@ -30,7 +30,7 @@ from splitcbf_env.agents import (
 from splitcbf_env.config import load_scenario
 from splitcbf_env.simulate import simulate
 
-SCENARIOS = ["paper_s1", "paper_s2", "multi_task"]
+SCENARIOS = ["paper_s1", "paper_s2", "multi_task", "search"]
 MODES = ["coverage", "velocity"]
 
 

@@ -52,24 +52,23 @@ def _feasible(cx: float, cy: float, g: FloatArray, b: FloatArray, v: float, tol:
 
 @njit(cache=True, nogil=True)
 def _project_one(
-    ux: float, uy: float, g: FloatArray, b: FloatArray, v: float
+    ux: float, uy: float, g: FloatArray, b: FloatArray, v: float, cands: FloatArray
 ) -> tuple[float, float, bool]:
-    """Closest feasible candidate to (ux, uy) for one problem (see module docstring)."""
+    """Closest feasible candidate to (ux, uy) for one problem with finite rows only.
+
+    ``cands`` is scratch space for at least ``1 + 3 R + R (R - 1) / 2`` candidates.
+    """
     tol = FEAS_TOL * (1.0 + v)
     if _feasible(ux, uy, g, b, v, tol):
         return ux, uy, True
     best, bx, by = np.inf, np.nan, np.nan
-    rows = b.shape[0]
     norm = np.sqrt(ux * ux + uy * uy)
-    cands = np.empty((3 + 3 * rows + rows * (rows - 1) // 2, 2))
     count = 0
     if norm > v:
         cands[count, 0], cands[count, 1] = ux * v / norm, uy * v / norm
         count += 1
     graze = -4.0 * FEAS_TOL * (1.0 + v) * v
-    for r in range(rows):
-        if not np.isfinite(b[r]):
-            continue
+    for r in range(b.shape[0]):
         gx, gy = g[r, 0], g[r, 1]
         viol = gx * ux + gy * uy - b[r]
         cands[count, 0], cands[count, 1] = ux - viol * gx, uy - viol * gy
@@ -81,8 +80,6 @@ def _project_one(
             cands[count + 1, 0], cands[count + 1, 1] = b[r] * gx + c * gy, b[r] * gy - c * gx
             count += 2
         for q in range(r):
-            if not np.isfinite(b[q]):
-                continue
             det = g[q, 0] * gy - g[q, 1] * gx
             if abs(det) > 1e-12:
                 cands[count, 0] = (b[q] * gy - b[r] * g[q, 1]) / det
@@ -100,10 +97,21 @@ def _project_one(
 def _project_batch(
     u_ref: FloatArray, g: FloatArray, b: FloatArray, v: FloatArray
 ) -> tuple[FloatArray, BoolArray]:
+    """Loop over problems; each one's finite rows are gathered into scratch buffers first."""
+    rows = b.shape[1]
     out = np.empty_like(u_ref)
     found = np.empty(u_ref.shape[0], dtype=np.bool_)
+    g_live, b_live = np.empty((rows, 2)), np.empty(rows)
+    cands = np.empty((1 + 3 * rows + rows * (rows - 1) // 2, 2))
     for p in range(u_ref.shape[0]):
-        out[p, 0], out[p, 1], found[p] = _project_one(u_ref[p, 0], u_ref[p, 1], g[p], b[p], v[p])
+        m = 0
+        for r in range(rows):
+            if np.isfinite(b[p, r]):
+                g_live[m, 0], g_live[m, 1], b_live[m] = g[p, r, 0], g[p, r, 1], b[p, r]
+                m += 1
+        out[p, 0], out[p, 1], found[p] = _project_one(
+            u_ref[p, 0], u_ref[p, 1], g_live[:m], b_live[:m], v[p], cands
+        )
     return out, found
 
 

@@ -7,6 +7,7 @@ import json
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -15,9 +16,9 @@ from .config import BUILTIN_SCENARIOS, builtin_toml, load_scenario, scenario_to_
 __all__ = ["main"]
 
 
-def _table(summary: dict[str, object]) -> str:
+def _table(summary: dict[str, Any]) -> str:
     rows = [f"{'task':>4} {'deadline':>8} {'satisfied':>9} {'at (s)':>7} {'by':>3} {'missed':>6}"]
-    for m, task in enumerate(summary["tasks"]):  # type: ignore[arg-type]
+    for m, task in enumerate(summary["tasks"]):
         at = "-" if task["satisfied_at"] is None else f"{task['satisfied_at']:.2f}"
         by = "-" if task["satisfied_by"] is None else str(task["satisfied_by"])
         rows.append(
@@ -54,7 +55,7 @@ def _simulate(args: argparse.Namespace) -> int:
             scenario, seed=args.seed, backend=args.backend, solver=args.solver, progress=bar.update
         )
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    np.savez(out / "trajectory.npz", **traj.arrays())
+    np.savez(out / "trajectory.npz", **traj.arrays())  # type: ignore[arg-type]  # numpy stub
     written = plot_all(scenario, traj, out)
     if args.gif:
         from .render import write_gif

@@ -45,7 +45,7 @@ def blocked(seed: int, protocol: str = "handover") -> Scenario:
     b = _polar(c, th_b, r_task + _V * (deadline - spare_b))
     r_obs = float(rng.uniform(18.0, 28.0))
     frac = float(rng.uniform(0.35, 0.6))
-    gap = np.linalg.norm(a - c) - r_task
+    gap = float(np.linalg.norm(a - c)) - r_task
     obs = _polar(c, th_a, r_task + r_obs + _RHO + 5.0 + frac * max(gap - 2 * (r_obs + _RHO), 0))
     positions = [a, b]
     for _ in range(int(rng.integers(0, 4))):
@@ -85,7 +85,7 @@ def unblocked(seed: int, protocol: str = "handover") -> Scenario:
             continue
         if any(np.linalg.norm(centre - t[0]) < radius + t[1] for t in tasks):
             continue
-        travel = (np.linalg.norm(robots[len(tasks)] - centre) - radius) / _V
+        travel = (float(np.linalg.norm(robots[len(tasks)] - centre)) - radius) / _V
         tasks.append((centre, radius, travel + float(rng.uniform(3.0, 6.0))))
     obstacles: list[tuple[np.ndarray, float]] = []
     for _ in range(200):

@@ -10,6 +10,7 @@ u_safe (black arrow) are drawn.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import matplotlib
 import numpy as np
@@ -21,6 +22,13 @@ from .config import Scenario
 from .types import BoolArray, FloatArray
 
 __all__ = ["Renderer", "write_gif"]
+
+
+def _disc(ax: Any, center: Any, radius: float, **style: Any) -> Circle:
+    """Add a circle patch to ``ax`` and return it."""
+    circle = Circle(center, radius, **style)
+    ax.add_patch(circle)
+    return circle
 
 
 class Renderer:
@@ -40,7 +48,7 @@ class Renderer:
 
             self.fig = plt.figure(figsize=(size / 100, size / 100), dpi=100)
             plt.show(block=False)
-            self.canvas = self.fig.canvas  # the GUI's Agg-based canvas
+            self.canvas: Any = self.fig.canvas  # the GUI's Agg-based canvas
         else:
             self.fig = Figure(figsize=(size / 100, size / 100), dpi=100)
             self.canvas = FigureCanvasAgg(self.fig)
@@ -64,12 +72,11 @@ class Renderer:
             ax.add_patch(Circle(c.center, c.radius, fill=False, color="tab:blue", lw=0.6))
         for obs in scenario.obstacles:
             ax.add_patch(Circle(obs.center, obs.radius, color="0.45"))
-        self.tasks = [
-            ax.add_patch(Circle(t.center, t.radius, color="tab:green", alpha=0.25))
-            for t in scenario.tasks
+        self.tasks: list[Circle] = [
+            _disc(ax, t.center, t.radius, color="tab:green", alpha=0.25) for t in scenario.tasks
         ]
-        self.safe = [
-            ax.add_patch(Circle(t.center, t.radius, fill=False, ls="--", color="tab:green"))
+        self.safe: list[Circle] = [
+            _disc(ax, t.center, t.radius, fill=False, ls="--", color="tab:green")
             for t in scenario.tasks
         ]
         self.countdown = [
@@ -77,8 +84,8 @@ class Renderer:
         ]
         tp = np.array([t.position for t in scenario.targets]).reshape(-1, 2)
         self.targets = ax.scatter(tp[:, 0], tp[:, 1], marker="x", c="k", s=30)
-        self.robots = [
-            ax.add_patch(Circle(r.position, r.radius, color=f"C{i % 10}", alpha=0.8))
+        self.robots: list[Circle] = [
+            _disc(ax, r.position, r.radius, color=f"C{i % 10}", alpha=0.8)
             for i, r in enumerate(scenario.robots)
         ]
         self.labels = [
@@ -86,7 +93,7 @@ class Renderer:
         ]
         x0 = np.array([r.position for r in scenario.robots])
         zeros = np.zeros(len(x0))
-        arrow = {"angles": "xy", "scale_units": "xy", "scale": 0.25, "width": 0.004}
+        arrow: dict[str, Any] = {"angles": "xy", "scale_units": "xy", "scale": 0.25, "width": 0.004}
         self.u_nom = ax.quiver(x0[:, 0], x0[:, 1], zeros, zeros, color="0.6", **arrow)
         self.u_safe = ax.quiver(x0[:, 0], x0[:, 1], zeros, zeros, color="k", **arrow)
         self.clock = ax.text(0.02, 0.97, "", transform=ax.transAxes, va="top", fontsize=9)
@@ -108,8 +115,8 @@ class Renderer:
             self.safe[m].set_visible(not satisfied[m] and left >= 0)
             self.tasks[m].set_color("tab:blue" if satisfied[m] else "tab:green")
             self.countdown[m].set_text("done" if satisfied[m] else f"{left:.1f} s")
-        colours = np.where(detected, "0.75", "k") if len(detected) else []
-        self.targets.set_color(colours)
+        if len(detected):
+            self.targets.set_color(["0.75" if d else "k" for d in detected])
         for i, patch in enumerate(self.robots):
             patch.center = (float(x[i, 0]), float(x[i, 1]))
             share = ", ".join(f"{a:.2f}" for a in alpha[:, i])

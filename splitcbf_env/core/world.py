@@ -99,7 +99,7 @@ class WorldState:
 
     def time(self, dt: float) -> FloatArray:
         """Current time of every environment ``(B,)``."""
-        return self.k * dt
+        return np.asarray(self.k * dt, dtype=np.float64)
 
     @property
     def pending(self) -> BoolArray:
@@ -178,7 +178,7 @@ def detect_events(world: World, state: WorldState, x_new: FloatArray) -> tuple[W
     Satisfied and missed tasks drop their coefficients.
     """
     k = state.k + 1
-    t = k * world.dt
+    t = np.asarray(k * world.dt, dtype=np.float64)
     h, _ = world.deadline_h(x_new, t)
     dist = np.sqrt(np.sum((x_new[:, None, :, :] - world.task_center[None, :, None, :]) ** 2, -1))
     inside = dist < world.task_radius[None, :, None]

@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 
 from ..core.observations import ObservationConfig
 from ..core.rewards import RewardConfig
+from ..engine import Backend
 from .actions import ACTION_MODES
 
 __all__ = ["EnvOptions", "check_max_cycles"]
@@ -25,7 +26,7 @@ class EnvOptions:
 
     action_mode: str = "coverage"
     safety_filter: bool = True
-    backend: str = "exact"
+    backend: Backend = "exact"
     solver: str = "osqp"
     randomize: float = 0.0
     observation: ObservationConfig = field(default_factory=ObservationConfig)

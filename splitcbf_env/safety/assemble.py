@@ -21,7 +21,7 @@ from ..core.barriers import (
     robot_barrier,
 )
 from ..core.world import World, WorldState
-from ..types import BoolArray, FloatArray
+from ..types import BoolArray, FloatArray, IntArray
 from .problem import (
     KIND_CONNECTIVITY,
     KIND_DEADLINE,
@@ -43,8 +43,8 @@ def _block(
     valid: BoolArray,
     kind: int,
     weight: FloatArray | None = None,
-    rank: FloatArray | None = None,
-) -> tuple[FloatArray, ...]:
+    rank: IntArray | None = None,
+) -> tuple[np.ndarray, ...]:
     """Rows of one kind, shaped ``(B, N, R_kind, ...)``, with kind, index, weight and level."""
     idx = np.broadcast_to(np.arange(b.shape[-1]), b.shape)
     w = np.ones(b.shape) if weight is None else weight
@@ -94,7 +94,9 @@ def assemble(world: World, state: WorldState, u_ref: FloatArray) -> FilterProble
     rank = np.argsort(np.argsort(key, axis=1, kind="stable"), axis=1, kind="stable")
     blocks.append(
         _block(
-            *(np.swapaxes(a, 1, 2) for a in (G_d, b_d, use)),
+            np.swapaxes(G_d, 1, 2),
+            np.swapaxes(b_d, 1, 2),
+            np.swapaxes(use, 1, 2),
             KIND_DEADLINE,
             np.swapaxes(weight, 1, 2),
             np.swapaxes(rank, 1, 2),

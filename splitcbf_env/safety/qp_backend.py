@@ -36,7 +36,7 @@ import numpy as np
 import qpsolvers
 import scipy.sparse as sp
 
-from ..types import FloatArray
+from ..types import FloatArray, IntArray
 from .exact import FEAS_TOL, normalise_rows, solve_exact
 from .problem import FilterProblem, FilterResult, Status
 
@@ -181,7 +181,7 @@ def _solve_into(
     rows_data: tuple[FloatArray, FloatArray, Any],
     exact: FilterResult,
     u: FloatArray,
-    status: FloatArray,
+    status: IntArray,
     solver: str,
     settings: dict[str, Any],
 ) -> None:
@@ -227,7 +227,7 @@ def solve_qpsolvers(problem: FilterProblem, solver: str = "osqp", **settings: An
     status = exact.status.copy()
     with _quiet_stdout():
         for p in np.flatnonzero(exact.status != Status.INVALID_INPUT):
-            _solve_into(p, problem, (g, b, live), exact, u, status, solver, settings)
+            _solve_into(int(p), problem, (g, b, live), exact, u, status, solver, settings)
     slack = np.where(live, np.maximum(np.einsum("prk,pk->pr", g, np.nan_to_num(u)) - b, 0.0), 0.0)
     slack = slack + zero_slack
     relaxed = slack > _VERIFY_TOL * (1.0 + problem.v_max)[:, None]

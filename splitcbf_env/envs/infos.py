@@ -35,34 +35,31 @@ def robot_infos(
     n = world.n_robots
     out: StepOutput | None = last.get("out")
     grad = coverage_gradient(world, state)
+    if out is None:
+        status = np.zeros(state.x.shape[0] * n, dtype=np.int64)
+        slack = np.zeros_like(status, dtype=np.float64)
+        collision = np.zeros(state.x.shape[:2], dtype=bool)
+    else:
+        status, slack = out.result.status, out.result.max_slack()
+        collision = out.events.robot_collision | out.events.obstacle_collision
     infos = []
     for b in envs:
         for i in range(n):
-            if out is None:
-                status, slack, relaxed, collision = "ok", 0.0, [], False
-            else:
-                p = b * n + i
-                status = STATUS_NAMES[int(out.result.status[p])]
-                slack = float(np.max(out.result.slack[p], initial=0.0))
-                relaxed = out.result.relaxed_rows(p)
-                ev = out.events
-                collision = bool(ev.robot_collision[b, i] or ev.obstacle_collision[b, i])
-            infos.append(
-                {
-                    "tasks_satisfied": state.satisfied[b].copy(),
-                    "deadline_missed": state.missed[b].copy(),
-                    "deadline_warning": last["warning"][b].copy(),
-                    "alpha": state.alpha[b, :, i].copy(),
-                    "h": last["h"][b, :, i].copy(),
-                    "u_nominal": np.array(u_ref[b, i], dtype=np.float64),
-                    "u_safe": np.array(last["u"][b, i], dtype=np.float64),
-                    "filter_status": status,
-                    "slack": slack,
-                    "relaxed": relaxed,
-                    "collision": collision,
-                    "action_clipped": bool(clipped[b, i]),
-                    "coverage_grad": grad[b, i].copy(),
-                    "targets_detected": int(np.sum(state.detected[b])),
-                }
-            )
+            p = b * n + i
+            infos.append({
+                "tasks_satisfied": state.satisfied[b].copy(),
+                "deadline_missed": state.missed[b].copy(),
+                "deadline_warning": last["warning"][b].copy(),
+                "alpha": state.alpha[b, :, i].copy(),
+                "h": last["h"][b, :, i].copy(),
+                "u_nominal": np.array(u_ref[b, i], dtype=np.float64),
+                "u_safe": np.array(last["u"][b, i], dtype=np.float64),
+                "filter_status": STATUS_NAMES[int(status[p])],
+                "slack": float(slack[p]),
+                "relaxed": [] if out is None else out.result.relaxed_rows(p),
+                "collision": bool(collision[b, i]),
+                "action_clipped": bool(clipped[b, i]),
+                "coverage_grad": grad[b, i].copy(),
+                "targets_detected": int(np.sum(state.detected[b])),
+            })
     return infos

@@ -150,3 +150,13 @@ def test_cli_gif(tmp_path):
     assert main(["simulate", "--scenario", "paper_s2", "--out", str(out), "--quiet", "--gif"]) == 0
     with Image.open(out / "episode.gif") as gif:
         assert gif.n_frames == 101  # every 4th of 401 recorded states
+
+
+def test_qpsolvers_backend_handles_the_blocked_robot():
+    """paper_s2 relaxes deadline rows for many steps: the qpsolvers path must relax the same way."""
+    _, exact = simulate(load_scenario("paper_s2"))
+    _, qp = simulate(load_scenario("paper_s2"), backend="qpsolvers")
+    assert qp["qp_failures"] == 0 and qp["relaxed_steps"] > 0
+    assert qp["obstacle_collisions"] == 0 and qp["robot_collisions"] == 0
+    assert qp["tasks"][0]["satisfied_by"] == exact["tasks"][0]["satisfied_by"]
+    assert qp["tasks"][0]["satisfied_at"] <= 15.0 - 0.5

@@ -46,20 +46,22 @@ def robot_infos(
     for b in envs:
         for i in range(n):
             p = b * n + i
-            infos.append({
-                "tasks_satisfied": state.satisfied[b].copy(),
-                "deadline_missed": state.missed[b].copy(),
-                "deadline_warning": last["warning"][b].copy(),
-                "alpha": state.alpha[b, :, i].copy(),
-                "h": last["h"][b, :, i].copy(),
-                "u_nominal": np.array(u_ref[b, i], dtype=np.float64),
-                "u_safe": np.array(last["u"][b, i], dtype=np.float64),
-                "filter_status": STATUS_NAMES[int(status[p])],
-                "slack": float(slack[p]),
-                "relaxed": [] if out is None else out.result.relaxed_rows(p),
-                "collision": bool(collision[b, i]),
-                "action_clipped": bool(clipped[b, i]),
-                "coverage_grad": grad[b, i].copy(),
-                "targets_detected": int(np.sum(state.detected[b])),
-            })
+            infos.append(
+                {
+                    "tasks_satisfied": state.satisfied[b].copy(),
+                    "deadline_missed": state.missed[b].copy(),
+                    "deadline_warning": last["warning"][b].copy(),
+                    "alpha": state.alpha[b, :, i].copy(),
+                    "h": last["h"][b, :, i].copy(),
+                    "u_nominal": np.array(u_ref[b, i], dtype=np.float64),
+                    "u_safe": np.array(last["u"][b, i], dtype=np.float64),
+                    "filter_status": STATUS_NAMES[int(status[p])],
+                    "slack": float(slack[p]),
+                    "relaxed": [] if out is None else out.result.relaxed_rows(p),
+                    "collision": bool(collision[b, i]),
+                    "action_clipped": bool(clipped[b, i]),
+                    "coverage_grad": grad[b, i].copy(),
+                    "targets_detected": int(np.sum(state.detected[b])),
+                }
+            )
     return infos

@@ -32,3 +32,12 @@ def test_main_job_does_not_import_torch(tmp_path):
         "assert 'torch' not in sys.modules and 'stable_baselines3' not in sys.modules"
     )
     subprocess.run([sys.executable, "-c", code], check=True, capture_output=True)
+
+
+def test_pettingzoo_env_does_not_import_torch():
+    code = (
+        "import sys, numpy as np, splitcbf_env; e = splitcbf_env.parallel_env('paper_s2'); "
+        "e.reset(seed=0); e.step({a: np.zeros(2) for a in e.agents}); "
+        "assert 'torch' not in sys.modules and 'stable_baselines3' not in sys.modules"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True, capture_output=True)

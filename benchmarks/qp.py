@@ -109,7 +109,7 @@ def _reference_one(
         if norm <= v * (1.0 + _CUT_TOL):
             break
         cuts = np.vstack([cuts, u / norm])
-    return u, added
+    return np.asarray(u, dtype=np.float64), added
 
 
 def tight_reference(problem: FilterProblem, solve: np.ndarray, solver: str) -> dict[str, Any]:
@@ -213,20 +213,20 @@ def measure_qp(sizes: Sizes, rng: np.random.Generator) -> dict[str, Any]:
             "max_diff_ok": _max(diff, ok),
             "max_diff_interior": _max(diff, ok & interior),
         }
-    solver = next((s for s in REFERENCE_SOLVERS if s in qpsolvers.available_solvers), None)
-    if solver is None:
+    ref_solver = next((s for s in REFERENCE_SOLVERS if s in qpsolvers.available_solvers), None)
+    if ref_solver is None:
         out["reference"] = {"unavailable": f"none of {REFERENCE_SOLVERS} is installed"}
         return out
     all_ok = exact.status == Status.OK
     all_interior = all_ok & (np.linalg.norm(exact.u, axis=-1) < INTERIOR * problem.v_max)
-    ref = tight_reference(problem, all_ok, solver)
+    ref = tight_reference(problem, all_ok, ref_solver)
     diff = np.linalg.norm(ref.pop("u") - exact.u, axis=-1) / problem.v_max
     done = all_ok & np.isfinite(diff)
     excess = max(ref["max_radial_excess"], 0.0)
     out["reference"] = {
-        "solver": solver,
+        "solver": ref_solver,
         "description": (
-            f"{solver} (via qpsolvers) on every valid row as assembled, speed disc as a "
+            f"{ref_solver} (via qpsolvers) on every valid row as assembled, speed disc as a "
             f"circumscribed {_START_SIDES}-gon refined by tangent cutting planes at the solution's "
             f"direction until |u| <= v_max (1 + {_CUT_TOL:g}) (at most {_MAX_CUTS} cuts); all "
             "problems the exact solver solved with status ok"

@@ -76,7 +76,7 @@ def run(sizes: Sizes, seed: int, torch_threads: int) -> dict[str, Any]:
         "threads": {
             "torch_num_threads": threads,
             "numba": "serial kernels (no parallel=True): one core",
-            "numba_num_threads": numba.config.NUMBA_NUM_THREADS,
+            "numba_num_threads": getattr(numba.config, "NUMBA_NUM_THREADS", None),
             "env": {
                 v: os.environ.get(v)
                 for v in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")

@@ -44,7 +44,8 @@ class SB3Policy:
         from stable_baselines3 import PPO, SAC
 
         self.config = json.loads((path.parent / "config.json").read_text())
-        self.model = {"ppo": PPO, "sac": SAC}[self.config["algo"]].load(path, device="cpu")
+        algo: Any = {"ppo": PPO, "sac": SAC}[self.config["algo"]]
+        self.model = algo.load(path, device="cpu")
 
     def reset(self, seed: int | None = None) -> None:
         """Deterministic actions: nothing to reset."""

@@ -130,7 +130,7 @@ def train(
     out.mkdir(parents=True, exist_ok=True)
     sc = load_scenario(scenario)
     venv = EpisodeStats(sc, num_envs, action_mode=action_mode, randomize=randomize)
-    defaults: dict[str, Any] = {
+    all_defaults: dict[str, dict[str, Any]] = {
         "ppo": {
             "n_steps": 256,
             "batch_size": 2048,
@@ -141,8 +141,8 @@ def train(
             "sde_sample_freq": 16,
         },
         "sac": {"learning_starts": 1000, "batch_size": 256, "train_freq": 1, "gradient_steps": 1},
-    }[algo]
-    params = {**defaults, **hyper}
+    }
+    params = {**all_defaults[algo], **hyper}
     model = ALGOS[algo](
         "MlpPolicy",
         venv,
@@ -152,7 +152,7 @@ def train(
         tensorboard_log=str(out / "tb"),
         **params,
     )
-    config = {
+    config: dict[str, Any] = {
         "scenario": sc.name,
         "scenario_toml": scenario_to_toml(sc),
         "algo": algo,

@@ -195,7 +195,8 @@ def compare(scenario: str, model: Path, episodes: int, seed: int, out: Path) -> 
     _plot_comparison(labels, results, out / "comparison.png")
     progress = model.parent / "progress.csv"
     if progress.is_file():
-        _plot_learning_curve(progress, out / "learning_curve.png")
+        baseline = results[2]["summary"]["targets_detected"]["mean"]
+        _plot_learning_curve(progress, out / "learning_curve.png", baseline)
     print(format_table(results, labels))
     return report
 
@@ -222,7 +223,7 @@ def _plot_comparison(labels: list[str], results: list[dict[str, Any]], path: Pat
     plt.close(fig)
 
 
-def _plot_learning_curve(progress: Path, path: Path) -> None:
+def _plot_learning_curve(progress: Path, path: Path, baseline: float) -> None:
     import csv
 
     import matplotlib
@@ -237,6 +238,7 @@ def _plot_learning_curve(progress: Path, path: Path) -> None:
     ax.plot(steps, [float(r["targets"]) for r in rows], label="targets detected / episode")
     ax.plot(steps, [float(r["missed"]) for r in rows], label="deadlines missed / episode")
     ax.plot(steps, [float(r["collisions"]) for r in rows], label="collisions / episode")
+    ax.axhline(baseline, color="C2", ls="--", lw=1, label="pure CBF baseline: targets (evaluation)")
     ax.set_xlabel("timesteps (robot-steps)")
     ax.set_title("training through the filter (last 50 episodes per point)")
     ax.legend(fontsize=8)

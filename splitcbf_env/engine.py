@@ -126,7 +126,7 @@ def step(
         u = u_ref * np.minimum(1.0, v / np.where(speed > 0.0, speed, 1.0))
         result = _switched_off(u.reshape(-1, 2), np.broadcast_to(world.v_max, (batch, n)))
     new_state, events = detect_events(world, state, state.x + world.dt * u)
-    h, _ = world.deadline_h(new_state.x, new_state.time(world.dt))
+    h = events.h
     ctrl = world.scenario.controller
     active = new_state.pending[:, :, None] & (h >= 0.0)
     floor = ctrl.floor_share if ctrl.protocol == "handover" else 0.0

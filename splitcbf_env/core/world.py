@@ -15,7 +15,15 @@ from ..types import BoolArray, FloatArray, IntArray
 from .barriers import deadline_barrier
 from .splitting import init_alpha
 
-__all__ = ["Events", "World", "WorldState", "detect_events", "initial_state", "select_envs"]
+__all__ = [
+    "Events",
+    "World",
+    "WorldState",
+    "detect_events",
+    "early_warning",
+    "initial_state",
+    "select_envs",
+]
 
 
 def _arr(values: list[tuple[float, float]] | list[float], shape: tuple[int, ...]) -> FloatArray:
@@ -146,6 +154,7 @@ class Events:
         robot_clearance, obstacle_clearance: smallest surface gap ``(B,)`` (inf if none).
         connectivity_lost: robots outside the connectivity disc ``(B, N)``.
         detected: targets detected this step ``(B, T)``.
+        h: eq. 6 barrier values at the new state, without margin ``(B, M, N)``.
     """
 
     satisfied: BoolArray
@@ -157,6 +166,12 @@ class Events:
     obstacle_clearance: FloatArray
     connectivity_lost: BoolArray
     detected: BoolArray
+    h: FloatArray
+
+
+def early_warning(pending: BoolArray, h: FloatArray) -> BoolArray:
+    """Pending tasks that no robot can still reach in time, even at full speed ``(B, M)``."""
+    return pending & (np.max(h, axis=-1) < 0.0)
 
 
 def _clearances(world: World, x: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -190,7 +205,7 @@ def detect_events(world: World, state: WorldState, x_new: FloatArray) -> tuple[W
     by = np.where(new_sat, np.argmax(inside, axis=-1), state.satisfied_by)
     at = np.where(new_sat, t[:, None], state.satisfied_at)
     pending = ~(satisfied | missed)
-    warning = pending & (np.max(h, axis=-1) < 0.0)
+    warning = early_warning(pending, h)
     gap_rr, gap_ro = _clearances(world, x_new)
     conn = world.scenario.connectivity
     lost = np.zeros(x_new.shape[:2], dtype=bool)
@@ -207,6 +222,7 @@ def detect_events(world: World, state: WorldState, x_new: FloatArray) -> tuple[W
         obstacle_clearance=np.min(gap_ro, axis=(1, 2), initial=np.inf),
         connectivity_lost=lost,
         detected=detected & ~state.detected,
+        h=h,
     )
     new_state = replace(
         state,

@@ -50,7 +50,7 @@ from ..config import Scenario, load_scenario
 from ..core.observations import ObservationConfig, observation_size, observe
 from ..core.rewards import RewardConfig, rewards
 from ..core.starts import random_start
-from ..core.world import World, WorldState, initial_state
+from ..core.world import World, WorldState, early_warning, initial_state
 from ..engine import Backend, step
 from ..types import FloatArray
 from .actions import ACTION_MODES, clip_actions, reference
@@ -157,7 +157,7 @@ class SplitCBFParallelEnv(ParallelEnv):
         self._cycles = 0
         zero = np.zeros((1, self.world.n_robots, 2))
         h, _ = self.world.deadline_h(self._state.x, self._state.time(self.world.dt))
-        warning = self._state.pending & (np.max(h, axis=-1) < 0.0)
+        warning = early_warning(self._state.pending, h)
         self._last = {"u": zero, "h": h, "warning": warning}
         obs = observe(self.world, self._state, zero, h, warning, self.obs_config)[0]
         infos = self._infos(zero, np.zeros(self.world.n_robots, bool))

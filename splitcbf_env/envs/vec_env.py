@@ -28,7 +28,7 @@ from ..config import Scenario, load_scenario
 from ..core.observations import observation_size, observe
 from ..core.rewards import rewards
 from ..core.starts import random_start
-from ..core.world import World, WorldState, initial_state, select_envs
+from ..core.world import World, WorldState, early_warning, initial_state, select_envs
 from ..engine import step
 from .actions import clip_actions, reference
 from .infos import robot_infos
@@ -101,7 +101,7 @@ class SplitCBFVecEnv(VecEnv):
         new = initial_state(self.world, x)
         merged = new if state is None else select_envs(envs, new, state)
         h, _ = self.world.deadline_h(merged.x, merged.time(self.world.dt))
-        warning = merged.pending & (np.max(h, axis=-1) < 0.0)
+        warning = early_warning(merged.pending, h)
         return merged, {"u": np.zeros((self.copies, self.n, 2)), "h": h, "warning": warning}
 
     def reset(self) -> np.ndarray:

@@ -112,8 +112,6 @@ class SplitCBFParallelEnv(ParallelEnv):
                 f"render_mode must be one of {self.metadata['render_modes']} or None,"
                 f" got {render_mode!r}"
             )
-        self.action_mode = action_mode
-        self.obs_config = self.options.observation
         self.max_cycles = check_max_cycles(
             self.scenario.steps if max_cycles is None else max_cycles
         )
@@ -126,6 +124,16 @@ class SplitCBFParallelEnv(ParallelEnv):
         self._state: WorldState | None = None
         self._renderer: Any = None
         self._last: dict[str, Any] = {}
+
+    @property
+    def action_mode(self) -> str:
+        """``"coverage"`` or ``"velocity"`` (from the options)."""
+        return self.options.action_mode
+
+    @property
+    def obs_config(self) -> ObservationConfig:
+        """Neighbour slot counts of the observations (from the options)."""
+        return self.options.observation
 
     @functools.cache  # parallel_api_test checks the identity of returned spaces (B019 off)
     def observation_space(self, agent: str) -> spaces.Box:

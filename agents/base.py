@@ -1,22 +1,22 @@
-"""The policy protocol and a rollout helper."""
+"""The batched policy protocol, its PettingZoo dict adapter and the one rollout loop."""
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any, Protocol
 
 import numpy as np
 
-__all__ = ["EnvPolicy", "Policy", "rollout"]
+from splitcbf_env.envs.batched import BatchedEnv, Transition
 
-Obs = dict[str, np.ndarray]
-Infos = dict[str, dict[str, Any]]
+__all__ = ["DictPolicy", "EnvPolicy", "Policy", "core_env", "rollout"]
 
 
 class Policy(Protocol):
-    """Maps the live agents' observations (and infos) to their actions."""
+    """Maps observations ``(B, N, D)`` (and the numeric infos) to actions ``(B, N, 2)``."""
 
-    def __call__(self, observations: Obs, infos: Infos) -> dict[str, np.ndarray]:
-        """Actions for every agent in ``observations``."""
+    def __call__(self, obs: np.ndarray, info: Mapping[str, np.ndarray]) -> np.ndarray:
+        """Actions in [-1, 1] for every robot of every copy."""
         ...
 
     def reset(self, seed: int | None = None) -> None:
@@ -24,24 +24,74 @@ class Policy(Protocol):
         ...
 
 
+def core_env(env: Any) -> BatchedEnv:
+    """The :class:`BatchedEnv` behind any of the project's envs (wrapped AEC included)."""
+    for candidate in (env, getattr(env, "unwrapped", None), getattr(env, "env", None)):
+        if isinstance(candidate, BatchedEnv):
+            return candidate
+        core = getattr(candidate, "core", None)
+        if isinstance(core, BatchedEnv):
+            return core
+    raise TypeError(f"not a splitcbf environment: {type(env).__name__}")
+
+
 class EnvPolicy:
     """Base of the deterministic baselines that read an env's world and observation layout."""
 
     def __init__(self, env: Any) -> None:
-        """Bind to a (possibly wrapped) splitcbf parallel env."""
-        self.env = getattr(env, "unwrapped", env)
+        """Bind to any of the project's envs."""
+        core = core_env(env)
+        self.world, self.layout, self.action_mode = core.world, core.layout, core.action_mode
 
     def reset(self, seed: int | None = None) -> None:
         """Deterministic: nothing to reset."""
         del seed
 
 
-def rollout(env: Any, policy: Policy, seed: int | None = None) -> list[Infos]:
-    """Run one episode of a parallel env; return the infos of every step (reset first)."""
+class DictPolicy:
+    """A batched :class:`Policy` behind PettingZoo's dicts: ``policy(observations, infos)``."""
+
+    def __init__(self, policy: Policy, env: Any) -> None:
+        """Wrap ``policy`` for ``env`` (a PettingZoo env of this project)."""
+        self.policy = policy
+        self.agents = list(env.possible_agents)
+        self.dim = core_env(env).obs_dim
+
+    def reset(self, seed: int | None = None) -> None:
+        """Reset the wrapped policy."""
+        self.policy.reset(seed)
+
+    def __call__(
+        self, observations: Mapping[str, np.ndarray], infos: Mapping[str, Mapping[str, Any]]
+    ) -> dict[str, np.ndarray]:
+        """Actions of the live agents (absent agents are padded with zeros for the policy)."""
+        live = [a for a in self.agents if a in observations]
+        obs = np.zeros((1, len(self.agents), self.dim), dtype=np.float32)
+        info: dict[str, np.ndarray] = {}
+        for key in infos[live[0]] if live else ():
+            sample = np.asarray(infos[live[0]][key])
+            info[key] = np.zeros((1, len(self.agents), *sample.shape), dtype=sample.dtype)
+        for agent in live:
+            i = self.agents.index(agent)
+            obs[0, i] = observations[agent]
+            for key, value in info.items():
+                value[0, i] = infos[agent][key]
+        actions = self.policy(obs, info)
+        return {a: actions[0, self.agents.index(a)] for a in live}
+
+
+def rollout(env: BatchedEnv, policy: Policy, seed: int | None = None) -> list[Transition]:
+    """Run every copy of ``env`` until its episode ends; the reset's transition comes first.
+
+    Copies that ended keep stepping until the last one ends; read each copy up to its own end
+    (``done``).
+    """
     policy.reset(seed)
-    obs, infos = env.reset(seed=seed)
-    history = [infos]
-    while env.agents:
-        obs, _, _, _, infos = env.step(policy(obs, infos))
-        history.append(infos)
-    return history
+    tr = env.reset(seed=seed)
+    steps = [tr]
+    live = np.ones(env.num_envs, dtype=bool)
+    while np.any(live):
+        tr = env.step(policy(tr.obs, tr.info))
+        steps.append(tr)
+        live &= ~tr.done
+    return steps

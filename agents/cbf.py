@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -24,19 +25,10 @@ class CBFBaseline(EnvPolicy):
     def __init__(self, env: Any) -> None:
         """Bind to an env's scenario; the env must be in ``coverage`` action mode."""
         super().__init__(env)
-        if self.env.action_mode != "coverage":
+        if self.action_mode != "coverage":
             raise ValueError("CBFBaseline needs action_mode='coverage'")
-        self.world = self.env.world
-        self.agents = list(self.env.possible_agents)
 
-    def __call__(
-        self, observations: dict[str, np.ndarray], infos: dict[str, dict[str, Any]]
-    ) -> dict[str, np.ndarray]:
-        """Coverage velocity in units of v_max for every live agent."""
-        out = {}
-        for agent in observations:
-            i = self.agents.index(agent)
-            grad = np.asarray(infos[agent]["coverage_grad"], dtype=np.float64)
-            velocity = coverage_velocity(self.world, grad[None, None])[0, 0]
-            out[agent] = velocity / self.world.v_max[i]
-        return out
+    def __call__(self, obs: np.ndarray, info: Mapping[str, np.ndarray]) -> np.ndarray:
+        """Coverage velocity in units of v_max ``(B, N, 2)``."""
+        grad = np.asarray(info["coverage_grad"], dtype=np.float64)
+        return coverage_velocity(self.world, grad) / self.world.v_max[None, :, None]

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Any
+from collections.abc import Mapping
 
 import numpy as np
 
@@ -10,7 +10,7 @@ __all__ = ["RandomPolicy"]
 
 
 class RandomPolicy:
-    """Draws every agent's action from its own seeded generator stream."""
+    """Draws every robot's action from one seeded generator (copy-major, then robot order)."""
 
     def __init__(self, seed: int | None = 0) -> None:
         """``seed`` seeds the first episode; ``reset(seed)`` reseeds."""
@@ -21,8 +21,6 @@ class RandomPolicy:
         if seed is not None:
             self._rng = np.random.default_rng(seed)
 
-    def __call__(
-        self, observations: dict[str, np.ndarray], infos: dict[str, dict[str, Any]]
-    ) -> dict[str, np.ndarray]:
-        """Uniform actions, float32 like a learned policy's."""
-        return {a: self._rng.uniform(-1, 1, 2).astype(np.float32) for a in sorted(observations)}
+    def __call__(self, obs: np.ndarray, info: Mapping[str, np.ndarray]) -> np.ndarray:
+        """Uniform actions ``(B, N, 2)``, float32 like a learned policy's."""
+        return self._rng.uniform(-1, 1, (*obs.shape[:2], 2)).astype(np.float32)

@@ -23,7 +23,7 @@ from splitcbf_env.core.starts import random_start
 from splitcbf_env.core.world import World, WorldState, initial_state
 from splitcbf_env.safety.assemble import assemble
 from splitcbf_env.safety.exact import normalise_rows, project, solve_exact
-from splitcbf_env.safety.problem import STATUS_NAMES, FilterProblem, Status
+from splitcbf_env.safety.problem import FilterProblem, FilterStatus
 from splitcbf_env.safety.qp_backend import POLYGON_BOUND, solve_qpsolvers
 from splitcbf_env.types import FloatArray, IntArray
 
@@ -137,7 +137,7 @@ def tight_reference(problem: FilterProblem, solve: np.ndarray, solver: str) -> d
 
 
 def _counts(status: np.ndarray) -> dict[str, int]:
-    return {name: int(np.sum(status == code)) for code, name in enumerate(STATUS_NAMES)}
+    return {code.label: int(np.sum(status == code)) for code in FilterStatus}
 
 
 def _max(values: FloatArray, mask: np.ndarray) -> float | None:
@@ -163,7 +163,7 @@ def measure_qp(sizes: Sizes, rng: np.random.Generator) -> dict[str, Any]:
 
     sub = _take(problem, np.arange(min(sizes.subset, size)))
     u_exact = exact.u[: sub.size]
-    ok_exact = exact.status[: sub.size] == Status.OK
+    ok_exact = exact.status[: sub.size] == FilterStatus.OK
     interior = ok_exact & (np.linalg.norm(u_exact, axis=-1) < INTERIOR * sub.v_max)
     out: dict[str, Any] = {
         "problems": size,
@@ -202,7 +202,7 @@ def measure_qp(sizes: Sizes, rng: np.random.Generator) -> dict[str, Any]:
         result = solve_qpsolvers(sub, solver)
         elapsed = time.perf_counter() - start
         diff = np.linalg.norm(result.u - u_exact, axis=-1) / sub.v_max
-        ok = ok_exact & (result.status == Status.OK)
+        ok = ok_exact & (result.status == FilterStatus.OK)
         us = 1e6 * elapsed / sub.size
         out["qpsolvers"][solver] = {
             "us_per_qp": us,
@@ -217,7 +217,7 @@ def measure_qp(sizes: Sizes, rng: np.random.Generator) -> dict[str, Any]:
     if ref_solver is None:
         out["reference"] = {"unavailable": f"none of {REFERENCE_SOLVERS} is installed"}
         return out
-    all_ok = exact.status == Status.OK
+    all_ok = exact.status == FilterStatus.OK
     all_interior = all_ok & (np.linalg.norm(exact.u, axis=-1) < INTERIOR * problem.v_max)
     ref = tight_reference(problem, all_ok, ref_solver)
     diff = np.linalg.norm(ref.pop("u") - exact.u, axis=-1) / problem.v_max

@@ -19,7 +19,7 @@ import qpsolvers
 from splitcbf_env.config import Connectivity, Obstacle, Robot, Scenario, Sensing, Task
 from splitcbf_env.core.world import World, initial_state
 from splitcbf_env.engine import step
-from splitcbf_env.safety.problem import Status
+from splitcbf_env.safety.problem import FilterStatus
 from splitcbf_env.simulate import baseline_reference
 
 from .common import median_ms
@@ -85,7 +85,7 @@ def measure_scaling(n: int, steps: int) -> dict[str, Any]:
         (state, out), elapsed = _timed(step, world, state, u_ref)
         ours.append(elapsed)
         rows = max(rows, int(np.max(np.sum(out.result.problem.valid, axis=-1))))
-        relaxed += int(np.sum(out.result.status != Status.OK))
+        relaxed += int(np.sum(out.result.status != FilterStatus.OK))
         clearance = min(clearance, float(out.events.robot_clearance[0]))
     return {
         "robots": n,

@@ -1,24 +1,31 @@
 """splitcbf-env: split time-varying control barrier functions for multi-robot deadline tasks.
 
-``parallel_env``, ``env`` and ``raw_env`` build the PettingZoo environment (imported lazily so the
-core and the ``splitcbf simulate`` job do not load PettingZoo).
+The environments and the filter are imported on first use (``splitcbf_env.parallel_env``, ...),
+so the core and the ``splitcbf simulate`` job do not load PettingZoo or stable-baselines3:
+
+- ``SafetyFilter``: the filter as an object for a user's own loop (:mod:`splitcbf_env.filter`);
+- ``BatchedEnv``: B copies x N robots, the one place an env step is composed;
+- ``parallel_env``, ``env``, ``raw_env``: PettingZoo parallel / AEC (wrapped, unwrapped);
+- ``make_vec_env``: the stable-baselines3 ``VecEnv`` (needs stable-baselines3).
+
+``agents/`` and ``training/`` of the repository are installed as ``splitcbf_env.agents`` and
+``splitcbf_env.training``.
 """
 
 from __future__ import annotations
 
-from pathlib import Path
+import importlib
 from typing import Any
 
 from .config import Scenario, ScenarioError, load_scenario
-
-# The repository's top-level agents/ and training/ are installed as splitcbf_env.agents and
-# splitcbf_env.training. When this package is imported from a source checkout instead (e.g.
-# `python -m pytest` puts the checkout first on sys.path), let those two folders resolve too.
-_ROOT = Path(__file__).resolve().parent.parent
-if (_ROOT / "pyproject.toml").is_file() and not (Path(__file__).parent / "agents").exists():
-    __path__.append(str(_ROOT))
+from .safety.problem import FilterStatus, RowKind
 
 __all__ = [
+    "BatchedEnv",
+    "FilterBackend",
+    "FilterStatus",
+    "RowKind",
+    "SafetyFilter",
     "Scenario",
     "ScenarioError",
     "env",
@@ -27,35 +34,21 @@ __all__ = [
     "parallel_env",
     "raw_env",
 ]
-__version__ = "0.1.0"
+__version__ = "0.2.0"
+
+_LAZY = {
+    "FilterBackend": "splitcbf_env.safety.backend",
+    "SafetyFilter": "splitcbf_env.filter",
+    "BatchedEnv": "splitcbf_env.envs.batched",
+    "parallel_env": "splitcbf_env.envs.parallel_env",
+    "env": "splitcbf_env.envs.parallel_env",
+    "raw_env": "splitcbf_env.envs.parallel_env",
+    "make_vec_env": "splitcbf_env.envs.vec_env",
+}
 
 
-def parallel_env(scenario: Any = "paper_s1", **options: Any) -> Any:
-    """PettingZoo ``ParallelEnv`` (see :class:`splitcbf_env.envs.SplitCBFParallelEnv`)."""
-    from .envs import parallel_env as make
-
-    return make(scenario, **options)
-
-
-def env(scenario: Any = "paper_s1", **options: Any) -> Any:
-    """PettingZoo AEC env with the order-enforcing wrapper."""
-    from .envs import env as make
-
-    return make(scenario, **options)
-
-
-def raw_env(scenario: Any = "paper_s1", **options: Any) -> Any:
-    """PettingZoo AEC env from ``parallel_to_aec``, unwrapped."""
-    from .envs import raw_env as make
-
-    return make(scenario, **options)
-
-
-def make_vec_env(scenario: Any = "paper_s1", num_envs: int = 1, **options: Any) -> Any:
-    """stable-baselines3 ``VecEnv`` of ``num_envs`` batched copies (needs stable-baselines3).
-
-    See :class:`splitcbf_env.envs.vec_env.SplitCBFVecEnv`.
-    """
-    from .envs.vec_env import make_vec_env as make
-
-    return make(scenario, num_envs, **options)
+def __getattr__(name: str) -> Any:
+    """Import the environments and the filter on first use."""
+    if name in _LAZY:
+        return getattr(importlib.import_module(_LAZY[name]), name)
+    raise AttributeError(f"module 'splitcbf_env' has no attribute {name!r}")

@@ -43,17 +43,17 @@ def _simulate(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from .plotting import plot_all
+    from .safety.backend import FilterBackend
     from .simulate import simulate
 
     scenario = load_scenario(args.scenario)
+    backend = FilterBackend(args.backend, args.solver)
     out = Path(args.out or Path("runs") / scenario.name)
     out.mkdir(parents=True, exist_ok=True)
     with tqdm(
         total=scenario.steps, desc=scenario.name, unit="step", file=sys.stderr, disable=args.quiet
     ) as bar:
-        traj, summary = simulate(
-            scenario, seed=args.seed, backend=args.backend, solver=args.solver, progress=bar.update
-        )
+        traj, summary = simulate(scenario, seed=args.seed, backend=backend, progress=bar.update)
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     np.savez(out / "trajectory.npz", **traj.arrays())  # type: ignore[arg-type]  # numpy stub
     written = plot_all(scenario, traj, out)

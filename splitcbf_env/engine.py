@@ -1,26 +1,25 @@
 """One world step in Algorithm 1's order: filter, integrate, detect events, update coefficients.
 
-This is the only place the pieces are composed; the simulator, the PettingZoo env and the
-vectorized env all call :func:`step`.
+This is the only place the world step is composed: the batched environment, the simulator and
+:class:`~splitcbf_env.filter.SafetyFilter` all call these functions.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
-from typing import Literal
 
 import numpy as np
 
 from .core.splitting import update_alpha
 from .core.world import Events, World, WorldState, detect_events
 from .safety.assemble import assemble
-from .safety.exact import solve_exact
-from .safety.problem import FilterProblem, FilterResult, Status
+from .safety.backend import FilterBackend
+from .safety.problem import FilterProblem, FilterResult, FilterStatus
 from .types import FloatArray
 
-__all__ = ["Backend", "FilterInputError", "StepOutput", "solve", "step"]
+__all__ = ["EXACT", "FilterInputError", "StepOutput", "advance", "filter_velocities", "step"]
 
-Backend = Literal["exact", "qpsolvers"]
+EXACT = FilterBackend("exact")
 
 
 class FilterInputError(ValueError):
@@ -36,36 +35,16 @@ class StepOutput:
         u: the applied (filtered) velocities ``(B, N, 2)``.
         result: the filter result, flattened over ``B * N`` robots.
         events: events at the new state.
-        h: eq. 6 barrier values at the new state, without margin ``(B, M, N)``.
     """
 
     u_ref: FloatArray
     u: FloatArray
     result: FilterResult
     events: Events
-    h: FloatArray
-
-
-def solve(
-    world: World,
-    state: WorldState,
-    u_ref: FloatArray,
-    backend: Backend = "exact",
-    solver: str = "osqp",
-) -> FilterResult:
-    """Assemble and solve the filter QPs of every robot for ``u_ref`` ``(B, N, 2)``."""
-    problem = assemble(world, state, u_ref)
-    if backend == "exact":
-        return solve_exact(problem)
-    if backend == "qpsolvers":
-        from .safety.qp_backend import solve_qpsolvers
-
-        return solve_qpsolvers(problem, solver)
-    raise ValueError(f"unknown backend {backend!r}; use 'exact' or 'qpsolvers'")
 
 
 def _check(result: FilterResult, state: WorldState, n: int) -> None:
-    bad = np.flatnonzero(result.status == Status.INVALID_INPUT)
+    bad = np.flatnonzero(result.status == FilterStatus.INVALID_INPUT)
     if bad.size:
         env, robot = divmod(int(bad[0]), n)
         raise FilterInputError(
@@ -90,46 +69,70 @@ def _switched_off(u: FloatArray, v_max: FloatArray) -> FilterResult:
         level=empty.astype(np.int64),
     )
     return FilterResult(
-        u=u, status=np.full(p, Status.OFF), slack=empty, relaxed=empty.astype(bool), problem=problem
+        u=u,
+        status=np.full(p, FilterStatus.OFF),
+        slack=empty,
+        relaxed=empty.astype(bool),
+        problem=problem,
     )
 
 
-def step(
+def filter_velocities(
+    world: World, state: WorldState, u_ref: FloatArray, backend: FilterBackend = EXACT
+) -> tuple[FloatArray, FilterResult]:
+    """Eq. 19 for every robot: safe velocities ``(B, N, 2)`` for ``u_ref`` and the result.
+
+    With the ``off`` backend, ``u_ref`` is clipped to the speed disc and nothing is solved.
+    Non-finite input raises :class:`FilterInputError` naming the robot.
+    """
+    batch, n = state.x.shape[:2]
+    u_ref = np.asarray(u_ref, dtype=np.float64)
+    if backend.active:
+        result = backend.solve(assemble(world, state, u_ref))
+        _check(result, state, n)
+        return result.u.reshape(batch, n, 2), result
+    if not np.all(np.isfinite(u_ref)):
+        raise FilterInputError("non-finite reference velocity with the filter off")
+    speed = np.sqrt(np.sum(u_ref**2, axis=-1, keepdims=True))
+    u = u_ref * np.minimum(1.0, world.v_max[:, None] / np.where(speed > 0.0, speed, 1.0))
+    return u, _switched_off(u.reshape(-1, 2), np.broadcast_to(world.v_max, (batch, n)))
+
+
+def advance(
     world: World,
     state: WorldState,
-    u_ref: FloatArray,
-    backend: Backend = "exact",
-    solver: str = "osqp",
-    safety_filter: bool = True,
+    x_new: FloatArray,
+    t_new: FloatArray,
+    dt: float | FloatArray | None = None,
+) -> tuple[WorldState, Events]:
+    """Algorithm 1's second half at the new positions and times: events, then eq. 9-10.
+
+    ``dt`` is the Euler step of eq. 10: the scenario's by default, or the elapsed time per
+    environment ``(B, 1, 1)`` for a user's own clock.
+    """
+    new_state, events = detect_events(world, state, x_new, t_new)
+    ctrl = world.scenario.controller
+    active = new_state.pending[:, :, None] & (new_state.h >= 0.0)
+    floor = ctrl.floor_share if ctrl.protocol == "handover" else 0.0
+    step_dt = world.dt if dt is None else dt
+    alpha = update_alpha(state.alpha, new_state.h, active, ctrl.beta, step_dt, floor)
+    return replace(new_state, alpha=alpha), events
+
+
+def step(
+    world: World, state: WorldState, u_ref: FloatArray, backend: FilterBackend = EXACT
 ) -> tuple[WorldState, StepOutput]:
-    """Advance every environment by one step.
+    """Advance every environment by one step: filter, integrate, events, coefficients.
 
     Args:
         world: the static world.
         state: the current state (B environments).
         u_ref: reference velocities ``(B, N, 2)`` (eq. 13's u* or a policy's proposal).
-        backend, solver: which solver runs the filter.
-        safety_filter: ``False`` applies ``u_ref`` clipped to the speed disc and solves nothing
-            (ablations only); the result's status is then ``off``.
+        backend: which solver runs the filter (``off`` for ablations only).
     """
-    batch, n = state.x.shape[:2]
-    u_ref = np.asarray(u_ref, dtype=np.float64)
-    if safety_filter:
-        result = solve(world, state, u_ref, backend, solver)
-        _check(result, state, n)
-        u = result.u.reshape(batch, n, 2)
-    else:
-        if not np.all(np.isfinite(u_ref)):
-            raise FilterInputError("non-finite reference velocity with the filter off")
-        speed = np.sqrt(np.sum(u_ref**2, axis=-1, keepdims=True))
-        v = world.v_max[:, None]
-        u = u_ref * np.minimum(1.0, v / np.where(speed > 0.0, speed, 1.0))
-        result = _switched_off(u.reshape(-1, 2), np.broadcast_to(world.v_max, (batch, n)))
-    new_state, events = detect_events(world, state, state.x + world.dt * u)
-    h = events.h
-    ctrl = world.scenario.controller
-    active = new_state.pending[:, :, None] & (h >= 0.0)
-    floor = ctrl.floor_share if ctrl.protocol == "handover" else 0.0
-    alpha = update_alpha(state.alpha, h, active, ctrl.beta, world.dt, floor)
-    new_state = replace(new_state, alpha=alpha)
-    return new_state, StepOutput(u_ref=u_ref, u=u, result=result, events=events, h=h)
+    u, result = filter_velocities(world, state, u_ref, backend)
+    k = state.k + 1
+    new_state, events = advance(world, state, state.x + world.dt * u, k * world.dt)
+    return new_state, StepOutput(
+        u_ref=np.asarray(u_ref, np.float64), u=u, result=result, events=events
+    )

@@ -14,9 +14,11 @@ import numpy as np
 
 from .config import Scenario
 from .core.nominal import cost_reference, coverage_gradient
-from .core.world import World, WorldState, initial_state
-from .engine import Backend, StepOutput, step
-from .safety.problem import KIND_NAMES, Status
+from .core.world import World, WorldState
+from .engine import StepOutput
+from .filter import SafetyFilter
+from .safety.backend import FilterBackend
+from .safety.problem import FilterStatus, RowKind
 from .types import FloatArray
 
 __all__ = ["Recorder", "Trajectory", "baseline_reference", "simulate"]
@@ -60,8 +62,7 @@ class Recorder:
 
     def start(self, state: WorldState) -> None:
         """Record the initial state."""
-        h, _ = self.world.deadline_h(state.x, state.time(self.world.dt))
-        self._record(state, h[0])
+        self._record(state)
         m = self.world.n_tasks
         self.counts = {
             "robot_collisions": 0,
@@ -71,23 +72,23 @@ class Recorder:
             "connectivity_lost_steps": 0,
             "min_robot_clearance": float("inf"),
             "min_obstacle_clearance": float("inf"),
-            "relaxed_by_kind": dict.fromkeys(KIND_NAMES, 0),
+            "relaxed_by_kind": {kind.label: 0 for kind in RowKind},
             "warning_at": [None] * m,
             "targets_detected": int(np.sum(state.detected[0])),
         }
 
-    def _record(self, state: WorldState, h: FloatArray) -> None:
-        self.t.append(float(state.time(self.world.dt)[0]))
+    def _record(self, state: WorldState) -> None:
+        self.t.append(float(state.t[0]))
         self.x.append(state.x[0].copy())
         self.alpha.append(state.alpha[0].copy())
-        self.h.append(h.copy())
+        self.h.append(state.h[0].copy())
 
     def add(self, state: WorldState, out: StepOutput) -> None:
         """Record one step's outputs and new state."""
         n = self.world.n_robots
         c, ev, res = self.counts, out.events, out.result
         self.u.append(out.u[0].copy())
-        self._record(state, out.h[0])
+        self._record(state)
         c["robot_collisions"] += int(np.sum(ev.robot_collision[0]))
         c["obstacle_collisions"] += int(np.sum(ev.obstacle_collision[0]))
         c["connectivity_lost_steps"] += int(np.any(ev.connectivity_lost[0]))
@@ -96,11 +97,11 @@ class Recorder:
             c["min_obstacle_clearance"], float(ev.obstacle_clearance[0])
         )
         status = res.status[:n]
-        c["relaxed_steps"] += int(np.any(status == Status.RELAXED))
-        c["qp_failures"] += int(np.sum(status == Status.FALLBACK))
+        c["relaxed_steps"] += int(np.any(status == FilterStatus.RELAXED))
+        c["qp_failures"] += int(np.sum(status == FilterStatus.FALLBACK))
         kinds = res.problem.kind[:n][res.relaxed[:n]]
         for kind in set(kinds.tolist()):
-            c["relaxed_by_kind"][KIND_NAMES[kind]] += 1
+            c["relaxed_by_kind"][RowKind(kind).label] += 1
         for m in np.flatnonzero(ev.warning[0]):
             if c["warning_at"][m] is None:
                 c["warning_at"][m] = self.t[-1]
@@ -150,8 +151,7 @@ class Recorder:
 def simulate(
     scenario: Scenario,
     seed: int = 0,
-    backend: Backend = "exact",
-    solver: str = "osqp",
+    backend: FilterBackend | str = "exact",
     x0: FloatArray | None = None,
     progress: Callable[[int], None] | None = None,
 ) -> tuple[Trajectory, dict[str, Any]]:
@@ -160,17 +160,18 @@ def simulate(
     Args:
         scenario: the scenario.
         seed: recorded in the summary (the baseline itself draws no random numbers).
-        backend, solver: the filter backend.
+        backend: the filter backend or its name.
         x0: initial positions ``(N, 2)``; the scenario's by default.
         progress: called with 1 after every step (a progress bar's ``update``).
     """
-    world = World.from_scenario(scenario)
-    state = initial_state(world, (world.x0 if x0 is None else np.asarray(x0))[None])
+    filt = SafetyFilter(scenario, backend)
+    world = filt.world
+    state = filt.initial_state((world.x0 if x0 is None else np.asarray(x0))[None])
     rec = Recorder(world)
     rec.start(state)
     for _ in range(scenario.steps):
-        state, out = step(world, state, baseline_reference(world, state), backend, solver)
+        state, out = filt.step(state, baseline_reference(world, state))
         rec.add(state, out)
         if progress is not None:
             progress(1)
-    return rec.trajectory(), rec.summary(state, seed, backend)
+    return rec.trajectory(), rec.summary(state, seed, filt.backend.name)

@@ -23,9 +23,9 @@ import splitcbf_env
 from splitcbf_env.agents import (
     AdversarialPolicy,
     CBFBaseline,
+    DictPolicy,
     NearestTaskPolicy,
     RandomPolicy,
-    rollout,
 )
 from splitcbf_env.config import load_scenario
 from splitcbf_env.simulate import simulate
@@ -75,6 +75,8 @@ def test_aec_factories():
 
 
 def episode(env, policy, seed):
+    """One episode of a PettingZoo env through the dict adapter of a batched policy."""
+    policy = DictPolicy(policy, env)
     policy.reset(seed)
     obs, infos = env.reset(seed=seed)
     out = [(obs, infos)]
@@ -82,6 +84,11 @@ def episode(env, policy, seed):
         obs, rew, term, trunc, infos = env.step(policy(obs, infos))
         out.append((obs, rew, term, trunc, infos))
     return out
+
+
+def infos_of(steps):
+    """The infos of every step of :func:`episode` (the reset's first)."""
+    return [step[-1] for step in steps]
 
 
 @pytest.mark.parametrize("scenario", SCENARIOS)
@@ -117,7 +124,7 @@ def test_copy_mid_episode_continues_identically(copier):
     env = splitcbf_env.parallel_env(
         "multi_task", action_mode="velocity", randomize=10.0, render_mode="rgb_array"
     )
-    policy = RandomPolicy(3)
+    policy = DictPolicy(RandomPolicy(3), env)
     obs, infos = env.reset(seed=3)
     for _ in range(50):
         obs, _, _, _, infos = env.step(policy(obs, infos))
@@ -135,7 +142,7 @@ def test_copy_mid_episode_continues_identically(copier):
 @pytest.mark.parametrize("scenario", SCENARIOS)
 def test_cbf_baseline_reproduces_simulate(scenario):
     env = splitcbf_env.parallel_env(scenario)
-    history = rollout(env, CBFBaseline(env), seed=0)
+    history = infos_of(episode(env, CBFBaseline(env), seed=0))
     traj, summary = simulate(load_scenario(scenario))
     steps = len(history) - 1
     u_env = np.array([[h[a]["u_safe"] for a in env.possible_agents] for h in history[1:]])
@@ -151,7 +158,7 @@ def test_cbf_baseline_reproduces_simulate(scenario):
 )
 def test_filter_on_keeps_everyone_safe_and_on_time(scenario, make_policy):
     env = splitcbf_env.parallel_env(scenario, action_mode="velocity")
-    history = rollout(env, make_policy(env), seed=0)
+    history = infos_of(episode(env, make_policy(env), seed=0))
     assert not any(h[a]["collision"] for h in history[1:] for a in env.possible_agents)
     assert not np.any(history[-1]["robot_0"]["deadline_missed"])
     assert np.all(history[-1]["robot_0"]["tasks_satisfied"])
@@ -159,23 +166,23 @@ def test_filter_on_keeps_everyone_safe_and_on_time(scenario, make_policy):
 
 @pytest.mark.parametrize("scenario", ["paper_s1", "paper_s2"])
 def test_filter_off_lets_the_same_policies_fail(scenario):
-    env = splitcbf_env.parallel_env(scenario, action_mode="velocity", safety_filter=False)
-    adversarial = rollout(env, AdversarialPolicy(env), seed=0)
+    env = splitcbf_env.parallel_env(scenario, action_mode="velocity", backend="off")
+    adversarial = infos_of(episode(env, AdversarialPolicy(env), seed=0))
     assert any(h[a]["collision"] for h in adversarial[1:] for a in env.possible_agents)
     assert np.all(adversarial[-1]["robot_0"]["deadline_missed"])
-    random = rollout(env, RandomPolicy(5), seed=0)
+    random = infos_of(episode(env, RandomPolicy(5), seed=0))
     assert np.all(random[-1]["robot_0"]["deadline_missed"])
 
 
 def test_nearest_task_policy_meets_the_paper_deadline():
     env = splitcbf_env.parallel_env("paper_s1", action_mode="velocity")
-    history = rollout(env, NearestTaskPolicy(env), seed=0)
+    history = infos_of(episode(env, NearestTaskPolicy(env), seed=0))
     assert np.all(history[-1]["robot_0"]["tasks_satisfied"])
     assert len(history) < 200  # full speed: much earlier than the CBF baseline's 14.45 s
 
 
 def test_infos_are_fresh_and_deadlines_monotone():
-    env = splitcbf_env.parallel_env("paper_s1", action_mode="velocity", safety_filter=False)
+    env = splitcbf_env.parallel_env("paper_s1", action_mode="velocity", backend="off")
     obs, infos = env.reset(seed=0)
     keys = {
         "tasks_satisfied",
@@ -261,7 +268,7 @@ def test_step_after_the_end_is_an_error():
         ({"render_mode": "ansi"}, "render_mode"),
         ({"randomize": -1.0}, "randomize"),
         ({"randomize": float("nan")}, "randomize"),
-        ({"safety_filter": "yes"}, "safety_filter"),
+        ({"backend": 3}, "backend"),
     ],
 )
 def test_bad_options_are_named(kwargs, message):

@@ -8,7 +8,7 @@ import pytest
 pytest.importorskip("stable_baselines3")
 
 from splitcbf_env.cli import main
-from splitcbf_env.envs import parallel_env
+from splitcbf_env.envs.batched import BatchedEnv
 from splitcbf_env.training.evaluate import episode_metrics, evaluate
 
 
@@ -65,15 +65,14 @@ def test_evaluate_loads_the_model_and_is_deterministic(trained, tmp_path):
 
 
 def test_summary_counts_equal_the_per_step_infos():
-    env = parallel_env("paper_s2", action_mode="velocity", safety_filter=False)
     from splitcbf_env.agents import AdversarialPolicy, rollout
 
+    env = BatchedEnv("paper_s2", action_mode="velocity", backend="off")
     history = rollout(env, AdversarialPolicy(env), seed=0)
     metrics = episode_metrics(history, env.world.dt, env.world.v_max)
-    agents = env.possible_agents
-    assert metrics["collisions"] == sum(h[a]["collision"] for h in history[1:] for a in agents)
+    assert metrics["collisions"] == sum(int(np.sum(tr.info["collision"])) for tr in history[1:])
     assert metrics["collisions"] > 0
-    assert metrics["deadlines_missed"] == np.sum(history[-1]["robot_0"]["deadline_missed"])
+    assert metrics["deadlines_missed"] == np.sum(history[-1].state.missed)
     res = evaluate(
         "paper_s2", "random", 2, 0, safety_filter=True, action_mode="velocity", randomize=0.0
     )
@@ -88,15 +87,14 @@ def test_no_filter_really_turns_the_filter_off(trained, tmp_path):
     from splitcbf_env.agents import RandomPolicy, rollout
 
     for filt in (False, True):
-        env = parallel_env("paper_s2", action_mode="velocity", safety_filter=filt)
+        env = BatchedEnv("paper_s2", action_mode="velocity", backend="exact" if filt else "off")
         history = rollout(env, RandomPolicy(0), seed=0)
-        gaps = []
-        for infos in history[1:]:
-            for info in infos.values():
-                nominal = info["u_nominal"]
-                clipped = nominal * min(1.0, 15.0 / np.linalg.norm(nominal))
-                gaps.append(np.linalg.norm(info["u_safe"] - clipped))
-        assert (max(gaps) < 1e-9) == (not filt)  # off: only the speed disc clips
+        nominal = np.stack([tr.info["u_nominal"] for tr in history[1:]])
+        safe = np.stack([tr.info["u_safe"] for tr in history[1:]])
+        norm = np.linalg.norm(nominal, axis=-1, keepdims=True)
+        clipped = nominal * np.minimum(1.0, 15.0 / norm)
+        gaps = np.linalg.norm(safe - clipped, axis=-1)
+        assert (gaps.max() < 1e-9) == (not filt)  # off: only the speed disc clips
     model = str(trained / "model.zip")
     argv = ["evaluate", "--scenario", "search", "--policy", model, "--episodes", "1"]
     assert main([*argv, "--no-filter", "--out", str(tmp_path / "off")]) == 0

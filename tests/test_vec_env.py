@@ -80,7 +80,7 @@ def test_bad_actions_name_the_sub_env():
     vec.reset()
     act = np.zeros((10, 2))
     act[7, 1] = np.nan
-    with pytest.raises(ValueError, match=r"sub-env 7 \(copy 1, robot_2\)"):
+    with pytest.raises(ValueError, match=r"robot_2 in copy 1"):
         vec.step(act)
     with pytest.raises(ValueError, match="shape"):
         vec.step(np.zeros((9, 2)))
@@ -108,6 +108,6 @@ def test_random_policy_keeps_running(tmp_path):
     vec.reset()
     policy = RandomPolicy(0)
     for _ in range(20):
-        acts = np.stack(list(policy({f"r{i}": None for i in range(vec.num_envs)}, {}).values()))
+        acts = policy(np.zeros((8, 6, 1)), {}).reshape(-1, 2)
         obs, rew, _dones, _ = vec.step(acts)
         assert obs.dtype == np.float32 and np.all(np.abs(obs) <= 1) and rew.shape == (48,)

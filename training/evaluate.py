@@ -19,11 +19,12 @@ from typing import Any
 
 import numpy as np
 
-from splitcbf_env.agents import CBFBaseline, NearestTaskPolicy, RandomPolicy
+from splitcbf_env.agents import make_policy, policy_action_mode, rollout
 from splitcbf_env.config import load_scenario
-from splitcbf_env.envs import parallel_env
+from splitcbf_env.envs.batched import BatchedEnv, Transition
+from splitcbf_env.safety.problem import FilterStatus
 
-__all__ = ["SB3Policy", "compare", "episode_metrics", "evaluate", "main", "summarize"]
+__all__ = ["compare", "episode_metrics", "evaluate", "main", "summarize"]
 
 METRICS = (
     "targets_detected",
@@ -36,55 +37,21 @@ METRICS = (
 )
 
 
-class SB3Policy:
-    """A trained SB3 model as a :class:`~splitcbf_env.agents.Policy` (parameter sharing)."""
-
-    def __init__(self, path: Path) -> None:
-        """Load ``model.zip`` and its ``config.json`` (same folder)."""
-        from stable_baselines3 import PPO, SAC
-
-        self.config = json.loads((path.parent / "config.json").read_text())
-        algo: Any = {"ppo": PPO, "sac": SAC}[self.config["algo"]]
-        self.model = algo.load(path, device="cpu")
-
-    def reset(self, seed: int | None = None) -> None:
-        """Deterministic actions: nothing to reset."""
-        del seed
-
-    def __call__(
-        self, observations: dict[str, np.ndarray], infos: dict[str, Any]
-    ) -> dict[str, np.ndarray]:
-        """The model's deterministic action for every agent."""
-        agents = sorted(observations, key=lambda a: int(a.split("_")[1]))
-        actions, _ = self.model.predict(
-            np.stack([observations[a] for a in agents]), deterministic=True
-        )
-        return dict(zip(agents, actions, strict=True))
-
-
-def episode_metrics(
-    history: list[dict[str, dict[str, Any]]], dt: float, v_max: np.ndarray
-) -> dict[str, float]:
-    """Metrics of one episode from its infos (``history[0]`` is the reset's)."""
-    steps = history[1:]
-    agents = sorted(history[0], key=lambda a: int(a.split("_")[1]))
-    final = steps[-1][agents[0]]
-    gaps, energy, collisions, relaxed = [], 0.0, 0, 0
-    for infos in steps:
-        for i, a in enumerate(agents):
-            info = infos[a]
-            gaps.append(float(np.linalg.norm(info["u_safe"] - info["u_nominal"])))
-            energy += float(np.sum(info["u_safe"] ** 2)) / v_max[i] ** 2 * dt
-            collisions += int(info["collision"])
-        relaxed += int(any(infos[a]["filter_status"] == "relaxed" for a in agents))
+def episode_metrics(steps: list[Transition], dt: float, v_max: np.ndarray) -> dict[str, float]:
+    """Metrics of copy 0's episode from a :func:`~splitcbf_env.agents.rollout` (reset first)."""
+    moves = steps[1:]
+    info = {k: np.stack([tr.info[k][0] for tr in moves]) for k in ("u_safe", "u_nominal")}
+    final = moves[-1].info
+    collision = np.stack([tr.info["collision"][0] for tr in moves])
+    status = np.stack([tr.info["filter_status"][0] for tr in moves])
     return {
-        "targets_detected": float(final["targets_detected"]),
-        "tasks_satisfied": float(np.sum(final["tasks_satisfied"])),
-        "deadlines_missed": float(np.sum(final["deadline_missed"])),
-        "collisions": float(collisions),
-        "intervention": float(np.mean(gaps)),
-        "relaxed_steps": float(relaxed),
-        "energy": energy,
+        "targets_detected": float(final["targets_detected"][0, 0]),
+        "tasks_satisfied": float(np.sum(final["tasks_satisfied"][0, 0])),
+        "deadlines_missed": float(np.sum(final["deadline_missed"][0, 0])),
+        "collisions": float(np.sum(collision)),
+        "intervention": float(np.mean(np.linalg.norm(info["u_safe"] - info["u_nominal"], axis=-1))),
+        "relaxed_steps": float(np.sum(np.any(status == FilterStatus.RELAXED, axis=-1))),
+        "energy": float(np.sum(np.sum(info["u_safe"] ** 2, axis=-1) / v_max**2) * dt),
     }
 
 
@@ -110,24 +77,15 @@ def summarize(episodes: list[dict[str, float]]) -> dict[str, dict[str, float]]:
     return out
 
 
-def _make_policy(policy: str, env: Any) -> Any:
-    if policy == "cbf":
-        return CBFBaseline(env)
-    if policy == "random":
-        return RandomPolicy(0)
-    if policy == "nearest":
-        return NearestTaskPolicy(env)
-    return SB3Policy(Path(policy))
-
-
 def _mode_and_randomize(
     policy: str, action_mode: str | None, randomize: float | None
 ) -> tuple[str, float]:
     config: dict[str, Any] = {}
-    if policy not in ("cbf", "random", "nearest"):
-        config = json.loads((Path(policy).parent / "config.json").read_text())
-    default_mode = {"cbf": "coverage", "nearest": "velocity"}.get(policy, "coverage")
-    mode = action_mode or config.get("action_mode", default_mode)
+    if policy_action_mode(policy) is None and ":" not in policy:
+        from .sb3_policy import training_config
+
+        config = training_config(Path(policy))[1]
+    mode = action_mode or policy_action_mode(policy) or config.get("action_mode", "coverage")
     return mode, config.get("randomize", 30.0) if randomize is None else randomize
 
 
@@ -142,19 +100,15 @@ def evaluate(
 ) -> dict[str, Any]:
     """Run ``episodes`` episodes; return per-episode metrics and their summary."""
     mode, radius = _mode_and_randomize(policy, action_mode, randomize)
-    env = parallel_env(scenario, action_mode=mode, safety_filter=safety_filter, randomize=radius)
-    agent = _make_policy(policy, env)
-    rows = []
-    for e in range(episodes):
-        agent.reset(seed + e)
-        obs, infos = env.reset(seed=seed + e)
-        history = [infos]
-        while env.agents:
-            obs, _, _, _, infos = env.step(agent(obs, infos))
-            history.append(infos)
-        rows.append(episode_metrics(history, env.world.dt, env.world.v_max))
+    backend = "exact" if safety_filter else "off"
+    env = BatchedEnv(scenario, 1, action_mode=mode, backend=backend, randomize=radius)
+    agent = make_policy(policy, env)
+    rows = [
+        episode_metrics(rollout(env, agent, seed + e), env.world.dt, env.world.v_max)
+        for e in range(episodes)
+    ]
     return {
-        "scenario": load_scenario(scenario).name,
+        "scenario": env.scenario.name,
         "policy": policy,
         "episodes": episodes,
         "seed": seed,

@@ -92,8 +92,9 @@ class EpisodeStats(SplitCBFVecEnv):
         """Accumulate team return and collisions; report them with targets and misses."""
         start = time.perf_counter()
         obs, rew, dones, infos = super().step_wait()
-        events, state = self.last_output.events, self.last_state
-        self._coll += np.sum(events.robot_collision | events.obstacle_collision, axis=-1)
+        assert self.last is not None
+        state = self.last.state
+        self._coll += np.sum(self.last.info["collision"], axis=-1)
         self._ret += rew.reshape(self.copies, self.n).mean(axis=-1)
         for e in np.flatnonzero(dones.reshape(self.copies, self.n)[:, 0]):
             stats = {

@@ -23,13 +23,7 @@ import numpy as np
 from ..types import BoolArray, FloatArray
 from .world import World, WorldState
 
-__all__ = [
-    "ObservationConfig",
-    "observation_size",
-    "observation_slices",
-    "observe",
-    "world_frame",
-]
+__all__ = ["FIELDS", "ObservationConfig", "ObservationLayout", "observe", "world_frame"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -63,27 +57,58 @@ def world_frame(world: World) -> tuple[FloatArray, float]:
     return centre, float(reach + s.sensing.range)
 
 
-def observation_size(world: World, cfg: ObservationConfig) -> int:
-    """Length of one robot's observation vector."""
-    return observation_slices(world, cfg)["targets"].stop
+FIELDS: dict[str, tuple[str, ...]] = {
+    "position": ("x", "y"),
+    "velocity": ("vx", "vy"),
+    "time_left": ("time_left",),
+    "tasks": ("dx", "dy", "h", "alpha", "satisfied", "warning"),
+    "teammates": ("dx", "dy", "present"),
+    "obstacles": ("dx", "dy", "radius", "present"),
+    "targets": ("dx", "dy", "present"),
+}
+"""Field names of each group of the observation vector, in order (module docstring)."""
 
 
-def observation_slices(world: World, cfg: ObservationConfig) -> dict[str, slice]:
-    """Where each field group sits in a robot's observation vector."""
-    sizes = [
-        ("position", 2),
-        ("velocity", 2),
-        ("time_left", 1),
-        ("tasks", 6 * world.n_tasks),
-        ("teammates", 3 * cfg.teammates),
-        ("obstacles", 4 * cfg.obstacles),
-        ("targets", 3 * cfg.targets),
-    ]
-    out, start = {}, 0
-    for name, size in sizes:
-        out[name] = slice(start, start + size)
-        start += size
-    return out
+@dataclass(frozen=True, slots=True)
+class ObservationLayout:
+    """Where each group sits in a robot's observation vector, and its entries by field name.
+
+    ``group(obs, "tasks")`` is ``(..., M, 6)``; ``field(obs, "tasks", "satisfied")`` is
+    ``(..., M)``: policies read observations by name, not by offset.
+    """
+
+    counts: dict[str, int]
+
+    @classmethod
+    def of(cls, world: World, cfg: ObservationConfig) -> ObservationLayout:
+        """The layout of ``world``'s observations with ``cfg``'s neighbour slots."""
+        counts = {"position": 1, "velocity": 1, "time_left": 1, "tasks": world.n_tasks}
+        counts |= {"teammates": cfg.teammates, "obstacles": cfg.obstacles, "targets": cfg.targets}
+        return cls(counts)
+
+    @property
+    def slices(self) -> dict[str, slice]:
+        """The slice of every group."""
+        out, start = {}, 0
+        for name, fields in FIELDS.items():
+            size = self.counts[name] * len(fields)
+            out[name] = slice(start, start + size)
+            start += size
+        return out
+
+    @property
+    def size(self) -> int:
+        """Length D of one robot's observation."""
+        return sum(self.counts[name] * len(fields) for name, fields in FIELDS.items())
+
+    def group(self, obs: np.ndarray, name: str) -> np.ndarray:
+        """The entries of group ``name``: ``(..., count, fields)``."""
+        part = obs[..., self.slices[name]]
+        return part.reshape(*obs.shape[:-1], self.counts[name], len(FIELDS[name]))
+
+    def field(self, obs: np.ndarray, name: str, field: str) -> np.ndarray:
+        """One field of group ``name`` for every slot: ``(..., count)``."""
+        return self.group(obs, name)[..., FIELDS[name].index(field)]
 
 
 def _nearest(feat: FloatArray, dist: FloatArray, ok: BoolArray, k: int) -> FloatArray:
@@ -107,22 +132,19 @@ def observe(
     world: World,
     state: WorldState,
     u_prev: FloatArray,
-    h: FloatArray,
-    warning: BoolArray,
     cfg: ObservationConfig,
 ) -> np.ndarray:
     """Observations ``(B, N, D)`` float32 for the layout in the module docstring.
 
     Args:
         world, state: the world and its state; u_prev: last applied velocities ``(B, N, 2)``.
-        h: eq. 6 values at ``state`` ``(B, M, N)``; warning: early warnings ``(B, M)``.
         cfg: neighbour slot counts.
     """
     s = world.scenario
     centre, scale = world_frame(world)
     x = state.x
     batch, n = x.shape[:2]
-    t = state.time(world.dt)
+    t = state.t
     parts = [
         (x - centre) / scale,
         u_prev / world.v_max[:, None],
@@ -132,10 +154,10 @@ def observe(
     per_task = np.concatenate(
         [
             rel_task,
-            (h / world.deadline[None, :, None])[..., None],
+            (state.h / world.deadline[None, :, None])[..., None],
             state.alpha[..., None],
             np.broadcast_to(state.satisfied[:, :, None, None], (batch, world.n_tasks, n, 1)),
-            np.broadcast_to(warning[:, :, None, None], (batch, world.n_tasks, n, 1)),
+            np.broadcast_to(state.warning[:, :, None, None], (batch, world.n_tasks, n, 1)),
         ],
         axis=-1,
     )

@@ -65,7 +65,7 @@ def update_alpha(
     h: FloatArray,
     active: BoolArray,
     beta: float,
-    dt: float,
+    dt: float | FloatArray,
     floor_share: float,
 ) -> FloatArray:
     """One Euler step of eq. 10 (gamma-only sums), then the projection described above.
@@ -74,7 +74,7 @@ def update_alpha(
         alpha: current coefficients ``(B, M, N)``.
         h: eq. 6 barrier values at the new state ``(B, M, N)``.
         active: robots that can still serve each pending task ``(B, M, N)``.
-        beta, dt: protocol gain and time step.
+        beta, dt: protocol gain and time step (a float, or ``(B, 1, 1)`` per environment).
         floor_share: 0 for the ``paper`` protocol, the hand-over floor otherwise.
     """
     weight = alpha * h

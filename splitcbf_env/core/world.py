@@ -90,13 +90,17 @@ class WorldState:
     """Batched world state (B environments).
 
     Attributes:
-        k: step counter ``(B,)``; time is ``k * dt`` (exact multiples, no drift).
+        k: steps taken ``(B,)``; t: time in seconds ``(B,)`` (``k * dt`` in the env; a user's
+            own clock through :class:`~splitcbf_env.filter.SafetyFilter`).
         x: positions ``(B, N, 2)``; alpha: splitting coefficients ``(B, M, N)``.
         satisfied, missed: task outcomes ``(B, M)``; satisfied_at (s, NaN while pending) and
         satisfied_by (robot, -1 while pending) ``(B, M)``; detected: targets found ``(B, T)``.
+        h: eq. 6 barrier values at ``(x, t)``, without margin ``(B, M, N)``; warning: pending
+        tasks no robot can still make, even at full speed ``(B, M)``.
     """
 
     k: IntArray
+    t: FloatArray
     x: FloatArray
     alpha: FloatArray
     satisfied: BoolArray
@@ -104,10 +108,8 @@ class WorldState:
     satisfied_by: IntArray
     missed: BoolArray
     detected: BoolArray
-
-    def time(self, dt: float) -> FloatArray:
-        """Current time of every environment ``(B,)``."""
-        return np.asarray(self.k * dt, dtype=np.float64)
+    h: FloatArray
+    warning: BoolArray
 
     @property
     def pending(self) -> BoolArray:
@@ -120,20 +122,25 @@ class WorldState:
         return np.all(~self.pending, axis=-1) & np.all(self.detected, axis=-1)
 
 
-def initial_state(world: World, x: FloatArray) -> WorldState:
-    """State at t = 0 for positions ``(B, N, 2)``; alpha by eq. 11."""
+def initial_state(world: World, x: FloatArray, t: FloatArray | None = None) -> WorldState:
+    """State for positions ``(B, N, 2)`` at times ``t`` ``(B,)`` (default 0); alpha by eq. 11."""
     batch = x.shape[0]
-    h, _ = world.deadline_h(x, np.zeros(batch))
-    m, t = world.n_tasks, world.targets.shape[0]
+    t = np.zeros(batch) if t is None else np.asarray(t, dtype=np.float64)
+    h, _ = world.deadline_h(x, t)
+    m, n_targets = world.n_tasks, world.targets.shape[0]
+    pending = np.ones((batch, m), dtype=bool)
     return WorldState(
         k=np.zeros(batch, dtype=np.int64),
+        t=t,
         x=np.array(x, dtype=np.float64),
         alpha=init_alpha(h),
         satisfied=np.zeros((batch, m), dtype=bool),
         satisfied_at=np.full((batch, m), np.nan),
         satisfied_by=np.full((batch, m), -1, dtype=np.int64),
         missed=np.zeros((batch, m), dtype=bool),
-        detected=_detections(world, x, np.zeros((batch, t), dtype=bool)),
+        detected=_detections(world, x, np.zeros((batch, n_targets), dtype=bool)),
+        h=h,
+        warning=early_warning(pending, h),
     )
 
 
@@ -154,7 +161,6 @@ class Events:
         robot_clearance, obstacle_clearance: smallest surface gap ``(B,)`` (inf if none).
         connectivity_lost: robots outside the connectivity disc ``(B, N)``.
         detected: targets detected this step ``(B, T)``.
-        h: eq. 6 barrier values at the new state, without margin ``(B, M, N)``.
     """
 
     satisfied: BoolArray
@@ -166,7 +172,6 @@ class Events:
     obstacle_clearance: FloatArray
     connectivity_lost: BoolArray
     detected: BoolArray
-    h: FloatArray
 
 
 def early_warning(pending: BoolArray, h: FloatArray) -> BoolArray:
@@ -185,15 +190,16 @@ def _clearances(world: World, x: FloatArray) -> tuple[FloatArray, FloatArray]:
     return gap_rr, gap_ro
 
 
-def detect_events(world: World, state: WorldState, x_new: FloatArray) -> tuple[WorldState, Events]:
-    """Apply the outcome rules at the new positions (time advanced by one step).
+def detect_events(
+    world: World, state: WorldState, x_new: FloatArray, t_new: FloatArray
+) -> tuple[WorldState, Events]:
+    """Apply the outcome rules at the new positions ``(B, N, 2)`` and times ``(B,)``.
 
     A task is satisfied at the first step at which a robot's centre is strictly inside its disc
     and t <= t_m (ties go to the lowest robot index); it is missed once t > t_m unsatisfied.
-    Satisfied and missed tasks drop their coefficients.
+    Satisfied and missed tasks drop their coefficients (done by the splitting update).
     """
-    k = state.k + 1
-    t = np.asarray(k * world.dt, dtype=np.float64)
+    t = np.asarray(t_new, dtype=np.float64)
     h, _ = world.deadline_h(x_new, t)
     dist = np.sqrt(np.sum((x_new[:, None, :, :] - world.task_center[None, :, None, :]) ** 2, -1))
     inside = dist < world.task_radius[None, :, None]
@@ -204,8 +210,7 @@ def detect_events(world: World, state: WorldState, x_new: FloatArray) -> tuple[W
     missed = state.missed | new_miss
     by = np.where(new_sat, np.argmax(inside, axis=-1), state.satisfied_by)
     at = np.where(new_sat, t[:, None], state.satisfied_at)
-    pending = ~(satisfied | missed)
-    warning = early_warning(pending, h)
+    warning = early_warning(~(satisfied | missed), h)
     gap_rr, gap_ro = _clearances(world, x_new)
     conn = world.scenario.connectivity
     lost = np.zeros(x_new.shape[:2], dtype=bool)
@@ -222,17 +227,19 @@ def detect_events(world: World, state: WorldState, x_new: FloatArray) -> tuple[W
         obstacle_clearance=np.min(gap_ro, axis=(1, 2), initial=np.inf),
         connectivity_lost=lost,
         detected=detected & ~state.detected,
-        h=h,
     )
     new_state = replace(
         state,
-        k=k,
+        k=state.k + 1,
+        t=t,
         x=x_new,
         satisfied=satisfied,
         missed=missed,
         satisfied_by=by.astype(np.int64),
         satisfied_at=at,
         detected=detected,
+        h=h,
+        warning=warning,
     )
     return new_state, events
 

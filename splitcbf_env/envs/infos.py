@@ -1,67 +1,106 @@
-"""Per-robot info dicts, shared by the PettingZoo env and the vectorized env (fresh objects)."""
+"""Numeric, fixed-shape infos of the batched environment: every value is ``(B, N, ...)``.
+
+Keys (the same from ``reset`` on; team-level values are repeated for every robot):
+
+| key | shape | meaning |
+|---|---|---|
+| ``tasks_satisfied``, ``deadline_missed``, ``deadline_warning`` | (M,) bool | task outcomes; warning: no robot can still make it |
+| ``alpha``, ``h`` | (M,) float | the robot's coefficient and eq. 6 value |
+| ``u_nominal``, ``u_safe`` | (2,) float | reference and filtered velocity (physical units) |
+| ``filter_status`` | int | a :class:`~splitcbf_env.safety.problem.FilterStatus` code |
+| ``slack`` | float | largest row slack (speed units) |
+| ``relaxed`` | (len(RowKind),) bool | which row kinds were relaxed, indexed by ``RowKind`` |
+| ``deadline_relaxed`` | (M,) bool | which tasks' deadline rows were relaxed |
+| ``collision``, ``action_clipped`` | bool | contact this step; the action was outside [-1, 1] |
+| ``coverage_grad`` | (2,) float | dH/dx over the robot's sensed, undetected targets |
+| ``targets_detected`` | int | team total so far |
+"""
 
 from __future__ import annotations
-
-from typing import Any
 
 import numpy as np
 
 from ..core.nominal import coverage_gradient
 from ..core.world import World, WorldState
 from ..engine import StepOutput
-from ..safety.problem import STATUS_NAMES
+from ..safety.problem import FilterStatus, RowKind
 from ..types import BoolArray, FloatArray
 
-__all__ = ["robot_infos"]
+__all__ = ["INFO_KEYS", "robot_dicts", "step_infos"]
+
+INFO_KEYS = (
+    "tasks_satisfied",
+    "deadline_missed",
+    "deadline_warning",
+    "alpha",
+    "h",
+    "u_nominal",
+    "u_safe",
+    "filter_status",
+    "slack",
+    "relaxed",
+    "deadline_relaxed",
+    "collision",
+    "action_clipped",
+    "coverage_grad",
+    "targets_detected",
+)
 
 
-def robot_infos(
+def _per_robot(team: np.ndarray, n: int) -> np.ndarray:
+    """A ``(B, ...)`` team value repeated for every robot: ``(B, N, ...)``."""
+    return np.repeat(team[:, None], n, axis=1)
+
+
+def step_infos(
     world: World,
     state: WorldState,
-    last: dict[str, Any],
     u_ref: FloatArray,
     clipped: BoolArray,
-    envs: range,
-) -> list[dict[str, Any]]:
-    """Infos of every robot of the environments ``envs``, in order (env-major).
-
-    Args:
-        world, state: the world and its (batched) state after the step.
-        last: ``u`` ``(B, N, 2)``, ``h`` ``(B, M, N)``, ``warning`` ``(B, M)`` and ``out`` (the
-            step's :class:`StepOutput`, absent after ``reset``).
-        u_ref: reference velocities ``(B, N, 2)``; clipped: clipped actions ``(B, N)``.
-        envs: which environments of the batch to report.
-    """
-    n = world.n_robots
-    out: StepOutput | None = last.get("out")
-    grad = coverage_gradient(world, state)
+    out: StepOutput | None,
+) -> dict[str, np.ndarray]:
+    """The infos after a step (``out``) or a reset (``out`` None: no filter data yet)."""
+    batch, n = state.x.shape[:2]
+    m = world.n_tasks
     if out is None:
-        status = np.zeros(state.x.shape[0] * n, dtype=np.int64)
-        slack = np.zeros_like(status, dtype=np.float64)
-        collision = np.zeros(state.x.shape[:2], dtype=bool)
+        u = np.zeros((batch, n, 2))
+        status = np.full((batch, n), int(FilterStatus.OK))
+        slack = np.zeros((batch, n))
+        relaxed = np.zeros((batch, n, len(RowKind)), dtype=bool)
+        deadline_relaxed = np.zeros((batch, n, m), dtype=bool)
+        collision = np.zeros((batch, n), dtype=bool)
     else:
-        status, slack = out.result.status, out.result.max_slack()
+        res = out.result
+        u = out.u
+        status = res.status.reshape(batch, n)
+        slack = res.max_slack().reshape(batch, n)
+        relaxed = res.relaxed_kinds().reshape(batch, n, len(RowKind))
+        deadline_relaxed = res.relaxed_tasks(m).reshape(batch, n, m)
         collision = out.events.robot_collision | out.events.obstacle_collision
-    infos = []
-    for b in envs:
-        for i in range(n):
-            p = b * n + i
-            infos.append(
-                {
-                    "tasks_satisfied": state.satisfied[b].copy(),
-                    "deadline_missed": state.missed[b].copy(),
-                    "deadline_warning": last["warning"][b].copy(),
-                    "alpha": state.alpha[b, :, i].copy(),
-                    "h": last["h"][b, :, i].copy(),
-                    "u_nominal": np.array(u_ref[b, i], dtype=np.float64),
-                    "u_safe": np.array(last["u"][b, i], dtype=np.float64),
-                    "filter_status": STATUS_NAMES[int(status[p])],
-                    "slack": float(slack[p]),
-                    "relaxed": [] if out is None else out.result.relaxed_rows(p),
-                    "collision": bool(collision[b, i]),
-                    "action_clipped": bool(clipped[b, i]),
-                    "coverage_grad": grad[b, i].copy(),
-                    "targets_detected": int(np.sum(state.detected[b])),
-                }
-            )
-    return infos
+    return {
+        "tasks_satisfied": _per_robot(state.satisfied, n),
+        "deadline_missed": _per_robot(state.missed, n),
+        "deadline_warning": _per_robot(state.warning, n),
+        "alpha": np.swapaxes(state.alpha, 1, 2).copy(),
+        "h": np.swapaxes(state.h, 1, 2).copy(),
+        "u_nominal": np.array(u_ref, dtype=np.float64),
+        "u_safe": np.array(u, dtype=np.float64),
+        "filter_status": status.astype(np.int64),
+        "slack": slack,
+        "relaxed": relaxed,
+        "deadline_relaxed": deadline_relaxed,
+        "collision": collision,
+        "action_clipped": np.array(clipped, dtype=bool),
+        "coverage_grad": coverage_gradient(world, state),
+        "targets_detected": _per_robot(np.sum(state.detected, axis=-1), n).astype(np.int64),
+    }
+
+
+def robot_dicts(info: dict[str, np.ndarray]) -> list[dict[str, object]]:
+    """Per-robot info dicts, copy-major (``e * N + i``): scalars as Python numbers, fresh arrays."""
+    batch, n = info["slack"].shape
+    flat = {k: v.reshape(batch * n, *v.shape[2:]) for k, v in info.items()}
+    return [
+        {k: v[j].item() if v.ndim == 1 else v[j].copy() for k, v in flat.items()}
+        for j in range(batch * n)
+    ]

@@ -1,4 +1,4 @@
-"""Validated options shared by the PettingZoo env and the vectorized env."""
+"""Validated options of the batched environment (and so of every adapter over it)."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 
 from ..core.observations import ObservationConfig
 from ..core.rewards import RewardConfig
-from ..engine import Backend
+from ..safety.backend import FilterBackend
 from .actions import ACTION_MODES
 
 __all__ = ["EnvOptions", "check_max_cycles"]
@@ -22,12 +22,14 @@ def check_max_cycles(value: object) -> int:
 
 @dataclass(frozen=True, slots=True)
 class EnvOptions:
-    """Everything but the scenario, the horizon and rendering (see the env docstring)."""
+    """Everything but the scenario, the batch size, the horizon and rendering.
+
+    ``backend`` may be given as a name (``"exact"``, ``"qpsolvers"``, ``"off"``); it is stored
+    as a :class:`~splitcbf_env.safety.backend.FilterBackend`.
+    """
 
     action_mode: str = "coverage"
-    safety_filter: bool = True
-    backend: Backend = "exact"
-    solver: str = "osqp"
+    backend: FilterBackend = field(default_factory=FilterBackend)
     randomize: float = 0.0
     observation: ObservationConfig = field(default_factory=ObservationConfig)
     reward: RewardConfig = field(default_factory=RewardConfig)
@@ -35,10 +37,7 @@ class EnvOptions:
     def __post_init__(self) -> None:
         if self.action_mode not in ACTION_MODES:
             raise ValueError(f"action_mode must be one of {ACTION_MODES}, got {self.action_mode!r}")
-        if self.backend not in ("exact", "qpsolvers"):
-            raise ValueError(f"backend must be 'exact' or 'qpsolvers', got {self.backend!r}")
-        if not isinstance(self.safety_filter, bool):
-            raise TypeError(f"safety_filter must be a bool, got {self.safety_filter!r}")
+        object.__setattr__(self, "backend", FilterBackend.coerce(self.backend))
         r = self.randomize
         if isinstance(r, bool) or not isinstance(r, int | float) or not math.isfinite(r) or r < 0:
             raise ValueError(f"randomize must be a finite number >= 0, got {r!r}")

@@ -27,37 +27,37 @@ a present flag).
 **Episode end**: terminated when every task is satisfied or missed and every target is
 detected; truncated after ``max_cycles`` steps (default horizon / dt).
 
-**Infos** (fresh objects every step, no wall-clock values): ``tasks_satisfied``,
-``deadline_missed``, ``deadline_warning`` (M bools), ``alpha``, ``h`` (M floats, the robot's own
-coefficient and eq. 6 value), ``u_nominal``, ``u_safe`` (2 floats, physical units),
-``filter_status`` (``ok``/``relaxed``/``fallback``, ``off`` without the filter), ``slack`` (largest row slack), ``relaxed``
-(names of relaxed rows), ``collision`` (bool), ``action_clipped`` (bool), ``coverage_grad``
-(dH/dx over sensed targets, 2 floats), ``targets_detected`` (team total).
+**Infos** (fresh objects every step, no wall-clock values, numbers only: bools, ints, floats
+and fixed-shape arrays, the same keys from ``reset`` on): see :mod:`splitcbf_env.envs.infos`.
+``filter_status`` is a :class:`~splitcbf_env.safety.problem.FilterStatus` code and ``relaxed``
+a bool per :class:`~splitcbf_env.safety.problem.RowKind`.
+
+This env is a thin adapter over :class:`~splitcbf_env.envs.batched.BatchedEnv` with one copy.
 """
 
 from __future__ import annotations
 
 import functools
 import warnings
+from pathlib import Path
 from typing import Any, ClassVar
 
 import numpy as np
 from gymnasium import spaces
-from gymnasium.utils import seeding
 from pettingzoo import ParallelEnv
+from pettingzoo.utils import parallel_to_aec, wrappers
+from pettingzoo.utils.env import AECEnv
 
-from ..config import Scenario, load_scenario
-from ..core.observations import ObservationConfig, observation_size, observe
-from ..core.rewards import RewardConfig, rewards
-from ..core.starts import random_start
-from ..core.world import World, WorldState, early_warning, initial_state
-from ..engine import Backend, step
-from ..types import FloatArray
-from .actions import ACTION_MODES, clip_actions, reference
-from .infos import robot_infos
-from .options import EnvOptions, check_max_cycles
+from ..config import Scenario
+from ..core.observations import ObservationConfig
+from ..core.rewards import RewardConfig
+from ..core.world import World, WorldState
+from ..safety.backend import FilterBackend
+from .actions import ACTION_MODES
+from .batched import BatchedEnv, Transition
+from .infos import robot_dicts
 
-__all__ = ["ACTION_MODES", "SplitCBFParallelEnv"]
+__all__ = ["ACTION_MODES", "SplitCBFParallelEnv", "env", "parallel_env", "raw_env"]
 
 
 class SplitCBFParallelEnv(ParallelEnv):
@@ -66,9 +66,9 @@ class SplitCBFParallelEnv(ParallelEnv):
     Args:
         scenario: built-in name, TOML path or :class:`~splitcbf_env.config.Scenario`.
         action_mode: ``"coverage"`` or ``"velocity"``.
-        safety_filter: apply the CBF-QP filter (default); ``False`` is for ablations only and
-            applies the reference clipped to the speed disc.
-        backend: ``"exact"`` or ``"qpsolvers"``; solver: qpsolvers solver name.
+        backend: a :class:`~splitcbf_env.safety.backend.FilterBackend` or its name: ``"exact"``
+            (default), ``"qpsolvers"`` (OSQP), or ``"off"`` for ablations only (the reference
+            clipped to the speed disc).
         max_cycles: steps before truncation (default ``round(horizon / dt)``).
         render_mode: ``None``, ``"rgb_array"`` or ``"human"``.
         randomize: radius (scenario length units) of a uniform perturbation of every robot's
@@ -85,11 +85,9 @@ class SplitCBFParallelEnv(ParallelEnv):
 
     def __init__(
         self,
-        scenario: str | Scenario = "paper_s1",
+        scenario: str | Path | Scenario = "paper_s1",
         action_mode: str = "coverage",
-        safety_filter: bool = True,
-        backend: Backend = "exact",
-        solver: str = "osqp",
+        backend: FilterBackend | str = "exact",
         max_cycles: int | None = None,
         render_mode: str | None = None,
         randomize: float = 0.0,
@@ -97,83 +95,84 @@ class SplitCBFParallelEnv(ParallelEnv):
         reward: RewardConfig | None = None,
     ) -> None:
         """Validate the options and build the spaces (see class docstring)."""
-        self.scenario = load_scenario(scenario)
-        self.options = EnvOptions(
-            action_mode,
-            safety_filter,
-            backend,
-            solver,
-            randomize,
-            observation or ObservationConfig(),
-            reward or RewardConfig(),
-        )
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(
                 f"render_mode must be one of {self.metadata['render_modes']} or None,"
                 f" got {render_mode!r}"
             )
-        self.max_cycles = check_max_cycles(
-            self.scenario.steps if max_cycles is None else max_cycles
+        self.core = BatchedEnv(
+            scenario,
+            1,
+            action_mode=action_mode,
+            backend=backend,
+            max_cycles=max_cycles,
+            randomize=randomize,
+            observation=observation,
+            reward=reward,
         )
         self.render_mode = render_mode
-        self.world = World.from_scenario(self.scenario)
-        self.possible_agents = [f"robot_{i}" for i in range(self.world.n_robots)]
+        self.possible_agents = [f"robot_{i}" for i in range(self.core.n_robots)]
         self.agents: list[str] = []
-        self._dim = observation_size(self.world, self.obs_config)
-        self._np_random, _ = seeding.np_random(None)
-        self._state: WorldState | None = None
+        self._last: Transition | None = None
         self._renderer: Any = None
-        self._last: dict[str, Any] = {}
+
+    @property
+    def scenario(self) -> Scenario:
+        """The validated scenario."""
+        return self.core.scenario
+
+    @property
+    def world(self) -> World:
+        """The scenario as arrays."""
+        return self.core.world
 
     @property
     def action_mode(self) -> str:
-        """``"coverage"`` or ``"velocity"`` (from the options)."""
-        return self.options.action_mode
+        """``"coverage"`` or ``"velocity"``."""
+        return self.core.action_mode
 
     @property
-    def obs_config(self) -> ObservationConfig:
-        """Neighbour slot counts of the observations (from the options)."""
-        return self.options.observation
+    def max_cycles(self) -> int:
+        """Steps before truncation (PettingZoo's checkers set it)."""
+        return self.core.max_cycles
+
+    @max_cycles.setter
+    def max_cycles(self, value: int) -> None:
+        self.core.max_cycles = value
+
+    @property
+    def world_state(self) -> WorldState:
+        """The current batched (B = 1) world state; raises before ``reset``."""
+        return self.core.state
 
     @functools.cache  # parallel_api_test checks the identity of returned spaces (B019 off)
     def observation_space(self, agent: str) -> spaces.Box:
         """``Box(-1, 1, (D,), float32)``, the same for every robot."""
-        return spaces.Box(-1.0, 1.0, (self._dim,), np.float32)
+        return spaces.Box(-1.0, 1.0, (self.core.obs_dim,), np.float32)
 
     @functools.cache  # parallel_api_test checks the identity of returned spaces (B019 off)
     def action_space(self, agent: str) -> spaces.Box:
         """``Box(-1, 1, (2,), float32)``, the same for every robot."""
         return spaces.Box(-1.0, 1.0, (2,), np.float32)
 
-    @property
-    def world_state(self) -> WorldState:
-        """The current batched (B = 1) world state; raises before ``reset``."""
-        if self._state is None:
-            raise RuntimeError("call reset() before using the environment")
-        return self._state
-
     def reset(
         self, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[dict[str, np.ndarray], dict[str, dict[str, Any]]]:
         """Start an episode; ``seed`` reseeds the env's RNG (used by ``randomize``)."""
-        if seed is not None:
-            self._np_random, _ = seeding.np_random(seed)
-        check_max_cycles(self.max_cycles)
+        self._last = self.core.reset(seed=seed)
         self.agents = list(self.possible_agents)
-        start = random_start(self.world, self._np_random, self.options.randomize)
-        self._state = initial_state(self.world, start[None])
-        self._cycles = 0
-        zero = np.zeros((1, self.world.n_robots, 2))
-        h, _ = self.world.deadline_h(self._state.x, self._state.time(self.world.dt))
-        warning = early_warning(self._state.pending, h)
-        self._last = {"u": zero, "h": h, "warning": warning}
-        obs = observe(self.world, self._state, zero, h, warning, self.obs_config)[0]
-        infos = self._infos(zero, np.zeros(self.world.n_robots, bool))
-        return {a: obs[i] for i, a in enumerate(self.agents)}, infos
+        return self._obs(self._last), self._infos(self._last)
 
-    def _decode(self, actions: dict[str, Any]) -> tuple[FloatArray, np.ndarray]:
-        """Validate the action dict; return actions ``(N, 2)`` float64 and a clipped flag."""
-        if self._state is None:
+    def _obs(self, tr: Transition) -> dict[str, np.ndarray]:
+        return {a: tr.obs[0, i] for i, a in enumerate(self.possible_agents) if a in self.agents}
+
+    def _infos(self, tr: Transition) -> dict[str, dict[str, Any]]:
+        dicts = robot_dicts(tr.info)
+        return {a: dicts[i] for i, a in enumerate(self.possible_agents) if a in self.agents}
+
+    def _actions(self, actions: dict[str, Any]) -> np.ndarray:
+        """The action dict as ``(1, N, 2)``; errors name the agent."""
+        if self._last is None:
             raise RuntimeError("call reset() before step()")
         if not self.agents:
             raise RuntimeError("the episode is over: call reset() before step()")
@@ -187,11 +186,10 @@ class SplitCBFParallelEnv(ParallelEnv):
                 f"action given for unknown or finished agent {unknown[0]!r}; "
                 f"live agents are {self.agents}"
             )
-        missing = [a for a in self.agents if a not in actions]
-        if missing:
-            raise ValueError(f"no action given for live agent {missing[0]!r}")
-        out = np.zeros((len(self.possible_agents), 2))
+        out = np.zeros((1, len(self.possible_agents), 2))
         for i, agent in enumerate(self.possible_agents):
+            if agent not in actions:
+                raise ValueError(f"no action given for live agent {agent!r}")
             try:
                 act = np.asarray(actions[agent], dtype=np.float64)
             except (TypeError, ValueError):
@@ -202,9 +200,8 @@ class SplitCBFParallelEnv(ParallelEnv):
                 raise ValueError(f"action of {agent!r} must have shape (2,), got {act.shape}")
             if not np.all(np.isfinite(act)):
                 raise ValueError(f"action of {agent!r} contains NaN or inf: {act.tolist()}")
-            out[i] = act
-        clipped, flags = clip_actions(out[None])
-        return clipped[0], flags[0]
+            out[0, i] = act
+        return out
 
     def step(
         self, actions: dict[str, Any]
@@ -215,46 +212,29 @@ class SplitCBFParallelEnv(ParallelEnv):
         dict[str, bool],
         dict[str, dict[str, Any]],
     ]:
-        """Filter, integrate, detect events, update coefficients (Algorithm 1), then report."""
-        action, clipped = self._decode(actions)
-        state = self.world_state
-        u_ref = reference(self.world, state, action[None], self.action_mode)
-        opt = self.options
-        new_state, out = step(self.world, state, u_ref, opt.backend, opt.solver, opt.safety_filter)
-        self._state = new_state
-        self._cycles += 1
-        self._last = {"u": out.u, "h": out.h, "warning": out.events.warning, "out": out}
-        reward = rewards(self.world, new_state, out.u, out.events, opt.reward)[0]
-        obs = observe(self.world, new_state, out.u, out.h, out.events.warning, self.obs_config)[0]
-        done = bool(new_state.finished[0])
-        trunc = self._cycles >= self.max_cycles
-        infos = self._infos(u_ref, clipped)
+        """Forward the actions to the batched env and convert its transition to dicts."""
+        tr = self.core.step(self._actions(actions))
+        self._last = tr
+        term, trunc = bool(tr.terminated[0]), bool(tr.truncated[0])
         agents = self.agents
         result = (
-            {a: obs[i] for i, a in enumerate(agents)},
-            {a: float(reward[i]) for i, a in enumerate(agents)},
-            dict.fromkeys(agents, done),
-            dict.fromkeys(agents, trunc and not done),
-            infos,
+            self._obs(tr),
+            {a: float(tr.reward[0, i]) for i, a in enumerate(self.possible_agents) if a in agents},
+            dict.fromkeys(agents, term),
+            dict.fromkeys(agents, trunc),
+            self._infos(tr),
         )
-        if done or trunc:
+        if term or trunc:
             self.agents = []
         if self.render_mode == "human":
             self.render()
         return result
 
-    def _infos(self, u_ref: FloatArray, clipped: np.ndarray) -> dict[str, dict[str, Any]]:
-        infos = robot_infos(
-            self.world, self.world_state, self._last, u_ref, clipped[None], range(1)
-        )
-        return dict(zip(self.possible_agents, infos, strict=True))
-
     def state(self) -> np.ndarray:
         """Global state: every robot's observation concatenated ``(N * D,)`` float32."""
-        st = self.world_state
-        return observe(
-            self.world, st, self._last["u"], self._last["h"], self._last["warning"], self.obs_config
-        )[0].reshape(-1)
+        if self._last is None:
+            raise RuntimeError("call reset() before using the environment")
+        return self._last.obs[0].reshape(-1)
 
     def render(self) -> np.ndarray | None:
         """``rgb_array``: an ``(H, W, 3)`` uint8 frame; ``human``: draw and return None."""
@@ -266,16 +246,16 @@ class SplitCBFParallelEnv(ParallelEnv):
         if self._renderer is None:
             self._renderer = Renderer(self.scenario, window=self.render_mode == "human")
         st = self.world_state
-        out = self._last.get("out")
-        u_nom = None if out is None else out.u_ref[0]
+        last = self._last
+        out = None if last is None else last.output
         rgb = self._renderer.frame(
-            float(st.time(self.world.dt)[0]),
+            float(st.t[0]),
             st.x[0],
             st.alpha[0],
             st.satisfied[0],
             st.detected[0],
-            self._last["u"][0],
-            u_nom,
+            np.zeros((self.core.n_robots, 2)) if out is None else out.u[0],
+            None if out is None else out.u_ref[0],
         )
         return rgb if self.render_mode == "rgb_array" else None
 
@@ -290,3 +270,17 @@ class SplitCBFParallelEnv(ParallelEnv):
         state = self.__dict__.copy()
         state["_renderer"] = None
         return state
+
+
+parallel_env = SplitCBFParallelEnv
+"""The PettingZoo parallel env (the class itself, so ``help(parallel_env)`` shows every option)."""
+
+
+def raw_env(*args: Any, **kwargs: Any) -> AECEnv:
+    """The AEC env converted by ``parallel_to_aec``, unwrapped; arguments as ``parallel_env``."""
+    return parallel_to_aec(SplitCBFParallelEnv(*args, **kwargs))
+
+
+def env(*args: Any, **kwargs: Any) -> AECEnv:
+    """The AEC env with PettingZoo's order-enforcing wrapper; arguments as ``parallel_env``."""
+    return wrappers.OrderEnforcingWrapper(raw_env(*args, **kwargs))

@@ -22,33 +22,23 @@ from ..core.barriers import (
 )
 from ..core.world import World, WorldState
 from ..types import BoolArray, FloatArray, IntArray
-from .problem import (
-    KIND_CONNECTIVITY,
-    KIND_DEADLINE,
-    KIND_OBSTACLE,
-    KIND_ROBOT,
-    FilterProblem,
-    compact_rows,
-)
+from .problem import FilterProblem, RowKind, compact_rows
 
 __all__ = ["assemble"]
-
-
-_BASE_LEVEL = (0, 0, 1, 2)
 
 
 def _block(
     G: FloatArray,
     b: FloatArray,
     valid: BoolArray,
-    kind: int,
+    kind: RowKind,
     weight: FloatArray | None = None,
     rank: IntArray | None = None,
 ) -> tuple[np.ndarray, ...]:
     """Rows of one kind, shaped ``(B, N, R_kind, ...)``, with kind, index, weight and level."""
     idx = np.broadcast_to(np.arange(b.shape[-1]), b.shape)
     w = np.ones(b.shape) if weight is None else weight
-    level = np.full(b.shape, _BASE_LEVEL[kind]) + (0 if rank is None else rank)
+    level = np.full(b.shape, kind.level) + (0 if rank is None else rank)
     return G, valid, b, np.full(b.shape, kind), idx, w, level
 
 
@@ -67,11 +57,11 @@ def assemble(world: World, state: WorldState, u_ref: FloatArray) -> FilterProble
     h_o, grad_o, surf_o = obstacle_barrier(
         x, world.radius, world.obstacle_center, world.obstacle_radius
     )
-    blocks.append(_block(-grad_o, kappa(h_o), surf_o <= sense, KIND_OBSTACLE))
+    blocks.append(_block(-grad_o, kappa(h_o), surf_o <= sense, RowKind.OBSTACLE))
     h_r, grad_r = robot_barrier(x, world.radius)
     centre = np.sqrt(np.maximum(h_r + (world.radius[:, None] + world.radius) ** 2, 0.0))
     near = (centre - world.radius[None, None, :] <= sense) & ~np.eye(n, dtype=bool)
-    blocks.append(_block(-grad_r, kappa(h_r) / 2.0, near, KIND_ROBOT))
+    blocks.append(_block(-grad_r, kappa(h_r) / 2.0, near, RowKind.ROBOT))
     if s.connectivity is not None:
         h_c, grad_c = connectivity_barrier(
             x, np.asarray(s.connectivity.center), s.connectivity.radius
@@ -81,10 +71,10 @@ def assemble(world: World, state: WorldState, u_ref: FloatArray) -> FilterProble
                 -grad_c[:, :, None, :],
                 kappa(h_c)[..., None],
                 np.ones((batch, n, 1), dtype=bool),
-                KIND_CONNECTIVITY,
+                RowKind.CONNECTIVITY,
             )
         )
-    h, unit = world.deadline_h(x, state.time(world.dt))
+    h, unit = world.deadline_h(x, state.t)
     alpha = state.alpha
     use = state.pending[:, :, None] & (alpha > 0.0)
     G_d = alpha[..., None] * unit / world.v_max[:, None]
@@ -97,7 +87,7 @@ def assemble(world: World, state: WorldState, u_ref: FloatArray) -> FilterProble
             np.swapaxes(G_d, 1, 2),
             np.swapaxes(b_d, 1, 2),
             np.swapaxes(use, 1, 2),
-            KIND_DEADLINE,
+            RowKind.DEADLINE,
             np.swapaxes(weight, 1, 2),
             np.swapaxes(rank, 1, 2),
         )

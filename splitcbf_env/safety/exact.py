@@ -19,7 +19,7 @@ import numpy as np
 from numba import njit
 
 from ..types import BoolArray, FloatArray
-from .problem import FilterProblem, FilterResult, Status
+from .problem import FilterProblem, FilterResult, FilterStatus
 
 __all__ = ["FEAS_TOL", "normalise_rows", "project", "solve_exact"]
 
@@ -203,10 +203,10 @@ def solve_exact(problem: FilterProblem) -> FilterResult:
     slack = np.where(live, np.maximum(np.einsum("prk,pk->pr", g, u) - b, 0.0), 0.0) + zero_slack
     slack = np.where(finite[:, None], slack, 0.0)
     relaxed = slack > FEAS_TOL * (1.0 + vv)[:, None]
-    status = np.where(np.any(relaxed, axis=-1), Status.RELAXED, Status.OK)
+    status = np.where(np.any(relaxed, axis=-1), FilterStatus.RELAXED, FilterStatus.OK)
     if np.any(bad):
-        status = np.where(unsolved, Status.FALLBACK, status)
-    status = np.where(finite, status, Status.INVALID_INPUT)
+        status = np.where(unsolved, FilterStatus.FALLBACK, status)
+    status = np.where(finite, status, FilterStatus.INVALID_INPUT)
     u = np.where(finite[:, None], u, np.nan)
     return FilterResult(
         u=u, status=status.astype(np.int64), slack=slack, relaxed=relaxed, problem=problem

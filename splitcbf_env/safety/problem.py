@@ -15,29 +15,48 @@ Row kinds and their relaxation priority (SPEC 6, highest first; the speed disc i
 from __future__ import annotations
 
 from dataclasses import dataclass
+from enum import IntEnum
 
 import numpy as np
 
 from ..types import BoolArray, FloatArray, IntArray
 
 __all__ = [
-    "KIND_CONNECTIVITY",
-    "KIND_DEADLINE",
-    "KIND_NAMES",
-    "KIND_OBSTACLE",
-    "KIND_ROBOT",
-    "STATUS_NAMES",
     "FilterProblem",
     "FilterResult",
-    "Status",
+    "FilterStatus",
+    "RowKind",
 ]
 
-KIND_OBSTACLE, KIND_ROBOT, KIND_CONNECTIVITY, KIND_DEADLINE = 0, 1, 2, 3
-KIND_NAMES = ("obstacle", "robot", "connectivity", "deadline")
+
+class RowKind(IntEnum):
+    """Barrier kinds of the filter rows; :attr:`level` is the relaxation priority (§6).
+
+    The speed disc is not a row: it is never relaxed. Lower levels are kept first; deadline rows
+    add their rank by share to their base level (see :class:`FilterProblem`).
+    """
+
+    OBSTACLE = 0
+    ROBOT = 1
+    CONNECTIVITY = 2
+    DEADLINE = 3
+
+    @property
+    def level(self) -> int:
+        """Base relaxation level: obstacle and robot rows 0, connectivity 1, deadline rows 2."""
+        return _LEVELS[self]
+
+    @property
+    def label(self) -> str:
+        """Lower-case name, as in ``"deadline[0]"``."""
+        return self.name.lower()
 
 
-class Status:
-    """Per-robot filter status codes (SPEC 6)."""
+_LEVELS = {RowKind.OBSTACLE: 0, RowKind.ROBOT: 0, RowKind.CONNECTIVITY: 1, RowKind.DEADLINE: 2}
+
+
+class FilterStatus(IntEnum):
+    """Per-robot filter status codes (§6)."""
 
     OK = 0  # every row holds
     RELAXED = 1  # the set was empty: lowest-priority rows relaxed by the least amount
@@ -45,8 +64,10 @@ class Status:
     INVALID_INPUT = 3  # non-finite problem data; u is NaN and must not be applied
     OFF = 4  # the filter is switched off (ablations): nothing was solved
 
-
-STATUS_NAMES = ("ok", "relaxed", "fallback", "invalid_input", "off")
+    @property
+    def label(self) -> str:
+        """Lower-case name (``"ok"``, ``"relaxed"``, ...)."""
+        return self.name.lower()
 
 
 @dataclass(frozen=True, slots=True)
@@ -87,7 +108,7 @@ class FilterResult:
 
     Attributes:
         u: filtered velocities ``(P, 2)`` (NaN where the status is ``invalid_input``).
-        status: :class:`Status` codes ``(P,)``.
+        status: :class:`FilterStatus` codes ``(P,)``.
         slack: violation ``max(0, G_r u - b_r) / |G_r|`` of each row in speed units ``(P, R)``.
         relaxed: rows the solver had to relax ``(P, R)``.
         problem: the problem that was solved, to name relaxed rows.
@@ -102,7 +123,19 @@ class FilterResult:
     def relaxed_rows(self, p: int) -> list[str]:
         """Names like ``"deadline[0]"`` of the rows relaxed in problem ``p``."""
         rows = np.flatnonzero(self.relaxed[p])
-        return [f"{KIND_NAMES[self.problem.kind[p, r]]}[{self.problem.index[p, r]}]" for r in rows]
+        kind, index = self.problem.kind[p], self.problem.index[p]
+        return [f"{RowKind(kind[r]).label}[{index[r]}]" for r in rows]
+
+    def relaxed_kinds(self) -> BoolArray:
+        """Which row kinds were relaxed, per problem ``(P, len(RowKind))``."""
+        kinds = np.arange(len(RowKind))
+        return np.any(self.relaxed[..., None] & (self.problem.kind[..., None] == kinds), axis=1)
+
+    def relaxed_tasks(self, n_tasks: int) -> BoolArray:
+        """Which tasks' deadline rows were relaxed, per problem ``(P, n_tasks)``."""
+        deadline = self.relaxed & (self.problem.kind == RowKind.DEADLINE)
+        tasks = np.arange(n_tasks)
+        return np.any(deadline[..., None] & (self.problem.index[..., None] == tasks), axis=1)
 
     def max_slack(self) -> FloatArray:
         """Largest slack per problem ``(P,)``."""

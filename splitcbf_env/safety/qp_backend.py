@@ -38,7 +38,7 @@ import scipy.sparse as sp
 
 from ..types import FloatArray, IntArray
 from .exact import FEAS_TOL, normalise_rows, solve_exact
-from .problem import FilterProblem, FilterResult, Status
+from .problem import FilterProblem, FilterResult, FilterStatus
 
 __all__ = ["POLYGON_BOUND", "POLYGON_ERROR", "POLYGON_SIDES", "solve_qpsolvers"]
 
@@ -205,7 +205,7 @@ def _solve_into(
     if x is not None and _verified(x, g[p, rows], b[p, rows], v, allowed):
         u[p] = x
     else:
-        status[p] = Status.FALLBACK
+        status[p] = FilterStatus.FALLBACK
 
 
 def solve_qpsolvers(problem: FilterProblem, solver: str = "osqp", **settings: Any) -> FilterResult:
@@ -226,11 +226,13 @@ def solve_qpsolvers(problem: FilterProblem, solver: str = "osqp", **settings: An
     u = exact.u.copy()
     status = exact.status.copy()
     with _quiet_stdout():
-        for p in np.flatnonzero(exact.status != Status.INVALID_INPUT):
+        for p in np.flatnonzero(exact.status != FilterStatus.INVALID_INPUT):
             _solve_into(int(p), problem, (g, b, live), exact, u, status, solver, settings)
     slack = np.where(live, np.maximum(np.einsum("prk,pk->pr", g, np.nan_to_num(u)) - b, 0.0), 0.0)
     slack = slack + zero_slack
     relaxed = slack > _VERIFY_TOL * (1.0 + problem.v_max)[:, None]
-    keep = (status == Status.FALLBACK) | (status == Status.INVALID_INPUT)
-    status = np.where(keep, status, np.where(np.any(relaxed, axis=-1), Status.RELAXED, Status.OK))
+    keep = (status == FilterStatus.FALLBACK) | (status == FilterStatus.INVALID_INPUT)
+    status = np.where(
+        keep, status, np.where(np.any(relaxed, axis=-1), FilterStatus.RELAXED, FilterStatus.OK)
+    )
     return FilterResult(u=u, status=status, slack=slack, relaxed=relaxed, problem=problem)

@@ -1,0 +1,74 @@
+"""One registry of policies for the CLI, evaluation, tests and examples.
+
+A policy spec is a built-in name (:data:`POLICIES`), a trained model (a training output folder
+or a model file inside it), or ``module:Class`` naming a user's own :class:`~.base.Policy` class,
+constructed as ``Class(env)``.
+"""
+
+from __future__ import annotations
+
+import difflib
+import importlib
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from .adversarial import AdversarialPolicy
+from .base import Policy
+from .cbf import CBFBaseline
+from .nearest import NearestTaskPolicy
+from .random_policy import RandomPolicy
+
+__all__ = ["POLICIES", "PolicyError", "make_policy", "policy_action_mode"]
+
+
+class PolicyError(ValueError):
+    """A policy spec names nothing that can be loaded; the message says what was tried."""
+
+
+POLICIES: dict[str, tuple[Callable[[Any], Policy], str]] = {
+    "cbf": (CBFBaseline, "coverage"),
+    "nearest": (NearestTaskPolicy, "velocity"),
+    "random": (lambda env: RandomPolicy(0), "coverage"),
+    "adversarial": (AdversarialPolicy, "velocity"),
+}
+"""Built-in policies: name -> (factory taking the env, the action mode it needs)."""
+
+
+def policy_action_mode(spec: str) -> str | None:
+    """The action mode a built-in policy needs (None for models and user classes)."""
+    entry = POLICIES.get(spec)
+    return None if entry is None else entry[1]
+
+
+def _user_class(spec: str, env: Any) -> Policy:
+    module_name, _, class_name = spec.partition(":")
+    try:
+        module = importlib.import_module(module_name)
+    except ImportError as exc:
+        raise PolicyError(
+            f"--policy {spec}: cannot import module {module_name!r} ({exc})"
+        ) from None
+    cls = getattr(module, class_name, None)
+    if cls is None:
+        raise PolicyError(f"--policy {spec}: module {module_name!r} has no {class_name!r}")
+    policy: Policy = cls(env)
+    return policy
+
+
+def make_policy(spec: str, env: Any) -> Policy:
+    """The policy named by ``spec`` for ``env`` (see the module docstring)."""
+    if spec in POLICIES:
+        return POLICIES[spec][0](env)
+    if ":" in spec and not Path(spec).exists():
+        return _user_class(spec, env)
+    if Path(spec).exists():
+        from splitcbf_env.training.sb3_policy import SB3Policy
+
+        return SB3Policy(Path(spec))
+    close = difflib.get_close_matches(spec, list(POLICIES), n=1)
+    hint = f"; did you mean {close[0]!r}?" if close else ""
+    raise PolicyError(
+        f"--policy {spec!r} is not a built-in policy ({', '.join(POLICIES)}), an existing "
+        f"model path or module:Class{hint}"
+    )

@@ -1,0 +1,207 @@
+"""The batched environment: B copies of a scenario x N robots, the only place an env step is composed.
+
+Every adapter (PettingZoo parallel and AEC with B = 1, the SB3 ``VecEnv``, RLlib) is a thin shell
+over :class:`BatchedEnv`: it converts types and forwards, with no world logic of its own.
+
+``reset(seed, mask)`` starts the copies selected by ``mask`` (all by default); with an int
+``seed``, copy ``e`` draws its randomized start from ``np_random(seed + e)``, exactly as a
+PettingZoo env reset with ``seed + e``. ``step(actions)`` takes actions ``(B, N, 2)`` in [-1, 1]
+(finite values outside are clipped and flagged; NaN, inf or a wrong shape raise) and returns a
+frozen :class:`Transition`. A copy that ended keeps stepping until it is reset: adapters reset
+the copies whose ``terminated | truncated`` is set.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from gymnasium.utils import seeding
+
+from ..config import Scenario, load_scenario
+from ..core.observations import ObservationConfig, ObservationLayout, observe
+from ..core.rewards import RewardConfig, rewards
+from ..core.starts import random_start
+from ..core.world import WorldState, select_envs
+from ..engine import StepOutput
+from ..filter import SafetyFilter
+from ..safety.backend import FilterBackend
+from ..types import BoolArray, FloatArray
+from .actions import clip_actions, reference
+from .infos import step_infos
+from .options import EnvOptions, check_max_cycles
+
+__all__ = ["BatchedEnv", "Transition"]
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class Transition:
+    """What a reset or a step returns, for the whole batch.
+
+    Attributes:
+        obs: observations ``(B, N, D)`` float32 (layout: :class:`ObservationLayout`).
+        reward: rewards ``(B, N)``; zero after a reset.
+        terminated: every task resolved and every target detected ``(B,)``.
+        truncated: ``max_cycles`` reached without termination ``(B,)``.
+        info: numeric infos, every value ``(B, N, ...)`` (:mod:`splitcbf_env.envs.infos`).
+        state: the world state after the step.
+        output: the step's filter result and events (``None`` after a reset).
+    """
+
+    obs: np.ndarray
+    reward: FloatArray
+    terminated: BoolArray
+    truncated: BoolArray
+    info: dict[str, np.ndarray]
+    state: WorldState
+    output: StepOutput | None
+
+    @property
+    def done(self) -> BoolArray:
+        """``terminated | truncated`` ``(B,)``."""
+        return self.terminated | self.truncated
+
+
+class BatchedEnv:
+    """``num_envs`` copies of a scenario, stepped as one batch (see the module docstring).
+
+    Args:
+        scenario: built-in name, TOML path or :class:`~splitcbf_env.config.Scenario`.
+        num_envs: number of copies B.
+        action_mode: ``"coverage"`` (the action is eq. 13's coverage term; the env adds the
+            deadline term) or ``"velocity"`` (the action is a nominal velocity), in units of v_max.
+        backend: filter backend or its name; ``"off"`` applies the reference clipped to the speed
+            disc (ablations only).
+        max_cycles: steps before truncation (default ``round(horizon / dt)``).
+        randomize: radius of a seeded uniform perturbation of every start; 0 keeps the starts.
+        observation: neighbour slot counts; reward: reward weights.
+    """
+
+    def __init__(
+        self,
+        scenario: str | Path | Scenario = "paper_s1",
+        num_envs: int = 1,
+        *,
+        action_mode: str = "coverage",
+        backend: FilterBackend | str = "exact",
+        max_cycles: int | None = None,
+        randomize: float = 0.0,
+        observation: ObservationConfig | None = None,
+        reward: RewardConfig | None = None,
+    ) -> None:
+        """Validate everything once (errors name the option)."""
+        if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
+            raise ValueError(f"num_envs must be a positive int, got {num_envs!r}")
+        self.scenario = load_scenario(scenario)
+        self.options = EnvOptions(
+            action_mode,
+            FilterBackend.coerce(backend),
+            randomize,
+            observation or ObservationConfig(),
+            reward or RewardConfig(),
+        )
+        self.filter = SafetyFilter(self.scenario, self.options.backend)
+        self.world = self.filter.world
+        self.num_envs = num_envs
+        self.layout = ObservationLayout.of(self.world, self.options.observation)
+        self.max_cycles = self.scenario.steps if max_cycles is None else max_cycles
+        self._rngs = [seeding.np_random(None)[0] for _ in range(num_envs)]
+        self._state: WorldState | None = None
+
+    @property
+    def max_cycles(self) -> int:
+        """Steps before truncation (validated when set)."""
+        return self._max_cycles
+
+    @max_cycles.setter
+    def max_cycles(self, value: int) -> None:
+        self._max_cycles = check_max_cycles(value)
+
+    @property
+    def action_mode(self) -> str:
+        """``"coverage"`` or ``"velocity"``."""
+        return self.options.action_mode
+
+    @property
+    def n_robots(self) -> int:
+        """N."""
+        return self.world.n_robots
+
+    @property
+    def obs_dim(self) -> int:
+        """D, the length of one robot's observation."""
+        return self.layout.size
+
+    @property
+    def state(self) -> WorldState:
+        """The current world state; raises before ``reset``."""
+        if self._state is None:
+            raise RuntimeError("call reset() before using the environment")
+        return self._state
+
+    def reset(self, seed: int | None = None, mask: BoolArray | None = None) -> Transition:
+        """Start the copies in ``mask`` (all if None); an int ``seed`` seeds copy e with seed + e."""
+        b, n = self.num_envs, self.n_robots
+        mask = np.ones(b, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
+        if mask.shape != (b,):
+            raise ValueError(f"mask must have shape ({b},), got {mask.shape}")
+        copies = np.flatnonzero(mask)
+        if seed is not None:
+            for e in copies:
+                self._rngs[e] = seeding.np_random(int(seed) + int(e))[0]
+        x = np.broadcast_to(self.world.x0, (b, n, 2)).copy()
+        for e in copies:
+            x[e] = random_start(self.world, self._rngs[e], self.options.randomize)
+        fresh = self.filter.initial_state(x)
+        first = self._state is None
+        self._state = fresh if first else select_envs(mask, fresh, self.state)
+        keep = ~mask[:, None]
+        zero = np.zeros((b, n, 2))
+        self._u = zero if first else np.where(keep[..., None], self._u, 0.0)
+        self._cycles = np.where(mask, 0, 0 if first else self._cycles)
+        infos = step_infos(self.world, self.state, zero, np.zeros((b, n), bool), None)
+        if not first:
+            infos = {k: _merge(keep, self._info[k], v) for k, v in infos.items()}
+        self._info = infos
+        none = np.zeros(b, dtype=bool)
+        return Transition(self._observe(), np.zeros((b, n)), none, none, infos, self.state, None)
+
+    def _observe(self) -> np.ndarray:
+        return observe(self.world, self.state, self._u, self.options.observation)
+
+    def _decode(self, actions: object) -> tuple[FloatArray, BoolArray]:
+        """Validate actions ``(B, N, 2)``: clipped actions and which were clipped ``(B, N)``."""
+        shape = (self.num_envs, self.n_robots, 2)
+        try:
+            act = np.asarray(actions, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise ValueError(f"actions must be numeric with shape {shape}") from None
+        if act.shape != shape:
+            raise ValueError(f"actions must have shape {shape}, got {act.shape}")
+        bad = ~np.all(np.isfinite(act), axis=-1)
+        if np.any(bad):
+            e, i = np.argwhere(bad)[0]
+            raise ValueError(f"action of robot_{i} in copy {e} contains NaN or inf: {act[e, i]}")
+        return clip_actions(act)
+
+    def step(self, actions: object) -> Transition:
+        """Reference -> filter -> integrate -> events -> coefficients -> rewards -> observe."""
+        state = self.state
+        action, clipped = self._decode(actions)
+        u_ref = reference(self.world, state, action, self.action_mode)
+        new_state, out = self.filter.step(state, u_ref)
+        self._state, self._u = new_state, out.u
+        self._cycles = self._cycles + 1
+        reward = rewards(self.world, new_state, out.u, out.events, self.options.reward)
+        terminated = new_state.finished
+        truncated = (self._cycles >= self.max_cycles) & ~terminated
+        self._info = step_infos(self.world, new_state, u_ref, clipped, out)
+        return Transition(
+            self._observe(), reward, terminated, truncated, self._info, new_state, out
+        )
+
+
+def _merge(keep: BoolArray, old: np.ndarray, new: np.ndarray) -> np.ndarray:
+    """Per copy, ``old`` where ``keep`` ``(B, 1)`` is set, else ``new``."""
+    return np.where(keep.reshape(keep.shape + (1,) * (new.ndim - 2)), old, new)

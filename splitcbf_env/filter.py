@@ -1,0 +1,134 @@
+"""The safety filter as an object, for a user's own simulator or robot loop (no env needed).
+
+    f = SafetyFilter("paper_s2")              # built-in name, TOML path or Scenario
+    f.reset(positions)                        # (N, 2) or (B, N, 2); None: the scenario's starts
+    out = f(positions, u_nominal, t)          # out.u, out.status, out.slack, out.alpha, out.h
+
+Each call takes the positions the robots are actually at (your dynamics, with disturbances) and
+the time, updates the task outcomes and the splitting coefficients from them (eq. 9-10 with the
+elapsed time as the Euler step), then solves every robot's QP (eq. 19) for ``u_nominal``. The
+batched environment runs the same functions (:mod:`splitcbf_env.engine`) through
+:meth:`SafetyFilter.step`: one filter implementation.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .config import Scenario, load_scenario
+from .core.world import World, WorldState, initial_state
+from .engine import StepOutput, advance, filter_velocities, step
+from .safety.backend import FilterBackend
+from .safety.problem import FilterResult
+from .types import FloatArray, IntArray
+
+__all__ = ["FilterOutput", "SafetyFilter"]
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class FilterOutput:
+    """One filter call's answer; leading ``B`` axis only when the call was batched.
+
+    Attributes:
+        u: safe velocities ``(B, N, 2)``; status: :class:`~splitcbf_env.FilterStatus` codes
+            ``(B, N)``; slack: each robot's largest row slack, speed units ``(B, N)``.
+        alpha: splitting coefficients ``(B, M, N)``; h: eq. 6 barrier values ``(B, M, N)``.
+        result: the full :class:`~splitcbf_env.safety.problem.FilterResult` (rows, slacks).
+        state: the world state the filter keeps (task outcomes, coefficients).
+    """
+
+    u: FloatArray
+    status: IntArray
+    slack: FloatArray
+    alpha: FloatArray
+    h: FloatArray
+    result: FilterResult
+    state: WorldState
+
+
+def _batched(name: str, value: object, n: int) -> tuple[FloatArray, bool]:
+    """``value`` as ``(B, n, 2)`` float64 and whether it came without the batch axis."""
+    arr = np.asarray(value, dtype=np.float64)
+    single = arr.ndim == 2
+    if single:
+        arr = arr[None]
+    if arr.ndim != 3 or arr.shape[1:] != (n, 2):
+        raise ValueError(f"{name} must have shape ({n}, 2) or (B, {n}, 2), got {arr.shape}")
+    bad = ~np.all(np.isfinite(arr), axis=-1)
+    if np.any(bad):
+        env, robot = np.argwhere(bad)[0]
+        raise ValueError(f"{name} of robot {robot} (batch {env}) is not finite: {arr[env, robot]}")
+    return arr, single
+
+
+class SafetyFilter:
+    """The split-CBF safety filter of a scenario (see the module docstring).
+
+    Args:
+        scenario: built-in name, TOML path or :class:`~splitcbf_env.config.Scenario`.
+        backend: a :class:`~splitcbf_env.safety.backend.FilterBackend` or its name
+            (``"exact"``, ``"qpsolvers"``, ``"off"``).
+    """
+
+    def __init__(
+        self, scenario: str | Path | Scenario = "paper_s1", backend: FilterBackend | str = "exact"
+    ) -> None:
+        """Validate the scenario and the backend once."""
+        self.world = World.from_scenario(load_scenario(scenario))
+        self.backend = FilterBackend.coerce(backend)
+        self.state: WorldState | None = None
+
+    def initial_state(self, positions: FloatArray, t: FloatArray | None = None) -> WorldState:
+        """Eq. 11's coefficients and the task bookkeeping at ``positions`` ``(B, N, 2)``."""
+        return initial_state(self.world, positions, t)
+
+    def step(self, state: WorldState, u_ref: FloatArray) -> tuple[WorldState, StepOutput]:
+        """One env step from ``state`` (filter, x + dt u, events, coefficients); pure."""
+        return step(self.world, state, u_ref, self.backend)
+
+    def reset(self, positions: FloatArray | None = None, t: float | FloatArray = 0.0) -> None:
+        """Start tracking robots at ``positions`` (the scenario's starts if None) at time ``t``."""
+        x, _ = _batched(
+            "positions", self.world.x0 if positions is None else positions, self.world.n_robots
+        )
+        self.state = self.initial_state(x, np.broadcast_to(np.asarray(t, float), x.shape[:1]))
+
+    def __call__(
+        self, positions: FloatArray, u_nominal: FloatArray, t: float | FloatArray
+    ) -> FilterOutput:
+        """Safe velocities for ``u_nominal`` at ``positions`` and time ``t`` (see module doc)."""
+        n = self.world.n_robots
+        x, single = _batched("positions", positions, n)
+        u_nom, _ = _batched("u_nominal", u_nominal, n)
+        if u_nom.shape != x.shape:
+            raise ValueError(f"u_nominal has shape {u_nom.shape}, positions {x.shape}")
+        times = np.broadcast_to(np.asarray(t, dtype=np.float64), x.shape[:1]).copy()
+        if self.state is None or self.state.x.shape != x.shape:
+            self.reset(x, times)
+        state = self.state
+        assert state is not None
+        elapsed = times - state.t
+        if np.any(elapsed < 0.0):
+            raise ValueError(f"time went backwards: t={times.tolist()} after {state.t.tolist()}")
+        if np.any(elapsed > 0.0):
+            state, _ = advance(self.world, state, x, times, elapsed[:, None, None])
+        u, result = filter_velocities(self.world, state, u_nom, self.backend)
+        self.state = state
+        shape = x.shape[:2]
+        out = FilterOutput(
+            u=u,
+            status=result.status.reshape(shape),
+            slack=result.max_slack().reshape(shape),
+            alpha=state.alpha,
+            h=state.h,
+            result=result,
+            state=state,
+        )
+        if not single:
+            return out
+        return FilterOutput(
+            out.u[0], out.status[0], out.slack[0], out.alpha[0], out.h[0], result, state
+        )

@@ -1,0 +1,50 @@
+"""A trained stable-baselines3 model as a batched :class:`~splitcbf_env.agents.Policy`."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from splitcbf_env.agents.registry import PolicyError
+
+__all__ = ["SB3Policy", "training_config"]
+
+
+def training_config(path: Path) -> tuple[Path, dict[str, Any]]:
+    """The model file and ``config.json`` of a training output folder or a model file in it."""
+    model = path / "model.zip" if path.is_dir() else path
+    config = model.parent / "config.json"
+    if not model.is_file():
+        raise PolicyError(f"--policy {path}: no model file {model}")
+    if not config.is_file():
+        raise PolicyError(
+            f"--policy {path}: {config} is missing (a model needs the config.json that "
+            "`splitcbf train` writes beside it)"
+        )
+    return model, json.loads(config.read_text())
+
+
+class SB3Policy:
+    """Deterministic actions of a PPO or SAC model shared by every robot (parameter sharing)."""
+
+    def __init__(self, path: Path) -> None:
+        """Load a training output folder's ``model.zip`` (or a model file) and its config."""
+        from stable_baselines3 import PPO, SAC
+
+        model, self.config = training_config(path)
+        algo: Any = {"ppo": PPO, "sac": SAC}[self.config["algo"]]
+        self.model = algo.load(model, device="cpu")
+
+    def reset(self, seed: int | None = None) -> None:
+        """Deterministic actions: nothing to reset."""
+        del seed
+
+    def __call__(self, obs: np.ndarray, info: Mapping[str, np.ndarray]) -> np.ndarray:
+        """The model's action for every robot of every copy ``(B, N, 2)``."""
+        flat = obs.reshape(-1, obs.shape[-1])
+        actions, _ = self.model.predict(flat, deterministic=True)
+        return np.asarray(actions).reshape(*obs.shape[:2], 2)

@@ -6,7 +6,8 @@
 
 Each call takes the positions the robots are actually at (your dynamics, with disturbances) and
 the time, updates the task outcomes and the splitting coefficients from them (eq. 9-10 with the
-elapsed time as the Euler step), then solves every robot's QP (eq. 19) for ``u_nominal``. The
+elapsed time as the Euler step; exactly the scenario's dt when the call comes one dt, to
+rounding, after the previous one), then solves every robot's QP (eq. 19) for ``u_nominal``. The
 batched environment runs the same functions (:mod:`splitcbf_env.engine`) through
 :meth:`SafetyFilter.step`: one filter implementation.
 """
@@ -114,7 +115,9 @@ class SafetyFilter:
         if np.any(elapsed < 0.0):
             raise ValueError(f"time went backwards: t={times.tolist()} after {state.t.tolist()}")
         if np.any(elapsed > 0.0):
-            state, _ = advance(self.world, state, x, times, elapsed[:, None, None])
+            dt = self.world.dt
+            step = np.where(np.abs(elapsed - dt) <= 1e-9 * dt, dt, elapsed)
+            state, _ = advance(self.world, state, x, times, step[:, None, None])
         u, result = filter_velocities(self.world, state, u_nom, self.backend)
         self.state = state
         shape = x.shape[:2]

@@ -41,3 +41,30 @@ def test_pettingzoo_env_does_not_import_torch():
         "assert 'torch' not in sys.modules and 'stable_baselines3' not in sys.modules"
     )
     subprocess.run([sys.executable, "-c", code], check=True, capture_output=True)
+
+
+def test_installed_layout_exposes_only_the_package(tmp_path):
+    """agents/ and training/ are splitcbf_env.agents/.training; nothing else leaks in."""
+    code = (
+        "import importlib, importlib.util as u, splitcbf_env.agents, splitcbf_env.training\n"
+        "assert u.find_spec('agents') is None and u.find_spec('training') is None\n"
+        "for name in ('benchmarks', 'tests', 'examples'):\n"
+        "    try:\n"
+        "        importlib.import_module('splitcbf_env.' + name)\n"
+        "    except ModuleNotFoundError:\n"
+        "        continue\n"
+        "    raise AssertionError('splitcbf_env.' + name + ' is importable')\n"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, cwd=tmp_path)
+
+
+def test_envs_and_filter_need_no_torch_or_sb3():
+    code = (
+        "import sys, numpy as np, splitcbf_env\n"
+        "f = splitcbf_env.SafetyFilter('paper_s1'); f(f.world.x0, np.zeros((5, 2)), 0.0)\n"
+        "e = splitcbf_env.BatchedEnv('paper_s1', 2); e.reset(seed=0)\n"
+        "e.step(np.zeros((2, 5, 2)))\n"
+        "bad = {'torch', 'stable_baselines3', 'ray', 'torchrl'} & set(sys.modules)\n"
+        "assert not bad, bad\n"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True, capture_output=True)

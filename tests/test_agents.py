@@ -1,0 +1,91 @@
+"""Batched policies, their registry and the PettingZoo dict adapter."""
+
+import numpy as np
+import pytest
+
+import splitcbf_env
+from splitcbf_env import BatchedEnv
+from splitcbf_env.agents import (
+    POLICIES,
+    DictPolicy,
+    NearestTaskPolicy,
+    PolicyError,
+    make_policy,
+    policy_action_mode,
+    rollout,
+)
+
+
+@pytest.mark.parametrize("name", sorted(POLICIES))
+def test_batched_policies_act_per_copy(name):
+    """A batch of three copies gets the same actions as each copy alone (deterministic ones)."""
+    mode = policy_action_mode(name)
+    env = BatchedEnv("multi_task", 3, action_mode=mode, randomize=20.0)
+    policy = make_policy(name, env)
+    tr = env.reset(seed=5)
+    actions = policy(tr.obs, tr.info)
+    assert actions.shape == (3, env.n_robots, 2) and np.all(np.abs(actions) <= 1.0 + 1e-12)
+    if name == "random":
+        return
+    for e in range(3):
+        one = BatchedEnv("multi_task", 1, action_mode=mode, randomize=20.0)
+        t1 = one.reset(seed=5 + e)
+        np.testing.assert_array_equal(make_policy(name, one)(t1.obs, t1.info)[0], actions[e])
+
+
+def test_nearest_task_heads_for_the_task_by_field_name():
+    env = BatchedEnv("paper_s1", action_mode="velocity")
+    tr = env.reset(seed=0)
+    act = NearestTaskPolicy(env)(tr.obs, tr.info)[0]
+    to_task = env.world.task_center[0] - env.world.x0
+    expected = to_task / np.linalg.norm(to_task, axis=-1, keepdims=True)
+    np.testing.assert_allclose(act, expected, atol=1e-5)  # observations are float32
+
+
+def test_dict_policy_equals_the_batched_rollout():
+    pz = splitcbf_env.parallel_env("paper_s2")
+    policy = DictPolicy(make_policy("cbf", pz), pz)
+    obs, infos = pz.reset(seed=0)
+    u = []
+    while pz.agents:
+        obs, _, _, _, infos = pz.step(policy(obs, infos))
+        u.append([infos[a]["u_safe"] for a in pz.possible_agents])
+    steps = rollout(BatchedEnv("paper_s2"), make_policy("cbf", BatchedEnv("paper_s2")), seed=0)
+    np.testing.assert_array_equal(np.array(u), np.stack([tr.info["u_safe"][0] for tr in steps[1:]]))
+
+
+def test_user_policy_class_by_module_path(tmp_path, monkeypatch):
+    (tmp_path / "my_policies.py").write_text(
+        "import numpy as np\n"
+        "class Still:\n"
+        "    def __init__(self, env):\n"
+        "        self.n = env.n_robots\n"
+        "    def reset(self, seed=None):\n"
+        "        pass\n"
+        "    def __call__(self, obs, info):\n"
+        "        return np.zeros((*obs.shape[:2], 2))\n"
+    )
+    monkeypatch.syspath_prepend(str(tmp_path))
+    env = BatchedEnv("paper_s1", action_mode="velocity")
+    policy = make_policy("my_policies:Still", env)
+    steps = rollout(env, policy, seed=0)
+    assert np.all(steps[-1].state.satisfied)  # the filter's deadline rows drive it in anyway
+    assert np.all(steps[1].info["u_nominal"] == 0.0)
+
+
+@pytest.mark.parametrize(
+    ("spec", "message"),
+    [
+        ("nerest", "did you mean 'nearest'"),
+        ("no_such_module:Cls", "cannot import module"),
+        ("json:NoSuchClass", "has no 'NoSuchClass'"),
+    ],
+)
+def test_bad_policy_specs_are_named(spec, message):
+    with pytest.raises(PolicyError, match=message):
+        make_policy(spec, BatchedEnv("paper_s1"))
+
+
+def test_cbf_baseline_needs_coverage_mode():
+    with pytest.raises(ValueError, match="coverage"):
+        make_policy("cbf", BatchedEnv("paper_s1", action_mode="velocity"))

@@ -28,6 +28,7 @@ from splitcbf_env.agents import (
     RandomPolicy,
 )
 from splitcbf_env.config import load_scenario
+from splitcbf_env.envs.infos import INFO_KEYS
 from splitcbf_env.simulate import simulate
 
 SCENARIOS = ["paper_s1", "paper_s2", "multi_task", "search"]
@@ -184,18 +185,7 @@ def test_nearest_task_policy_meets_the_paper_deadline():
 def test_infos_are_fresh_and_deadlines_monotone():
     env = splitcbf_env.parallel_env("paper_s1", action_mode="velocity", backend="off")
     obs, infos = env.reset(seed=0)
-    keys = {
-        "tasks_satisfied",
-        "deadline_missed",
-        "deadline_warning",
-        "alpha",
-        "h",
-        "u_nominal",
-        "u_safe",
-        "filter_status",
-        "slack",
-        "collision",
-    }
+    keys = set(INFO_KEYS)
     previous_missed = np.zeros(1, bool)
     t = 0.0
     while env.agents:

@@ -103,7 +103,8 @@ class BatchedEnv:
         )
         self.filter = SafetyFilter(self.scenario, self.options.backend)
         self.world = self.filter.world
-        self.num_envs = num_envs
+        self.num_envs, self.n_robots = num_envs, self.world.n_robots
+        self.action_mode = self.options.action_mode
         self.layout = ObservationLayout.of(self.world, self.options.observation)
         self.max_cycles = self.scenario.steps if max_cycles is None else max_cycles
         self._rngs = [seeding.np_random(None)[0] for _ in range(num_envs)]
@@ -117,16 +118,6 @@ class BatchedEnv:
     @max_cycles.setter
     def max_cycles(self, value: int) -> None:
         self._max_cycles = check_max_cycles(value)
-
-    @property
-    def action_mode(self) -> str:
-        """``"coverage"`` or ``"velocity"``."""
-        return self.options.action_mode
-
-    @property
-    def n_robots(self) -> int:
-        """N."""
-        return self.world.n_robots
 
     @property
     def obs_dim(self) -> int:

@@ -117,19 +117,9 @@ class SplitCBFParallelEnv(ParallelEnv):
         self._renderer: Any = None
 
     @property
-    def scenario(self) -> Scenario:
-        """The validated scenario."""
-        return self.core.scenario
-
-    @property
     def world(self) -> World:
-        """The scenario as arrays."""
+        """The scenario as arrays (``self.core`` is the batched env with everything else)."""
         return self.core.world
-
-    @property
-    def action_mode(self) -> str:
-        """``"coverage"`` or ``"velocity"``."""
-        return self.core.action_mode
 
     @property
     def max_cycles(self) -> int:
@@ -244,7 +234,7 @@ class SplitCBFParallelEnv(ParallelEnv):
         from ..render import Renderer
 
         if self._renderer is None:
-            self._renderer = Renderer(self.scenario, window=self.render_mode == "human")
+            self._renderer = Renderer(self.core.scenario, window=self.render_mode == "human")
         st = self.world_state
         last = self._last
         out = None if last is None else last.output

@@ -131,8 +131,8 @@ def step(
         backend: which solver runs the filter (``off`` for ablations only).
     """
     u, result = filter_velocities(world, state, u_ref, backend)
-    k = state.k + 1
-    new_state, events = advance(world, state, state.x + world.dt * u, k * world.dt)
+    t_new = np.asarray((state.k + 1) * world.dt, dtype=np.float64)
+    new_state, events = advance(world, state, state.x + world.dt * u, t_new)
     return new_state, StepOutput(
         u_ref=np.asarray(u_ref, np.float64), u=u, result=result, events=events
     )

@@ -109,6 +109,9 @@ class BatchedEnv:
         self.max_cycles = self.scenario.steps if max_cycles is None else max_cycles
         self._rngs = [seeding.np_random(None)[0] for _ in range(num_envs)]
         self._state: WorldState | None = None
+        self._u: FloatArray = np.zeros((num_envs, self.n_robots, 2))
+        self._cycles: np.ndarray = np.zeros(num_envs, dtype=np.int64)
+        self._info: dict[str, np.ndarray] = {}
 
     @property
     def max_cycles(self) -> int:
@@ -147,11 +150,12 @@ class BatchedEnv:
         fresh = self.filter.initial_state(x)
         first = self._state is None
         self._state = fresh if first else select_envs(mask, fresh, self.state)
-        keep = ~mask[:, None]
-        zero = np.zeros((b, n, 2))
-        self._u = zero if first else np.where(keep[..., None], self._u, 0.0)
-        self._cycles = np.where(mask, 0, 0 if first else self._cycles)
-        infos = step_infos(self.world, self.state, zero, np.zeros((b, n), bool), None)
+        keep = (~mask & (not first))[:, None]  # copies that go on as they were
+        self._u = np.where(keep[..., None], self._u, 0.0)
+        self._cycles = np.where(keep[:, 0], self._cycles, 0)
+        infos = step_infos(
+            self.world, self.state, np.zeros((b, n, 2)), np.zeros((b, n), bool), None
+        )
         if not first:
             infos = {k: _merge(keep, self._info[k], v) for k, v in infos.items()}
         self._info = infos

@@ -14,12 +14,19 @@ import numpy as np
 
 from .config import Scenario
 from .core.nominal import cost_reference, coverage_gradient
+from .core.starts import random_start
 from .core.world import World, WorldState, initial_state
 from .engine import Backend, StepOutput, step
-from .safety.problem import KIND_NAMES, Status
-from .types import FloatArray
+from .errors import UsageError
+from .safety.problem import KIND_DEADLINE, KIND_NAMES, Status
+from .types import BoolArray, FloatArray
 
-__all__ = ["Recorder", "Trajectory", "baseline_reference", "simulate"]
+__all__ = ["Recorder", "Trajectory", "baseline_reference", "seconds", "simulate"]
+
+
+def seconds(value: float) -> float:
+    """A time ``k * dt`` rounded to 12 significant digits (14.45, not 14.450000000000001)."""
+    return float(f"{value:.12g}")
 
 
 def baseline_reference(world: World, state: WorldState) -> FloatArray:
@@ -29,10 +36,13 @@ def baseline_reference(world: World, state: WorldState) -> FloatArray:
 
 @dataclass
 class Trajectory:
-    """Recorded arrays of one environment (T steps, N robots, M tasks).
+    """Recorded arrays of one environment (T steps, N robots, M tasks, K targets).
 
-    ``t`` (T+1,), ``x`` (T+1, N, 2), ``u`` (T, N, 2) with ``x[k+1] = x[k] + dt * u[k]``,
-    ``alpha`` (T+1, M, N), ``h`` (T+1, M, N) eq. 6 without margin.
+    ``t`` (T+1,), ``x`` (T+1, N, 2), ``u`` (T, N, 2) applied velocities with
+    ``x[k+1] = x[k] + dt * u[k]``, ``u_nominal`` (T, N, 2) the references they were filtered from
+    (eq. 13's u*), ``alpha`` (T+1, M, N), ``h`` (T+1, M, N) eq. 6 without margin, and the task and
+    target outcomes at every recorded state: ``satisfied`` and ``missed`` (T+1, M), ``detected``
+    (T+1, K).
     """
 
     t: FloatArray
@@ -40,10 +50,14 @@ class Trajectory:
     u: FloatArray
     alpha: FloatArray
     h: FloatArray
+    u_nominal: FloatArray
+    satisfied: BoolArray
+    missed: BoolArray
+    detected: BoolArray
 
-    def arrays(self) -> dict[str, FloatArray]:
+    def arrays(self) -> dict[str, np.ndarray]:
         """The arrays by name, as written to ``trajectory.npz``."""
-        return {"t": self.t, "x": self.x, "u": self.u, "alpha": self.alpha, "h": self.h}
+        return {name: getattr(self, name) for name in self.__dataclass_fields__}
 
 
 @dataclass
@@ -56,6 +70,10 @@ class Recorder:
     u: list[FloatArray] = field(default_factory=list)
     alpha: list[FloatArray] = field(default_factory=list)
     h: list[FloatArray] = field(default_factory=list)
+    u_nominal: list[FloatArray] = field(default_factory=list)
+    satisfied: list[BoolArray] = field(default_factory=list)
+    missed: list[BoolArray] = field(default_factory=list)
+    detected: list[BoolArray] = field(default_factory=list)
     counts: dict[str, Any] = field(default_factory=dict)
 
     def start(self, state: WorldState) -> None:
@@ -73,6 +91,7 @@ class Recorder:
             "min_obstacle_clearance": float("inf"),
             "relaxed_by_kind": dict.fromkeys(KIND_NAMES, 0),
             "warning_at": [None] * m,
+            "deadline_relaxed_steps": [0] * m,
             "targets_detected": int(np.sum(state.detected[0])),
         }
 
@@ -81,12 +100,16 @@ class Recorder:
         self.x.append(state.x[0].copy())
         self.alpha.append(state.alpha[0].copy())
         self.h.append(h.copy())
+        self.satisfied.append(state.satisfied[0].copy())
+        self.missed.append(state.missed[0].copy())
+        self.detected.append(state.detected[0].copy())
 
     def add(self, state: WorldState, out: StepOutput) -> None:
         """Record one step's outputs and new state."""
         n = self.world.n_robots
         c, ev, res = self.counts, out.events, out.result
         self.u.append(out.u[0].copy())
+        self.u_nominal.append(out.u_ref[0].copy())
         self._record(state, out.h[0])
         c["robot_collisions"] += int(np.sum(ev.robot_collision[0]))
         c["obstacle_collisions"] += int(np.sum(ev.obstacle_collision[0]))
@@ -101,6 +124,9 @@ class Recorder:
         kinds = res.problem.kind[:n][res.relaxed[:n]]
         for kind in set(kinds.tolist()):
             c["relaxed_by_kind"][KIND_NAMES[kind]] += 1
+        relaxed_deadline = res.relaxed[:n] & (res.problem.kind[:n] == KIND_DEADLINE)
+        for m in set(res.problem.index[:n][relaxed_deadline].tolist()):
+            c["deadline_relaxed_steps"][m] += 1
         for m in np.flatnonzero(ev.warning[0]):
             if c["warning_at"][m] is None:
                 c["warning_at"][m] = self.t[-1]
@@ -114,33 +140,54 @@ class Recorder:
             u=np.array(self.u),
             alpha=np.array(self.alpha),
             h=np.array(self.h),
+            u_nominal=np.array(self.u_nominal),
+            satisfied=np.array(self.satisfied),
+            missed=np.array(self.missed),
+            detected=np.array(self.detected),
         )
 
-    def summary(self, state: WorldState, seed: int, backend: str) -> dict[str, Any]:
-        """The ``summary.json`` content."""
+    def summary(
+        self, state: WorldState, seed: int, backend: str, randomize: float = 0.0
+    ) -> dict[str, Any]:
+        """The ``summary.json`` content; times are rounded to the step (:func:`seconds`).
+
+        Per task, ``margin_met`` says whether it was satisfied at least ``deadline_margin``
+        before its deadline (``None`` while still pending at the horizon) and
+        ``deadline_relaxed_steps`` counts the steps in which the filter relaxed its deadline row
+        for some robot (docs/model.md §2, §6): only then can the margin be lost.
+        """
         s = self.world.scenario
         tasks = []
         for m, task in enumerate(s.tasks):
             sat = bool(state.satisfied[0, m])
+            missed = bool(state.missed[0, m])
+            at = seconds(float(state.satisfied_at[0, m])) if sat else None
+            warning = self.counts["warning_at"][m]
+            early = at is not None and at <= task.deadline - s.deadline_margin + 1e-9
             tasks.append(
                 {
                     "satisfied": sat,
-                    "satisfied_at": float(state.satisfied_at[0, m]) if sat else None,
+                    "satisfied_at": at,
                     "satisfied_by": int(state.satisfied_by[0, m]) if sat else None,
                     "deadline": task.deadline,
-                    "missed": bool(state.missed[0, m]),
-                    "warning_at": self.counts["warning_at"][m],
+                    "missed": missed,
+                    "warning_at": None if warning is None else seconds(warning),
+                    "margin_met": early if sat or missed else None,
+                    "deadline_relaxed_steps": self.counts["deadline_relaxed_steps"][m],
                 }
             )
-        counts = {k: v for k, v in self.counts.items() if k != "warning_at"}
+        per_task = ("warning_at", "deadline_relaxed_steps")
+        counts = {k: v for k, v in self.counts.items() if k not in per_task}
         for key in ("min_robot_clearance", "min_obstacle_clearance"):
             if not np.isfinite(counts[key]):
                 counts[key] = None  # nothing to collide with (strict JSON has no Infinity)
         return {
             "scenario": s.name,
             "seed": seed,
+            "randomize": randomize,
             "backend": backend,
             "dt": s.dt,
+            "deadline_margin": s.deadline_margin,
             "steps": len(self.u),
             "tasks": tasks,
             **counts,
@@ -154,18 +201,28 @@ def simulate(
     solver: str = "osqp",
     x0: FloatArray | None = None,
     progress: Callable[[int], None] | None = None,
+    randomize: float = 0.0,
 ) -> tuple[Trajectory, dict[str, Any]]:
     """Run the pure CBF baseline for the scenario's horizon.
 
     Args:
         scenario: the scenario.
-        seed: recorded in the summary (the baseline itself draws no random numbers).
+        seed: seeds the start perturbation of ``randomize``; recorded in the summary (the
+            baseline itself draws no random numbers, so without ``randomize`` it changes nothing).
         backend, solver: the filter backend.
         x0: initial positions ``(N, 2)``; the scenario's by default.
         progress: called with 1 after every step (a progress bar's ``update``).
+        randomize: move every start uniformly within this radius (seeded by ``seed``, never
+            overlapping anything), as the env's ``randomize`` option does; 0 keeps the starts.
     """
+    if not (np.isfinite(randomize) and randomize >= 0.0):
+        raise UsageError(f"randomize must be a finite number >= 0, got {randomize!r}")
+    if randomize and x0 is not None:
+        raise UsageError("give either x0 or randomize, not both")
     world = World.from_scenario(scenario)
-    state = initial_state(world, (world.x0 if x0 is None else np.asarray(x0))[None])
+    if x0 is None:
+        x0 = random_start(world, np.random.default_rng(seed), randomize)
+    state = initial_state(world, np.asarray(x0, dtype=np.float64)[None])
     rec = Recorder(world)
     rec.start(state)
     for _ in range(scenario.steps):
@@ -173,4 +230,4 @@ def simulate(
         rec.add(state, out)
         if progress is not None:
             progress(1)
-    return rec.trajectory(), rec.summary(state, seed, backend)
+    return rec.trajectory(), rec.summary(state, seed, backend, randomize)

@@ -1,0 +1,35 @@
+"""User-facing errors that the ``splitcbf`` command reports as one line (exit status 2), and the
+argument types of its flags that reject bad values with a message naming the flag."""
+
+from __future__ import annotations
+
+import argparse
+import math
+
+__all__ = ["UsageError", "non_negative_float", "positive_int"]
+
+
+class UsageError(ValueError):
+    """A command-line flag or function argument has a bad value; the message names it."""
+
+
+def positive_int(text: str) -> int:
+    """argparse type: an integer > 0."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer > 0, got {text!r}") from None
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"expected an integer > 0, got {text!r}")
+    return value
+
+
+def non_negative_float(text: str) -> float:
+    """argparse type: a finite number >= 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {text!r}") from None
+    if not (math.isfinite(value) and value >= 0.0):
+        raise argparse.ArgumentTypeError(f"expected a finite number >= 0, got {text!r}")
+    return value

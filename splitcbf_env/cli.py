@@ -1,4 +1,8 @@
-"""The ``splitcbf`` command: ``simulate``, ``scenarios`` and ``scenario show``."""
+"""The ``splitcbf`` command: simulate, train, evaluate, compare and the scenario tools.
+
+A user error (a bad flag, a bad scenario field) is reported as one line naming the flag or field,
+with exit status 2 and no traceback.
+"""
 
 from __future__ import annotations
 
@@ -7,13 +11,40 @@ import json
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 import numpy as np
 
-from .config import BUILTIN_SCENARIOS, builtin_toml, load_scenario, scenario_to_toml
+from . import __version__
+from .config import BUILTIN_SCENARIOS, ScenarioError, builtin_toml, load_scenario, scenario_to_toml
+from .errors import UsageError, non_negative_float
 
-__all__ = ["main"]
+__all__ = ["build_parser", "main"]
+
+DESCRIPTION = """\
+Multi-robot deadline tasks with split time-varying control barrier functions (splitcbf-env).
+
+Run 'splitcbf COMMAND --help' for the options of a command."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """An argument parser whose errors are :class:`UsageError` (one line, exit status 2)."""
+
+    def error(self, message: str) -> NoReturn:
+        """Raise instead of printing the usage and exiting."""
+        raise UsageError(f"{message} (see '{self.prog} --help')")
+
+
+class _TopHelp(argparse.RawDescriptionHelpFormatter):
+    """The top-level help: the description as written, one line per command."""
+
+    def __init__(self, prog: str) -> None:
+        super().__init__(prog, width=100)
+        self._action_max_length = 14  # room for the longest command name before its help
+
+
+def _plural(count: int, noun: str) -> str:
+    return f"{count} {noun}" + ("" if count == 1 else "s")
 
 
 def _table(summary: dict[str, Any]) -> str:
@@ -25,6 +56,14 @@ def _table(summary: dict[str, Any]) -> str:
             f"{m:>4} {task['deadline']:>8.2f} {task['satisfied']!s:>9} {at:>7} {by:>3} "
             f"{task['missed']!s:>6}"
         )
+    margin = summary["deadline_margin"]
+    for m, task in enumerate(summary["tasks"]):
+        if task["satisfied"] and not task["margin_met"]:
+            rows.append(
+                f"warning: task {m} was satisfied at {task['satisfied_at']:.2f} s, later than "
+                f"deadline - deadline_margin = {task['deadline'] - margin:.2f} s (its deadline row "
+                f"was relaxed in {task['deadline_relaxed_steps']} steps)"
+            )
 
     def gap(key: str) -> str:
         value = summary[key]
@@ -46,13 +85,19 @@ def _simulate(args: argparse.Namespace) -> int:
     from .simulate import simulate
 
     scenario = load_scenario(args.scenario)
+    solver = _solver(args.backend, args.solver)
     out = Path(args.out or Path("runs") / scenario.name)
     out.mkdir(parents=True, exist_ok=True)
     with tqdm(
         total=scenario.steps, desc=scenario.name, unit="step", file=sys.stderr, disable=args.quiet
     ) as bar:
         traj, summary = simulate(
-            scenario, seed=args.seed, backend=args.backend, solver=args.solver, progress=bar.update
+            scenario,
+            seed=args.seed,
+            backend=args.backend,
+            solver=solver,
+            progress=bar.update,
+            randomize=args.randomize,
         )
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     np.savez(out / "trajectory.npz", **traj.arrays())  # type: ignore[arg-type]  # numpy stub
@@ -69,6 +114,22 @@ def _simulate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _solver(backend: str, solver: str | None) -> str:
+    """The qpsolvers solver name, checked against the installed ones before anything runs."""
+    if backend != "qpsolvers":
+        if solver is not None:
+            raise UsageError("argument --solver: only used with --backend qpsolvers")
+        return "osqp"
+    from .safety.qp_backend import check_solver
+
+    name = solver or "osqp"
+    try:
+        check_solver(name)
+    except ValueError as exc:
+        raise UsageError(f"argument --solver: {exc}") from None
+    return name
+
+
 def _training_command(args: argparse.Namespace) -> int:
     """Dispatch ``train``/``evaluate``/``compare`` to the training subpackage (imports SB3)."""
     from .training import evaluate, train
@@ -78,19 +139,20 @@ def _training_command(args: argparse.Namespace) -> int:
         "evaluate": (evaluate.add_evaluate_args, evaluate.run_evaluate),
         "compare": (evaluate.add_compare_args, evaluate.run_compare),
     }[args.command]
-    parsed = runner[0](argparse.ArgumentParser(prog=f"splitcbf {args.command}")).parse_args(
-        args.rest
-    )
-    return runner[1](parsed)
+    parser = _Parser(prog=f"splitcbf {args.command}", description=args.summary)
+    return runner[1](runner[0](parser).parse_args(args.rest))
 
 
 def _scenarios(_: argparse.Namespace) -> int:
     for name in BUILTIN_SCENARIOS:
         s = load_scenario(name)
-        print(
-            f"{name:12s} {len(s.robots)} robots, {len(s.tasks)} tasks, "
-            f"{len(s.obstacles)} obstacles, {len(s.targets)} targets, horizon {s.horizon:g} s"
+        counts = (
+            _plural(len(s.robots), "robot"),
+            _plural(len(s.tasks), "task"),
+            _plural(len(s.obstacles), "obstacle"),
+            _plural(len(s.targets), "target"),
         )
+        print(f"{name:12s} {', '.join(counts)}, horizon {s.horizon:g} s")
     return 0
 
 
@@ -104,46 +166,79 @@ def _show(args: argparse.Namespace) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``splitcbf``."""
-    parser = argparse.ArgumentParser(prog="splitcbf", description=__doc__)
-    sub = parser.add_subparsers(dest="command", required=True)
-    sim = sub.add_parser("simulate", help="run the pure CBF baseline and write results")
-    sim.add_argument("--scenario", default="paper_s1", help="built-in name or TOML file")
-    sim.add_argument("--seed", type=int, default=0)
+    parser = _Parser(prog="splitcbf", description=DESCRIPTION, formatter_class=_TopHelp)
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND", title="commands")
+    sim = sub.add_parser(
+        "simulate",
+        help="run the paper's controller (pure CBF baseline) on a scenario; write metrics, figures",
+        description="Run the paper's controller (eq. 13 filtered by eq. 19) for the scenario's "
+        "horizon; print a summary and write summary.json, trajectory.npz and the figures.",
+    )
+    sim.add_argument(
+        "--scenario", default="paper_s1", help="built-in name or TOML file (default paper_s1)"
+    )
+    sim.add_argument(
+        "--seed",
+        type=int,
+        default=0,
+        help="seed of the --randomize start perturbation; without --randomize the run is "
+        "deterministic and the seed is only recorded in summary.json (default 0)",
+    )
+    sim.add_argument(
+        "--randomize",
+        type=non_negative_float,
+        default=0.0,
+        metavar="R",
+        help="move every start uniformly within R of the scenario's (seeded by --seed, never "
+        "overlapping anything), as the env's randomize option does (default 0: the scenario's)",
+    )
     sim.add_argument("--out", default=None, help="output folder (default runs/<scenario>)")
-    sim.add_argument("--backend", choices=("exact", "qpsolvers"), default="exact")
-    sim.add_argument("--solver", default="osqp", help="qpsolvers solver for --backend qpsolvers")
+    sim.add_argument(
+        "--backend",
+        choices=("exact", "qpsolvers"),
+        default="exact",
+        help="filter solver: the exact 2-D projection (default) or qpsolvers",
+    )
+    sim.add_argument(
+        "--solver",
+        default=None,
+        help="qpsolvers solver for --backend qpsolvers (default osqp; any installed one)",
+    )
     sim.add_argument("--gif", action="store_true", help="also write an animation episode.gif")
     sim.add_argument("--quiet", action="store_true", help="no progress bar")
     sim.set_defaults(func=_simulate)
     for name, helptext in (
-        ("train", "train a shared policy with SB3 (needs the train extra)"),
-        ("evaluate", "evaluate a policy on fixed seeds"),
-        ("compare", "learned policy with/without filter vs baselines"),
+        ("train", "train a shared policy with stable-baselines3 through the filter"),
+        ("evaluate", "evaluate a policy (cbf, random, nearest or a model.zip) on fixed seeds"),
+        ("compare", "a learned policy with and without the filter against the baselines"),
     ):
         cmd = sub.add_parser(name, help=helptext, add_help=False)
-        cmd.set_defaults(func=_training_command, command=name, parser=cmd)
+        cmd.set_defaults(func=_training_command, command=name, summary=helptext.capitalize())
     lst = sub.add_parser("scenarios", help="list the built-in scenarios")
     lst.set_defaults(func=_scenarios)
-    scn = sub.add_parser("scenario", help="scenario tools")
-    scn_sub = scn.add_subparsers(dest="action", required=True)
-    show = scn_sub.add_parser("show", help="print a scenario's TOML")
+    scn = sub.add_parser("scenario", help="scenario tools: 'splitcbf scenario show NAME'")
+    scn_sub = scn.add_subparsers(dest="action", required=True, metavar="ACTION")
+    show = scn_sub.add_parser("show", help="print a scenario's TOML to copy and edit")
     show.add_argument("name", help="built-in name or TOML file")
     show.set_defaults(func=_show)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the ``splitcbf`` console script."""
-    from .config import ScenarioError
+    """Entry point of the ``splitcbf`` console script.
 
+    Returns the exit status: 0, or 2 after printing a user error (:class:`ScenarioError`,
+    :class:`UsageError`) as one line on stderr.
+    """
     parser = build_parser()
-    args, rest = parser.parse_known_args(argv)
-    if getattr(args, "func", None) is not _training_command and rest:
-        parser.error(f"unrecognized arguments: {' '.join(rest)}")
-    args.rest = rest
     try:
+        args, rest = parser.parse_known_args(argv)
+        if getattr(args, "func", None) is not _training_command and rest:
+            parser.error(f"unrecognized arguments: {' '.join(rest)}")
+        args.rest = rest
         return int(args.func(args))
-    except ScenarioError as exc:
+    except (ScenarioError, UsageError) as exc:
         print(f"splitcbf: error: {exc}", file=sys.stderr)
         return 2
 

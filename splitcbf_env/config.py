@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 import warnings
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field, fields
+from dataclasses import MISSING, dataclass, field, fields
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -302,10 +302,15 @@ def _build(kind: type, where: str, table: object) -> Any:
     unknown = sorted(set(table) - names)
     if unknown:
         raise ScenarioError(f"unknown key {unknown[0]!r} in {where}; allowed: {sorted(names)}")
+    missing = [
+        f.name
+        for f in fields(kind)
+        if f.name not in table and f.default is MISSING and f.default_factory is MISSING
+    ]
+    if missing:
+        raise ScenarioError(f"{where}: missing required field {missing[0]!r}")
     try:
         return kind(**table)
-    except TypeError as exc:
-        raise ScenarioError(f"{where}: {exc}") from None
     except ScenarioError as exc:
         raise ScenarioError(f"{where}.{exc}") from None
 

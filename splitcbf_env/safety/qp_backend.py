@@ -40,7 +40,7 @@ from ..types import FloatArray, IntArray
 from .exact import FEAS_TOL, normalise_rows, solve_exact
 from .problem import FilterProblem, FilterResult, Status
 
-__all__ = ["POLYGON_BOUND", "POLYGON_ERROR", "POLYGON_SIDES", "solve_qpsolvers"]
+__all__ = ["POLYGON_BOUND", "POLYGON_ERROR", "POLYGON_SIDES", "check_solver", "solve_qpsolvers"]
 
 POLYGON_SIDES = 128
 POLYGON_ERROR = float(1.0 / np.cos(np.pi / POLYGON_SIDES) - 1.0)
@@ -208,6 +208,15 @@ def _solve_into(
         status[p] = Status.FALLBACK
 
 
+def check_solver(solver: str) -> None:
+    """Raise ``ValueError`` naming the installed solvers unless ``solver`` is one of them."""
+    if solver not in qpsolvers.available_solvers:
+        raise ValueError(
+            f"qpsolvers solver {solver!r} is not installed; available: "
+            f"{qpsolvers.available_solvers}"
+        )
+
+
 def solve_qpsolvers(problem: FilterProblem, solver: str = "osqp", **settings: Any) -> FilterResult:
     """Solve every problem with ``qpsolvers.solve_problem``; same result type as the exact solver.
 
@@ -216,11 +225,7 @@ def solve_qpsolvers(problem: FilterProblem, solver: str = "osqp", **settings: An
         solver: any name in ``qpsolvers.available_solvers``.
         settings: solver settings overriding the defaults above.
     """
-    if solver not in qpsolvers.available_solvers:
-        raise ValueError(
-            f"qpsolvers solver {solver!r} is not installed; available: "
-            f"{qpsolvers.available_solvers}"
-        )
+    check_solver(solver)
     exact = solve_exact(problem)
     g, b, live, zero_slack = normalise_rows(problem)
     u = exact.u.copy()

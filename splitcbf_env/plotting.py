@@ -11,6 +11,7 @@ import matplotlib.pyplot as plt
 from matplotlib.patches import Circle
 
 from .config import Scenario
+from .render import OBSTACLE_STYLE, robot_colors, task_colors
 from .simulate import Trajectory
 
 __all__ = ["plot_all", "plot_barriers", "plot_coefficients", "plot_trajectories"]
@@ -20,11 +21,12 @@ def plot_trajectories(scenario: Scenario, traj: Trajectory, path: Path) -> None:
     """Robot paths, task discs, the safe-set circle at t = 0 and half-way, obstacles, targets."""
     fig, ax = plt.subplots(figsize=(6.4, 6.4))
     v = max(r.v_max for r in scenario.robots)
-    for m, task in enumerate(scenario.tasks):
-        ax.add_patch(Circle(task.center, task.radius, color="tab:green", alpha=0.25))
+    colors = task_colors(len(scenario.tasks))
+    for m, (task, color) in enumerate(zip(scenario.tasks, colors, strict=True)):
+        ax.add_patch(Circle(task.center, task.radius, color=color, alpha=0.25))
         for frac, style in ((0.0, "--"), (0.5, ":")):
             radius = task.radius + v * task.deadline * (1.0 - frac)
-            ax.add_patch(Circle(task.center, radius, fill=False, ls=style, color="tab:green"))
+            ax.add_patch(Circle(task.center, radius, fill=False, ls=style, color=color))
         ax.annotate(
             f"task {m}\n$t_m$={task.deadline:g} s",
             task.center,
@@ -33,13 +35,14 @@ def plot_trajectories(scenario: Scenario, traj: Trajectory, path: Path) -> None:
             fontsize=8,
         )
     for obs in scenario.obstacles:
-        ax.add_patch(Circle(obs.center, obs.radius, color="0.5"))
+        ax.add_patch(Circle(obs.center, obs.radius, **OBSTACLE_STYLE))
     for target in scenario.targets:
         ax.plot(*target.position, "kx", ms=6)
+    colors = robot_colors(len(scenario.robots))
     for i, robot in enumerate(scenario.robots):
-        (line,) = ax.plot(traj.x[:, i, 0], traj.x[:, i, 1], lw=1.5, label=f"robot {i}")
-        ax.add_patch(Circle(traj.x[0, i], robot.radius, fill=False, color=line.get_color()))
-        ax.add_patch(Circle(traj.x[-1, i], robot.radius, color=line.get_color(), alpha=0.6))
+        ax.plot(traj.x[:, i, 0], traj.x[:, i, 1], lw=1.5, color=colors[i], label=f"robot {i}")
+        ax.add_patch(Circle(traj.x[0, i], robot.radius, fill=False, color=colors[i]))
+        ax.add_patch(Circle(traj.x[-1, i], robot.radius, color=colors[i], alpha=0.6))
     conn = scenario.connectivity
     if conn is not None:
         ax.add_patch(Circle(conn.center, conn.radius, fill=False, color="tab:blue", lw=0.8))
@@ -60,9 +63,10 @@ def _per_task(scenario: Scenario, traj: Trajectory, values: str, path: Path, yla
     data = getattr(traj, values)
     m = data.shape[1]
     fig, axes = plt.subplots(m, 1, figsize=(6.4, 2.6 * m), squeeze=False, sharex=True)
+    colors = robot_colors(data.shape[2])
     for j, ax in enumerate(axes[:, 0]):
         for i in range(data.shape[2]):
-            ax.plot(traj.t, data[:, j, i], label=f"robot {i}")
+            ax.plot(traj.t, data[:, j, i], color=colors[i], label=f"robot {i}")
         if values == "alpha":
             ax.plot(traj.t, data[:, j].sum(-1), "k--", lw=0.8, label="sum")
         else:

@@ -6,22 +6,31 @@ from __future__ import annotations
 import argparse
 import math
 
-__all__ = ["UsageError", "non_negative_float", "positive_int"]
+__all__ = ["UsageError", "non_negative_float", "non_negative_int", "positive_int"]
 
 
 class UsageError(ValueError):
     """A command-line flag or function argument has a bad value; the message names it."""
 
 
-def positive_int(text: str) -> int:
-    """argparse type: an integer > 0."""
+def _integer(text: str, low: int) -> int:
     try:
         value = int(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer > 0, got {text!r}") from None
-    if value <= 0:
-        raise argparse.ArgumentTypeError(f"expected an integer > 0, got {text!r}")
+        value = low - 1
+    if value < low:
+        raise argparse.ArgumentTypeError(f"expected an integer >= {low}, got {text!r}")
     return value
+
+
+def positive_int(text: str) -> int:
+    """argparse type: an integer >= 1."""
+    return _integer(text, 1)
+
+
+def non_negative_int(text: str) -> int:
+    """argparse type: an integer >= 0."""
+    return _integer(text, 0)
 
 
 def non_negative_float(text: str) -> float:

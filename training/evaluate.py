@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import sys
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -22,6 +23,7 @@ import numpy as np
 from splitcbf_env.agents import CBFBaseline, NearestTaskPolicy, RandomPolicy
 from splitcbf_env.config import load_scenario
 from splitcbf_env.envs import parallel_env
+from splitcbf_env.errors import UsageError, non_negative_float, positive_int
 
 __all__ = ["SB3Policy", "compare", "episode_metrics", "evaluate", "main", "summarize"]
 
@@ -88,18 +90,19 @@ def episode_metrics(
     }
 
 
-def summarize(episodes: list[dict[str, float]]) -> dict[str, dict[str, float]]:
-    """Mean and 95% confidence half-width (Student t) of every metric."""
+def summarize(episodes: list[dict[str, float]]) -> dict[str, dict[str, float | None]]:
+    """Mean and 95% confidence half-width (Student t) of every metric.
+
+    With one episode there is no interval: ``ci95`` is ``None`` (JSON ``null``).
+    """
     from scipy import stats
 
-    out = {}
+    out: dict[str, dict[str, float | None]] = {}
     for key in METRICS:
         values = np.array([ep[key] for ep in episodes])
         n = len(values)
         half = (
-            float(stats.t.ppf(0.975, n - 1) * values.std(ddof=1) / math.sqrt(n))
-            if n > 1
-            else float("nan")
+            float(stats.t.ppf(0.975, n - 1) * values.std(ddof=1) / math.sqrt(n)) if n > 1 else None
         )
         out[key] = {
             "mean": float(values.mean()),
@@ -166,17 +169,26 @@ def evaluate(
     }
 
 
+def _cell(stat: dict[str, Any]) -> str:
+    half = "-" if stat["ci95"] is None else f"{stat['ci95']:.3f}"
+    return f"{stat['mean']:>12.3f} ±{half:>8s}"
+
+
 def format_table(results: list[dict[str, Any]], labels: list[str]) -> str:
-    """One row per result: mean ± 95% CI of every metric."""
-    head = f"{'policy':24s}" + "".join(f"{k:>22s}" for k in METRICS)
-    lines = [head]
+    """One row per result: mean ± 95% CI of every metric ("-" and a note with one episode)."""
+    width = max(24, *(len(label) + 2 for label in labels))
+    lines = [f"{'policy':{width}s}" + "".join(f"{k:>22s}" for k in METRICS)]
     for label, res in zip(labels, results, strict=True):
-        cells = "".join(
-            f"{res['summary'][k]['mean']:>12.3f} ±{res['summary'][k]['ci95']:>8.3f}"
-            for k in METRICS
-        )
-        lines.append(f"{label:24s}{cells}")
+        lines.append(f"{label:{width}s}" + "".join(_cell(res["summary"][k]) for k in METRICS))
+    if any(res["episodes"] == 1 for res in results):
+        lines.append("n=1 episode: no confidence interval (-)")
     return "\n".join(lines)
+
+
+def policy_label(policy: str) -> str:
+    """A short table label: the policy's name, or ``folder/model.zip`` for a model path."""
+    path = Path(policy)
+    return policy if len(path.parts) < 2 else f"{path.parent.name}/{path.name}"
 
 
 def compare(scenario: str, model: Path, episodes: int, seed: int, out: Path) -> dict[str, Any]:
@@ -190,15 +202,34 @@ def compare(scenario: str, model: Path, episodes: int, seed: int, out: Path) -> 
     results = [evaluate(scenario, pol, episodes, seed, safety_filter=filt) for _, pol, filt in runs]
     labels = [label for label, _, _ in runs]
     out.mkdir(parents=True, exist_ok=True)
-    report = {"labels": labels, "results": results}
-    (out / "comparison.json").write_text(json.dumps(report, indent=2) + "\n")
-    _plot_comparison(labels, results, out / "comparison.png")
+    files = [out / "comparison.json", out / "comparison.png"]
+    _plot_comparison(labels, results, files[1])
     progress = model.parent / "progress.csv"
-    if progress.is_file():
+    skipped = _curve_missing(progress)
+    if skipped is None:
         baseline = results[2]["summary"]["targets_detected"]["mean"]
-        _plot_learning_curve(progress, out / "learning_curve.png", baseline)
+        files.append(out / "learning_curve.png")
+        _plot_learning_curve(progress, files[-1], baseline)
+    report = {
+        "labels": labels,
+        "results": results,
+        "files": [str(f) for f in files],
+        "learning_curve_skipped": skipped,
+    }
+    files[0].write_text(json.dumps(report, indent=2) + "\n")
     print(format_table(results, labels))
+    if skipped is not None:
+        print(f"no learning_curve.png: {skipped}")
     return report
+
+
+def _curve_missing(progress: Path) -> str | None:
+    """Why ``progress.csv`` gives no learning curve, or ``None`` when it does."""
+    if not progress.is_file():
+        return f"{progress} does not exist"
+    if len(progress.read_text().splitlines()) < 2:
+        return f"{progress} has no rows (no training episode finished; train longer)"
+    return None
 
 
 def _plot_comparison(labels: list[str], results: list[dict[str, Any]], path: Path) -> None:
@@ -210,8 +241,9 @@ def _plot_comparison(labels: list[str], results: list[dict[str, Any]], path: Pat
     keys = ("targets_detected", "deadlines_missed", "collisions")
     fig, axes = plt.subplots(1, len(keys), figsize=(12, 3.6))
     for ax, key in zip(axes, keys, strict=True):
-        means = [r["summary"][key]["mean"] for r in results]
-        errs = [r["summary"][key]["ci95"] for r in results]
+        means = np.array([r["summary"][key]["mean"] for r in results])
+        half = np.array([r["summary"][key]["ci95"] or 0.0 for r in results])
+        errs = np.stack([np.minimum(half, means), half])  # counts: no bar below 0
         ax.bar(range(len(labels)), means, yerr=errs, color=["C0", "C3", "C2", "C7"], capsize=4)
         ax.set_xticks(range(len(labels)), labels, rotation=20, ha="right", fontsize=8)
         ax.set_title(f"{key.replace('_', ' ')} per episode")
@@ -249,24 +281,67 @@ def _plot_learning_curve(progress: Path, path: Path, baseline: float) -> None:
 
 def add_evaluate_args(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
     """Arguments of ``splitcbf evaluate``."""
-    p.add_argument("--scenario", default="search")
-    p.add_argument("--policy", default="cbf", help="cbf | random | nearest | PATH to model.zip")
-    p.add_argument("--episodes", type=int, default=50)
-    p.add_argument("--seed", type=int, default=1000)
-    p.add_argument("--no-filter", action="store_true", help="turn the safety filter off")
-    p.add_argument("--action-mode", choices=("coverage", "velocity"), default=None)
-    p.add_argument("--randomize", type=float, default=None)
-    p.add_argument("--out", type=Path, default=None)
+    p.add_argument(
+        "--scenario", default="search", help="built-in name or TOML file (default search)"
+    )
+    p.add_argument(
+        "--policy",
+        default="cbf",
+        help="cbf (the paper's controller), random, nearest, or PATH to a model.zip written by "
+        "splitcbf train (default cbf)",
+    )
+    _add_episodes_and_seed(p)
+    p.add_argument(
+        "--no-filter",
+        action="store_true",
+        help="apply the policy's velocity clipped to the speed disc, without the safety filter",
+    )
+    p.add_argument(
+        "--action-mode",
+        choices=("coverage", "velocity"),
+        default=None,
+        help="env action mode (default: the model's, coverage for cbf and random, velocity for "
+        "nearest)",
+    )
+    p.add_argument(
+        "--randomize",
+        type=non_negative_float,
+        default=None,
+        help="radius of the seeded start perturbation (default: the model's, else 30)",
+    )
+    p.add_argument(
+        "--out", type=Path, default=None, help="output folder (default runs/evaluate/<scenario>)"
+    )
     return p
+
+
+def _add_episodes_and_seed(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--episodes", type=positive_int, default=50, help="episodes per policy (default 50)"
+    )
+    p.add_argument(
+        "--seed",
+        type=int,
+        default=1000,
+        help="episode e uses seed SEED + e for the starts and the policy (default 1000)",
+    )
 
 
 def add_compare_args(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
     """Arguments of ``splitcbf compare``."""
-    p.add_argument("--scenario", default="search")
-    p.add_argument("--model", type=Path, required=True, help="path to model.zip")
-    p.add_argument("--episodes", type=int, default=50)
-    p.add_argument("--seed", type=int, default=1000)
-    p.add_argument("--out", type=Path, default=None)
+    p.add_argument(
+        "--scenario", default="search", help="built-in name or TOML file (default search)"
+    )
+    p.add_argument(
+        "--model",
+        type=Path,
+        required=True,
+        help="model.zip written by splitcbf train (its config.json and progress.csv beside it)",
+    )
+    _add_episodes_and_seed(p)
+    p.add_argument(
+        "--out", type=Path, default=None, help="output folder (default runs/compare/<scenario>)"
+    )
     return p
 
 
@@ -284,23 +359,28 @@ def run_evaluate(args: argparse.Namespace) -> int:
     out = args.out or Path("runs") / "evaluate" / res["scenario"]
     out.mkdir(parents=True, exist_ok=True)
     (out / "evaluation.json").write_text(json.dumps(res, indent=2) + "\n")
-    label = args.policy + ("" if not args.no_filter else " (no filter)")
-    print(format_table([res], [label[-24:]]))
+    label = policy_label(args.policy) + ("" if not args.no_filter else " (no filter)")
+    print(format_table([res], [label]))
     print(f"wrote {out / 'evaluation.json'}")
     return 0
 
 
 def run_compare(args: argparse.Namespace) -> int:
     """Run a parsed ``compare`` command."""
+    for path in (args.model, args.model.parent / "config.json"):
+        if not path.is_file():
+            raise UsageError(f"argument --model: {path} does not exist")
     out = args.out or Path("runs") / "compare" / load_scenario(args.scenario).name
-    compare(args.scenario, args.model, args.episodes, args.seed, out)
-    print(f"wrote {out / 'comparison.json'}, {out / 'comparison.png'}")
+    report = compare(args.scenario, args.model, args.episodes, args.seed, out)
+    print(f"wrote {', '.join(report['files'])}")
     return 0
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m training.evaluate``: the ``evaluate`` command."""
-    return run_evaluate(add_evaluate_args(argparse.ArgumentParser()).parse_args(argv))
+    """``python -m training.evaluate``: ``splitcbf evaluate`` (same errors and exit status)."""
+    from splitcbf_env.cli import main as cli
+
+    return cli(["evaluate", *(sys.argv[1:] if argv is None else argv)])
 
 
 if __name__ == "__main__":

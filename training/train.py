@@ -5,18 +5,27 @@ The vectorized env (every robot of every copy a sub-env, parameter sharing) runs
 action mode by default: the policy proposes the coverage term and the filter keeps deadlines,
 collisions and connectivity. Starts are randomized at every reset (``--randomize``).
 
+SB3 collects whole rollouts (PPO: ``n_steps`` x sub-envs robot-steps; SAC: ``train_freq`` x
+sub-envs), so ``timesteps`` is rounded up to a whole number of them and the rounding is reported.
+
 Writes into ``--out``: ``model.zip``, ``config.json`` (the resolved configuration, scenario TOML
-included), ``scenario.toml``, ``progress.csv`` (the learning curve: per rollout the mean episode
-return, targets detected, deadlines missed and collisions of the last 50 finished episodes),
-``checkpoints/`` and TensorBoard logs in ``tb/``. ``config.json`` also records the wall time and
-the share of it spent inside the env (``env_share``).
+included), ``scenario.toml``, ``progress.csv`` (the learning curve: a row at every rollout end at
+which episodes have finished since the last row, with the mean episode return, targets detected,
+deadlines missed and collisions of the last 50 finished episodes, or of all of them while fewer
+have finished), ``checkpoints/`` (every ``--checkpoint-every`` robot-steps) and TensorBoard logs
+in ``tb/``. ``config.json`` also records the wall time and the share of it spent inside the env
+(``env_share``).
 """
 
 from __future__ import annotations
 
 import argparse
 import csv
+import difflib
+import inspect
 import json
+import math
+import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -24,15 +33,41 @@ from typing import Any
 
 import numpy as np
 from stable_baselines3 import PPO, SAC
+from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback
+from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
+from stable_baselines3.common.type_aliases import TrainFrequencyUnit
 from tqdm import tqdm
 
 from splitcbf_env.config import load_scenario, scenario_to_toml
 from splitcbf_env.envs.vec_env import SplitCBFVecEnv
+from splitcbf_env.errors import UsageError, non_negative_float, non_negative_int, positive_int
 
-__all__ = ["build_parser", "main", "train"]
+__all__ = ["build_parser", "check_hyperparameters", "main", "train"]
 
 ALGOS = {"ppo": PPO, "sac": SAC}
+CURVE_FIELDS = (
+    "timesteps",
+    "wall_s",
+    "episodes",
+    "window",
+    "return",
+    "targets",
+    "missed",
+    "collisions",
+)
+OUTPUTS = ("model.zip", "config.json", "scenario.toml", "progress.csv", "tb/", "checkpoints/")
+WINDOW = 50  # finished episodes averaged per learning-curve row
+# constructor arguments that `train` sets itself, and the flag that sets each
+_OWN_ARGS = {
+    "policy": None,
+    "env": "--scenario/--num-envs",
+    "seed": "--seed",
+    "device": None,
+    "verbose": None,
+    "tensorboard_log": None,
+    "_init_setup_model": None,
+}
 
 
 class _Progress(BaseCallback):
@@ -43,32 +78,38 @@ class _Progress(BaseCallback):
         self.bar = tqdm(total=total, unit="step", disable=quiet)
         self.path, self.robots = path, robots
         self.rows: list[dict[str, float]] = []
-        self.window: list[dict[str, float]] = []
+        self.episodes: list[dict[str, float]] = []
         self.start = time.perf_counter()
+        self._write()
+
+    def _write(self) -> None:
+        with self.path.open("w", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=CURVE_FIELDS)
+            writer.writeheader()
+            writer.writerows(self.rows)
 
     def _on_step(self) -> bool:
         self.bar.update(self.training_env.num_envs)
         infos, dones = self.locals["infos"], self.locals["dones"]
         for k in np.flatnonzero(dones)[:: self.robots]:
-            self.window.append(dict(infos[k]["splitcbf_episode"]))
+            self.episodes.append(dict(infos[k]["splitcbf_episode"]))
         return True
 
     def _on_rollout_end(self) -> None:
-        recent = self.window[-50:]
-        if not recent:
-            return
+        logged = int(self.rows[-1]["episodes"]) if self.rows else 0
+        if len(self.episodes) == logged:
+            return  # no episode finished since the last row
+        recent = self.episodes[-WINDOW:]
         row = {
             "timesteps": float(self.num_timesteps),
             "wall_s": time.perf_counter() - self.start,
-            "episodes": float(len(self.window)),
+            "episodes": float(len(self.episodes)),
+            "window": float(len(recent)),
         }
         for key in ("return", "targets", "missed", "collisions"):
             row[key] = float(np.mean([ep[key] for ep in recent]))
         self.rows.append(row)
-        with self.path.open("w", newline="") as f:
-            writer = csv.DictWriter(f, fieldnames=list(row))
-            writer.writeheader()
-            writer.writerows(self.rows)
+        self._write()
 
     def _on_training_end(self) -> None:
         self.bar.close()
@@ -111,6 +152,40 @@ class EpisodeStats(SplitCBFVecEnv):
         return obs, rew, dones, infos
 
 
+def check_hyperparameters(algo: str, hyper: dict[str, Any]) -> None:
+    """Raise :class:`UsageError` for a key that ``algo``'s constructor does not take.
+
+    The message names the key and the closest valid names (``n_epoch`` -> ``n_epochs``).
+    """
+    if algo not in ALGOS:
+        raise UsageError(
+            f"argument --algo: unknown algorithm {algo!r}; choose from {sorted(ALGOS)}"
+        )
+    valid = [k for k in inspect.signature(ALGOS[algo].__init__).parameters if k != "self"]
+    for key in hyper:
+        if key in _OWN_ARGS:
+            how = _OWN_ARGS[key]
+            hint = f"use {how}" if how else "splitcbf train sets it"
+            raise UsageError(f"--set {key}: not a settable hyperparameter ({hint})")
+        if key not in valid:
+            close = difflib.get_close_matches(key, [k for k in valid if k not in _OWN_ARGS])
+            hint = f"; did you mean {' or '.join(repr(c) for c in close)}?" if close else ""
+            raise UsageError(
+                f"--set {key}: {algo.upper()} has no hyperparameter {key!r}{hint} "
+                f"(valid: {', '.join(k for k in valid if k not in _OWN_ARGS)})"
+            )
+
+
+def _collection_unit(model: BaseAlgorithm, sub_envs: int) -> tuple[int, int]:
+    """Robot-steps SB3 collects between two checks of the step budget, and the steps per env."""
+    if isinstance(model, OnPolicyAlgorithm):
+        steps = model.n_steps
+    else:
+        freq = model.train_freq  # type: ignore[attr-defined]
+        steps = freq.frequency if freq.unit == TrainFrequencyUnit.STEP else 1
+    return steps * sub_envs, steps
+
+
 def train(
     scenario: str,
     algo: str,
@@ -121,13 +196,27 @@ def train(
     action_mode: str = "coverage",
     randomize: float = 30.0,
     quiet: bool = False,
+    checkpoint_every: int = 1_000_000,
     **hyper: Any,
 ) -> Path:
-    """Train and save; return the model path (see module docstring for the outputs)."""
+    """Train and save; return the model path (see module docstring for the outputs).
+
+    ``timesteps`` (robot-steps) is rounded up to whole rollouts (printed, and recorded in
+    ``config.json`` next to the request); ``checkpoint_every`` robot-steps a checkpoint is saved
+    (0: none); ``hyper`` overrides the algorithm's constructor arguments
+    (:func:`check_hyperparameters`).
+    """
     import torch
 
+    check_hyperparameters(algo, hyper)
+    for name, value, low in (
+        ("timesteps", timesteps, 1),
+        ("num_envs", num_envs, 1),
+        ("checkpoint_every", checkpoint_every, 0),
+    ):
+        if value < low:
+            raise UsageError(f"{name} must be >= {low}, got {value}")
     torch.manual_seed(seed)
-    out.mkdir(parents=True, exist_ok=True)
     sc = load_scenario(scenario)
     venv = EpisodeStats(sc, num_envs, action_mode=action_mode, randomize=randomize)
     all_defaults: dict[str, dict[str, Any]] = {
@@ -143,20 +232,36 @@ def train(
         "sac": {"learning_starts": 1000, "batch_size": 256, "train_freq": 1, "gradient_steps": 1},
     }
     params = {**all_defaults[algo], **hyper}
-    model = ALGOS[algo](
-        "MlpPolicy",
-        venv,
-        seed=seed,
-        device="cpu",
-        verbose=0,
-        tensorboard_log=str(out / "tb"),
-        **params,
-    )
+    try:
+        model = ALGOS[algo](
+            "MlpPolicy",
+            venv,
+            seed=seed,
+            device="cpu",
+            verbose=0,
+            tensorboard_log=str(out / "tb"),
+            **params,
+        )
+    except (TypeError, ValueError, AssertionError) as exc:
+        reason = " ".join(str(exc).split())
+        raise UsageError(f"--set: {algo.upper()} rejected the hyperparameters: {reason}") from None
+    unit, steps = _collection_unit(model, venv.num_envs)
+    total = math.ceil(timesteps / unit) * unit
+    if total != timesteps:
+        count = total // unit
+        print(
+            f"--timesteps {timesteps} rounded up to {total}: {algo.upper()} collects whole "
+            f"rollouts of {steps} steps x {venv.num_envs} sub-envs ({count} rollout"
+            f"{'' if count == 1 else 's'})"
+        )
+    out.mkdir(parents=True, exist_ok=True)
     config: dict[str, Any] = {
         "scenario": sc.name,
         "scenario_toml": scenario_to_toml(sc),
         "algo": algo,
-        "timesteps": timesteps,
+        "timesteps": total,
+        "timesteps_requested": timesteps,
+        "checkpoint_every": checkpoint_every,
         "num_envs": num_envs,
         "seed": seed,
         "action_mode": action_mode,
@@ -166,40 +271,84 @@ def train(
     }
     (out / "config.json").write_text(json.dumps(config, indent=2) + "\n")
     (out / "scenario.toml").write_text(config["scenario_toml"])
-    progress = _Progress(timesteps, out / "progress.csv", venv.n, quiet)
-    checkpoints = CheckpointCallback(
-        max(timesteps // (5 * venv.num_envs), 1), str(out / "checkpoints"), name_prefix=algo
-    )
+    progress = _Progress(total, out / "progress.csv", venv.n, quiet)
+    callbacks: list[BaseCallback] = [progress]
+    if 0 < checkpoint_every <= total:
+        every = max(checkpoint_every // venv.num_envs, 1)
+        callbacks.append(CheckpointCallback(every, str(out / "checkpoints"), name_prefix=algo))
     start = time.perf_counter()
-    model.learn(total_timesteps=timesteps, callback=CallbackList([progress, checkpoints]))
+    model.learn(total_timesteps=total, callback=CallbackList(callbacks))
     config["wall_s"] = time.perf_counter() - start
     config["env_s"] = venv.env_seconds
     config["env_share"] = venv.env_seconds / config["wall_s"]
+    config["episodes_finished"] = len(progress.episodes)
     (out / "config.json").write_text(json.dumps(config, indent=2) + "\n")
     model.save(out / "model.zip")
+    if not progress.rows:
+        print(
+            f"no learning curve: no episode finished in {total // venv.num_envs} steps per "
+            f"sub-env (an episode of {sc.name} lasts up to {sc.steps} steps); progress.csv has "
+            "only its header"
+        )
     return out / "model.zip"
 
 
 def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
     """Arguments of ``splitcbf train``."""
     p = parser or argparse.ArgumentParser(prog="splitcbf train", description=__doc__)
-    p.add_argument("--scenario", default="search", help="built-in name or TOML file")
-    p.add_argument("--algo", choices=sorted(ALGOS), default="ppo")
-    p.add_argument("--timesteps", type=int, default=1_000_000, help="robot-steps (SB3 count)")
-    p.add_argument("--num-envs", type=int, default=32, help="scenario copies (x robots)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", type=Path, default=None, help="default runs/train/<scenario>")
-    p.add_argument("--action-mode", choices=("coverage", "velocity"), default="coverage")
-    p.add_argument("--randomize", type=float, default=30.0, help="start perturbation radius")
+    p.add_argument(
+        "--scenario", default="search", help="built-in name or TOML file (default search)"
+    )
+    p.add_argument(
+        "--algo", choices=sorted(ALGOS), default="ppo", help="stable-baselines3 algorithm"
+    )
+    p.add_argument(
+        "--timesteps",
+        type=positive_int,
+        default=1_000_000,
+        help="robot-steps (SB3's count: every robot of every copy is a sub-env), rounded up to "
+        "whole rollouts (default 1000000)",
+    )
+    p.add_argument(
+        "--num-envs",
+        type=positive_int,
+        default=32,
+        help="scenario copies; the policy sees copies x robots sub-envs (default 32)",
+    )
+    p.add_argument("--seed", type=int, default=0, help="seed of SB3, torch and the env starts")
+    p.add_argument(
+        "--out", type=Path, default=None, help="output folder (default runs/train/<scenario>)"
+    )
+    p.add_argument(
+        "--action-mode",
+        choices=("coverage", "velocity"),
+        default="coverage",
+        help="coverage: the policy proposes eq. 13's coverage term and the env adds the deadline "
+        "term (default); velocity: the policy proposes a nominal velocity",
+    )
+    p.add_argument(
+        "--randomize",
+        type=non_negative_float,
+        default=30.0,
+        help="radius of the seeded start perturbation at every reset (default 30)",
+    )
+    p.add_argument(
+        "--checkpoint-every",
+        type=non_negative_int,
+        default=1_000_000,
+        metavar="STEPS",
+        help="save a checkpoint every STEPS robot-steps into checkpoints/ (default 1000000; 0: "
+        "none)",
+    )
     p.add_argument(
         "--set",
         action="append",
         default=[],
         metavar="KEY=JSON",
-        help="override an algorithm hyperparameter, e.g. --set n_epochs=10 "
+        help="override a constructor argument of the algorithm, e.g. --set n_epochs=10 "
         "--set 'policy_kwargs={\"net_arch\": [128, 128]}'",
     )
-    p.add_argument("--quiet", action="store_true")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
     return p
 
 
@@ -208,23 +357,26 @@ def _overrides(pairs: list[str]) -> dict[str, Any]:
     for pair in pairs:
         key, sep, value = pair.partition("=")
         if not sep or not key:
-            raise SystemExit(f"--set expects KEY=JSON, got {pair!r}")
+            raise UsageError(f"argument --set: expected KEY=JSON, got {pair!r}")
         try:
             out[key] = json.loads(value)
         except json.JSONDecodeError:
-            raise SystemExit(f"--set {key}: value is not JSON: {value!r}") from None
+            raise UsageError(f"argument --set {key}: value is not JSON: {value!r}") from None
     return out
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point (``python -m training.train``)."""
-    args = build_parser().parse_args(argv)
-    return run(args)
+    """``python -m training.train``: ``splitcbf train`` (same errors and exit status)."""
+    from splitcbf_env.cli import main as cli
+
+    return cli(["train", *(sys.argv[1:] if argv is None else argv)])
 
 
 def run(args: argparse.Namespace) -> int:
     """Run a parsed ``train`` command."""
     out = args.out or Path("runs") / "train" / load_scenario(args.scenario).name
+    hyper = _overrides(args.set)
+    check_hyperparameters(args.algo, hyper)  # before they can collide with train()'s arguments
     path = train(
         args.scenario,
         args.algo,
@@ -235,9 +387,11 @@ def run(args: argparse.Namespace) -> int:
         args.action_mode,
         args.randomize,
         args.quiet,
-        **_overrides(args.set),
+        args.checkpoint_every,
+        **hyper,
     )
-    print(f"saved {path}")
+    written = [name for name in OUTPUTS if (path.parent / name).exists()]
+    print(f"wrote {', '.join(written)} in {path.parent}")
     return 0
 
 

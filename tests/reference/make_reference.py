@@ -1,7 +1,8 @@
-"""Regenerate the pinned trajectories: `python tests/reference/make_reference.py` from the root.
+"""Regenerate the pinned trajectories: `python tests/reference/make_reference.py [NAME ...]`.
 
-Recorded at commit 20020ba, before the batched-environment refactor. Regenerate only for a
-deliberate change of results, and state it with before/after numbers.
+Run from the root; with names, only those cases are rewritten. Recorded at commit 20020ba, before
+the batched-environment refactor; multi_task re-recorded when its p3 became 1000. Regenerate only
+for a deliberate change of results, and state it with before/after numbers.
 """
 
 import json
@@ -15,8 +16,12 @@ from test_pinned import CASES, REF
 
 from splitcbf_env.simulate import simulate
 
-summaries = {}
-for name, make in CASES.items():
-    traj, summaries[name] = simulate(make())
-    np.savez_compressed(REF / f"{name}.npz", **traj.arrays())
-(REF / "summaries.json").write_text(json.dumps(summaries, indent=1) + "\n")
+PINNED = ("t", "x", "u", "alpha", "h")
+names = sys.argv[1:] or list(CASES)
+path = REF / "summaries.json"
+summaries = json.loads(path.read_text()) if sys.argv[1:] else {}
+for name in names:
+    traj, summaries[name] = simulate(CASES[name]())
+    arrays = traj.arrays()
+    np.savez_compressed(REF / f"{name}.npz", **{key: arrays[key] for key in PINNED})
+path.write_text(json.dumps(summaries, indent=1) + "\n")

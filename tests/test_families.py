@@ -15,6 +15,8 @@ def outcomes(family, protocol, seeds):
         scenario = family(seed, protocol)
         _, summary = simulate(scenario)
         met.append(all(t["satisfied"] for t in summary["tasks"]))
+        for task in summary["tasks"]:  # the margin is lost only where a deadline row was relaxed
+            assert task["margin_met"] is not False or task["deadline_relaxed_steps"] > 0
         collisions += summary["robot_collisions"] + summary["obstacle_collisions"]
     return np.mean(met), collisions
 

@@ -83,6 +83,7 @@ def test_multi_task_reports_every_task_and_never_collides(runs):
     assert summary["min_robot_clearance"] >= 0 and summary["min_obstacle_clearance"] >= 0
     assert json.loads(json.dumps(summary, allow_nan=False)) == summary
     assert all(t["satisfied"] for t in summary["tasks"])
+    assert summary["targets_detected"] >= 2  # p3 = 1000: the coverage term shows
 
 
 @pytest.mark.parametrize("name", ["paper_s1", "paper_s2", "multi_task"])
@@ -170,3 +171,71 @@ def test_qpsolvers_backend_handles_the_blocked_robot():
     assert qp["obstacle_collisions"] == 0 and qp["robot_collisions"] == 0
     assert qp["tasks"][0]["satisfied_by"] == exact["tasks"][0]["satisfied_by"]
     assert qp["tasks"][0]["satisfied_at"] <= 15.0 - 0.5
+
+
+# the "Scenario files" example of the README: the obstacle on robot 0's path makes the filter relax
+# the deadline row, and the task is met inside the margin
+MARGIN_LOST = """
+name = "margin_lost"
+dt = 0.05
+horizon = 20.0
+deadline_margin = 0.5
+[connectivity]
+center = [250.0, 250.0]
+radius = 400.0
+[[robots]]
+position = [30.0, 350.0]
+[[tasks]]
+center = [250.0, 250.0]
+radius = 50.0
+deadline = 15.0
+[[obstacles]]
+center = [215.0, 300.0]
+radius = 25.0
+"""
+
+
+def test_margin_loss_is_reported(tmp_path, capsys):
+    path = tmp_path / "m.toml"
+    path.write_text(MARGIN_LOST)
+    assert main(["simulate", "--scenario", str(path), "--out", str(tmp_path), "--quiet"]) == 0
+    task = json.loads((tmp_path / "summary.json").read_text())["tasks"][0]
+    assert task["satisfied"] and task["satisfied_at"] > 15.0 - 0.5
+    assert task["margin_met"] is False and task["deadline_relaxed_steps"] > 0
+    warning = [line for line in capsys.readouterr().out.splitlines() if line.startswith("warning")]
+    assert len(warning) == 1 and "14.50 s" in warning[0] and "relaxed" in warning[0]
+
+
+@pytest.mark.parametrize("name", ["paper_s1", "paper_s2", "multi_task"])
+def test_margin_fields_agree_with_the_outcome(runs, name):
+    _, summary = runs[name]
+    s = load_scenario(name)
+    for task, spec in zip(summary["tasks"], s.tasks, strict=True):
+        assert task["margin_met"] == (task["satisfied_at"] <= spec.deadline - s.deadline_margin)
+        assert task["deadline_relaxed_steps"] <= summary["relaxed_steps"]
+    if len(s.tasks) == 1:  # every relaxation of the paper's scenarios is of the deadline row
+        assert summary["tasks"][0]["deadline_relaxed_steps"] == summary["relaxed_steps"]
+
+
+def test_times_are_rounded_to_the_step(runs, tmp_path):
+    _, summary = runs["paper_s2"]
+    assert summary["tasks"][0]["satisfied_at"] == 14.45  # not 289 * 0.05 = 14.450000000000001
+    assert "14.450000000000001" not in json.dumps(summary)
+
+
+def test_seed_moves_the_starts_only_with_randomize():
+    import splitcbf_env
+
+    s = load_scenario("paper_s2")
+    plain = [simulate(s, seed=seed)[0].x for seed in (0, 7)]
+    np.testing.assert_array_equal(plain[0], plain[1])  # the baseline draws no random numbers
+    a, summary = simulate(s, seed=7, randomize=20.0)
+    b, _ = simulate(s, seed=7, randomize=20.0)
+    c, _ = simulate(s, seed=8, randomize=20.0)
+    np.testing.assert_array_equal(a.x, b.x)
+    assert not np.array_equal(a.x[0], c.x[0])
+    assert np.all(np.linalg.norm(a.x[0] - plain[0][0], axis=-1) <= 20.0)
+    assert summary["seed"] == 7 and summary["randomize"] == 20.0
+    env = splitcbf_env.parallel_env("paper_s2", randomize=20.0)
+    env.reset(seed=7)
+    np.testing.assert_array_equal(env.world_state.x[0], a.x[0])  # the env's start for seed 7

@@ -1,6 +1,8 @@
-"""Training and evaluation commands: a short real run, determinism, counts, --no-filter."""
+"""Training and evaluation commands: a short real run, determinism, counts, --no-filter, errors."""
 
+import csv
 import json
+import shutil
 
 import numpy as np
 import pytest
@@ -32,6 +34,8 @@ def trained(tmp_path_factory):
                 "--out",
                 str(out),
                 "--quiet",
+                "--checkpoint-every",
+                "2048",
                 "--set",
                 "n_epochs=2",
             ]
@@ -48,9 +52,20 @@ def test_train_writes_model_config_and_curve(trained):
     assert 0 < config["env_share"] < 1
     assert config["scenario"] == "search" and "[[robots]]" in config["scenario_toml"]
     assert (trained / "model.zip").is_file() and (trained / "scenario.toml").is_file()
-    assert (trained / "progress.csv").read_text().startswith("timesteps,")
     assert any((trained / "tb").iterdir())
-    assert any((trained / "checkpoints").iterdir())
+    # 4096 robot-steps = 2 rollouts of 256 steps x 8 sub-envs: no rounding, 2 checkpoints
+    assert config["timesteps"] == config["timesteps_requested"] == 4096
+    assert sorted(p.name for p in (trained / "checkpoints").iterdir()) == [
+        "ppo_2048_steps.zip",
+        "ppo_4096_steps.zip",
+    ]
+    # 512 steps per copy: one 300-step episode per copy, logged at the second rollout's end
+    with (trained / "progress.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    assert [(r["timesteps"], r["episodes"], r["window"]) for r in rows] == [
+        ("4096.0", "2.0", "2.0")
+    ]
+    assert config["episodes_finished"] == 2
 
 
 def test_evaluate_loads_the_model_and_is_deterministic(trained, tmp_path):
@@ -150,3 +165,91 @@ def test_compare_writes_table_and_figures(trained, tmp_path):
     assert report["results"][1]["safety_filter"] is False
     for name in ("comparison.png", "learning_curve.png"):
         assert (tmp_path / name).stat().st_size > 5000
+    names = ("comparison.json", "comparison.png", "learning_curve.png")
+    assert report["files"] == [str(tmp_path / n) for n in names]
+    assert report["learning_curve_skipped"] is None
+
+
+def test_short_run_rounds_to_whole_rollouts_and_says_so(tmp_path, capsys):
+    from stable_baselines3 import PPO
+
+    argv = ["train", "--scenario", "paper_s1", "--timesteps", "3000", "--num-envs", "1"]
+    argv += ["--out", str(tmp_path), "--quiet", "--set", "n_steps=64", "--set", "batch_size=64"]
+    assert main(argv) == 0
+    out = capsys.readouterr().out
+    # 64 steps x 5 sub-envs = 320 robot-steps per rollout: 3000 -> 10 rollouts = 3200
+    assert "--timesteps 3000 rounded up to 3200" in out and "(10 rollouts)" in out
+    config = json.loads((tmp_path / "config.json").read_text())
+    assert config["timesteps"] == 3200 and config["timesteps_requested"] == 3000
+    assert PPO.load(tmp_path / "model.zip").num_timesteps == 3200  # what really ran
+    assert not (tmp_path / "checkpoints").exists()  # default: every 1M robot-steps
+    with (tmp_path / "progress.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    # 640 steps per robot, episodes end when the task is met: rows while fewer than 50 finished
+    episodes = [float(r["episodes"]) for r in rows]
+    assert episodes and episodes == [float(r["window"]) for r in rows]
+    assert episodes == sorted(set(episodes))  # a row only when new episodes finished
+    assert "model.zip, config.json, scenario.toml, progress.csv, tb/" in out
+
+
+def fails_cleanly(capsys, argv, *needles):
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err, err
+    for needle in needles:
+        assert needle in err, err
+
+
+@pytest.mark.parametrize(
+    ("extra", "needles"),
+    [
+        (["--set", "n_epoch=3"], ["--set n_epoch", "'n_epochs'"]),
+        (["--set", "seed=3"], ["--set seed", "--seed"]),
+        (["--set", "n_steps"], ["--set", "KEY=JSON"]),
+        (["--set", "gamma=x"], ["--set gamma", "not JSON"]),
+        (["--set", "batch_size=1"], ["--set", "batch_size"]),
+        (["--timesteps", "0"], ["--timesteps"]),
+        (["--checkpoint-every", "-1"], ["--checkpoint-every"]),
+        (["--algo", "dqn"], ["--algo", "'dqn'"]),
+    ],
+)
+def test_train_user_errors(capsys, tmp_path, extra, needles):
+    fails_cleanly(capsys, ["train", "--out", str(tmp_path), "--quiet", *extra], *needles)
+
+
+def test_evaluate_and_compare_user_errors(capsys, tmp_path):
+    fails_cleanly(capsys, ["evaluate", "--episodes", "0"], "--episodes")
+    fails_cleanly(capsys, ["evaluate", "--randomize", "-3"], "--randomize")
+    missing = str(tmp_path / "nothing" / "model.zip")
+    fails_cleanly(capsys, ["compare", "--model", missing], "--model", "does not exist")
+    fails_cleanly(capsys, ["compare"], "--model")
+
+
+def test_one_episode_has_no_nan_and_a_short_label(trained, tmp_path, capsys):
+    model = str(trained / "model.zip")
+    argv = ["evaluate", "--scenario", "search", "--policy", model, "--episodes", "1"]
+    assert main([*argv, "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    table = out.replace(str(tmp_path), "")
+    assert "nan" not in table and "n=1 episode: no confidence interval" in table
+    row = out.splitlines()[1]
+    assert row.startswith(f"{trained.name}/model.zip ")  # the folder, not a path cut from the left
+    text = (tmp_path / "evaluation.json").read_text()
+    assert "NaN" not in text and json.loads(text)["summary"]["energy"]["ci95"] is None
+
+
+def test_compare_without_a_learning_curve_says_why(trained, tmp_path, capsys):
+    model_dir = tmp_path / "model"
+    model_dir.mkdir()
+    for name in ("model.zip", "config.json"):
+        shutil.copy(trained / name, model_dir / name)
+    (model_dir / "progress.csv").write_text("timesteps,wall_s\n")  # no episode finished
+    out = tmp_path / "cmp"
+    argv = ["compare", "--scenario", "search", "--model", str(model_dir / "model.zip")]
+    assert main([*argv, "--episodes", "1", "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "no learning_curve.png" in printed and "has no rows" in printed
+    report = json.loads((out / "comparison.json").read_text())
+    assert report["files"] == [str(out / "comparison.json"), str(out / "comparison.png")]
+    assert f"wrote {out / 'comparison.json'}, {out / 'comparison.png'}" in printed
+    assert not (out / "learning_curve.png").exists()

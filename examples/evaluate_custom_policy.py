@@ -43,16 +43,15 @@ class TargetSeeker:
         self, observations: dict[str, np.ndarray], infos: dict[str, dict[str, Any]]
     ) -> dict[str, np.ndarray]:
         """A unit velocity (in units of v_max) per agent."""
-        actions = {}
-        for agent, obs in observations.items():
-            targets = np.asarray(obs[self.targets], dtype=np.float64).reshape(-1, 3)
-            tasks = np.asarray(obs[self.tasks], dtype=np.float64).reshape(self.n_tasks, 6)
-            seen = targets[targets[:, 2] > 0.5, :2]  # slots are sorted nearest first
-            pending = tasks[tasks[:, 4] < 0.5, :2]
-            goal = seen[0] if len(seen) else (pending[0] if len(pending) else np.zeros(2))
-            norm = float(np.linalg.norm(goal))
-            actions[agent] = goal / norm if norm > 0.0 else np.zeros(2)
-        return actions
+        return {agent: self.heading(obs) for agent, obs in observations.items()}
+
+    def heading(self, obs: np.ndarray) -> np.ndarray:
+        """Towards the nearest sensed target (slots are sorted nearest first), else a task."""
+        targets = np.asarray(obs[self.targets], dtype=np.float64).reshape(-1, 3)
+        tasks = np.asarray(obs[self.tasks], dtype=np.float64).reshape(self.n_tasks, 6)
+        goals = [*targets[targets[:, 2] > 0.5, :2], *tasks[tasks[:, 4] < 0.5, :2], np.zeros(2)]
+        norm = float(np.linalg.norm(goals[0]))
+        return goals[0] / norm if norm > 0.0 else np.zeros(2)
 
 
 def main() -> None:
@@ -64,9 +63,7 @@ def main() -> None:
     parser.add_argument("--randomize", type=float, default=30.0, help="start perturbation")
     args = parser.parse_args()
 
-    env = splitcbf_env.parallel_env(
-        args.scenario, action_mode="velocity", randomize=args.randomize
-    )
+    env = splitcbf_env.parallel_env(args.scenario, action_mode="velocity", randomize=args.randomize)
     policy = TargetSeeker(env)
     rows = [
         episode_metrics(rollout(env, policy, seed=args.seed + e), env.world.dt, env.world.v_max)

@@ -21,8 +21,9 @@ def plot_trajectories(scenario: Scenario, traj: Trajectory, path: Path) -> None:
     """Robot paths, task discs, the safe-set circle at t = 0 and half-way, obstacles, targets."""
     fig, ax = plt.subplots(figsize=(6.4, 6.4))
     v = max(r.v_max for r in scenario.robots)
-    colors = task_colors(len(scenario.tasks))
-    for m, (task, color) in enumerate(zip(scenario.tasks, colors, strict=True)):
+    for m, (task, color) in enumerate(
+        zip(scenario.tasks, task_colors(len(scenario.tasks)), strict=True)
+    ):
         ax.add_patch(Circle(task.center, task.radius, color=color, alpha=0.25))
         for frac, style in ((0.0, "--"), (0.5, ":")):
             radius = task.radius + v * task.deadline * (1.0 - frac)

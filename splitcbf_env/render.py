@@ -19,6 +19,7 @@ import matplotlib
 import numpy as np
 from matplotlib import colormaps
 from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.colors import to_rgb
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle
 
@@ -44,11 +45,11 @@ def robot_colors(n: int) -> list[tuple[float, ...]]:
     return [tuple(c) for c in colormaps["hsv"](np.arange(n) / n)]
 
 
-def task_colors(m: int) -> list[tuple[float, ...]]:
+def task_colors(m: int) -> list[tuple[float, float, float]]:
     """``m`` task colours (Dark2 without its grey, cycled), distinct from the red of a miss."""
     table = colormaps["Dark2"].colors  # type: ignore[attr-defined]
     usable = [table[i] for i in (0, 2, 4, 5, 6, 1, 3)]
-    return [tuple(usable[j % len(usable)]) for j in range(m)]
+    return [to_rgb(usable[j % len(usable)]) for j in range(m)]
 
 
 def _disc(ax: Any, center: Any, radius: float, **style: Any) -> Circle:
@@ -161,11 +162,12 @@ class Renderer:
             color="0.35",
         )
 
-    def _on_circle(self, center: tuple[float, float], radius: float) -> FloatArray:
+    def _on_circle(self, center: tuple[float, float], radius: float) -> tuple[float, float]:
         """The point of a circle nearest the view's centre (where its label stays in view)."""
         toward = self._view_center - np.asarray(center)
         dist = float(np.hypot(*toward))
-        return np.asarray(center) + radius * (toward / dist if dist > 0 else np.array([0.0, 1.0]))
+        x, y = np.asarray(center) + radius * (toward / dist if dist > 0 else np.array([0.0, 1.0]))
+        return float(x), float(y)
 
     def frame(
         self,

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from splitcbf_env.cli import main
-from splitcbf_env.config import load_scenario
+from splitcbf_env.config import load_scenario, scenario_from_dict, scenario_to_toml
 from splitcbf_env.safety.qp_backend import POLYGON_ERROR
 from splitcbf_env.simulate import simulate
 
@@ -175,29 +175,19 @@ def test_qpsolvers_backend_handles_the_blocked_robot():
 
 # the "Scenario files" example of the README: the obstacle on robot 0's path makes the filter relax
 # the deadline row, and the task is met inside the margin
-MARGIN_LOST = """
-name = "margin_lost"
-dt = 0.05
-horizon = 20.0
-deadline_margin = 0.5
-[connectivity]
-center = [250.0, 250.0]
-radius = 400.0
-[[robots]]
-position = [30.0, 350.0]
-[[tasks]]
-center = [250.0, 250.0]
-radius = 50.0
-deadline = 15.0
-[[obstacles]]
-center = [215.0, 300.0]
-radius = 25.0
-"""
+MARGIN_LOST = {
+    "name": "margin_lost",
+    "deadline_margin": 0.5,
+    "connectivity": {"center": [250.0, 250.0], "radius": 400.0},
+    "robots": [{"position": [30.0, 350.0]}],
+    "tasks": [{"center": [250.0, 250.0], "radius": 50.0, "deadline": 15.0}],
+    "obstacles": [{"center": [215.0, 300.0], "radius": 25.0}],
+}
 
 
 def test_margin_loss_is_reported(tmp_path, capsys):
     path = tmp_path / "m.toml"
-    path.write_text(MARGIN_LOST)
+    path.write_text(scenario_to_toml(scenario_from_dict(MARGIN_LOST)))
     assert main(["simulate", "--scenario", str(path), "--out", str(tmp_path), "--quiet"]) == 0
     task = json.loads((tmp_path / "summary.json").read_text())["tasks"][0]
     assert task["satisfied"] and task["satisfied_at"] > 15.0 - 0.5

@@ -161,7 +161,7 @@ def check_hyperparameters(algo: str, hyper: dict[str, Any]) -> None:
         raise UsageError(
             f"argument --algo: unknown algorithm {algo!r}; choose from {sorted(ALGOS)}"
         )
-    valid = [k for k in inspect.signature(ALGOS[algo].__init__).parameters if k != "self"]
+    valid = list(inspect.signature(ALGOS[algo]).parameters)
     for key in hyper:
         if key in _OWN_ARGS:
             how = _OWN_ARGS[key]

@@ -64,6 +64,12 @@ def test_missed_task_is_drawn_missed_and_met_task_done(run):
     assert to_rgb(renderer.tasks[1].get_facecolor()) != to_rgb(MISSED_COLOR)
     assert done.endswith(f"done at {summary['tasks'][1]['satisfied_at']:.2f} s")
     assert not renderer.safe[0].get_visible() and not renderer.safe[1].get_visible()
+    k = len(traj.t) - 1  # the env passes no outcomes but satisfied: missed follows the rule
+    renderer.frame(
+        traj.t[k], traj.x[k], traj.alpha[k], traj.satisfied[k], traj.detected[k], traj.u[-1]
+    )
+    assert "missed" in renderer.countdown[0].get_text()
+    assert renderer.countdown[1].get_text().endswith("done")
     draw_recorded(renderer, traj, 0)
     assert all(text.get_text().endswith("s left") for text in renderer.countdown)
     assert renderer.safe[0].get_visible() and renderer.safe_labels[1].get_text() == "safe set 1"

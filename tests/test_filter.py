@@ -116,7 +116,7 @@ def test_time_must_not_go_backwards():
 def test_bad_backends_are_named(backend, message):
     with pytest.raises((TypeError, ValueError), match=message):
         SafetyFilter("paper_s1", "gpu" if backend is FilterBackend else 3)
-    with pytest.raises(ValueError, match="solver 'nosuch' is not an installed qpsolvers solver"):
+    with pytest.raises(ValueError, match="solver 'nosuch' is not installed"):
         FilterBackend("qpsolvers", "nosuch")
 
 

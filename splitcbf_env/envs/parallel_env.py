@@ -246,6 +246,8 @@ class SplitCBFParallelEnv(ParallelEnv):
             st.detected[0],
             np.zeros((self.core.n_robots, 2)) if out is None else out.u[0],
             None if out is None else out.u_ref[0],
+            missed=st.missed[0],
+            satisfied_at=st.satisfied_at[0],
         )
         return rgb if self.render_mode == "rgb_array" else None
 

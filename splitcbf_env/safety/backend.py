@@ -32,13 +32,9 @@ class FilterBackend:
         if self.name not in BACKEND_NAMES:
             raise ValueError(f"backend must be one of {BACKEND_NAMES}, got {self.name!r}")
         if self.name == "qpsolvers":
-            import qpsolvers
+            from .qp_backend import check_solver
 
-            if self.solver not in qpsolvers.available_solvers:
-                raise ValueError(
-                    f"solver {self.solver!r} is not an installed qpsolvers solver; installed: "
-                    f"{', '.join(sorted(qpsolvers.available_solvers))}"
-                )
+            check_solver(self.solver)
 
     @classmethod
     def coerce(cls, value: FilterBackend | str) -> FilterBackend:

@@ -13,16 +13,18 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from splitcbf_env.errors import UsageError
+
 from .adversarial import AdversarialPolicy
-from .base import Policy
+from .base import Policy, core_env
 from .cbf import CBFBaseline
 from .nearest import NearestTaskPolicy
 from .random_policy import RandomPolicy
 
-__all__ = ["POLICIES", "PolicyError", "make_policy", "policy_action_mode"]
+__all__ = ["POLICIES", "PolicyError", "make_policy", "policy_action_mode", "unknown_policy"]
 
 
-class PolicyError(ValueError):
+class PolicyError(UsageError):
     """A policy spec names nothing that can be loaded; the message says what was tried."""
 
 
@@ -65,10 +67,17 @@ def make_policy(spec: str, env: Any) -> Policy:
     if Path(spec).exists():
         from splitcbf_env.training.sb3_policy import SB3Policy
 
-        return SB3Policy(Path(spec))
+        model = SB3Policy(Path(spec))
+        model.check(core_env(env).obs_dim)
+        return model
+    raise unknown_policy(spec)
+
+
+def unknown_policy(spec: str) -> PolicyError:
+    """The error for a spec that is no built-in, no existing path and no module:Class."""
     close = difflib.get_close_matches(spec, list(POLICIES), n=1)
     hint = f"; did you mean {close[0]!r}?" if close else ""
-    raise PolicyError(
+    return PolicyError(
         f"--policy {spec!r} is not a built-in policy ({', '.join(POLICIES)}), an existing "
         f"model path or module:Class{hint}"
     )

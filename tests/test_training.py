@@ -251,3 +251,18 @@ def test_compare_without_a_learning_curve_says_why(trained, tmp_path, capsys):
     assert report["files"] == [str(out / "comparison.json"), str(out / "comparison.png")]
     assert f"wrote {out / 'comparison.json'}, {out / 'comparison.png'}" in printed
     assert not (out / "learning_curve.png").exists()
+
+
+def test_evaluate_policy_errors_are_named(trained, tmp_path, capsys):
+    import shutil
+
+    fails_cleanly(capsys, ["evaluate", "--policy", "nerest"], "did you mean 'nearest'")
+    (tmp_path / "lonely").mkdir()
+    lonely = shutil.copy(trained / "model.zip", tmp_path / "lonely" / "model.zip")
+    fails_cleanly(capsys, ["evaluate", "--policy", str(lonely)], "config.json", "is missing")
+    model = str(trained / "model.zip")
+    fails_cleanly(
+        capsys,
+        ["evaluate", "--policy", model, "--scenario", "paper_s1", "--episodes", "1"],
+        "trained on scenario 'search'",
+    )

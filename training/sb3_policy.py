@@ -9,13 +9,15 @@ from typing import Any
 
 import numpy as np
 
-from splitcbf_env.agents.registry import PolicyError
+from splitcbf_env.agents.registry import PolicyError, unknown_policy
 
 __all__ = ["SB3Policy", "training_config"]
 
 
 def training_config(path: Path) -> tuple[Path, dict[str, Any]]:
     """The model file and ``config.json`` of a training output folder or a model file in it."""
+    if not path.exists():
+        raise unknown_policy(str(path))
     model = path / "model.zip" if path.is_dir() else path
     config = model.parent / "config.json"
     if not model.is_file():
@@ -38,6 +40,16 @@ class SB3Policy:
         model, self.config = training_config(path)
         algo: Any = {"ppo": PPO, "sac": SAC}[self.config["algo"]]
         self.model = algo.load(model, device="cpu")
+
+    def check(self, obs_dim: int) -> None:
+        """Refuse an env whose observations the model was not trained on (names the scenario)."""
+        shape = self.model.observation_space.shape
+        if shape != (obs_dim,):
+            raise PolicyError(
+                f"--policy: the model was trained on scenario {self.config.get('scenario')!r} "
+                f"with observations of shape {shape}; this scenario's are ({obs_dim},): "
+                "evaluate it on its own scenario (--scenario)"
+            )
 
     def reset(self, seed: int | None = None) -> None:
         """Deterministic actions: nothing to reset."""

@@ -17,10 +17,13 @@ from typing import Any
 
 import tomllib
 
+from .core.unicycle import point_speed
+
 __all__ = [
     "BUILTIN_SCENARIOS",
     "Connectivity",
     "ControllerConfig",
+    "FastObstacleWarning",
     "Obstacle",
     "Robot",
     "Scenario",
@@ -37,7 +40,15 @@ __all__ = [
 
 CLASS_K_NAMES = ("linear", "quadratic", "cubic")
 PROTOCOLS = ("handover", "paper")
-BUILTIN_SCENARIOS = ("paper_s1", "paper_s2", "multi_task", "search")
+DYNAMICS = ("single_integrator", "unicycle")
+BUILTIN_SCENARIOS = (
+    "paper_s1",
+    "paper_s2",
+    "multi_task",
+    "search",
+    "crossing",
+    "paper_s1_unicycle",
+)
 
 
 class ScenarioError(ValueError):
@@ -46,6 +57,10 @@ class ScenarioError(ValueError):
 
 class UnreachableTaskWarning(UserWarning):
     """No robot can reach a task before its deadline even at full speed from the start."""
+
+
+class FastObstacleWarning(UserWarning):
+    """An obstacle moves at least as fast as some robot can move away from it (docs/dynamics.md)."""
 
 
 def _finite(name: str, value: object) -> float:
@@ -82,16 +97,70 @@ def _set(obj: object, name: str, value: object) -> None:
 
 @dataclass(frozen=True, slots=True)
 class Robot:
-    """A disc robot with single-integrator dynamics and speed limit |u| <= v_max (SPEC 1)."""
+    """A disc robot (docs/model.md §1, §9).
+
+    Attributes:
+        position: centre at t = 0; radius: body radius; v_max: top speed.
+        dynamics: ``single_integrator`` (x' = u, |u| <= v_max) or ``unicycle`` (heading theta,
+            inputs (v, omega) with |v| <= v_max, |omega| <= omega_max; docs/dynamics.md).
+        heading: theta at t = 0 (rad, unicycles only; default 0).
+        omega_max: turn-rate limit (rad/s, required for unicycles, unicycles only).
+        lookahead: distance l of the filtered point ahead of the centre (unicycles only;
+            default half the radius).
+    """
 
     position: tuple[float, float]
     radius: float = 15.0
     v_max: float = 15.0
+    dynamics: str = "single_integrator"
+    heading: float | None = None
+    omega_max: float | None = None
+    lookahead: float | None = None
 
     def __post_init__(self) -> None:
         _set(self, "position", _point("position", self.position))
         _set(self, "radius", _positive("radius", self.radius))
         _set(self, "v_max", _positive("v_max", self.v_max))
+        if self.dynamics not in DYNAMICS:
+            raise ScenarioError(f"dynamics must be one of {DYNAMICS}, got {self.dynamics!r}")
+        if not self.is_unicycle:
+            for name in ("heading", "omega_max", "lookahead"):
+                if getattr(self, name) is not None:
+                    raise ScenarioError(
+                        f'{name} is for unicycles only (dynamics = "unicycle"), got '
+                        f"{getattr(self, name)!r} for a single integrator"
+                    )
+            return
+        _set(self, "heading", _finite("heading", 0.0 if self.heading is None else self.heading))
+        if self.omega_max is None:
+            raise ScenarioError("omega_max is required for a unicycle")
+        _set(self, "omega_max", _positive("omega_max", self.omega_max))
+        look = 0.5 * self.radius if self.lookahead is None else self.lookahead
+        _set(self, "lookahead", _positive("lookahead", look))
+
+    @property
+    def is_unicycle(self) -> bool:
+        """Whether the robot has unicycle dynamics."""
+        return self.dynamics == "unicycle"
+
+    @property
+    def look(self) -> float:
+        """The look-ahead distance l (0 for a single integrator)."""
+        return 0.0 if self.lookahead is None else self.lookahead
+
+    @property
+    def omega_limit(self) -> float:
+        """omega_max (0 for a single integrator)."""
+        return 0.0 if self.omega_max is None else self.omega_max
+
+    @property
+    def control_point(self) -> tuple[float, float]:
+        """The filtered point at t = 0: the centre, or l ahead of it for a unicycle."""
+        theta = 0.0 if self.heading is None else self.heading
+        return (
+            self.position[0] + self.look * math.cos(theta),
+            self.position[1] + self.look * math.sin(theta),
+        )
 
 
 @dataclass(frozen=True, slots=True)
@@ -119,7 +188,22 @@ class Task(_Disc):
 
 @dataclass(frozen=True, slots=True)
 class Obstacle(_Disc):
-    """A static disc obstacle, known to a robot only within sensing range (paper III-C-2)."""
+    """A disc obstacle, known to a robot only within sensing range (paper III-C-2).
+
+    ``center`` is its position at t = 0; it moves at the constant ``velocity`` (default still):
+    o(t) = center + velocity t (docs/model.md §9).
+    """
+
+    velocity: tuple[float, float] = (0.0, 0.0)
+
+    def __post_init__(self) -> None:
+        _Disc.__post_init__(self)
+        _set(self, "velocity", _point("velocity", self.velocity))
+
+    @property
+    def speed(self) -> float:
+        """|velocity|."""
+        return math.hypot(*self.velocity)
 
 
 @dataclass(frozen=True, slots=True)
@@ -250,25 +334,61 @@ class Scenario:
             raise ScenarioError("robots must list at least one robot")
         if not self.tasks:
             raise ScenarioError("tasks must list at least one task")
+        self._check_unicycles()
         self._check_geometry()
         self._warn_unreachable()
+        self._warn_fast_obstacles()
 
     @property
     def steps(self) -> int:
         """Number of integration steps in the horizon."""
         return max(1, round(self.horizon / self.dt))
 
+    def _check_unicycles(self) -> None:
+        """The look-ahead map's conditions (docs/dynamics.md): 2 l / dt > v_max, omega dt < pi."""
+        for i, r in enumerate(self.robots):
+            if not r.is_unicycle:
+                continue
+            if r.omega_limit * self.dt >= math.pi:
+                raise ScenarioError(
+                    f"robots[{i}].omega_max * dt must be < pi, got {r.omega_limit} * {self.dt}"
+                )
+            if 2.0 * r.look <= r.v_max * self.dt:
+                raise ScenarioError(
+                    f"robots[{i}].lookahead must be > v_max * dt / 2 = "
+                    f"{r.v_max * self.dt / 2:g}, got {r.look}"
+                )
+            for m, task in enumerate(self.tasks):
+                if r.look >= task.radius:
+                    raise ScenarioError(
+                        f"robots[{i}].lookahead ({r.look}) must be < tasks[{m}].radius "
+                        f"({task.radius}): the filter steers the look-ahead point into the task "
+                        "disc shrunk by it"
+                    )
+
     def _check_geometry(self) -> None:
         robots = self.robots
+        views = [("", [r.position for r in robots], [r.radius for r in robots])]
+        if any(r.is_unicycle for r in robots):
+            views.append(
+                (
+                    " (look-ahead discs: radius + lookahead about the look-ahead point)",
+                    [r.control_point for r in robots],
+                    [r.radius + r.look for r in robots],
+                )
+            )
+        for where, centre, reach in views:
+            for i in range(len(robots)):
+                for j in range(i + 1, len(robots)):
+                    if math.dist(centre[i], centre[j]) < reach[i] + reach[j]:
+                        raise ScenarioError(
+                            f"robots[{i}] and robots[{j}] overlap at the start{where}"
+                        )
+                for k, obs in enumerate(self.obstacles):
+                    if math.dist(centre[i], obs.center) < reach[i] + obs.radius:
+                        raise ScenarioError(f"robots[{i}] starts inside obstacles[{k}]{where}")
+        conn = self.connectivity
         for i, a in enumerate(robots):
-            for j in range(i + 1, len(robots)):
-                b = robots[j]
-                if math.dist(a.position, b.position) < a.radius + b.radius:
-                    raise ScenarioError(f"robots[{i}] and robots[{j}] overlap at the start")
-            for k, obs in enumerate(self.obstacles):
-                if math.dist(a.position, obs.center) < a.radius + obs.radius:
-                    raise ScenarioError(f"robots[{i}] starts inside obstacles[{k}]")
-            conn = self.connectivity
             if conn is not None and math.dist(a.position, conn.center) >= conn.radius:
                 raise ScenarioError(f"robots[{i}] starts outside the connectivity region")
 
@@ -282,6 +402,30 @@ class Scenario:
                     f"tasks[{m}] cannot be reached before its deadline {task.deadline} s by any "
                     f"robot at full speed (fastest needs {best:.2f} s)",
                     UnreachableTaskWarning,
+                    stacklevel=3,
+                )
+
+    def escape_speed(self, i: int) -> float:
+        """The speed at which robot i's filtered point can move in every direction.
+
+        v_max for a single integrator; for a unicycle the radius of its input polygon's largest
+        disc (docs/dynamics.md). An obstacle slower than this can always be outrun.
+        """
+        r = self.robots[i]
+        if not r.is_unicycle:
+            return r.v_max
+        return float(point_speed(r.v_max, r.omega_limit, r.look, self.dt))
+
+    def _warn_fast_obstacles(self) -> None:
+        speeds = [self.escape_speed(i) for i in range(len(self.robots))]
+        slowest = int(min(range(len(speeds)), key=speeds.__getitem__))
+        for k, obs in enumerate(self.obstacles):
+            if obs.speed > 0.0 and obs.speed >= speeds[slowest]:
+                warnings.warn(
+                    f"obstacles[{k}] moves at {obs.speed:.3g}, not slower than robots[{slowest}] "
+                    f"can move away ({speeds[slowest]:.3g}): the filter cannot guarantee "
+                    "clearance from it",
+                    FastObstacleWarning,
                     stacklevel=3,
                 )
 

@@ -12,7 +12,7 @@ from typing import Literal
 import numpy as np
 
 from .core.splitting import update_alpha
-from .core.world import Events, World, WorldState, detect_events
+from .core.world import Events, World, WorldState, advance, detect_events
 from .safety.assemble import assemble
 from .safety.exact import solve_exact
 from .safety.problem import FilterProblem, FilterResult, Status
@@ -33,10 +33,13 @@ class StepOutput:
 
     Attributes:
         u_ref: the reference velocities that were filtered ``(B, N, 2)``.
-        u: the applied (filtered) velocities ``(B, N, 2)``.
+        u: the applied (filtered) velocities ``(B, N, 2)``; for a unicycle the mean velocity of
+            its look-ahead point over the step (docs/dynamics.md).
         result: the filter result, flattened over ``B * N`` robots.
         events: events at the new state.
         h: eq. 6 barrier values at the new state, without margin ``(B, M, N)``.
+        u_unicycle: the unicycle inputs (v, omega) held over the step ``(B, N, 2)``, NaN for
+            single integrators.
     """
 
     u_ref: FloatArray
@@ -44,6 +47,7 @@ class StepOutput:
     result: FilterResult
     events: Events
     h: FloatArray
+    u_unicycle: FloatArray
 
 
 def solve(
@@ -107,10 +111,12 @@ def step(
     Args:
         world: the static world.
         state: the current state (B environments).
-        u_ref: reference velocities ``(B, N, 2)`` (eq. 13's u* or a policy's proposal).
+        u_ref: reference velocities ``(B, N, 2)`` (eq. 13's u* or a policy's proposal); for a
+            unicycle, of its look-ahead point, mapped to (v, omega) by :func:`advance`.
         backend, solver: which solver runs the filter.
-        safety_filter: ``False`` applies ``u_ref`` clipped to the speed disc and solves nothing
-            (ablations only); the result's status is then ``off``.
+        safety_filter: ``False`` applies ``u_ref`` clipped to the speed disc (and a unicycle's
+            inputs to their bounds) and solves nothing (ablations only); the result's status is
+            then ``off``.
     """
     batch, n = state.x.shape[:2]
     u_ref = np.asarray(u_ref, dtype=np.float64)
@@ -122,14 +128,17 @@ def step(
         if not np.all(np.isfinite(u_ref)):
             raise FilterInputError("non-finite reference velocity with the filter off")
         speed = np.sqrt(np.sum(u_ref**2, axis=-1, keepdims=True))
-        v = world.v_max[:, None]
+        v = world.disc[:, None]
         u = u_ref * np.minimum(1.0, v / np.where(speed > 0.0, speed, 1.0))
-        result = _switched_off(u.reshape(-1, 2), np.broadcast_to(world.v_max, (batch, n)))
-    new_state, events = detect_events(world, state, state.x + world.dt * u)
+        result = _switched_off(u.reshape(-1, 2), np.broadcast_to(world.disc, (batch, n)))
+    motion = advance(world, state, u)
+    new_state, events = detect_events(world, state, motion.x, motion.heading)
     h = events.h
     ctrl = world.scenario.controller
     active = new_state.pending[:, :, None] & (h >= 0.0)
     floor = ctrl.floor_share if ctrl.protocol == "handover" else 0.0
     alpha = update_alpha(state.alpha, h, active, ctrl.beta, world.dt, floor)
     new_state = replace(new_state, alpha=alpha)
-    return new_state, StepOutput(u_ref=u_ref, u=u, result=result, events=events, h=h)
+    return new_state, StepOutput(
+        u_ref=u_ref, u=motion.u, result=result, events=events, h=h, u_unicycle=motion.u_unicycle
+    )

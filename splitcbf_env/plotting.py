@@ -5,9 +5,11 @@ from __future__ import annotations
 from pathlib import Path
 
 import matplotlib
+import numpy as np
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
+from matplotlib.axes import Axes
 from matplotlib.patches import Circle
 
 from .config import Scenario
@@ -16,8 +18,49 @@ from .simulate import Trajectory
 __all__ = ["plot_all", "plot_barriers", "plot_coefficients", "plot_trajectories"]
 
 
+HEADING_EVERY = 2.0  # s between heading arrows on a unicycle's path
+
+
+def _obstacles(ax: Axes, scenario: Scenario, traj: Trajectory) -> None:
+    """Still obstacles as grey discs; a moving one at its start (pale) and end, with its path."""
+    for k, obs in enumerate(scenario.obstacles):
+        start, end = traj.obstacles[0, k], traj.obstacles[-1, k]
+        ax.add_patch(Circle(end, obs.radius, color="0.5"))
+        if obs.speed == 0.0:
+            continue
+        ax.add_patch(Circle(start, obs.radius, color="0.5", alpha=0.3))
+        ax.annotate(
+            "", end, start, arrowprops={"arrowstyle": "->", "color": "0.35", "ls": "--"}, zorder=1
+        )
+        ax.annotate(f"obstacle {k}, t=0", start, ha="center", va="center", fontsize=7)
+
+
+def _headings(ax: Axes, scenario: Scenario, traj: Trajectory, i: int, color: str) -> None:
+    """Arrows along a unicycle's heading at the start, every few seconds and at the end."""
+    every = max(1, round(HEADING_EVERY / scenario.dt))
+    k = np.unique(np.r_[np.arange(0, len(traj.t), every), len(traj.t) - 1])
+    length = scenario.robots[i].radius
+    theta = traj.heading[k, i]
+    ax.quiver(
+        traj.x[k, i, 0],
+        traj.x[k, i, 1],
+        length * np.cos(theta),
+        length * np.sin(theta),
+        color=color,
+        angles="xy",
+        scale_units="xy",
+        scale=1.0,
+        width=0.004,
+        zorder=3,
+    )
+
+
 def plot_trajectories(scenario: Scenario, traj: Trajectory, path: Path) -> None:
-    """Robot paths, task discs, the safe-set circle at t = 0 and half-way, obstacles, targets."""
+    """Robot paths, task discs, the safe-set circle at t = 0 and half-way, obstacles, targets.
+
+    Moving obstacles are drawn at their start (pale) and end with their path; a unicycle's
+    heading is drawn as arrows every ``HEADING_EVERY`` seconds.
+    """
     fig, ax = plt.subplots(figsize=(6.4, 6.4))
     v = max(r.v_max for r in scenario.robots)
     for m, task in enumerate(scenario.tasks):
@@ -32,21 +75,23 @@ def plot_trajectories(scenario: Scenario, traj: Trajectory, path: Path) -> None:
             va="center",
             fontsize=8,
         )
-    for obs in scenario.obstacles:
-        ax.add_patch(Circle(obs.center, obs.radius, color="0.5"))
+    _obstacles(ax, scenario, traj)
     for target in scenario.targets:
         ax.plot(*target.position, "kx", ms=6)
     for i, robot in enumerate(scenario.robots):
         (line,) = ax.plot(traj.x[:, i, 0], traj.x[:, i, 1], lw=1.5, label=f"robot {i}")
         ax.add_patch(Circle(traj.x[0, i], robot.radius, fill=False, color=line.get_color()))
         ax.add_patch(Circle(traj.x[-1, i], robot.radius, color=line.get_color(), alpha=0.6))
+        if robot.is_unicycle:
+            _headings(ax, scenario, traj, i, line.get_color())
     conn = scenario.connectivity
     if conn is not None:
         ax.add_patch(Circle(conn.center, conn.radius, fill=False, color="tab:blue", lw=0.8))
     ax.set_aspect("equal")
     ax.autoscale_view()
-    lo = traj.x.reshape(-1, 2).min(0) - 80
-    hi = traj.x.reshape(-1, 2).max(0) + 80
+    pts = np.concatenate([traj.x.reshape(-1, 2), traj.obstacles.reshape(-1, 2)])
+    lo = pts.min(0) - 80
+    hi = pts.max(0) + 80
     ax.set_xlim(min(lo[0], 0), max(hi[0], 500))
     ax.set_ylim(min(lo[1], 0), max(hi[1], 500))
     ax.set_title(f"{scenario.name}: trajectories (dashed: safe set at t=0, dotted: t=t_m/2)")

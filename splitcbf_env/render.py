@@ -2,9 +2,10 @@
 
 One matplotlib figure is built per renderer and its artists are updated in place for every frame
 (no figure per frame, no growth over long episodes). Robots, task discs with deadline countdowns,
-the shrinking safe-set circles (radius r_m + v (t_m - t)), obstacles, targets (grey once
-detected), the connectivity circle, each robot's alpha, and u_nominal (grey arrow) against
-u_safe (black arrow) are drawn.
+the shrinking safe-set circles (radius r_m + v (t_m - t)), obstacles at their current centres,
+targets (grey once detected), the connectivity circle, each robot's alpha, a unicycle's heading
+(a line from its centre to its rim), and u_nominal (grey arrow) against u_safe (black arrow) are
+drawn.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Circle
 
 from .config import Scenario
+from .core.world import World
 from .types import BoolArray, FloatArray
 
 __all__ = ["Renderer", "write_gif"]
@@ -55,11 +57,14 @@ class Renderer:
         ax = self.fig.add_axes((0.02, 0.02, 0.96, 0.96))
         self.ax = ax
         self._v = max(r.v_max for r in scenario.robots)
+        self._world = World.from_scenario(scenario)
+        ends = self._world.obstacle_centers(np.array([scenario.horizon]))[0]
         pts = np.array(
             [r.position for r in scenario.robots]
             + [t.center for t in scenario.tasks]
             + [o.center for o in scenario.obstacles]
             + [t.position for t in scenario.targets]
+            + [tuple(c) for c in ends]
         )
         margin = 60.0 + max(t.radius for t in scenario.tasks)
         ax.set_xlim(pts[:, 0].min() - margin, pts[:, 0].max() + margin)
@@ -70,8 +75,9 @@ class Renderer:
         if scenario.connectivity is not None:
             c = scenario.connectivity
             ax.add_patch(Circle(c.center, c.radius, fill=False, color="tab:blue", lw=0.6))
-        for obs in scenario.obstacles:
-            ax.add_patch(Circle(obs.center, obs.radius, color="0.45"))
+        self.obstacles: list[Circle] = [
+            _disc(ax, obs.center, obs.radius, color="0.45") for obs in scenario.obstacles
+        ]
         self.tasks: list[Circle] = [
             _disc(ax, t.center, t.radius, color="tab:green", alpha=0.25) for t in scenario.tasks
         ]
@@ -91,6 +97,11 @@ class Renderer:
         self.labels = [
             ax.text(*r.position, "", fontsize=7, ha="center", va="bottom") for r in scenario.robots
         ]
+        self.headings = {
+            i: ax.plot([], [], color="k", lw=1.2)[0]
+            for i, r in enumerate(scenario.robots)
+            if r.is_unicycle
+        }
         x0 = np.array([r.position for r in scenario.robots])
         zeros = np.zeros(len(x0))
         arrow: dict[str, Any] = {"angles": "xy", "scale_units": "xy", "scale": 0.25, "width": 0.004}
@@ -107,8 +118,21 @@ class Renderer:
         detected: BoolArray,
         u_safe: FloatArray,
         u_nominal: FloatArray | None = None,
+        heading: FloatArray | None = None,
     ) -> np.ndarray:
-        """Draw one state and return it as an ``(H, W, 3)`` uint8 array."""
+        """Draw one state and return it as an ``(H, W, 3)`` uint8 array.
+
+        ``heading`` ``(N,)`` draws each unicycle's heading (omitted: none drawn).
+        """
+        centres = self._world.obstacle_centers(np.array([t]))[0]
+        for k, patch in enumerate(self.obstacles):
+            patch.center = (float(centres[k, 0]), float(centres[k, 1]))
+        for i, line in self.headings.items():
+            line.set_visible(heading is not None)
+            if heading is not None:
+                reach = self.robots[i].radius
+                tip = x[i] + reach * np.array([np.cos(heading[i]), np.sin(heading[i])])
+                line.set_data([x[i, 0], tip[0]], [x[i, 1], tip[1]])
         for m, task in enumerate(self.scenario.tasks):
             left = task.deadline - t
             self.safe[m].set_radius(task.radius + self._v * max(left, 0.0))
@@ -151,10 +175,17 @@ def write_gif(scenario: Scenario, traj: object, path: Path, every: int = 4) -> P
     m, t_count = len(scenario.tasks), len(scenario.targets)
     frames = []
     x, alpha, u, times = traj.x, traj.alpha, traj.u, traj.t  # type: ignore[attr-defined]
+    heading = traj.heading  # type: ignore[attr-defined]
     for k in range(0, len(times), every):
         done = np.zeros(m, dtype=bool) if k == 0 else np.all(alpha[k] == 0, axis=-1)
         rgb = renderer.frame(
-            float(times[k]), x[k], alpha[k], done, np.zeros(t_count, bool), u[min(k, len(u) - 1)]
+            float(times[k]),
+            x[k],
+            alpha[k],
+            done,
+            np.zeros(t_count, bool),
+            u[min(k, len(u) - 1)],
+            heading=heading[k],
         )
         frames.append(Image.fromarray(rgb))
     renderer.close()

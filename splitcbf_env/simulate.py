@@ -31,8 +31,12 @@ def baseline_reference(world: World, state: WorldState) -> FloatArray:
 class Trajectory:
     """Recorded arrays of one environment (T steps, N robots, M tasks).
 
-    ``t`` (T+1,), ``x`` (T+1, N, 2), ``u`` (T, N, 2) with ``x[k+1] = x[k] + dt * u[k]``,
-    ``alpha`` (T+1, M, N), ``h`` (T+1, M, N) eq. 6 without margin.
+    ``t`` (T+1,), ``x`` (T+1, N, 2), ``u`` (T, N, 2) with ``x[k+1] = x[k] + dt * u[k]`` for
+    single integrators (for a unicycle, ``u`` is its look-ahead point's mean velocity:
+    p[k+1] = p[k] + dt * u[k] with p = x + l (cos heading, sin heading)), ``alpha`` (T+1, M, N),
+    ``h`` (T+1, M, N) eq. 6 without margin, ``heading`` (T+1, N) (constant for single
+    integrators), ``u_unicycle`` (T, N, 2) the inputs (v, omega) held over each step (NaN for
+    single integrators), ``obstacles`` (T+1, K, 2) obstacle centres (docs/dynamics.md).
     """
 
     t: FloatArray
@@ -40,10 +44,22 @@ class Trajectory:
     u: FloatArray
     alpha: FloatArray
     h: FloatArray
+    heading: FloatArray
+    u_unicycle: FloatArray
+    obstacles: FloatArray
 
     def arrays(self) -> dict[str, FloatArray]:
         """The arrays by name, as written to ``trajectory.npz``."""
-        return {"t": self.t, "x": self.x, "u": self.u, "alpha": self.alpha, "h": self.h}
+        return {
+            "t": self.t,
+            "x": self.x,
+            "u": self.u,
+            "alpha": self.alpha,
+            "h": self.h,
+            "heading": self.heading,
+            "u_unicycle": self.u_unicycle,
+            "obstacles": self.obstacles,
+        }
 
 
 @dataclass
@@ -56,11 +72,14 @@ class Recorder:
     u: list[FloatArray] = field(default_factory=list)
     alpha: list[FloatArray] = field(default_factory=list)
     h: list[FloatArray] = field(default_factory=list)
+    heading: list[FloatArray] = field(default_factory=list)
+    u_unicycle: list[FloatArray] = field(default_factory=list)
+    obstacles: list[FloatArray] = field(default_factory=list)
     counts: dict[str, Any] = field(default_factory=dict)
 
     def start(self, state: WorldState) -> None:
         """Record the initial state."""
-        h, _ = self.world.deadline_h(state.x, state.time(self.world.dt))
+        h, _ = self.world.deadline_at(state)
         self._record(state, h[0])
         m = self.world.n_tasks
         self.counts = {
@@ -81,12 +100,15 @@ class Recorder:
         self.x.append(state.x[0].copy())
         self.alpha.append(state.alpha[0].copy())
         self.h.append(h.copy())
+        self.heading.append(state.heading[0].copy())
+        self.obstacles.append(self.world.obstacle_centers(state.time(self.world.dt)[:1])[0])
 
     def add(self, state: WorldState, out: StepOutput) -> None:
         """Record one step's outputs and new state."""
         n = self.world.n_robots
         c, ev, res = self.counts, out.events, out.result
         self.u.append(out.u[0].copy())
+        self.u_unicycle.append(out.u_unicycle[0].copy())
         self._record(state, out.h[0])
         c["robot_collisions"] += int(np.sum(ev.robot_collision[0]))
         c["obstacle_collisions"] += int(np.sum(ev.obstacle_collision[0]))
@@ -114,6 +136,9 @@ class Recorder:
             u=np.array(self.u),
             alpha=np.array(self.alpha),
             h=np.array(self.h),
+            heading=np.array(self.heading),
+            u_unicycle=np.array(self.u_unicycle),
+            obstacles=np.array(self.obstacles),
         )
 
     def summary(self, state: WorldState, seed: int, backend: str) -> dict[str, Any]:

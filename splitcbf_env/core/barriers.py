@@ -53,7 +53,7 @@ def deadline_barrier(
 
     Args:
         x: positions ``(B, N, 2)``; t: times ``(B,)``.
-        centers ``(M, 2)``, radii ``(M,)``, deadlines ``(M,)``: the tasks.
+        centers ``(M, 2)``, radii ``(M,)`` or per robot ``(M, N)``, deadlines ``(M,)``: the tasks.
         v_max: top speeds ``(N,)``.
 
     Returns:
@@ -61,30 +61,45 @@ def deadline_barrier(
         (zero for a robot exactly at a centre) and ``dh/dx = -n / v`` ``(B, M, N, 2)``.
     """
     n, dist = unit_and_norm(x[:, None, :, :] - centers[None, :, None, :])
-    h = (deadlines[None, :, None] - t[:, None, None]) - (dist - radii[None, :, None]) / v_max
+    reach = radii.reshape(radii.shape[0], -1)[None]  # (1, M, 1) or (1, M, N)
+    h = (deadlines[None, :, None] - t[:, None, None]) - (dist - reach) / v_max
     return h, n, -n / v_max[:, None]
 
 
 def connectivity_barrier(
-    x: FloatArray, center: FloatArray, radius: float
+    x: FloatArray, center: FloatArray, radius: float | FloatArray
 ) -> tuple[FloatArray, FloatArray]:
-    """Paper III-C-1: h_0 = r_0^2 - |x - x_0|^2 ``(B, N)`` and dh_0/dx = -2 (x - x_0)."""
+    """Paper III-C-1: h_0 = r_0^2 - |x - x_0|^2 ``(B, N)`` and dh_0/dx = -2 (x - x_0).
+
+    ``radius`` is r_0, or one radius per robot ``(N,)``.
+    """
     diff = x - center
     return radius**2 - np.sum(diff * diff, axis=-1), -2.0 * diff
 
 
 def obstacle_barrier(
-    x: FloatArray, robot_radius: FloatArray, centers: FloatArray, radii: FloatArray
+    x: FloatArray,
+    robot_radius: FloatArray,
+    centers: FloatArray,
+    radii: FloatArray,
+    velocities: FloatArray,
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """SPEC 4: h = |x - o_k|^2 - (rho_i + r_k)^2 ``(B, N, K)``.
+    """docs/model.md §4, §9: h = |x - o_k(t)|^2 - (rho_i + r_k)^2 ``(B, N, K)``.
 
-    Returns ``h``, the gradient ``2 (x - o_k)`` ``(B, N, K, 2)`` and the surface distance
-    ``|x - o_k| - r_k`` ``(B, N, K)`` used for sensing.
+    Args:
+        x: positions ``(B, N, 2)``; robot_radius ``(N,)``.
+        centers: obstacle centres o_k(t) ``(B, K, 2)``; radii ``(K,)``; velocities o_k' ``(K, 2)``.
+
+    Returns:
+        ``h``, the gradient ``dh/dx = 2 (x - o_k)`` ``(B, N, K, 2)`` and the time derivative
+        ``dh/dt = -2 (x - o_k)^T o_k'`` ``(B, N, K)`` (0 for a still obstacle), so that
+        h' = dh/dx u + dh/dt.
     """
-    diff = x[:, :, None, :] - centers[None, None, :, :]
-    dist2 = np.sum(diff * diff, axis=-1)
+    diff = x[:, :, None, :] - centers[:, None, :, :]
+    grad = 2.0 * diff
     reach = robot_radius[:, None] + radii[None, :]
-    return dist2 - reach**2, 2.0 * diff, np.sqrt(dist2) - radii
+    h_t = -np.sum(grad * velocities[None, None], axis=-1)
+    return np.sum(diff * diff, axis=-1) - reach**2, grad, h_t
 
 
 def robot_barrier(x: FloatArray, robot_radius: FloatArray) -> tuple[FloatArray, FloatArray]:

@@ -23,11 +23,14 @@ def coverage_gradient(world: World, state: WorldState) -> FloatArray:
 
 
 def deadline_pull(world: World, state: WorldState) -> FloatArray:
-    """The deadline term of u*: ``-p2 sum_m alpha_{m,i} n_m / (2 p1 v)`` ``(B, N, 2)``."""
+    """The deadline term of u*: ``-p2 sum_m alpha_{m,i} n_m / (2 p1 v)`` ``(B, N, 2)``.
+
+    n and v are eq. 6's at the filtered point (a unicycle's look-ahead point, docs/dynamics.md).
+    """
     ctrl = world.scenario.controller
-    _, unit = world.deadline_h(state.x, state.time(world.dt))
+    _, unit = world.deadline_at(state)
     alpha = np.where(state.pending[:, :, None], state.alpha, 0.0)
-    pull = np.sum(alpha[..., None] * unit, axis=1) / world.v_max[:, None]
+    pull = np.sum(alpha[..., None] * unit, axis=1) / world.speed[:, None]
     return -ctrl.p2 * pull / (2.0 * ctrl.p1)
 
 

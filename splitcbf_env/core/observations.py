@@ -10,7 +10,7 @@ Layout of one robot's vector (float32, every entry clipped to [-1, 1]); L is the
 | 4 | time left (horizon - t) / horizon |
 | per task (6 each) | task centre - x (/ L), h / deadline, own alpha, satisfied, warning |
 | per teammate slot (3 each, K nearest) | relative position / L, present (1) or padding (0) |
-| per obstacle slot (4 each, sensed, nearest) | relative centre / L, radius / L, present |
+| per obstacle slot (4 each, sensed, nearest) | relative centre o(t) - x / L, radius / L, present |
 | per target slot (3 each, sensed and not detected, nearest) | relative position / L, present |
 """
 
@@ -48,9 +48,13 @@ class ObservationConfig:
 
 
 def world_frame(world: World) -> tuple[FloatArray, float]:
-    """World centre c0 and scale L: everything of the scenario lies within L of c0."""
+    """World centre c0 and scale L: everything of the scenario lies within L of c0.
+
+    Moving obstacles count at their positions at t = 0 and at the horizon.
+    """
     s = world.scenario
-    pts = [world.x0, world.task_center, world.obstacle_center, world.targets]
+    ends = world.obstacle_centers(np.array([0.0, s.horizon]))
+    pts = [world.x0, world.task_center, ends, world.targets]
     allp = np.concatenate([p.reshape(-1, 2) for p in pts])
     centre = (
         np.asarray(s.connectivity.center)
@@ -143,7 +147,7 @@ def observe(
     rel_mate = (x[:, None, :, :] - x[:, :, None, :]) / scale  # (B, N, N, 2): j relative to i
     dist_mate = np.sum(rel_mate * rel_mate, axis=-1)
     parts.append(_nearest(rel_mate, dist_mate, ~np.eye(n, dtype=bool)[None], cfg.teammates))
-    rel_obs = (world.obstacle_center[None, None] - x[:, :, None, :]) / scale
+    rel_obs = (world.obstacle_centers(t)[:, None] - x[:, :, None, :]) / scale
     surface = np.linalg.norm(rel_obs, axis=-1) * scale - world.obstacle_radius
     radius = np.broadcast_to(world.obstacle_radius / scale, surface.shape)[..., None]
     parts.append(

@@ -13,11 +13,15 @@ _TRIES = 1000
 
 
 def _valid(world: World, x: FloatArray) -> bool:
-    gap = np.linalg.norm(x[:, None] - x[None], axis=-1) + np.eye(len(x)) * 1e9
-    if np.any(gap < world.radius[:, None] + world.radius[None] + 1e-6):
+    """No overlap at t = 0 of the filtered discs (radius + look-ahead about each filtered point,
+    which contain the bodies; docs/dynamics.md) and the robots start in the connectivity region."""
+    p = world.control_points(x[None], world.heading0[None])[0]
+    reach = world.radius + world.lookahead
+    gap = np.linalg.norm(p[:, None] - p[None], axis=-1) + np.eye(len(x)) * 1e9
+    if np.any(gap < reach[:, None] + reach[None] + 1e-6):
         return False
-    d_obs = np.linalg.norm(x[:, None] - world.obstacle_center[None], axis=-1)
-    if np.any(d_obs <= world.radius[:, None] + world.obstacle_radius[None]):
+    d_obs = np.linalg.norm(p[:, None] - world.obstacle_centers(np.zeros(1)), axis=-1)
+    if np.any(d_obs <= reach[:, None] + world.obstacle_radius[None]):
         return False
     conn = world.scenario.connectivity
     return conn is None or bool(np.all(np.linalg.norm(x - conn.center, axis=-1) < conn.radius))

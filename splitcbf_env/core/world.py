@@ -14,11 +14,20 @@ from ..config import Scenario
 from ..types import BoolArray, FloatArray, IntArray
 from .barriers import deadline_barrier
 from .splitting import init_alpha
+from .unicycle import (
+    arc_step,
+    heading_vector,
+    inputs_for_step,
+    point_speed,
+    polygon_radius,
+)
 
 __all__ = [
     "Events",
+    "Motion",
     "World",
     "WorldState",
+    "advance",
     "detect_events",
     "early_warning",
     "initial_state",
@@ -32,7 +41,14 @@ def _arr(values: list[tuple[float, float]] | list[float], shape: tuple[int, ...]
 
 @dataclass(frozen=True, slots=True, eq=False)
 class World:
-    """A scenario as arrays (N robots, M tasks, K obstacles, T targets)."""
+    """A scenario as arrays (N robots, M tasks, K obstacles, T targets).
+
+    Unicycle robots (docs/dynamics.md) are filtered at their look-ahead point p = x + l e(theta);
+    single integrators have l = 0, so p = x. ``speed`` is eq. 6's v (the speed at which the
+    filtered point can move in every direction) and ``disc`` the filter's speed-disc radius:
+    both v_max for a single integrator; for a unicycle the input polygon's inscribed radius and
+    a bound on its circumradius (its six rows then bound the input, the disc never binds).
+    """
 
     scenario: Scenario
     x0: FloatArray  # (N, 2) initial positions
@@ -44,11 +60,24 @@ class World:
     obstacle_center: FloatArray  # (K, 2)
     obstacle_radius: FloatArray  # (K,)
     targets: FloatArray  # (T, 2)
+    obstacle_velocity: FloatArray  # (K, 2)
+    unicycle: BoolArray  # (N,)
+    heading0: FloatArray  # (N,) initial headings (0 for single integrators)
+    omega_max: FloatArray  # (N,) (0 for single integrators)
+    lookahead: FloatArray  # (N,) l (0 for single integrators)
+    speed: FloatArray  # (N,) eq. 6's v
+    disc: FloatArray  # (N,) speed-disc radius of the filter
 
     @classmethod
     def from_scenario(cls, scenario: Scenario) -> World:
         """Build the arrays of a validated scenario."""
         s = scenario
+        uni = np.array([r.is_unicycle for r in s.robots], dtype=bool)
+        v_max = _arr([r.v_max for r in s.robots], (-1,))
+        omega = _arr([r.omega_limit for r in s.robots], (-1,))
+        look = _arr([r.look for r in s.robots], (-1,))
+        speed = np.where(uni, point_speed(v_max, omega, look, s.dt), v_max)
+        disc = np.where(uni, polygon_radius(v_max, omega, look, s.dt), v_max)
         return cls(
             scenario=s,
             x0=_arr([r.position for r in s.robots], (-1, 2)),
@@ -60,6 +89,13 @@ class World:
             obstacle_center=_arr([o.center for o in s.obstacles], (-1, 2)),
             obstacle_radius=_arr([o.radius for o in s.obstacles], (-1,)),
             targets=_arr([t.position for t in s.targets], (-1, 2)),
+            obstacle_velocity=_arr([o.velocity for o in s.obstacles], (-1, 2)),
+            unicycle=uni,
+            heading0=_arr([r.heading or 0.0 for r in s.robots], (-1,)),
+            omega_max=omega,
+            lookahead=look,
+            speed=speed,
+            disc=disc,
         )
 
     @property
@@ -77,12 +113,42 @@ class World:
         """Integration step (s)."""
         return self.scenario.dt
 
-    def deadline_h(self, x: FloatArray, t: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """Eq. 6 at positions ``(B, N, 2)`` and times ``(B,)``: h ``(B, M, N)`` and n."""
-        h, n, _ = deadline_barrier(
-            x, t, self.task_center, self.task_radius, self.deadline, self.v_max
-        )
+    def obstacle_centers(self, t: FloatArray) -> FloatArray:
+        """Obstacle centres o(t) = o_0 + v_o t ``(B, K, 2)`` at times ``(B,)``."""
+        t = np.asarray(t, dtype=np.float64)
+        return self.obstacle_center[None] + self.obstacle_velocity[None] * t[:, None, None]
+
+    def control_points(self, x: FloatArray, heading: FloatArray) -> FloatArray:
+        """The filtered points p = x + l e(theta) ``(B, N, 2)`` (p = x for single integrators)."""
+        return x + self.lookahead[:, None] * heading_vector(heading)
+
+    def deadline_h(self, p: FloatArray, t: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Eq. 6 at filtered points ``(B, N, 2)`` and times ``(B,)``: h ``(B, M, N)`` and n.
+
+        A unicycle's task disc is shrunk by its look-ahead l and its speed is ``speed``, so
+        reaching the shrunk disc with p puts the centre inside the task disc.
+        """
+        radii = self.task_radius[:, None] - self.lookahead[None, :]
+        h, n, _ = deadline_barrier(p, t, self.task_center, radii, self.deadline, self.speed)
         return h, n
+
+    def deadline_at(self, state: WorldState) -> tuple[FloatArray, FloatArray]:
+        """Eq. 6 at a state's filtered points and time: h ``(B, M, N)`` and n."""
+        return self.deadline_h(self.control_points(state.x, state.heading), state.time(self.dt))
+
+    def clearances(self, x: FloatArray, t: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Surface gaps of the bodies at centres ``(B, N, 2)`` and times ``(B,)``.
+
+        Returns robot-robot gaps ``(B, N, N)`` (inf on the diagonal) and robot-obstacle gaps
+        ``(B, N, K)`` to the obstacles at o(t).
+        """
+        d_rr = np.sqrt(np.sum((x[:, :, None, :] - x[:, None, :, :]) ** 2, axis=-1))
+        gap_rr = d_rr - (self.radius[:, None] + self.radius[None, :])
+        gap_rr = np.where(np.eye(self.n_robots, dtype=bool), np.inf, gap_rr)
+        o = self.obstacle_centers(t)
+        d_ro = np.sqrt(np.sum((x[:, :, None, :] - o[:, None, :, :]) ** 2, axis=-1))
+        gap_ro = d_ro - (self.radius[:, None] + self.obstacle_radius)
+        return gap_rr, gap_ro
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -94,6 +160,7 @@ class WorldState:
         x: positions ``(B, N, 2)``; alpha: splitting coefficients ``(B, M, N)``.
         satisfied, missed: task outcomes ``(B, M)``; satisfied_at (s, NaN while pending) and
         satisfied_by (robot, -1 while pending) ``(B, M)``; detected: targets found ``(B, T)``.
+        heading: headings ``(B, N)`` (rad; constant for single integrators).
     """
 
     k: IntArray
@@ -104,6 +171,7 @@ class WorldState:
     satisfied_by: IntArray
     missed: BoolArray
     detected: BoolArray
+    heading: FloatArray
 
     def time(self, dt: float) -> FloatArray:
         """Current time of every environment ``(B,)``."""
@@ -120,10 +188,14 @@ class WorldState:
         return np.all(~self.pending, axis=-1) & np.all(self.detected, axis=-1)
 
 
-def initial_state(world: World, x: FloatArray) -> WorldState:
-    """State at t = 0 for positions ``(B, N, 2)``; alpha by eq. 11."""
+def initial_state(world: World, x: FloatArray, heading: FloatArray | None = None) -> WorldState:
+    """State at t = 0 for positions ``(B, N, 2)``; alpha by eq. 11.
+
+    ``heading`` ``(B, N)`` defaults to the scenario's initial headings.
+    """
     batch = x.shape[0]
-    h, _ = world.deadline_h(x, np.zeros(batch))
+    theta = np.broadcast_to(world.heading0 if heading is None else heading, x.shape[:2])
+    h, _ = world.deadline_h(world.control_points(x, theta), np.zeros(batch))
     m, t = world.n_tasks, world.targets.shape[0]
     return WorldState(
         k=np.zeros(batch, dtype=np.int64),
@@ -134,6 +206,7 @@ def initial_state(world: World, x: FloatArray) -> WorldState:
         satisfied_by=np.full((batch, m), -1, dtype=np.int64),
         missed=np.zeros((batch, m), dtype=bool),
         detected=_detections(world, x, np.zeros((batch, t), dtype=bool)),
+        heading=np.array(theta, dtype=np.float64),
     )
 
 
@@ -174,19 +247,10 @@ def early_warning(pending: BoolArray, h: FloatArray) -> BoolArray:
     return pending & (np.max(h, axis=-1) < 0.0)
 
 
-def _clearances(world: World, x: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """Robot-robot gaps ``(B, N, N)`` (inf on the diagonal) and robot-obstacle gaps ``(B, N, K)``."""
-    d_rr = np.sqrt(np.sum((x[:, :, None, :] - x[:, None, :, :]) ** 2, axis=-1))
-    gap_rr = d_rr - (world.radius[:, None] + world.radius[None, :])
-    n = world.n_robots
-    gap_rr = np.where(np.eye(n, dtype=bool), np.inf, gap_rr)
-    d_ro = np.sqrt(np.sum((x[:, :, None, :] - world.obstacle_center) ** 2, axis=-1))
-    gap_ro = d_ro - (world.radius[:, None] + world.obstacle_radius)
-    return gap_rr, gap_ro
-
-
-def detect_events(world: World, state: WorldState, x_new: FloatArray) -> tuple[WorldState, Events]:
-    """Apply the outcome rules at the new positions (time advanced by one step).
+def detect_events(
+    world: World, state: WorldState, x_new: FloatArray, heading_new: FloatArray
+) -> tuple[WorldState, Events]:
+    """Apply the outcome rules at the new positions and headings (time advanced by one step).
 
     A task is satisfied at the first step at which a robot's centre is strictly inside its disc
     and t <= t_m (ties go to the lowest robot index); it is missed once t > t_m unsatisfied.
@@ -194,7 +258,7 @@ def detect_events(world: World, state: WorldState, x_new: FloatArray) -> tuple[W
     """
     k = state.k + 1
     t = np.asarray(k * world.dt, dtype=np.float64)
-    h, _ = world.deadline_h(x_new, t)
+    h, _ = world.deadline_h(world.control_points(x_new, heading_new), t)
     dist = np.sqrt(np.sum((x_new[:, None, :, :] - world.task_center[None, :, None, :]) ** 2, -1))
     inside = dist < world.task_radius[None, :, None]
     in_time = t[:, None] <= world.deadline[None, :]
@@ -206,7 +270,7 @@ def detect_events(world: World, state: WorldState, x_new: FloatArray) -> tuple[W
     at = np.where(new_sat, t[:, None], state.satisfied_at)
     pending = ~(satisfied | missed)
     warning = early_warning(pending, h)
-    gap_rr, gap_ro = _clearances(world, x_new)
+    gap_rr, gap_ro = world.clearances(x_new, t)
     conn = world.scenario.connectivity
     lost = np.zeros(x_new.shape[:2], dtype=bool)
     if conn is not None:
@@ -233,8 +297,53 @@ def detect_events(world: World, state: WorldState, x_new: FloatArray) -> tuple[W
         satisfied_by=by.astype(np.int64),
         satisfied_at=at,
         detected=detected,
+        heading=heading_new,
     )
     return new_state, events
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class Motion:
+    """One step's motion of every robot.
+
+    Attributes:
+        x, heading: centres ``(B, N, 2)`` and headings ``(B, N)`` after the step.
+        u: mean velocity of each filtered point over the step ``(B, N, 2)``, so
+            p[k+1] = p[k] + dt u (for single integrators p = x and u is the applied velocity).
+        u_unicycle: the constant unicycle inputs (v, omega) ``(B, N, 2)``, NaN for single
+            integrators.
+    """
+
+    x: FloatArray
+    heading: FloatArray
+    u: FloatArray
+    u_unicycle: FloatArray
+
+
+def advance(world: World, state: WorldState, u: FloatArray) -> Motion:
+    """Move every robot for one step with filtered-point velocities ``u`` ``(B, N, 2)``.
+
+    Single integrators: x + dt u. Unicycles: the constant (v, omega) whose exact step moves the
+    look-ahead point by dt u (docs/dynamics.md), clipped to the input bounds (a no-op up to the
+    solver's tolerance when u satisfies the input polygon), then the exact arc.
+    """
+    dt, uni = world.dt, world.unicycle
+    x_new = state.x + dt * u
+    heading = state.heading.copy()
+    u_out = np.array(u, dtype=np.float64)
+    inputs = np.full(u.shape, np.nan)
+    if np.any(uni):
+        look, v_max, w_max = world.lookahead[uni], world.v_max[uni], world.omega_max[uni]
+        theta = state.heading[:, uni]
+        v, omega = inputs_for_step(u[:, uni], theta, look, dt)
+        v, omega = np.clip(v, -v_max, v_max), np.clip(omega, -w_max, w_max)
+        x_uni, heading[:, uni] = arc_step(state.x[:, uni], theta, v, omega, dt)
+        x_new[:, uni] = x_uni
+        p_old = state.x[:, uni] + look[:, None] * heading_vector(theta)
+        p_new = x_uni + look[:, None] * heading_vector(heading[:, uni])
+        u_out[:, uni] = (p_new - p_old) / dt
+        inputs[:, uni] = np.stack([v, omega], axis=-1)
+    return Motion(x=x_new, heading=heading, u=u_out, u_unicycle=inputs)
 
 
 def select_envs(mask: BoolArray, new: WorldState, old: WorldState) -> WorldState:

@@ -2,12 +2,17 @@
 
 Each barrier's condition h' + kappa(h) >= 0 becomes a row G u <= b in the robot's own velocity:
 
-- obstacle k (sensed: surface within range):  -2 (x - o_k)^T u <= kappa(h_k)
+- obstacle k (sensed: surface within range):  -2 (x - o_k)^T u <= kappa(h_k) - 2 (x - o_k)^T o_k'
 - robot j (sensed: surface within range):      -2 (x_i - x_j)^T u <= kappa(h_ij) / 2
 - connectivity:                                 2 (x - x_0)^T u <= kappa(h_0)
 - deadline m (pending, alpha > 0):  (alpha / v) n^T u <= kappa(alpha (h - eps)) - alpha
+- input (unicycles): the six rows of the input polygon (docs/dynamics.md), never relaxed
 
-where eps is the deadline margin (SPEC 2) and alpha is frozen over the step (SPEC 3).
+where eps is the deadline margin (SPEC 2), alpha is frozen over the step (SPEC 3) and o_k(t)
+moves at its constant velocity o_k' (docs/model.md §9). For a unicycle, x is its look-ahead
+point, the robot and obstacle radii grow by its look-ahead l, the connectivity radius and task
+radii shrink by it, and v is the input polygon's inscribed radius (docs/dynamics.md). Sensing is
+from the robot's centre.
 """
 
 from __future__ import annotations
@@ -20,11 +25,13 @@ from ..core.barriers import (
     obstacle_barrier,
     robot_barrier,
 )
+from ..core.unicycle import input_rows
 from ..core.world import World, WorldState
 from ..types import BoolArray, FloatArray, IntArray
 from .problem import (
     KIND_CONNECTIVITY,
     KIND_DEADLINE,
+    KIND_INPUT,
     KIND_OBSTACLE,
     KIND_ROBOT,
     FilterProblem,
@@ -34,7 +41,7 @@ from .problem import (
 __all__ = ["assemble"]
 
 
-_BASE_LEVEL = (0, 0, 1, 2)
+_BASE_LEVEL = (0, 0, 1, 2, -1)
 
 
 def _block(
@@ -60,21 +67,24 @@ def assemble(world: World, state: WorldState, u_ref: FloatArray) -> FilterProble
     def kappa(r: FloatArray) -> FloatArray:
         return class_k(ctrl.class_k, ctrl.gain, r)
 
-    x = state.x
-    batch, n = x.shape[:2]
+    t = state.time(world.dt)
+    p = world.control_points(state.x, state.heading)
+    batch, n = p.shape[:2]
     sense = s.sensing.range
+    reach = world.radius + world.lookahead
+    gap_rr, gap_ro = world.clearances(state.x, t)
     blocks = []
-    h_o, grad_o, surf_o = obstacle_barrier(
-        x, world.radius, world.obstacle_center, world.obstacle_radius
+    h_o, grad_o, dh_dt = obstacle_barrier(
+        p, reach, world.obstacle_centers(t), world.obstacle_radius, world.obstacle_velocity
     )
-    blocks.append(_block(-grad_o, kappa(h_o), surf_o <= sense, KIND_OBSTACLE))
-    h_r, grad_r = robot_barrier(x, world.radius)
-    centre = np.sqrt(np.maximum(h_r + (world.radius[:, None] + world.radius) ** 2, 0.0))
-    near = (centre - world.radius[None, None, :] <= sense) & ~np.eye(n, dtype=bool)
+    sensed = gap_ro + world.radius[:, None] <= sense
+    blocks.append(_block(-grad_o, kappa(h_o) + dh_dt, sensed, KIND_OBSTACLE))
+    h_r, grad_r = robot_barrier(p, reach)
+    near = gap_rr + world.radius[:, None] <= sense
     blocks.append(_block(-grad_r, kappa(h_r) / 2.0, near, KIND_ROBOT))
     if s.connectivity is not None:
         h_c, grad_c = connectivity_barrier(
-            x, np.asarray(s.connectivity.center), s.connectivity.radius
+            p, np.asarray(s.connectivity.center), s.connectivity.radius - world.lookahead
         )
         blocks.append(
             _block(
@@ -84,10 +94,16 @@ def assemble(world: World, state: WorldState, u_ref: FloatArray) -> FilterProble
                 KIND_CONNECTIVITY,
             )
         )
-    h, unit = world.deadline_h(x, state.time(world.dt))
+    if np.any(world.unicycle):
+        G_u, b_u = input_rows(
+            state.heading, world.v_max, world.omega_max, world.lookahead, world.dt
+        )
+        uni = np.broadcast_to(world.unicycle[None, :, None], b_u.shape)
+        blocks.append(_block(G_u, b_u, uni, KIND_INPUT))
+    h, unit = world.deadline_at(state)
     alpha = state.alpha
     use = state.pending[:, :, None] & (alpha > 0.0)
-    G_d = alpha[..., None] * unit / world.v_max[:, None]
+    G_d = alpha[..., None] * unit / world.speed[:, None]
     b_d = kappa(alpha * (h - s.deadline_margin - world.dt)) - alpha
     weight = 1.0 / np.where(use, alpha, 1.0)
     key = -alpha + 1e-9 * world.deadline[None, :, None] / np.max(world.deadline)
@@ -109,7 +125,7 @@ def assemble(world: World, state: WorldState, u_ref: FloatArray) -> FilterProble
     )
     return FilterProblem(
         u_ref=np.asarray(u_ref, dtype=np.float64).reshape(-1, 2),
-        v_max=np.broadcast_to(world.v_max, (batch, n)).reshape(-1).copy(),
+        v_max=np.broadcast_to(world.disc, (batch, n)).reshape(-1).copy(),
         G=G,
         b=b,
         valid=valid,

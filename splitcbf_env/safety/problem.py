@@ -9,7 +9,9 @@ P = 2 p1 I, eq. 19 with q = -2 p1 u_ref is exactly this problem. Problems are fl
 robots (all robots of all environments) with ``R`` rows each; unused rows have ``valid = False``.
 
 Row kinds and their relaxation priority (SPEC 6, highest first; the speed disc is never relaxed):
-``obstacle`` and ``robot`` (level 0), ``connectivity`` (level 1), ``deadline`` (level 2).
+``input`` (level -1: a unicycle's input polygon, docs/dynamics.md; like the disc never relaxed,
+since both solvers relax levels 0, 1, ... and keep every lower level as it is), ``obstacle`` and
+``robot`` (level 0), ``connectivity`` (level 1), ``deadline`` (level 2).
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ from ..types import BoolArray, FloatArray, IntArray
 __all__ = [
     "KIND_CONNECTIVITY",
     "KIND_DEADLINE",
+    "KIND_INPUT",
     "KIND_NAMES",
     "KIND_OBSTACLE",
     "KIND_ROBOT",
@@ -32,8 +35,8 @@ __all__ = [
     "Status",
 ]
 
-KIND_OBSTACLE, KIND_ROBOT, KIND_CONNECTIVITY, KIND_DEADLINE = 0, 1, 2, 3
-KIND_NAMES = ("obstacle", "robot", "connectivity", "deadline")
+KIND_OBSTACLE, KIND_ROBOT, KIND_CONNECTIVITY, KIND_DEADLINE, KIND_INPUT = 0, 1, 2, 3, 4
+KIND_NAMES = ("obstacle", "robot", "connectivity", "deadline", "input")
 
 
 class Status:
@@ -60,7 +63,8 @@ class FilterProblem:
         weight: how far a row yields per unit of its level's slack when the set is empty
             ``(P, R)``: 1 for unit rows; 1 / alpha for deadline rows, so a robot relaxes the tasks
             it holds a small share of first (slack in the units of the split barrier alpha h).
-        level: relaxation priority ``(P, R)``, lower first kept: obstacle and robot rows 0,
+        level: relaxation priority ``(P, R)``, lower first kept: input rows -1 (never relaxed),
+            obstacle and robot rows 0,
             connectivity 1, deadline rows 2 + their rank by share (largest alpha first, ties by
             earlier deadline), so a robot that cannot serve all its tasks commits to one.
     """

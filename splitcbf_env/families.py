@@ -7,17 +7,31 @@ further robots have smaller shares and sit off that path.
 ``unblocked(seed)``: 3-7 robots, 1-3 tasks; each task has its own designated robot (a different one
 per task, so no task needs a robot in two places at once) whose straight path leaves it 3-6 s of
 slack; obstacles stay off every straight robot-to-task path.
+
+``crossing_paths(seed, moving)``: 3-5 robots, one task whose nearest robot has 4-7 s of slack
+beyond a 2 s deadline margin; 1-3 obstacles, each moving at 3-9 (the robots' top speed is 15)
+across a robot's straight path (the first across the nearest robot's) within 1 s of the time
+that robot passes there, never across the task disc. ``moving=False`` gives the same scenario
+with every obstacle still at its t = 0 position (docs/dynamics.md).
+
+``as_unicycles(scenario, seed)``: the same scenario with every robot a unicycle (a random
+heading, omega_max 3 rad/s, the default look-ahead).
+
+Run ``python -m splitcbf_env.families`` for the table in docs/dynamics.md.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Iterable
+from dataclasses import replace
+from typing import Any
 
 import numpy as np
 
 from .config import ControllerConfig, Obstacle, Robot, Scenario, Sensing, Task
 
-__all__ = ["blocked", "unblocked"]
+__all__ = ["as_unicycles", "blocked", "crossing_paths", "measure", "unblocked"]
 
 _RHO, _V = 10.0, 15.0
 
@@ -107,4 +121,157 @@ def unblocked(seed: int, protocol: str = "handover") -> Scenario:
         obstacles=tuple(Obstacle(tuple(o), r) for o, r in obstacles),
         controller=ControllerConfig(protocol=protocol),
         sensing=Sensing(range=100.0),
+    )
+
+
+_MARGIN = 2.0  # s, deadline margin of the crossing family
+
+
+def crossing_paths(seed: int, moving: bool = True) -> Scenario:
+    """One scenario of the crossing family (see module docstring)."""
+    rng = np.random.default_rng(seed)
+    c, r_task = rng.uniform(150.0, 350.0, size=2), float(rng.uniform(30.0, 50.0))
+    robots: list[np.ndarray] = []
+    while len(robots) < int(rng.integers(3, 6)):
+        p = rng.uniform(0.0, 500.0, size=2)
+        gap = float(np.linalg.norm(p - c)) - r_task
+        if gap > 120.0 and all(np.linalg.norm(p - q) > 6 * _RHO for q in robots):
+            robots.append(p)
+    gaps = [float(np.linalg.norm(p - c)) - r_task for p in robots]
+    lead = int(np.argmin(gaps))
+    deadline = gaps[lead] / _V + _MARGIN + float(rng.uniform(4.0, 7.0))
+    horizon = deadline + 1.0
+    obstacles: list[Obstacle] = []
+    for _ in range(200):
+        if len(obstacles) >= int(rng.integers(1, 4)):
+            break
+        # the first obstacle crosses the leader's path, the others any robot that can make it
+        able = [i for i, g in enumerate(gaps) if g / _V < deadline - _MARGIN]
+        j = lead if not obstacles else int(rng.choice(able))
+        a = robots[j]
+        path = (c - a) / np.linalg.norm(c - a)
+        frac = float(rng.uniform(0.3, 0.7))
+        # with linear kappa a robot waits until its deadline row binds, then runs at full speed
+        # to reach the task just before deadline - margin (docs/model.md §2)
+        t_cross = deadline - _MARGIN - (1.0 - frac) * gaps[j] / _V + float(rng.uniform(-1.0, 1.0))
+        speed, r_o = float(rng.uniform(3.0, 9.0)), float(rng.uniform(12.0, 22.0))
+        turn = float(rng.choice([-1, 1])) * (math.pi / 2 + float(rng.uniform(-0.7, 0.7)))
+        rot = np.array([[math.cos(turn), -math.sin(turn)], [math.sin(turn), math.cos(turn)]])
+        velocity = speed * rot @ path
+        o0 = a + frac * gaps[j] * path - velocity * max(t_cross, 0.0)
+        clear_start = all(np.linalg.norm(o0 - q) > r_o + 3 * _RHO for q in robots)
+        clear_task = _segment_distance(c, o0, o0 + velocity * horizon) > r_task + r_o + 2 * _RHO
+        if clear_start and clear_task:
+            v = tuple(velocity) if moving else (0.0, 0.0)
+            obstacles.append(Obstacle(tuple(o0), r_o, v))
+    return Scenario(
+        name=f"crossing_{seed}" + ("" if moving else "_static"),
+        dt=0.05,
+        horizon=horizon,
+        deadline_margin=_MARGIN,
+        robots=tuple(Robot(tuple(p), _RHO, _V) for p in robots),
+        tasks=(Task(tuple(c), r_task, deadline),),
+        obstacles=tuple(obstacles),
+        sensing=Sensing(range=100.0),
+    )
+
+
+def as_unicycles(scenario: Scenario, seed: int, omega_max: float = 3.0) -> Scenario:
+    """The same scenario with unicycle robots: headings uniform in [-pi, pi) (seeded)."""
+    rng = np.random.default_rng(seed)
+    robots = tuple(
+        Robot(
+            r.position,
+            r.radius,
+            r.v_max,
+            dynamics="unicycle",
+            heading=float(rng.uniform(-math.pi, math.pi)),
+            omega_max=omega_max,
+        )
+        for r in scenario.robots
+    )
+    return replace(scenario, name=f"{scenario.name}_unicycle", robots=robots)
+
+
+def measure(scenarios: Iterable[Scenario]) -> dict[str, Any]:
+    """Run the CBF baseline on each scenario; totals of what docs/dynamics.md reports.
+
+    Returns the number of scenarios, those with every task met, robot-steps in contact with a
+    teammate or an obstacle, the smallest robot and obstacle clearances, the smallest clearance
+    of the filtered discs (radius + look-ahead about a unicycle's look-ahead point; the bodies
+    for single integrators), steps with a relaxed row by kind, and the largest |v| / v_max and
+    |omega| / omega_max of unicycle robots.
+    """
+    from .core.world import World
+    from .simulate import simulate
+
+    out: dict[str, Any] = {
+        "scenarios": 0,
+        "met": 0,
+        "robot_collisions": 0,
+        "obstacle_collisions": 0,
+        "min_robot_clearance": math.inf,
+        "min_obstacle_clearance": math.inf,
+        "min_filtered_clearance": math.inf,
+        "relaxed_by_kind": {},
+        "max_v_ratio": 0.0,
+        "max_omega_ratio": 0.0,
+    }
+    for scenario in scenarios:
+        traj, summary = simulate(scenario)
+        out["scenarios"] += 1
+        out["met"] += all(t["satisfied"] for t in summary["tasks"])
+        for key in ("robot_collisions", "obstacle_collisions"):
+            out[key] += summary[key]
+        for key in ("min_robot_clearance", "min_obstacle_clearance"):
+            if summary[key] is not None:
+                out[key] = min(out[key], summary[key])
+        gaps = World.from_scenario(scenario).clearances(traj.x, traj.t, traj.heading)
+        lowest = min((float(np.min(g)) for g in gaps if g.size), default=math.inf)
+        out["min_filtered_clearance"] = min(out["min_filtered_clearance"], lowest)
+        for kind, count in summary["relaxed_by_kind"].items():
+            out["relaxed_by_kind"][kind] = out["relaxed_by_kind"].get(kind, 0) + count
+        for i, r in enumerate(scenario.robots):
+            if r.is_unicycle:
+                v, w = np.abs(traj.u_unicycle[:, i]).max(axis=0)
+                out["max_v_ratio"] = max(out["max_v_ratio"], float(v) / r.v_max)
+                out["max_omega_ratio"] = max(out["max_omega_ratio"], float(w) / r.omega_limit)
+    return out
+
+
+def _table(rows: list[tuple[str, Callable[[int], Scenario]]], seeds: range) -> str:
+    head = (
+        "| family | scenarios | all deadlines met | collisions (robot-steps) | min clearance "
+        "obstacle / robot | min clearance, filtered discs | steps with a relaxed row "
+        "(obstacle, robot, deadline) | max \\|v\\|/v_max, \\|omega\\|/omega_max |"
+    )
+    lines = [head, "|" + "---|" * 8]
+    for label, make in rows:
+        r = measure(make(seed) for seed in seeds)
+        kinds = r["relaxed_by_kind"]
+        uni = f"{r['max_v_ratio']:.4f}, {r['max_omega_ratio']:.4f}" if r["max_v_ratio"] else "-"
+        lines.append(
+            f"| {label} | {r['scenarios']} | {r['met']}/{r['scenarios']} | "
+            f"{r['robot_collisions'] + r['obstacle_collisions']} | "
+            f"{r['min_obstacle_clearance']:.3f} / {r['min_robot_clearance']:.3f} | "
+            f"{r['min_filtered_clearance']:.3f} | "
+            f"{kinds.get('obstacle', 0)}, {kinds.get('robot', 0)}, {kinds.get('deadline', 0)} | "
+            f"{uni} |"
+        )
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    seeds = range(50)
+    print(
+        _table(
+            [
+                ("crossing, moving obstacles", lambda s: crossing_paths(s)),
+                ("crossing, same obstacles still", lambda s: crossing_paths(s, moving=False)),
+                ("crossing, moving, unicycles", lambda s: as_unicycles(crossing_paths(s), s)),
+                ("unblocked, single integrators", lambda s: unblocked(s)),
+                ("unblocked, unicycles", lambda s: as_unicycles(unblocked(s), s)),
+            ],
+            seeds,
+        )
     )

@@ -11,6 +11,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 from matplotlib.axes import Axes
 from matplotlib.patches import Circle
+from matplotlib.typing import ColorType
 
 from .config import Scenario
 from .simulate import Trajectory
@@ -35,7 +36,7 @@ def _obstacles(ax: Axes, scenario: Scenario, traj: Trajectory) -> None:
         ax.annotate(f"obstacle {k}, t=0", start, ha="center", va="center", fontsize=7)
 
 
-def _headings(ax: Axes, scenario: Scenario, traj: Trajectory, i: int, color: str) -> None:
+def _headings(ax: Axes, scenario: Scenario, traj: Trajectory, i: int, color: ColorType) -> None:
     """Arrows along a unicycle's heading at the start, every few seconds and at the end."""
     every = max(1, round(HEADING_EVERY / scenario.dt))
     k = np.unique(np.r_[np.arange(0, len(traj.t), every), len(traj.t) - 1])

@@ -77,10 +77,10 @@ def test_connectivity_obstacle_robot_gradients(seed):
     np.testing.assert_allclose(
         g_c, fd_grad(lambda y: connectivity_barrier(y, centre, 400.0)[0], x), rtol=1e-6, atol=1e-6
     )
-    oc, orad = rng.uniform(0, 500, (2, 2)), np.array([20.0, 5.0])
-    _, g_o, _ = obstacle_barrier(x, rho, oc, orad)
+    oc, orad, ov = rng.uniform(0, 500, (1, 2, 2)), np.array([20.0, 5.0]), rng.normal(0, 5, (2, 2))
+    _, g_o, _ = obstacle_barrier(x, rho, oc, orad, ov)
     np.testing.assert_allclose(
-        g_o, fd_grad(lambda y: obstacle_barrier(y, rho, oc, orad)[0], x), rtol=1e-6, atol=1e-5
+        g_o, fd_grad(lambda y: obstacle_barrier(y, rho, oc, orad, ov)[0], x), rtol=1e-6, atol=1e-5
     )
     _, g_r = robot_barrier(x, rho)
     for i in range(3):
@@ -92,6 +92,39 @@ def test_connectivity_obstacle_robot_gradients(seed):
 
         fd = fd_grad(h_i, x[:, i : i + 1])
         np.testing.assert_allclose(g_r[:, i : i + 1], fd, rtol=1e-6, atol=1e-5)
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_moving_obstacle_derivative_matches_finite_differences_along_the_motion(seed):
+    """h(t) = |x(t) - o(t)|^2 - R^2 with x(t) = x + u t, o(t) = o + v t: h' = dh/dx u + dh/dt."""
+    rng = np.random.default_rng(seed)
+    x, u = rng.uniform(0, 500, (1, 3, 2)), rng.normal(0, 10, (1, 3, 2))
+    o, v = rng.uniform(0, 500, (1, 4, 2)), rng.normal(0, 6, (4, 2))
+    rho, r = rng.uniform(5, 20, 3), rng.uniform(5, 30, 4)
+
+    def h_at(t):
+        return obstacle_barrier(x + u * t, rho, o + v[None] * t, r, v)[0]
+
+    _, grad, h_t = obstacle_barrier(x, rho, o, r, v)
+    fd_t = (
+        obstacle_barrier(x, rho, o + v * EPS, r, v)[0]
+        - obstacle_barrier(x, rho, o - v * EPS, r, v)[0]
+    ) / (2 * EPS)
+    np.testing.assert_allclose(h_t, fd_t, rtol=1e-6, atol=1e-5)  # the obstacle's motion alone
+    total = np.sum(grad * u[:, :, None, :], axis=-1) + h_t
+    np.testing.assert_allclose(total, (h_at(EPS) - h_at(-EPS)) / (2 * EPS), rtol=1e-6, atol=1e-4)
+    assert np.all(obstacle_barrier(x, rho, o, r, np.zeros((4, 2)))[2] == 0.0)  # still: no dh/dt
+
+
+def test_deadline_barrier_takes_per_robot_radii():
+    rng = np.random.default_rng(7)
+    x, c = rng.uniform(0, 500, (1, 3, 2)), rng.uniform(0, 500, (2, 2))
+    r, tm, v, t = np.array([40.0, 50.0]), np.array([10.0, 20.0]), np.full(3, 15.0), np.ones(1)
+    shrink = np.array([0.0, 5.0, 7.5])
+    h, _, _ = deadline_barrier(x, t, c, r[:, None] - shrink[None], tm, v)
+    for i, s in enumerate(shrink):
+        h_i, _, _ = deadline_barrier(x, t, c, r - s, tm, v)
+        np.testing.assert_array_equal(h[..., i], h_i[..., i])
 
 
 @pytest.mark.parametrize("seed", range(3))

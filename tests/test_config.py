@@ -1,6 +1,7 @@
 """Scenario configuration: built-ins, TOML round trips, and every bad field's error."""
 
 import math
+import re
 import warnings
 from dataclasses import replace
 
@@ -39,6 +40,15 @@ deadline = 15.0
 center = [50.0, 80.0]
 radius = 10.0
 """
+
+
+UNI = """[[robots]]
+position = [100.0, 0.0]
+dynamics = "unicycle"
+heading = 0.5
+omega_max = 3.0
+"""
+BASE_UNI = BASE.replace("[[robots]]\nposition = [100.0, 0.0]\n", UNI)
 
 
 def load_text(tmp_path, text):
@@ -114,6 +124,39 @@ BAD = [
     ('name = "t"', "", "missing required key 'name'"),
     ("p1 = 0.5", 'p1 = "half"', "controller.p1 must be a number"),
     ("position = [0.0, 0.0]", "position = [0.0]", "robots[0].position must be a pair"),
+    ("radius = 10.0", "radius = 10.0\nvelocity = [nan, 0.0]", "obstacles[0].velocity[0] must be"),
+    ("radius = 10.0", "radius = 10.0\nvelocity = [1.0]", "obstacles[0].velocity must be a pair"),
+    ("radius = 10.0", 'radius = 10.0\nvelocity = "fast"', "obstacles[0].velocity must be a pair"),
+    ("radius = 10.0", "radius = 10.0\nspeed = 3.0", "unknown key 'speed' in obstacles[0]"),
+    ("position = [0.0, 0.0]", "position = [0.0, 0.0]\nheading = 1.0", "robots[0].heading is for"),
+    ("position = [0.0, 0.0]", "position = [0.0, 0.0]\nomega_max = 1.0", "robots[0].omega_max is"),
+    ("position = [0.0, 0.0]", "position = [0.0, 0.0]\nlookahead = 1.0", "robots[0].lookahead is"),
+]
+
+
+BAD_UNI = [
+    (UNI, UNI.replace('"unicycle"', '"car"'), "robots[1].dynamics must be one of"),
+    (UNI, UNI.replace("heading = 0.5", "heading = nan"), "robots[1].heading must be finite"),
+    (UNI, UNI.replace("heading = 0.5", 'heading = "north"'), "robots[1].heading must be a number"),
+    (UNI, UNI.replace("omega_max = 3.0", "omega_max = 0.0"), "robots[1].omega_max must be > 0"),
+    (UNI, UNI.replace("omega_max = 3.0", "lookahead = 5.0"), "robots[1].omega_max is required"),
+    (UNI, UNI.replace("omega_max = 3.0", "omega_max = 70.0"), "robots[1].omega_max * dt must be"),
+    (UNI, UNI + "lookahead = -1.0\n", "robots[1].lookahead must be > 0"),
+    (UNI, UNI + "lookahead = 0.3\n", "robots[1].lookahead must be > v_max * dt / 2"),
+    (UNI, UNI + "lookahead = 20.0\n", "robots[1].lookahead (20.0) must be < tasks[0].radius"),
+    (UNI, UNI.replace('dynamics = "unicycle"\n', ""), "robots[1].heading is for unicycles only"),
+    (
+        UNI,
+        UNI.replace("heading = 0.5", "heading = 3.14159").replace("100.0, 0.0", "40.0, 0.0")
+        + "lookahead = 12.0\n",
+        "robots[0] and robots[1] overlap at the start (look-ahead discs",
+    ),
+    (
+        UNI,
+        UNI.replace("heading = 0.5", "heading = 1.89").replace("100.0, 0.0", "60.0, 50.0")
+        + "lookahead = 10.0\n",
+        "robots[1] starts inside obstacles[0] (look-ahead discs",
+    ),
 ]
 
 
@@ -122,6 +165,13 @@ def test_bad_field_is_named(tmp_path, old, new, message):
     assert old in BASE
     with pytest.raises(ScenarioError, match=message.replace("[", r"\[").replace("]", r"\]")):
         load_text(tmp_path, BASE.replace(old, new, 1))
+
+
+@pytest.mark.parametrize(("old", "new", "message"), BAD_UNI)
+def test_bad_unicycle_field_is_named(tmp_path, old, new, message):
+    load_text(tmp_path, BASE_UNI)  # the base itself is valid
+    with pytest.raises(ScenarioError, match=re.escape(message)):
+        load_text(tmp_path, BASE_UNI.replace(old, new, 1))
 
 
 def test_robot_outside_connectivity_is_rejected(tmp_path):

@@ -32,6 +32,8 @@ import numpy as np
 
 from ..types import FloatArray
 
+Scalars = FloatArray | float  # per-robot constants ``(N,)`` or one robot's
+
 __all__ = [
     "arc_step",
     "heading_vector",
@@ -49,24 +51,20 @@ def heading_vector(heading: FloatArray) -> FloatArray:
 
 
 def turn_bound(
-    v_max: FloatArray, omega_max: FloatArray, lookahead: FloatArray, dt: float
+    v_max: Scalars, omega_max: Scalars, lookahead: Scalars, dt: float
 ) -> tuple[FloatArray, FloatArray]:
     """The polygon's constants h_m = omega_max dt / 2 and Y_max = (2 l / dt - v_max) tan(h_m)."""
-    half = 0.5 * omega_max * dt
-    return half, (2.0 * lookahead / dt - v_max) * np.tan(half)
+    half = 0.5 * np.asarray(omega_max, dtype=np.float64) * dt
+    return half, (2.0 * np.asarray(lookahead) / dt - v_max) * np.tan(half)
 
 
-def point_speed(
-    v_max: FloatArray, omega_max: FloatArray, lookahead: FloatArray, dt: float
-) -> FloatArray:
+def point_speed(v_max: Scalars, omega_max: Scalars, lookahead: Scalars, dt: float) -> FloatArray:
     """Radius of the largest disc in the input polygon: min(v_max / sqrt(1 + h_m^2), Y_max)."""
     half, y_max = turn_bound(v_max, omega_max, lookahead, dt)
     return np.minimum(v_max / np.sqrt(1.0 + half * half), y_max)
 
 
-def polygon_radius(
-    v_max: FloatArray, omega_max: FloatArray, lookahead: FloatArray, dt: float
-) -> FloatArray:
+def polygon_radius(v_max: Scalars, omega_max: Scalars, lookahead: Scalars, dt: float) -> FloatArray:
     """An upper bound sqrt(v_max^2 + Y_max^2) on |u| over the input polygon."""
     _, y_max = turn_bound(v_max, omega_max, lookahead, dt)
     return np.sqrt(v_max * v_max + y_max * y_max)

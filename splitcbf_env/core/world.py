@@ -136,18 +136,25 @@ class World:
         """Eq. 6 at a state's filtered points and time: h ``(B, M, N)`` and n."""
         return self.deadline_h(self.control_points(state.x, state.heading), state.time(self.dt))
 
-    def clearances(self, x: FloatArray, t: FloatArray) -> tuple[FloatArray, FloatArray]:
+    def clearances(
+        self, x: FloatArray, t: FloatArray, heading: FloatArray | None = None
+    ) -> tuple[FloatArray, FloatArray]:
         """Surface gaps of the bodies at centres ``(B, N, 2)`` and times ``(B,)``.
 
         Returns robot-robot gaps ``(B, N, N)`` (inf on the diagonal) and robot-obstacle gaps
-        ``(B, N, K)`` to the obstacles at o(t).
+        ``(B, N, K)`` to the obstacles at o(t). With ``heading`` ``(B, N)``, the gaps of the
+        filtered discs instead (radius + l about the look-ahead point, docs/dynamics.md).
         """
-        d_rr = np.sqrt(np.sum((x[:, :, None, :] - x[:, None, :, :]) ** 2, axis=-1))
-        gap_rr = d_rr - (self.radius[:, None] + self.radius[None, :])
+        if heading is None:
+            p, reach = x, self.radius
+        else:
+            p, reach = self.control_points(x, heading), self.radius + self.lookahead
+        d_rr = np.sqrt(np.sum((p[:, :, None, :] - p[:, None, :, :]) ** 2, axis=-1))
+        gap_rr = d_rr - (reach[:, None] + reach[None, :])
         gap_rr = np.where(np.eye(self.n_robots, dtype=bool), np.inf, gap_rr)
         o = self.obstacle_centers(t)
-        d_ro = np.sqrt(np.sum((x[:, :, None, :] - o[:, None, :, :]) ** 2, axis=-1))
-        gap_ro = d_ro - (self.radius[:, None] + self.obstacle_radius)
+        d_ro = np.sqrt(np.sum((p[:, :, None, :] - o[:, None, :, :]) ** 2, axis=-1))
+        gap_ro = d_ro - (reach[:, None] + self.obstacle_radius)
         return gap_rr, gap_ro
 
 

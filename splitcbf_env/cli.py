@@ -88,7 +88,7 @@ def _scenarios(_: argparse.Namespace) -> int:
     for name in BUILTIN_SCENARIOS:
         s = load_scenario(name)
         print(
-            f"{name:12s} {len(s.robots)} robots, {len(s.tasks)} tasks, "
+            f"{name:18s} {len(s.robots)} robots, {len(s.tasks)} tasks, "
             f"{len(s.obstacles)} obstacles, {len(s.targets)} targets, horizon {s.horizon:g} s"
         )
     return 0

@@ -137,8 +137,11 @@ def test_cli_simulate_writes_everything(tmp_path, capsys):
     ):
         assert key in summary
     data = np.load(out / "trajectory.npz")
-    assert set(data.files) == {"t", "x", "u", "alpha", "h"}
+    assert set(data.files) == {"t", "x", "u", "alpha", "h", "heading", "u_unicycle", "obstacles"}
     np.testing.assert_array_equal(data["x"][1:], data["x"][:-1] + 0.05 * data["u"])
+    assert data["heading"].shape == (401, 5) and np.all(data["heading"] == 0.0)
+    assert data["u_unicycle"].shape == (400, 5, 2) and np.all(np.isnan(data["u_unicycle"]))
+    assert data["obstacles"].shape == (401, 0, 2)
     for name in ("trajectories.png", "alpha.png", "barrier.png"):
         assert (out / name).stat().st_size > 10_000
 

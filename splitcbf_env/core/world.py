@@ -120,6 +120,8 @@ class World:
 
     def control_points(self, x: FloatArray, heading: FloatArray) -> FloatArray:
         """The filtered points p = x + l e(theta) ``(B, N, 2)`` (p = x for single integrators)."""
+        if not np.any(self.unicycle):
+            return x  # l = 0 for every robot (and no trigonometry)
         return x + self.lookahead[:, None] * heading_vector(heading)
 
     def deadline_h(self, p: FloatArray, t: FloatArray) -> tuple[FloatArray, FloatArray]:

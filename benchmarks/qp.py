@@ -48,7 +48,7 @@ def _states(world: World, batch: int, rng: np.random.Generator) -> WorldState:
     room = np.maximum(np.min(np.max(h0, axis=-1), axis=-1) - lead, 0.0)  # h falls 1 per second
     k = np.floor(rng.uniform(0.0, 1.0, batch) * room / world.dt).astype(np.int64)
     h, _ = world.deadline_h(x, k * world.dt)
-    return replace(initial_state(world, x), k=k, alpha=init_alpha(h - lead))
+    return replace(initial_state(world, x, k * world.dt), k=k, alpha=init_alpha(h - lead))
 
 
 def _take(problem: FilterProblem, index: IntArray) -> FilterProblem:

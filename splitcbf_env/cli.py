@@ -150,7 +150,7 @@ def _scenarios(_: argparse.Namespace) -> int:
             _plural(len(s.obstacles), "obstacle"),
             _plural(len(s.targets), "target"),
         )
-        print(f"{name:12s} {', '.join(counts)}, horizon {s.horizon:g} s")
+        print(f"{name:18s} {', '.join(counts)}, horizon {s.horizon:g} s")
     return 0
 
 

@@ -11,7 +11,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from .core.splitting import update_alpha
-from .core.world import Events, World, WorldState, detect_events
+from .core.world import Events, World, WorldState, detect_events, move
 from .safety.assemble import assemble
 from .safety.backend import FilterBackend
 from .safety.problem import FilterProblem, FilterResult, FilterStatus
@@ -32,15 +32,19 @@ class StepOutput:
 
     Attributes:
         u_ref: the reference velocities that were filtered ``(B, N, 2)``.
-        u: the applied (filtered) velocities ``(B, N, 2)``.
+        u: the applied (filtered) velocities ``(B, N, 2)``; for a unicycle the mean velocity of
+            its look-ahead point over the step (docs/dynamics.md).
         result: the filter result, flattened over ``B * N`` robots.
         events: events at the new state.
+        u_unicycle: the unicycle inputs (v, omega) held over the step ``(B, N, 2)``, NaN for
+            single integrators.
     """
 
     u_ref: FloatArray
     u: FloatArray
     result: FilterResult
     events: Events
+    u_unicycle: FloatArray
 
 
 def _check(result: FilterResult, state: WorldState, n: int) -> None:
@@ -82,8 +86,10 @@ def filter_velocities(
 ) -> tuple[FloatArray, FilterResult]:
     """Eq. 19 for every robot: safe velocities ``(B, N, 2)`` for ``u_ref`` and the result.
 
-    With the ``off`` backend, ``u_ref`` is clipped to the speed disc and nothing is solved.
-    Non-finite input raises :class:`FilterInputError` naming the robot.
+    With the ``off`` backend, ``u_ref`` is clipped to the speed disc (and a unicycle's inputs
+    to their bounds when it moves) and nothing is solved. Non-finite input raises
+    :class:`FilterInputError` naming the robot. For a unicycle, ``u`` is its look-ahead point's
+    velocity (:func:`~splitcbf_env.core.world.move` turns it into (v, omega)).
     """
     batch, n = state.x.shape[:2]
     u_ref = np.asarray(u_ref, dtype=np.float64)
@@ -94,23 +100,24 @@ def filter_velocities(
     if not np.all(np.isfinite(u_ref)):
         raise FilterInputError("non-finite reference velocity with the filter off")
     speed = np.sqrt(np.sum(u_ref**2, axis=-1, keepdims=True))
-    u = u_ref * np.minimum(1.0, world.v_max[:, None] / np.where(speed > 0.0, speed, 1.0))
-    return u, _switched_off(u.reshape(-1, 2), np.broadcast_to(world.v_max, (batch, n)))
+    u = u_ref * np.minimum(1.0, world.disc[:, None] / np.where(speed > 0.0, speed, 1.0))
+    return u, _switched_off(u.reshape(-1, 2), np.broadcast_to(world.disc, (batch, n)))
 
 
 def advance(
     world: World,
     state: WorldState,
     x_new: FloatArray,
+    heading_new: FloatArray,
     t_new: FloatArray,
     dt: float | FloatArray | None = None,
 ) -> tuple[WorldState, Events]:
-    """Algorithm 1's second half at the new positions and times: events, then eq. 9-10.
+    """Algorithm 1's second half at the new positions, headings and times: events, eq. 9-10.
 
     ``dt`` is the Euler step of eq. 10: the scenario's by default, or the elapsed time per
     environment ``(B, 1, 1)`` for a user's own clock.
     """
-    new_state, events = detect_events(world, state, x_new, t_new)
+    new_state, events = detect_events(world, state, x_new, heading_new, t_new)
     ctrl = world.scenario.controller
     active = new_state.pending[:, :, None] & (new_state.h >= 0.0)
     floor = ctrl.floor_share if ctrl.protocol == "handover" else 0.0
@@ -131,8 +138,13 @@ def step(
         backend: which solver runs the filter (``off`` for ablations only).
     """
     u, result = filter_velocities(world, state, u_ref, backend)
+    motion = move(world, state, u)
     t_new = np.asarray((state.k + 1) * world.dt, dtype=np.float64)
-    new_state, events = advance(world, state, state.x + world.dt * u, t_new)
+    new_state, events = advance(world, state, motion.x, motion.heading, t_new)
     return new_state, StepOutput(
-        u_ref=np.asarray(u_ref, np.float64), u=u, result=result, events=events
+        u_ref=np.asarray(u_ref, np.float64),
+        u=motion.u,
+        result=result,
+        events=events,
+        u_unicycle=motion.u_unicycle,
     )

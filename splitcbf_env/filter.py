@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from .config import Scenario, load_scenario
-from .core.world import World, WorldState, initial_state
+from .core.world import World, WorldState, initial_state, move
 from .engine import StepOutput, advance, filter_velocities, step
 from .safety.backend import FilterBackend
 from .safety.problem import FilterResult
@@ -37,11 +37,15 @@ class FilterOutput:
         u: safe velocities ``(B, N, 2)``; status: :class:`~splitcbf_env.FilterStatus` codes
             ``(B, N)``; slack: each robot's largest row slack, speed units ``(B, N)``.
         alpha: splitting coefficients ``(B, M, N)``; h: eq. 6 barrier values ``(B, M, N)``.
+        u_unicycle: for unicycles the inputs (v, omega) ``(B, N, 2)`` that move the look-ahead
+            point by ``dt * u`` over the scenario's dt (docs/dynamics.md); NaN for single
+            integrators.
         result: the full :class:`~splitcbf_env.safety.problem.FilterResult` (rows, slacks).
         state: the world state the filter keeps (task outcomes, coefficients).
     """
 
     u: FloatArray
+    u_unicycle: FloatArray
     status: IntArray
     slack: FloatArray
     alpha: FloatArray
@@ -82,25 +86,56 @@ class SafetyFilter:
         self.backend = FilterBackend.coerce(backend)
         self.state: WorldState | None = None
 
-    def initial_state(self, positions: FloatArray, t: FloatArray | None = None) -> WorldState:
+    def initial_state(
+        self,
+        positions: FloatArray,
+        t: FloatArray | None = None,
+        heading: FloatArray | None = None,
+    ) -> WorldState:
         """Eq. 11's coefficients and the task bookkeeping at ``positions`` ``(B, N, 2)``."""
-        return initial_state(self.world, positions, t)
+        return initial_state(self.world, positions, t, heading)
 
     def step(self, state: WorldState, u_ref: FloatArray) -> tuple[WorldState, StepOutput]:
         """One env step from ``state`` (filter, x + dt u, events, coefficients); pure."""
         return step(self.world, state, u_ref, self.backend)
 
-    def reset(self, positions: FloatArray | None = None, t: float | FloatArray = 0.0) -> None:
-        """Start tracking robots at ``positions`` (the scenario's starts if None) at time ``t``."""
+    def reset(
+        self,
+        positions: FloatArray | None = None,
+        t: float | FloatArray = 0.0,
+        heading: FloatArray | None = None,
+    ) -> None:
+        """Start tracking robots at ``positions`` (the scenario's starts if None) at time ``t``.
+
+        ``heading`` ``(N,)`` or ``(B, N)``: unicycle headings (the scenario's if None).
+        """
         x, _ = _batched(
             "positions", self.world.x0 if positions is None else positions, self.world.n_robots
         )
-        self.state = self.initial_state(x, np.broadcast_to(np.asarray(t, float), x.shape[:1]))
+        times = np.broadcast_to(np.asarray(t, float), x.shape[:1])
+        self.state = self.initial_state(x, times, self._heading(heading, x))
+
+    def _heading(self, heading: FloatArray | None, x: FloatArray) -> FloatArray | None:
+        if heading is None:
+            return None if self.state is None else self.state.heading
+        theta = np.broadcast_to(np.asarray(heading, dtype=np.float64), x.shape[:2])
+        if not np.all(np.isfinite(theta)):
+            raise ValueError(f"heading is not finite: {theta}")
+        return theta
 
     def __call__(
-        self, positions: FloatArray, u_nominal: FloatArray, t: float | FloatArray
+        self,
+        positions: FloatArray,
+        u_nominal: FloatArray,
+        t: float | FloatArray,
+        heading: FloatArray | None = None,
     ) -> FilterOutput:
-        """Safe velocities for ``u_nominal`` at ``positions`` and time ``t`` (see module doc)."""
+        """Safe velocities for ``u_nominal`` at ``positions`` and time ``t`` (see module doc).
+
+        For unicycle robots pass their ``heading`` ``(N,)`` or ``(B, N)`` (kept from the last
+        call if None); ``u`` is then the look-ahead point's velocity and ``u_unicycle`` the
+        (v, omega) that realise it.
+        """
         n = self.world.n_robots
         x, single = _batched("positions", positions, n)
         u_nom, _ = _batched("u_nominal", u_nominal, n)
@@ -108,7 +143,7 @@ class SafetyFilter:
             raise ValueError(f"u_nominal has shape {u_nom.shape}, positions {x.shape}")
         times = np.broadcast_to(np.asarray(t, dtype=np.float64), x.shape[:1]).copy()
         if self.state is None or self.state.x.shape != x.shape:
-            self.reset(x, times)
+            self.reset(x, times, heading)
         state = self.state
         assert state is not None
         elapsed = times - state.t
@@ -117,12 +152,15 @@ class SafetyFilter:
         if np.any(elapsed > 0.0):
             dt = self.world.dt
             step = np.where(np.abs(elapsed - dt) <= 1e-9 * dt, dt, elapsed)
-            state, _ = advance(self.world, state, x, times, step[:, None, None])
+            theta = self._heading(heading, x)
+            assert theta is not None
+            state, _ = advance(self.world, state, x, theta, times, step[:, None, None])
         u, result = filter_velocities(self.world, state, u_nom, self.backend)
         self.state = state
         shape = x.shape[:2]
         out = FilterOutput(
             u=u,
+            u_unicycle=move(self.world, state, u).u_unicycle,
             status=result.status.reshape(shape),
             slack=result.max_slack().reshape(shape),
             alpha=state.alpha,
@@ -133,5 +171,12 @@ class SafetyFilter:
         if not single:
             return out
         return FilterOutput(
-            out.u[0], out.status[0], out.slack[0], out.alpha[0], out.h[0], result, state
+            out.u[0],
+            out.u_unicycle[0],
+            out.status[0],
+            out.slack[0],
+            out.alpha[0],
+            out.h[0],
+            result,
+            state,
         )

@@ -5,8 +5,8 @@ One matplotlib figure is built per renderer and its artists are updated in place
 extent, so the axes fill the frame. Drawn: robots (one colour each, never grey), task discs in one
 colour per task with their state ("12.3 s left", "done at 14.45 s", or red "missed"), each task's
 shrinking safe-set circle (radius r_m + v (t_m - t), docs/model.md §2) in the task's colour and
-labelled, obstacles (dark grey, hatched), targets (black crosses, light grey once detected), the
-connectivity circle, each robot's coefficients alpha, and u_nominal (wide grey arrow) under
+labelled, obstacles at their current centres (dark grey, hatched), targets (black crosses, light grey once detected), the
+connectivity circle, a unicycle's heading (a line from its centre to its rim), each robot's coefficients alpha, and u_nominal (wide grey arrow) under
 u_safe (black arrow).
 """
 
@@ -24,6 +24,7 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Circle
 
 from .config import Scenario
+from .core.world import World
 from .types import BoolArray, FloatArray
 
 __all__ = ["Renderer", "draw_recorded", "robot_colors", "task_colors", "write_gif"]
@@ -64,6 +65,9 @@ def _extent(scenario: Scenario, points: FloatArray | None) -> tuple[FloatArray, 
     s = scenario
     discs = [(r.position, r.radius) for r in s.robots] + [(t.center, t.radius) for t in s.tasks]
     discs += [(o.center, o.radius) for o in s.obstacles] + [(p.position, 0.0) for p in s.targets]
+    discs += [
+        (tuple(np.add(o.center, np.multiply(o.velocity, s.horizon))), o.radius) for o in s.obstacles
+    ]
     if points is not None:
         pad = max(r.radius for r in s.robots)
         discs += [(tuple(p), pad) for p in np.asarray(points).reshape(-1, 2)]
@@ -115,14 +119,16 @@ class Renderer:
         ax.set_ylim(lo[1], hi[1])
         ax.set_aspect("equal", adjustable="datalim")  # grow the limits, never shrink the axes
         self._view_center = (lo + hi) / 2.0
+        self._world = World.from_scenario(scenario)
         ax.set_xticks([])
         ax.set_yticks([])
         self._v = max(r.v_max for r in scenario.robots)
         if scenario.connectivity is not None:
             c = scenario.connectivity
             ax.add_patch(Circle(c.center, c.radius, fill=False, color="tab:blue", lw=0.6))
-        for obs in scenario.obstacles:
-            ax.add_patch(Circle(obs.center, obs.radius, **OBSTACLE_STYLE))
+        self.obstacles: list[Circle] = [
+            _disc(ax, obs.center, obs.radius, **OBSTACLE_STYLE) for obs in scenario.obstacles
+        ]
         self.task_colors = task_colors(len(scenario.tasks))
         self.tasks: list[Circle] = []
         self.safe: list[Circle] = []
@@ -145,6 +151,11 @@ class Renderer:
         self.labels = [
             ax.text(*r.position, "", fontsize=7, ha="center", va="bottom") for r in scenario.robots
         ]
+        self.headings = {
+            i: ax.plot([], [], color="k", lw=1.2)[0]
+            for i, r in enumerate(scenario.robots)
+            if r.is_unicycle
+        }
         x0 = np.array([r.position for r in scenario.robots])
         zeros = np.zeros(len(x0))
         arrow: dict[str, Any] = {"angles": "xy", "scale_units": "xy", "scale": 0.25, "zorder": 3}
@@ -180,16 +191,27 @@ class Renderer:
         u_nominal: FloatArray | None = None,
         missed: BoolArray | None = None,
         satisfied_at: FloatArray | None = None,
+        heading: FloatArray | None = None,
     ) -> np.ndarray:
         """Draw one state and return it as an ``(H, W, 3)`` uint8 array.
 
         ``missed`` defaults to the rule of docs/model.md §8 (unsatisfied once t > t_m);
         ``satisfied_at`` (s, per task) adds the time to "done"; ``u_nominal`` ``None`` draws the
-        nominal arrow equal to ``u_safe``.
+        nominal arrow equal to ``u_safe``; ``heading`` ``(N,)`` draws each unicycle's heading
+        (omitted: none drawn).
         """
         deadlines = np.array([task.deadline for task in self.scenario.tasks])
         if missed is None:
             missed = ~np.asarray(satisfied) & (t > deadlines)
+        centres = self._world.obstacle_centers(np.array([t]))[0]
+        for k, patch in enumerate(self.obstacles):
+            patch.center = (float(centres[k, 0]), float(centres[k, 1]))
+        for i, line in self.headings.items():
+            line.set_visible(heading is not None)
+            if heading is not None:
+                reach = self.robots[i].radius
+                tip = x[i] + reach * np.array([np.cos(heading[i]), np.sin(heading[i])])
+                line.set_data([x[i, 0], tip[0]], [x[i, 1], tip[1]])
         for m, task in enumerate(self.scenario.tasks):
             left = task.deadline - t
             radius = task.radius + self._v * max(left, 0.0)
@@ -252,6 +274,7 @@ def draw_recorded(renderer: Renderer, traj: Any, k: int) -> np.ndarray:
         traj.u_nominal[step],
         traj.missed[k],
         at,
+        heading=traj.heading[k],
     )
 
 

@@ -40,11 +40,14 @@ def baseline_reference(world: World, state: WorldState) -> FloatArray:
 class Trajectory:
     """Recorded arrays of one environment (T steps, N robots, M tasks, K targets).
 
-    ``t`` (T+1,), ``x`` (T+1, N, 2), ``u`` (T, N, 2) applied velocities with
-    ``x[k+1] = x[k] + dt * u[k]``, ``u_nominal`` (T, N, 2) the references they were filtered from
-    (eq. 13's u*), ``alpha`` (T+1, M, N), ``h`` (T+1, M, N) eq. 6 without margin, and the task and
-    target outcomes at every recorded state: ``satisfied`` and ``missed`` (T+1, M), ``detected``
-    (T+1, K).
+    ``t`` (T+1,), ``x`` (T+1, N, 2), ``u`` (T, N, 2) with ``x[k+1] = x[k] + dt * u[k]`` for
+    single integrators (for a unicycle, ``u`` is its look-ahead point's mean velocity:
+    p[k+1] = p[k] + dt * u[k] with p = x + l (cos heading, sin heading)), ``u_nominal`` (T, N, 2)
+    the references they were filtered from (eq. 13's u*), ``alpha`` (T+1, M, N), ``h``
+    (T+1, M, N) eq. 6 without margin, the task and target outcomes at every recorded state:
+    ``satisfied`` and ``missed`` (T+1, M), ``detected`` (T+1, K); ``heading`` (T+1, N) (constant
+    for single integrators), ``u_unicycle`` (T, N, 2) the inputs (v, omega) held over each step
+    (NaN for single integrators), ``obstacles`` (T+1, K, 2) obstacle centres (docs/dynamics.md).
     """
 
     t: FloatArray
@@ -56,6 +59,9 @@ class Trajectory:
     satisfied: BoolArray
     missed: BoolArray
     detected: BoolArray
+    heading: FloatArray
+    u_unicycle: FloatArray
+    obstacles: FloatArray
 
     def arrays(self) -> dict[str, np.ndarray]:
         """The arrays by name, as written to ``trajectory.npz``."""
@@ -76,6 +82,9 @@ class Recorder:
     satisfied: list[BoolArray] = field(default_factory=list)
     missed: list[BoolArray] = field(default_factory=list)
     detected: list[BoolArray] = field(default_factory=list)
+    heading: list[FloatArray] = field(default_factory=list)
+    u_unicycle: list[FloatArray] = field(default_factory=list)
+    obstacles: list[FloatArray] = field(default_factory=list)
     counts: dict[str, Any] = field(default_factory=dict)
 
     def start(self, state: WorldState) -> None:
@@ -104,6 +113,8 @@ class Recorder:
         self.satisfied.append(state.satisfied[0].copy())
         self.missed.append(state.missed[0].copy())
         self.detected.append(state.detected[0].copy())
+        self.heading.append(state.heading[0].copy())
+        self.obstacles.append(self.world.obstacle_centers(state.t[:1])[0])
 
     def add(self, state: WorldState, out: StepOutput) -> None:
         """Record one step's outputs and new state."""
@@ -112,6 +123,7 @@ class Recorder:
         self.u.append(out.u[0].copy())
         self.u_nominal.append(out.u_ref[0].copy())
         self._record(state)
+        self.u_unicycle.append(out.u_unicycle[0].copy())
         c["robot_collisions"] += int(np.sum(ev.robot_collision[0]))
         c["obstacle_collisions"] += int(np.sum(ev.obstacle_collision[0]))
         c["connectivity_lost_steps"] += int(np.any(ev.connectivity_lost[0]))
@@ -145,6 +157,9 @@ class Recorder:
             satisfied=np.array(self.satisfied),
             missed=np.array(self.missed),
             detected=np.array(self.detected),
+            heading=np.array(self.heading),
+            u_unicycle=np.array(self.u_unicycle),
+            obstacles=np.array(self.obstacles),
         )
 
     def summary(

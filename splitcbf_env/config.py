@@ -19,8 +19,10 @@ import tomllib
 
 __all__ = [
     "BUILTIN_SCENARIOS",
+    "Communication",
     "Connectivity",
     "ControllerConfig",
+    "Failure",
     "Obstacle",
     "Robot",
     "Scenario",
@@ -37,7 +39,7 @@ __all__ = [
 
 CLASS_K_NAMES = ("linear", "quadratic", "cubic")
 PROTOCOLS = ("handover", "paper")
-BUILTIN_SCENARIOS = ("paper_s1", "paper_s2", "multi_task", "search")
+BUILTIN_SCENARIOS = ("paper_s1", "paper_s2", "multi_task", "search", "failure")
 
 
 class ScenarioError(ValueError):
@@ -167,6 +169,46 @@ class Sensing:
 
 
 @dataclass(frozen=True, slots=True)
+class Failure:
+    """Robot ``robot`` (index into ``robots``) fails at the first step with t >= ``at`` seconds.
+
+    From then on it does not move, holds no share of any task and is a static disc to the others
+    (docs/model.md §9.1).
+    """
+
+    robot: int
+    at: float
+
+    def __post_init__(self) -> None:
+        if isinstance(self.robot, bool) or not isinstance(self.robot, int) or self.robot < 0:
+            raise ScenarioError(f"robot must be a robot index (int >= 0), got {self.robot!r}")
+        _set(self, "at", _non_negative("at", self.at))
+
+
+@dataclass(frozen=True, slots=True)
+class Communication:
+    """Limited communication for the splitting update (docs/model.md §9.2).
+
+    Attributes:
+        range: robots exchange splitting weights only when their centres are within this
+            distance; ``None`` means unlimited range.
+        dropout: probability in [0, 1) that a link is down at a given step (one seeded draw per
+            pair of robots and step, so links are symmetric).
+    """
+
+    range: float | None = None
+    dropout: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.range is not None:
+            _set(self, "range", _positive("range", self.range))
+        dropout = _non_negative("dropout", self.dropout)
+        if dropout >= 1.0:
+            raise ScenarioError(f"dropout must be < 1, got {self.dropout!r}")
+        _set(self, "dropout", dropout)
+
+
+@dataclass(frozen=True, slots=True)
 class ControllerConfig:
     """Constants of the cost (eq. 13), class-K function and splitting protocol (eq. 9-10).
 
@@ -214,6 +256,9 @@ class Scenario:
         dt: integration step; horizon: episode length (both > 0, horizon >= dt).
         deadline_margin: the barrier is enforced on h - margin (SPEC 2), so tasks finish at
             least this long before their deadlines.
+        failures: scheduled robot failures, at most one per robot (docs/model.md §9.1).
+        communication: limited communication for the splitting update; ``None`` means every
+            robot hears every other at every step (the paper's assumption, docs/model.md §9.2).
     """
 
     name: str
@@ -227,6 +272,8 @@ class Scenario:
     sensing: Sensing = field(default_factory=Sensing)
     obstacles: tuple[Obstacle, ...] = ()
     targets: tuple[Target, ...] = ()
+    failures: tuple[Failure, ...] = ()
+    communication: Communication | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name:
@@ -241,6 +288,7 @@ class Scenario:
             ("tasks", Task),
             ("obstacles", Obstacle),
             ("targets", Target),
+            ("failures", Failure),
         ):
             items = tuple(getattr(self, key))
             if any(not isinstance(item, kind) for item in items):
@@ -250,6 +298,9 @@ class Scenario:
             raise ScenarioError("robots must list at least one robot")
         if not self.tasks:
             raise ScenarioError("tasks must list at least one task")
+        if self.communication is not None and not isinstance(self.communication, Communication):
+            raise ScenarioError("communication must be a Communication object")
+        self._check_failures()
         self._check_geometry()
         self._warn_unreachable()
 
@@ -257,6 +308,21 @@ class Scenario:
     def steps(self) -> int:
         """Number of integration steps in the horizon."""
         return max(1, round(self.horizon / self.dt))
+
+    def _check_failures(self) -> None:
+        first: dict[int, int] = {}
+        for f, failure in enumerate(self.failures):
+            if failure.robot >= len(self.robots):
+                raise ScenarioError(
+                    f"failures[{f}].robot: unknown robot index {failure.robot}; the scenario has "
+                    f"{len(self.robots)} robots (0-{len(self.robots) - 1})"
+                )
+            if failure.robot in first:
+                raise ScenarioError(
+                    f"failures[{f}].robot: robot {failure.robot} already fails in "
+                    f"failures[{first[failure.robot]}]"
+                )
+            first[failure.robot] = f
 
     def _check_geometry(self) -> None:
         robots = self.robots
@@ -290,8 +356,15 @@ _SECTIONS: dict[str, type] = {
     "controller": ControllerConfig,
     "connectivity": Connectivity,
     "sensing": Sensing,
+    "communication": Communication,
 }
-_LISTS: dict[str, type] = {"robots": Robot, "tasks": Task, "obstacles": Obstacle, "targets": Target}
+_LISTS: dict[str, type] = {
+    "robots": Robot,
+    "tasks": Task,
+    "obstacles": Obstacle,
+    "targets": Target,
+    "failures": Failure,
+}
 _TOP = ("name", "dt", "horizon", "deadline_margin")
 
 

@@ -9,7 +9,9 @@ import pytest
 from splitcbf_env.cli import main
 from splitcbf_env.config import (
     BUILTIN_SCENARIOS,
+    Communication,
     ControllerConfig,
+    Failure,
     Robot,
     ScenarioError,
     UnreachableTaskWarning,
@@ -176,3 +178,57 @@ def test_cli_reports_bad_scenario(capsys, tmp_path):
     bad.write_text(BASE.replace("dt = 0.05", "dt = -1.0"))
     assert main(["simulate", "--scenario", str(bad), "--out", str(tmp_path / "o")]) == 2
     assert "dt must be > 0" in capsys.readouterr().err
+
+
+FAILURES = [
+    ("[[failures]]\nrobot = 2\nat = 1.0\n", r"failures\[0\]\.robot: unknown robot index 2"),
+    ("[[failures]]\nrobot = -1\nat = 1.0\n", r"failures\[0\]\.robot must be a robot index"),
+    ("[[failures]]\nrobot = 1.0\nat = 1.0\n", r"failures\[0\]\.robot must be a robot index"),
+    ("[[failures]]\nrobot = true\nat = 1.0\n", r"failures\[0\]\.robot must be a robot index"),
+    ("[[failures]]\nrobot = 1\nat = -0.5\n", r"failures\[0\]\.at must be >= 0"),
+    ("[[failures]]\nrobot = 1\nat = nan\n", r"failures\[0\]\.at must be finite"),
+    ("[[failures]]\nrobot = 1\n", r"failures\[0\]: .*'at'"),
+    ("[[failures]]\nrobot = 1\nat = 1.0\nwhen = 2\n", r"unknown key 'when' in failures\[0\]"),
+    (
+        (
+            "[[failures]]\nrobot = 1\nat = 1.0\n[[failures]]\nrobot = 0\nat = 2.0\n"
+            "[[failures]]\nrobot = 1\nat = 3.0\n"
+        ),
+        r"failures\[2\]\.robot: robot 1 already fails in failures\[0\]",
+    ),
+    ("[communication]\nrange = 0.0\n", r"communication\.range must be > 0"),
+    ("[communication]\nrange = -5.0\n", r"communication\.range must be > 0"),
+    ("[communication]\nrange = inf\n", r"communication\.range must be finite"),
+    ("[communication]\ndropout = 1.0\n", r"communication\.dropout must be < 1"),
+    ("[communication]\ndropout = -0.1\n", r"communication\.dropout must be >= 0"),
+    ("[communication]\nrange = 100.0\nlatency = 1\n", r"unknown key 'latency' in communication"),
+]
+
+
+@pytest.mark.parametrize(("table", "message"), FAILURES)
+def test_bad_failure_or_communication_is_named(tmp_path, table, message):
+    with pytest.raises(ScenarioError, match=message):
+        load_text(tmp_path, BASE + table)
+
+
+def test_failures_and_communication_round_trip(tmp_path):
+    text = BASE + (
+        "[communication]\nrange = 150.0\ndropout = 0.1\n"
+        "[[failures]]\nrobot = 1\nat = 4.5\n[[failures]]\nrobot = 0\nat = 0\n"
+    )
+    s = load_text(tmp_path, text)
+    assert s.failures == (Failure(1, 4.5), Failure(0, 0.0))
+    assert s.communication == Communication(150.0, 0.1)
+    assert load_text(tmp_path, scenario_to_toml(s)) == s
+    unlimited = load_text(tmp_path, BASE + "[communication]\ndropout = 0.2\n")
+    assert unlimited.communication == Communication(None, 0.2)
+    assert load_text(tmp_path, scenario_to_toml(unlimited)) == unlimited
+    assert (
+        load_text(tmp_path, BASE).failures == () and load_text(tmp_path, BASE).communication is None
+    )
+
+
+def test_failure_builtin_is_paper_s1_with_the_largest_share_failing():
+    s, paper = load_scenario("failure"), load_scenario("paper_s1")
+    assert s.robots == paper.robots and s.tasks == paper.tasks and s.controller == paper.controller
+    assert s.failures == (Failure(1, 5.0),)  # robot 1 holds the largest share (0.274) at t = 0

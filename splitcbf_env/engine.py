@@ -11,8 +11,9 @@ from typing import Literal
 
 import numpy as np
 
-from .core.splitting import update_alpha
-from .core.world import Events, World, WorldState, detect_events
+from .core.communication import links
+from .core.splitting import update_alpha, update_alpha_local
+from .core.world import Events, World, WorldState, detect_events, serving
 from .safety.assemble import assemble
 from .safety.exact import solve_exact
 from .safety.problem import FilterProblem, FilterResult, Status
@@ -32,8 +33,9 @@ class StepOutput:
     """What one step produced.
 
     Attributes:
-        u_ref: the reference velocities that were filtered ``(B, N, 2)``.
-        u: the applied (filtered) velocities ``(B, N, 2)``.
+        u_ref: the reference velocities that were filtered ``(B, N, 2)`` (zero for failed
+            robots).
+        u: the applied (filtered) velocities ``(B, N, 2)``, exactly zero for failed robots.
         result: the filter result, flattened over ``B * N`` robots.
         events: events at the new state.
         h: eq. 6 barrier values at the new state, without margin ``(B, M, N)``.
@@ -111,9 +113,13 @@ def step(
         backend, solver: which solver runs the filter.
         safety_filter: ``False`` applies ``u_ref`` clipped to the speed disc and solves nothing
             (ablations only); the result's status is then ``off``.
+
+    A failed robot (``state.failed``) gets a zero reference and no rows, and its applied
+    velocity is set to exactly zero whatever the backend returns (docs/model.md §9.1).
     """
     batch, n = state.x.shape[:2]
-    u_ref = np.asarray(u_ref, dtype=np.float64)
+    stopped = state.failed[..., None]
+    u_ref = np.where(stopped, 0.0, np.asarray(u_ref, dtype=np.float64))
     if safety_filter:
         result = solve(world, state, u_ref, backend, solver)
         _check(result, state, n)
@@ -125,11 +131,29 @@ def step(
         v = world.v_max[:, None]
         u = u_ref * np.minimum(1.0, v / np.where(speed > 0.0, speed, 1.0))
         result = _switched_off(u.reshape(-1, 2), np.broadcast_to(world.v_max, (batch, n)))
+    u = np.where(stopped, 0.0, u)
     new_state, events = detect_events(world, state, state.x + world.dt * u)
     h = events.h
-    ctrl = world.scenario.controller
-    active = new_state.pending[:, :, None] & (h >= 0.0)
-    floor = ctrl.floor_share if ctrl.protocol == "handover" else 0.0
-    alpha = update_alpha(state.alpha, h, active, ctrl.beta, world.dt, floor)
-    new_state = replace(new_state, alpha=alpha)
+    new_state = _update_coefficients(world, state, new_state, h)
     return new_state, StepOutput(u_ref=u_ref, u=u, result=result, events=events, h=h)
+
+
+def _update_coefficients(
+    world: World, state: WorldState, new_state: WorldState, h: FloatArray
+) -> WorldState:
+    """Eq. 9-10 at the new state: global (docs/model.md §3) or over the links (§9.2)."""
+    ctrl = world.scenario.controller
+    comm = world.scenario.communication
+    active = serving(new_state, h)
+    floor = ctrl.floor_share if ctrl.protocol == "handover" else 0.0
+    if comm is None:
+        alpha = update_alpha(state.alpha, h, active, ctrl.beta, world.dt, floor)
+        return replace(new_state, alpha=alpha)
+    link = links(new_state.x, comm, new_state.link_seed, new_state.k)
+    alpha, held = update_alpha_local(
+        state.alpha, state.held, h, active, link, ctrl.beta, world.dt, floor
+    )
+    pending = new_state.pending[:, :, None]
+    return replace(
+        new_state, alpha=np.where(pending, alpha, 0.0), held=np.where(pending, held, 0.0)
+    )

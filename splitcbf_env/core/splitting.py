@@ -12,6 +12,10 @@ the simplex over the active robots (which also renormalises when a robot leaves 
 ``handover`` protocol (the default): during that projection the two active robots with the largest
 h keep at least ``floor_share``, so the runner-up keeps its own deadline barrier and can take
 over when the leader is blocked (SPEC 3, "Hand-over"). ``paper`` uses no floor.
+
+Under limited communication (docs/model.md §9.2) :func:`update_alpha_local` replaces the global
+projection by exchanges over the links of the step: every transfer is pairwise, so the team's
+total share (coefficients plus ``held`` shares) is conserved exactly.
 """
 
 from __future__ import annotations
@@ -20,7 +24,14 @@ import numpy as np
 
 from ..types import BoolArray, FloatArray
 
-__all__ = ["handover_floor", "init_alpha", "project_simplex", "update_alpha"]
+__all__ = [
+    "handover_floor",
+    "init_alpha",
+    "local_floor",
+    "project_simplex",
+    "update_alpha",
+    "update_alpha_local",
+]
 
 
 def init_alpha(h: FloatArray) -> FloatArray:
@@ -84,3 +95,85 @@ def update_alpha(
     rate = beta * np.where(gamma, n_gamma * weight - w_sum, 0.0)
     lower = handover_floor(h, active, floor_share) if floor_share > 0.0 else np.zeros_like(h)
     return project_simplex(alpha + dt * rate, active, lower)
+
+
+def local_floor(h: FloatArray, serve: BoolArray, link: BoolArray, floor_share: float) -> FloatArray:
+    """The hand-over floor as a robot can know it from its neighbours ``(B, M, N)``.
+
+    Robot i keeps ``floor_share`` when it can serve and is one of the two robots with the largest
+    h among itself and the serving robots it hears (ties to the lower index); ``link`` is the
+    ``(B, N, N)`` communication graph. With every link up this is :func:`handover_floor`'s rule.
+    """
+    n = h.shape[-1]
+    hi, hj = h[..., :, None], h[..., None, :]
+    ahead = (hj > hi) | ((hj == hi) & (np.arange(n)[None, :] < np.arange(n)[:, None]))
+    rank = np.sum(link[:, None] & serve[..., None, :] & ahead, axis=-1)
+    return np.where(serve & (rank < 2), floor_share, 0.0)
+
+
+def update_alpha_local(
+    alpha: FloatArray,
+    held: FloatArray,
+    h: FloatArray,
+    serve: BoolArray,
+    link: BoolArray,
+    beta: float,
+    dt: float,
+    floor_share: float,
+) -> tuple[FloatArray, FloatArray]:
+    """One step of the splitting protocol over the communication graph ``link`` ``(B, N, N)``.
+
+    Robot i uses only its own alpha, h and held share and, for each robot j it hears, j's alpha,
+    h, whether j can serve, and the amounts j offers or requests. Three pairwise stages:
+
+    1. Exchange (eq. 10 over the neighbours): each link between two unsaturated serving robots
+       moves ``dt beta (W_i - W_j)`` from j to i (W = alpha h); a giver's total outflow is scaled
+       down so it keeps its floor (and stays >= 0), which replaces the clipping to [0, 1].
+    2. Hand-off: a robot that can no longer serve (h < 0 or failed) gives its coefficient and
+       any held share in equal parts to the serving robots it hears; with none in range it holds
+       the share (``held``) and hands it on at the first step it hears one.
+    3. Floor (``floor_share > 0``): a robot below its :func:`local_floor` requests the deficit
+       from the robots it hears, in proportion to their surplus above their own floors; a donor
+       asked for more than its surplus scales every request to it down.
+
+    Args:
+        alpha, held: coefficients and held shares ``(B, M, N)``.
+        h: eq. 6 values at the new state ``(B, M, N)``.
+        serve: robots that can still serve each pending task ``(B, M, N)``.
+        link: who hears whom ``(B, N, N)``, symmetric.
+        beta, dt, floor_share: as in :func:`update_alpha`.
+
+    Returns:
+        The new ``alpha`` and ``held``. Tasks with no serving robot keep their shares held; the
+        caller zeroes both for tasks no longer pending.
+    """
+    pair = link[:, None]
+    floor = local_floor(h, serve, link, floor_share)
+    gamma = (alpha > 0.0) & (alpha < 1.0) & serve
+    weight = alpha * h
+    both = pair & gamma[..., :, None] & gamma[..., None, :]
+    flow = np.where(both, dt * beta * (weight[..., :, None] - weight[..., None, :]), 0.0)
+    out = np.sum(np.maximum(flow, 0.0), axis=-2)
+    surplus = np.maximum(alpha - floor, 0.0)
+    scale = np.minimum(1.0, np.divide(surplus, out, out=np.ones_like(out), where=out > 0.0))
+    flow = np.where(flow > 0.0, flow * scale[..., None, :], flow * scale[..., :, None])
+    alpha = alpha + np.sum(flow, axis=-1)  # flow[..., i, j] goes from j to i
+
+    give = np.where(serve, 0.0, alpha + held)
+    takers = pair & serve[..., None, :]
+    count = np.sum(takers, axis=-1)
+    each = np.divide(give, count, out=np.zeros_like(give), where=count > 0)
+    alpha = np.where(serve, alpha, 0.0) + np.sum(takers * each[..., :, None], axis=-2)
+    held = np.where(count > 0, 0.0, give)
+
+    deficit = np.maximum(floor - alpha, 0.0)
+    surplus = np.where(serve, np.maximum(alpha - floor, 0.0), 0.0)
+    offered = np.where(pair, surplus[..., None, :], 0.0)
+    total = np.sum(offered, axis=-1)
+    share = np.minimum(1.0, np.divide(deficit, total, out=np.zeros_like(total), where=total > 0))
+    request = offered * share[..., :, None]
+    asked = np.sum(request, axis=-2)
+    grant = np.minimum(1.0, np.divide(surplus, asked, out=np.ones_like(asked), where=asked > 0))
+    moved = request * grant[..., None, :]
+    alpha = alpha + np.sum(moved, axis=-1) - np.sum(moved, axis=-2)
+    return np.clip(alpha, 0.0, 1.0), held

@@ -23,6 +23,7 @@ __all__ = [
     "early_warning",
     "initial_state",
     "select_envs",
+    "serving",
 ]
 
 
@@ -44,11 +45,15 @@ class World:
     obstacle_center: FloatArray  # (K, 2)
     obstacle_radius: FloatArray  # (K,)
     targets: FloatArray  # (T, 2)
+    fail_at: FloatArray  # (N,) scheduled failure times (s), inf = never
 
     @classmethod
     def from_scenario(cls, scenario: Scenario) -> World:
         """Build the arrays of a validated scenario."""
         s = scenario
+        fail_at = np.full(len(s.robots), np.inf)
+        for failure in s.failures:
+            fail_at[failure.robot] = failure.at
         return cls(
             scenario=s,
             x0=_arr([r.position for r in s.robots], (-1, 2)),
@@ -60,6 +65,7 @@ class World:
             obstacle_center=_arr([o.center for o in s.obstacles], (-1, 2)),
             obstacle_radius=_arr([o.radius for o in s.obstacles], (-1,)),
             targets=_arr([t.position for t in s.targets], (-1, 2)),
+            fail_at=fail_at,
         )
 
     @property
@@ -94,6 +100,13 @@ class WorldState:
         x: positions ``(B, N, 2)``; alpha: splitting coefficients ``(B, M, N)``.
         satisfied, missed: task outcomes ``(B, M)``; satisfied_at (s, NaN while pending) and
         satisfied_by (robot, -1 while pending) ``(B, M)``; detected: targets found ``(B, T)``.
+        failed: robots that have failed ``(B, N)`` (docs/model.md §9.1): they never move again,
+        hold no share and never satisfy a task; fail_at: their failure times ``(B, N)`` (s, inf
+        = never), scheduled or drawn at reset; a robot is failed from the first step with
+        t >= fail_at.
+        held: shares of robots that can no longer serve and had no serving neighbour to hand
+        them to ``(B, M, N)``; always 0 without limited communication (docs/model.md §9.2).
+        link_seed: seed of the link dropout draws ``(B,)``.
     """
 
     k: IntArray
@@ -104,6 +117,10 @@ class WorldState:
     satisfied_by: IntArray
     missed: BoolArray
     detected: BoolArray
+    failed: BoolArray
+    fail_at: FloatArray
+    held: FloatArray
+    link_seed: IntArray
 
     def time(self, dt: float) -> FloatArray:
         """Current time of every environment ``(B,)``."""
@@ -120,20 +137,38 @@ class WorldState:
         return np.all(~self.pending, axis=-1) & np.all(self.detected, axis=-1)
 
 
-def initial_state(world: World, x: FloatArray) -> WorldState:
-    """State at t = 0 for positions ``(B, N, 2)``; alpha by eq. 11."""
+def initial_state(
+    world: World,
+    x: FloatArray,
+    fail_at: FloatArray | None = None,
+    link_seed: IntArray | int = 0,
+) -> WorldState:
+    """State at t = 0 for positions ``(B, N, 2)``; alpha by eq. 11 over the robots not failed.
+
+    Args:
+        world, x: the world and the start positions.
+        fail_at: failure times ``(B, N)`` or ``(N,)`` (s, inf = never); the scenario's
+            ``[[failures]]`` by default. Combine them with random ones by ``np.minimum``.
+        link_seed: seed of the link dropout draws, ``(B,)`` or one for all.
+    """
     batch = x.shape[0]
     h, _ = world.deadline_h(x, np.zeros(batch))
     m, t = world.n_tasks, world.targets.shape[0]
+    times = np.broadcast_to(world.fail_at if fail_at is None else fail_at, (batch, world.n_robots))
+    failed = times <= 0.0
     return WorldState(
         k=np.zeros(batch, dtype=np.int64),
         x=np.array(x, dtype=np.float64),
-        alpha=init_alpha(h),
+        alpha=init_alpha(np.where(failed[:, None, :], -np.inf, h)),
         satisfied=np.zeros((batch, m), dtype=bool),
         satisfied_at=np.full((batch, m), np.nan),
         satisfied_by=np.full((batch, m), -1, dtype=np.int64),
         missed=np.zeros((batch, m), dtype=bool),
         detected=_detections(world, x, np.zeros((batch, t), dtype=bool)),
+        failed=failed,
+        fail_at=np.array(times, dtype=np.float64),
+        held=np.zeros((batch, m, world.n_robots)),
+        link_seed=np.array(np.broadcast_to(link_seed, (batch,)), dtype=np.int64),
     )
 
 
@@ -155,6 +190,7 @@ class Events:
         connectivity_lost: robots outside the connectivity disc ``(B, N)``.
         detected: targets detected this step ``(B, T)``.
         h: eq. 6 barrier values at the new state, without margin ``(B, M, N)``.
+        failed: robots that failed this step ``(B, N)`` (docs/model.md §9.1).
     """
 
     satisfied: BoolArray
@@ -167,11 +203,21 @@ class Events:
     connectivity_lost: BoolArray
     detected: BoolArray
     h: FloatArray
+    failed: BoolArray
 
 
-def early_warning(pending: BoolArray, h: FloatArray) -> BoolArray:
-    """Pending tasks that no robot can still reach in time, even at full speed ``(B, M)``."""
-    return pending & (np.max(h, axis=-1) < 0.0)
+def early_warning(pending: BoolArray, h: FloatArray, failed: BoolArray | None = None) -> BoolArray:
+    """Pending tasks that no live robot can still reach in time, even at full speed ``(B, M)``.
+
+    ``failed`` ``(B, N)``: robots that cannot serve whatever their h (none by default).
+    """
+    live = h if failed is None else np.where(failed[:, None, :], -np.inf, h)
+    return pending & (np.max(live, axis=-1) < 0.0)
+
+
+def serving(state: WorldState, h: FloatArray) -> BoolArray:
+    """Robots that can still serve each task ``(B, M, N)``: pending, h >= 0 and not failed."""
+    return state.pending[:, :, None] & (h >= 0.0) & ~state.failed[:, None, :]
 
 
 def _clearances(world: World, x: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -190,13 +236,15 @@ def detect_events(world: World, state: WorldState, x_new: FloatArray) -> tuple[W
 
     A task is satisfied at the first step at which a robot's centre is strictly inside its disc
     and t <= t_m (ties go to the lowest robot index); it is missed once t > t_m unsatisfied.
-    Satisfied and missed tasks drop their coefficients.
+    Satisfied and missed tasks drop their coefficients. A robot fails at the first step with
+    t >= its failure time; a failed robot never satisfies a task, not even at the step it fails.
     """
     k = state.k + 1
     t = np.asarray(k * world.dt, dtype=np.float64)
     h, _ = world.deadline_h(x_new, t)
+    failed = state.failed | (state.fail_at <= t[:, None])
     dist = np.sqrt(np.sum((x_new[:, None, :, :] - world.task_center[None, :, None, :]) ** 2, -1))
-    inside = dist < world.task_radius[None, :, None]
+    inside = (dist < world.task_radius[None, :, None]) & ~failed[:, None, :]
     in_time = t[:, None] <= world.deadline[None, :]
     new_sat = state.pending & np.any(inside, axis=-1) & in_time
     new_miss = state.pending & ~new_sat & ~in_time
@@ -205,7 +253,7 @@ def detect_events(world: World, state: WorldState, x_new: FloatArray) -> tuple[W
     by = np.where(new_sat, np.argmax(inside, axis=-1), state.satisfied_by)
     at = np.where(new_sat, t[:, None], state.satisfied_at)
     pending = ~(satisfied | missed)
-    warning = early_warning(pending, h)
+    warning = early_warning(pending, h, failed)
     gap_rr, gap_ro = _clearances(world, x_new)
     conn = world.scenario.connectivity
     lost = np.zeros(x_new.shape[:2], dtype=bool)
@@ -223,6 +271,7 @@ def detect_events(world: World, state: WorldState, x_new: FloatArray) -> tuple[W
         connectivity_lost=lost,
         detected=detected & ~state.detected,
         h=h,
+        failed=failed & ~state.failed,
     )
     new_state = replace(
         state,
@@ -233,6 +282,7 @@ def detect_events(world: World, state: WorldState, x_new: FloatArray) -> tuple[W
         satisfied_by=by.astype(np.int64),
         satisfied_at=at,
         detected=detected,
+        failed=failed,
     )
     return new_state, events
 

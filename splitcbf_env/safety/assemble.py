@@ -4,10 +4,12 @@ Each barrier's condition h' + kappa(h) >= 0 becomes a row G u <= b in the robot'
 
 - obstacle k (sensed: surface within range):  -2 (x - o_k)^T u <= kappa(h_k)
 - robot j (sensed: surface within range):      -2 (x_i - x_j)^T u <= kappa(h_ij) / 2
+  (kappa(h_ij) in full against a failed robot j, which does not move: docs/model.md §9.1)
 - connectivity:                                 2 (x - x_0)^T u <= kappa(h_0)
 - deadline m (pending, alpha > 0):  (alpha / v) n^T u <= kappa(alpha (h - eps)) - alpha
 
-where eps is the deadline margin (SPEC 2) and alpha is frozen over the step (SPEC 3).
+where eps is the deadline margin (SPEC 2) and alpha is frozen over the step (SPEC 3). A failed
+robot has no rows (it does not move).
 """
 
 from __future__ import annotations
@@ -71,7 +73,8 @@ def assemble(world: World, state: WorldState, u_ref: FloatArray) -> FilterProble
     h_r, grad_r = robot_barrier(x, world.radius)
     centre = np.sqrt(np.maximum(h_r + (world.radius[:, None] + world.radius) ** 2, 0.0))
     near = (centre - world.radius[None, None, :] <= sense) & ~np.eye(n, dtype=bool)
-    blocks.append(_block(-grad_r, kappa(h_r) / 2.0, near, KIND_ROBOT))
+    share = np.where(state.failed[:, None, :], 1.0, 0.5)  # a failed robot takes no half
+    blocks.append(_block(-grad_r, kappa(h_r) * share, near, KIND_ROBOT))
     if s.connectivity is not None:
         h_c, grad_c = connectivity_barrier(
             x, np.asarray(s.connectivity.center), s.connectivity.radius
@@ -103,6 +106,7 @@ def assemble(world: World, state: WorldState, u_ref: FloatArray) -> FilterProble
         )
     )
     G, valid, *cols = (np.concatenate(parts, axis=2) for parts in zip(*blocks, strict=True))
+    valid = valid & ~state.failed[:, :, None]
     rows = valid.shape[-1]
     G, valid, (b, kind, index, weight, level) = compact_rows(
         G.reshape(-1, rows, 2), valid.reshape(-1, rows), *(c.reshape(-1, rows) for c in cols)

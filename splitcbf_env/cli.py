@@ -6,12 +6,22 @@ import argparse
 import json
 import sys
 from collections.abc import Sequence
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from .config import BUILTIN_SCENARIOS, builtin_toml, load_scenario, scenario_to_toml
+from .config import (
+    BUILTIN_SCENARIOS,
+    Communication,
+    Failure,
+    Scenario,
+    ScenarioError,
+    builtin_toml,
+    load_scenario,
+    scenario_to_toml,
+)
 
 __all__ = ["main"]
 
@@ -39,13 +49,54 @@ def _table(summary: dict[str, Any]) -> str:
     return "\n".join(rows)
 
 
+def _number(text: str) -> float:
+    try:
+        return float(text)
+    except ValueError:
+        raise ScenarioError(f"expected a number, got {text!r}") from None
+
+
+def _failure(text: str) -> Failure:
+    robot, sep, at = text.partition("@")
+    if not sep or not robot.strip().isdigit():
+        raise ScenarioError(f"--fail: expected ROBOT@TIME (e.g. 1@4.5), got {text!r}")
+    try:
+        return Failure(int(robot), _number(at))
+    except ScenarioError as exc:
+        raise ScenarioError(f"--fail {text}: {exc}") from None
+
+
+def _overrides(scenario: Scenario, args: argparse.Namespace) -> Scenario:
+    """The scenario with ``--fail``, ``--comm-range`` and ``--dropout`` applied."""
+    changes: dict[str, Any] = {}
+    if args.fail:
+        added = tuple(_failure(text) for text in args.fail)
+        try:
+            changes["failures"] = replace(scenario, failures=scenario.failures + added).failures
+        except ScenarioError as exc:
+            raise ScenarioError(f"--fail: {exc}") from None
+    if args.comm_range is not None or args.dropout is not None:
+        comm = scenario.communication or Communication()
+        for flag, key, text in (
+            ("--comm-range", "range", args.comm_range),
+            ("--dropout", "dropout", args.dropout),
+        ):
+            if text is not None:
+                try:
+                    comm = replace(comm, **{key: _number(text)})
+                except ScenarioError as exc:
+                    raise ScenarioError(f"{flag}: {exc}") from None
+        changes["communication"] = comm
+    return replace(scenario, **changes)
+
+
 def _simulate(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from .plotting import plot_all
     from .simulate import simulate
 
-    scenario = load_scenario(args.scenario)
+    scenario = _overrides(load_scenario(args.scenario), args)
     out = Path(args.out or Path("runs") / scenario.name)
     out.mkdir(parents=True, exist_ok=True)
     with tqdm(
@@ -114,6 +165,16 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--solver", default="osqp", help="qpsolvers solver for --backend qpsolvers")
     sim.add_argument("--gif", action="store_true", help="also write an animation episode.gif")
     sim.add_argument("--quiet", action="store_true", help="no progress bar")
+    sim.add_argument(
+        "--fail",
+        action="append",
+        metavar="ROBOT@TIME",
+        help="robot ROBOT fails at TIME s (repeatable; adds to the scenario's [[failures]])",
+    )
+    sim.add_argument(
+        "--comm-range", metavar="R", help="robots exchange splitting weights within R only"
+    )
+    sim.add_argument("--dropout", metavar="P", help="probability that a link is down at a step")
     sim.set_defaults(func=_simulate)
     for name, helptext in (
         ("train", "train a shared policy with SB3 (needs the train extra)"),
@@ -134,8 +195,6 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``splitcbf`` console script."""
-    from .config import ScenarioError
-
     parser = build_parser()
     args, rest = parser.parse_known_args(argv)
     if getattr(args, "func", None) is not _training_command and rest:

@@ -1,4 +1,8 @@
-"""Paper-style figures (Fig. 1-3): trajectories with task and safe-set circles, alpha and h."""
+"""Paper-style figures (Fig. 1-3): trajectories with task and safe-set circles, alpha and h.
+
+A robot failure (docs/model.md §9.1) is marked by a cross at the failure position in the
+trajectory plot and by a vertical line in the robot's colour in the per-task plots.
+"""
 
 from __future__ import annotations
 
@@ -8,6 +12,7 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
+import numpy as np
 from matplotlib.patches import Circle
 
 from .config import Scenario
@@ -40,6 +45,17 @@ def plot_trajectories(scenario: Scenario, traj: Trajectory, path: Path) -> None:
         (line,) = ax.plot(traj.x[:, i, 0], traj.x[:, i, 1], lw=1.5, label=f"robot {i}")
         ax.add_patch(Circle(traj.x[0, i], robot.radius, fill=False, color=line.get_color()))
         ax.add_patch(Circle(traj.x[-1, i], robot.radius, color=line.get_color(), alpha=0.6))
+        at = traj.failed_at()[i]
+        if at is not None:
+            where = traj.x[int(np.searchsorted(traj.t, at)), i]
+            ax.plot(*where, "x", color="k", ms=12, mew=2.5)
+            ax.annotate(
+                f"robot {i} failed at {at:g} s",
+                where,
+                xytext=(8, 8),
+                textcoords="offset points",
+                fontsize=8,
+            )
     conn = scenario.connectivity
     if conn is not None:
         ax.add_patch(Circle(conn.center, conn.radius, fill=False, color="tab:blue", lw=0.8))
@@ -68,6 +84,9 @@ def _per_task(scenario: Scenario, traj: Trajectory, values: str, path: Path, yla
         else:
             ax.axhline(0.0, color="k", lw=0.8)
         ax.axvline(scenario.tasks[j].deadline, color="tab:red", ls=":", lw=1)
+        for i, at in enumerate(traj.failed_at()):
+            if at is not None:
+                ax.axvline(at, color=f"C{i % 10}", ls="-.", lw=1.2, label=f"robot {i} fails")
         ax.set_ylabel(f"{ylabel}, task {j}")
         ax.legend(fontsize=7, ncol=3)
     axes[-1, 0].set_xlabel("t (s)")

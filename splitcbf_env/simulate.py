@@ -17,7 +17,7 @@ from .core.nominal import cost_reference, coverage_gradient
 from .core.world import World, WorldState, initial_state
 from .engine import Backend, StepOutput, step
 from .safety.problem import KIND_NAMES, Status
-from .types import FloatArray
+from .types import BoolArray, FloatArray
 
 __all__ = ["Recorder", "Trajectory", "baseline_reference", "simulate"]
 
@@ -32,7 +32,8 @@ class Trajectory:
     """Recorded arrays of one environment (T steps, N robots, M tasks).
 
     ``t`` (T+1,), ``x`` (T+1, N, 2), ``u`` (T, N, 2) with ``x[k+1] = x[k] + dt * u[k]``,
-    ``alpha`` (T+1, M, N), ``h`` (T+1, M, N) eq. 6 without margin.
+    ``alpha`` (T+1, M, N), ``h`` (T+1, M, N) eq. 6 without margin, ``failed`` (T+1, N) bools
+    (docs/model.md §9.1).
     """
 
     t: FloatArray
@@ -40,10 +41,27 @@ class Trajectory:
     u: FloatArray
     alpha: FloatArray
     h: FloatArray
+    failed: BoolArray
 
-    def arrays(self) -> dict[str, FloatArray]:
+    def arrays(self) -> dict[str, np.ndarray]:
         """The arrays by name, as written to ``trajectory.npz``."""
-        return {"t": self.t, "x": self.x, "u": self.u, "alpha": self.alpha, "h": self.h}
+        return {
+            "t": self.t,
+            "x": self.x,
+            "u": self.u,
+            "alpha": self.alpha,
+            "h": self.h,
+            "failed": self.failed,
+        }
+
+    def failed_at(self) -> list[float | None]:
+        """Per robot, the time of the first recorded state in which it is failed (None: never)."""
+        return _failure_times(self.t, self.failed)
+
+
+def _failure_times(t: FloatArray, failed: BoolArray) -> list[float | None]:
+    first = np.argmax(failed, axis=0)
+    return [float(t[k]) if failed[k, i] else None for i, k in enumerate(first.tolist())]
 
 
 @dataclass
@@ -56,6 +74,7 @@ class Recorder:
     u: list[FloatArray] = field(default_factory=list)
     alpha: list[FloatArray] = field(default_factory=list)
     h: list[FloatArray] = field(default_factory=list)
+    failed: list[BoolArray] = field(default_factory=list)
     counts: dict[str, Any] = field(default_factory=dict)
 
     def start(self, state: WorldState) -> None:
@@ -81,6 +100,7 @@ class Recorder:
         self.x.append(state.x[0].copy())
         self.alpha.append(state.alpha[0].copy())
         self.h.append(h.copy())
+        self.failed.append(state.failed[0].copy())
 
     def add(self, state: WorldState, out: StepOutput) -> None:
         """Record one step's outputs and new state."""
@@ -114,6 +134,7 @@ class Recorder:
             u=np.array(self.u),
             alpha=np.array(self.alpha),
             h=np.array(self.h),
+            failed=np.array(self.failed, dtype=bool).reshape(len(self.t), self.world.n_robots),
         )
 
     def summary(self, state: WorldState, seed: int, backend: str) -> dict[str, Any]:
@@ -143,6 +164,10 @@ class Recorder:
             "dt": s.dt,
             "steps": len(self.u),
             "tasks": tasks,
+            "robots": [
+                {"failed_at": at}
+                for at in _failure_times(np.array(self.t), np.array(self.failed, dtype=bool))
+            ],
             **counts,
         }
 
@@ -159,13 +184,14 @@ def simulate(
 
     Args:
         scenario: the scenario.
-        seed: recorded in the summary (the baseline itself draws no random numbers).
+        seed: recorded in the summary and the seed of the link dropout draws under
+            ``[communication]`` (the baseline itself draws no other random numbers).
         backend, solver: the filter backend.
         x0: initial positions ``(N, 2)``; the scenario's by default.
         progress: called with 1 after every step (a progress bar's ``update``).
     """
     world = World.from_scenario(scenario)
-    state = initial_state(world, (world.x0 if x0 is None else np.asarray(x0))[None])
+    state = initial_state(world, (world.x0 if x0 is None else np.asarray(x0))[None], link_seed=seed)
     rec = Recorder(world)
     rec.start(state)
     for _ in range(scenario.steps):

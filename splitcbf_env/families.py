@@ -7,6 +7,12 @@ further robots have smaller shares and sit off that path.
 ``unblocked(seed)``: 3-7 robots, 1-3 tasks; each task has its own designated robot (a different one
 per task, so no task needs a robot in two places at once) whose straight path leaves it 3-6 s of
 slack; obstacles stay off every straight robot-to-task path.
+
+``failure(seed)``: one task; robot 0 holds the largest initial share and fails at a random time
+(docs/model.md §9.1) while robot 1, with 6-9 s to spare at the start, can still make the deadline
+at full speed (it has at least 1.5 s to spare at the failure time even if it had not moved); in
+half of the seeds a trailing robot sits behind robot 0 on the same ray, so the failed robot
+blocks its straight path; 0-2 further robots sit off robot 1's path.
 """
 
 from __future__ import annotations
@@ -15,9 +21,9 @@ import math
 
 import numpy as np
 
-from .config import ControllerConfig, Obstacle, Robot, Scenario, Sensing, Task
+from .config import ControllerConfig, Failure, Obstacle, Robot, Scenario, Sensing, Task
 
-__all__ = ["blocked", "unblocked"]
+__all__ = ["blocked", "failure", "unblocked"]
 
 _RHO, _V = 10.0, 15.0
 
@@ -105,6 +111,43 @@ def unblocked(seed: int, protocol: str = "handover") -> Scenario:
         robots=tuple(Robot(tuple(p), _RHO, _V) for p in robots),
         tasks=tuple(Task(tuple(t[0]), t[1], t[2]) for t in tasks),
         obstacles=tuple(Obstacle(tuple(o), r) for o, r in obstacles),
+        controller=ControllerConfig(protocol=protocol),
+        sensing=Sensing(range=100.0),
+    )
+
+
+def failure(seed: int, protocol: str = "handover") -> Scenario:
+    """One scenario of the failure family (see module docstring)."""
+    rng = np.random.default_rng(seed)
+    c, r_task = np.array([250.0, 250.0]), 40.0
+    deadline = float(rng.uniform(16.0, 22.0))
+    spare_b = float(rng.uniform(6.0, 9.0))
+    spare_a = spare_b + float(rng.uniform(0.5, 2.5))
+    th_a = float(rng.uniform(0, 2 * math.pi))
+    th_b = th_a + float(rng.choice([-1, 1]) * rng.uniform(math.radians(70), math.radians(150)))
+    a = _polar(c, th_a, r_task + _V * (deadline - spare_a))
+    b = _polar(c, th_b, r_task + _V * (deadline - spare_b))
+    positions = [a, b]
+    if rng.random() < 0.5:
+        positions.append(_polar(c, th_a, float(np.linalg.norm(a - c)) + rng.uniform(35.0, 60.0)))
+    for _ in range(int(rng.integers(0, 3))):
+        for _try in range(200):
+            spare = float(rng.uniform(-3.0, spare_b - 1.5))
+            p = _polar(c, float(rng.uniform(0, 2 * math.pi)), r_task + _V * (deadline - spare))
+            far = all(np.linalg.norm(p - q) > 4 * _RHO for q in positions)
+            clear = _segment_distance(p, b, c) > 3 * _RHO + 5.0
+            off_a = _segment_distance(p, positions[-1], c) > 3 * _RHO + 5.0
+            if far and clear and off_a:
+                positions.append(p)
+                break
+    at = float(rng.uniform(1.0, spare_b - 1.5))
+    return Scenario(
+        name=f"failure_{seed}",
+        dt=0.05,
+        horizon=deadline + 1.0,
+        robots=tuple(Robot(tuple(p), _RHO, _V) for p in positions),
+        tasks=(Task(tuple(c), r_task, deadline),),
+        failures=(Failure(0, round(at, 2)),),
         controller=ControllerConfig(protocol=protocol),
         sensing=Sensing(range=100.0),
     )

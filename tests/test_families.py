@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from splitcbf_env.families import blocked, unblocked
+from splitcbf_env.families import blocked, failure, unblocked
 from splitcbf_env.simulate import simulate
 
 pytestmark = pytest.mark.slow
@@ -55,3 +55,11 @@ def test_unblocked_family_meets_deadlines_without_collisions():
     print(f"\nunblocked family, 60 scenarios: handover protocol meets {rate:.0%}")
     assert rate >= 0.95
     assert collisions == 0
+
+
+@pytest.mark.parametrize("protocol", ["handover", "paper"])
+def test_failure_family_meets_deadlines_without_collisions(protocol):
+    """The largest-share robot fails; renormalisation hands its share on (docs/model.md §9.1)."""
+    rate, collisions = outcomes(failure, protocol, range(50))
+    print(f"\nfailure family, 50 scenarios: {protocol} protocol meets {rate:.0%}")
+    assert rate >= 0.9 and collisions == 0

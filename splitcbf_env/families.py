@@ -12,12 +12,15 @@ slack; obstacles stay off every straight robot-to-task path.
 (docs/model.md §9.1) while robot 1, with 6-9 s to spare at the start, can still make the deadline
 at full speed (it has at least 1.5 s to spare at the failure time even if it had not moved); in
 half of the seeds a trailing robot sits behind robot 0 on the same ray, so the failed robot
-blocks its straight path; 0-2 further robots sit off robot 1's path.
+blocks its straight path; 0-2 further robots sit off robot 1's path and off robot 0's ray.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -38,9 +41,20 @@ def _polar(center: np.ndarray, angle: float, dist: float) -> np.ndarray:
     return center + dist * np.array([math.cos(angle), math.sin(angle)])
 
 
-def blocked(seed: int, protocol: str = "handover") -> Scenario:
-    """One scenario of the blocked family (see module docstring)."""
-    rng = np.random.default_rng(seed)
+@dataclass(frozen=True, slots=True)
+class _Layout:
+    """One task at c and two robots: a (the largest share) and b (6-9 s to spare)."""
+
+    c: np.ndarray
+    r_task: float
+    deadline: float
+    spare_b: float
+    th_a: float
+    a: np.ndarray
+    b: np.ndarray
+
+
+def _layout(rng: np.random.Generator) -> _Layout:
     c, r_task = np.array([250.0, 250.0]), 40.0
     deadline = float(rng.uniform(16.0, 22.0))
     spare_b = float(rng.uniform(6.0, 9.0))
@@ -49,29 +63,66 @@ def blocked(seed: int, protocol: str = "handover") -> Scenario:
     th_b = th_a + float(rng.choice([-1, 1]) * rng.uniform(math.radians(70), math.radians(150)))
     a = _polar(c, th_a, r_task + _V * (deadline - spare_a))
     b = _polar(c, th_b, r_task + _V * (deadline - spare_b))
-    r_obs = float(rng.uniform(18.0, 28.0))
-    frac = float(rng.uniform(0.35, 0.6))
-    gap = float(np.linalg.norm(a - c)) - r_task
-    obs = _polar(c, th_a, r_task + r_obs + _RHO + 5.0 + frac * max(gap - 2 * (r_obs + _RHO), 0))
-    positions = [a, b]
-    for _ in range(int(rng.integers(0, 4))):
+    return _Layout(c, r_task, deadline, spare_b, th_a, a, b)
+
+
+def _add_bystanders(
+    rng: np.random.Generator,
+    lay: _Layout,
+    positions: list[np.ndarray],
+    count: int,
+    allowed: Callable[[np.ndarray], bool],
+) -> None:
+    """Up to ``count`` robots with less to spare than b, apart and off b's straight path."""
+    for _ in range(count):
         for _try in range(200):
-            spare = float(rng.uniform(-3.0, spare_b - 1.5))
-            p = _polar(c, float(rng.uniform(0, 2 * math.pi)), r_task + _V * (deadline - spare))
+            spare = float(rng.uniform(-3.0, lay.spare_b - 1.5))
+            dist = lay.r_task + _V * (lay.deadline - spare)
+            p = _polar(lay.c, float(rng.uniform(0, 2 * math.pi)), dist)
             far = all(np.linalg.norm(p - q) > 4 * _RHO for q in positions)
-            clear = _segment_distance(p, b, c) > 3 * _RHO + 5.0
-            if far and clear and np.linalg.norm(p - obs) > r_obs + 3 * _RHO:
+            clear = _segment_distance(p, lay.b, lay.c) > 3 * _RHO + 5.0
+            if far and clear and allowed(p):
                 positions.append(p)
                 break
+
+
+def _one_task(lay: _Layout, name: str, positions: list[np.ndarray], **fields: Any) -> Scenario:
     return Scenario(
-        name=f"blocked_{seed}",
+        name=name,
         dt=0.05,
-        horizon=deadline + 1.0,
+        horizon=lay.deadline + 1.0,
         robots=tuple(Robot(tuple(p), _RHO, _V) for p in positions),
-        tasks=(Task(tuple(c), r_task, deadline),),
+        tasks=(Task(tuple(lay.c), lay.r_task, lay.deadline),),
+        sensing=Sensing(range=100.0),
+        **fields,
+    )
+
+
+def blocked(seed: int, protocol: str = "handover") -> Scenario:
+    """One scenario of the blocked family (see module docstring)."""
+    rng = np.random.default_rng(seed)
+    lay = _layout(rng)
+    c, a = lay.c, lay.a
+    r_obs = float(rng.uniform(18.0, 28.0))
+    frac = float(rng.uniform(0.35, 0.6))
+    gap = float(np.linalg.norm(a - c)) - lay.r_task
+    obs = _polar(
+        c, lay.th_a, lay.r_task + r_obs + _RHO + 5.0 + frac * max(gap - 2 * (r_obs + _RHO), 0)
+    )
+    positions = [a, lay.b]
+    _add_bystanders(
+        rng,
+        lay,
+        positions,
+        int(rng.integers(0, 4)),
+        lambda p: bool(np.linalg.norm(p - obs) > r_obs + 3 * _RHO),
+    )
+    return _one_task(
+        lay,
+        f"blocked_{seed}",
+        positions,
         obstacles=(Obstacle(tuple(obs), r_obs),),
         controller=ControllerConfig(protocol=protocol),
-        sensing=Sensing(range=100.0),
     )
 
 
@@ -119,35 +170,24 @@ def unblocked(seed: int, protocol: str = "handover") -> Scenario:
 def failure(seed: int, protocol: str = "handover") -> Scenario:
     """One scenario of the failure family (see module docstring)."""
     rng = np.random.default_rng(seed)
-    c, r_task = np.array([250.0, 250.0]), 40.0
-    deadline = float(rng.uniform(16.0, 22.0))
-    spare_b = float(rng.uniform(6.0, 9.0))
-    spare_a = spare_b + float(rng.uniform(0.5, 2.5))
-    th_a = float(rng.uniform(0, 2 * math.pi))
-    th_b = th_a + float(rng.choice([-1, 1]) * rng.uniform(math.radians(70), math.radians(150)))
-    a = _polar(c, th_a, r_task + _V * (deadline - spare_a))
-    b = _polar(c, th_b, r_task + _V * (deadline - spare_b))
-    positions = [a, b]
+    lay = _layout(rng)
+    positions = [lay.a, lay.b]
     if rng.random() < 0.5:
-        positions.append(_polar(c, th_a, float(np.linalg.norm(a - c)) + rng.uniform(35.0, 60.0)))
-    for _ in range(int(rng.integers(0, 3))):
-        for _try in range(200):
-            spare = float(rng.uniform(-3.0, spare_b - 1.5))
-            p = _polar(c, float(rng.uniform(0, 2 * math.pi)), r_task + _V * (deadline - spare))
-            far = all(np.linalg.norm(p - q) > 4 * _RHO for q in positions)
-            clear = _segment_distance(p, b, c) > 3 * _RHO + 5.0
-            off_a = _segment_distance(p, positions[-1], c) > 3 * _RHO + 5.0
-            if far and clear and off_a:
-                positions.append(p)
-                break
-    at = float(rng.uniform(1.0, spare_b - 1.5))
-    return Scenario(
-        name=f"failure_{seed}",
-        dt=0.05,
-        horizon=deadline + 1.0,
-        robots=tuple(Robot(tuple(p), _RHO, _V) for p in positions),
-        tasks=(Task(tuple(c), r_task, deadline),),
+        behind = float(np.linalg.norm(lay.a - lay.c)) + rng.uniform(35.0, 60.0)
+        positions.append(_polar(lay.c, lay.th_a, behind))
+    ray_end = positions[-1] if len(positions) == 3 else lay.a
+    _add_bystanders(
+        rng,
+        lay,
+        positions,
+        int(rng.integers(0, 3)),
+        lambda p: _segment_distance(p, ray_end, lay.c) > 3 * _RHO + 5.0,
+    )
+    at = float(rng.uniform(1.0, lay.spare_b - 1.5))
+    return _one_task(
+        lay,
+        f"failure_{seed}",
+        positions,
         failures=(Failure(0, round(at, 2)),),
         controller=ControllerConfig(protocol=protocol),
-        sensing=Sensing(range=100.0),
     )

@@ -10,9 +10,10 @@ slack; obstacles stay off every straight robot-to-task path.
 
 ``failure(seed)``: one task; robot 0 holds the largest initial share and fails at a random time
 (docs/model.md §9.1) while robot 1, with 6-9 s to spare at the start, can still make the deadline
-at full speed (it has at least 1.5 s to spare at the failure time even if it had not moved); in
-half of the seeds a trailing robot sits behind robot 0 on the same ray, so the failed robot
-blocks its straight path; 0-2 further robots sit off robot 1's path and off robot 0's ray.
+at full speed (even if it had not moved, it has at least 0.6 s to spare at the failure time: the
+deadline margin 0.5 s plus one step); in half of the seeds a trailing robot sits behind robot 0
+on the same ray, so the failed robot blocks its straight path; 0-2 further robots sit off robot
+1's path and off robot 0's ray.
 """
 
 from __future__ import annotations
@@ -183,7 +184,7 @@ def failure(seed: int, protocol: str = "handover") -> Scenario:
         int(rng.integers(0, 3)),
         lambda p: _segment_distance(p, ray_end, lay.c) > 3 * _RHO + 5.0,
     )
-    at = float(rng.uniform(1.0, lay.spare_b - 1.5))
+    at = float(rng.uniform(1.0, lay.spare_b - 0.6))
     return _one_task(
         lay,
         f"failure_{seed}",

@@ -189,7 +189,7 @@ def test_failure_family_is_what_it_claims():
         ]
         assert int(np.argmax(spare)) == 0 and s.failures[0].robot == 0
         assert 6.0 <= spare[1] <= 9.0
-        assert 1.0 <= s.failures[0].at <= spare[1] - 1.5 + 0.005
+        assert 1.0 <= s.failures[0].at <= spare[1] - 0.6 + 0.005
 
 
 def test_random_failure_times_are_seeded():

@@ -156,8 +156,9 @@ def run_local(scenario, seed):
 def test_local_update_in_the_world_keeps_the_documented_invariants(seed):
     s = replace(families.failure(seed), communication=Communication(range=100.0, dropout=0.1))
     worst, state = run_local(s, seed)
-    print(seed, worst)
-    assert worst <= 0.72  # docs/failures.md: worst measured drift over the families
+    # docs/failures.md: the worst drift measured on the failure family at finite ranges is 0.69
+    # (the failed robot's share, stranded until a serving robot comes within range)
+    assert 0.3 < worst <= 0.70
     assert state.satisfied.all()
 
 

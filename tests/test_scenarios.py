@@ -137,7 +137,8 @@ def test_cli_simulate_writes_everything(tmp_path, capsys):
     ):
         assert key in summary
     data = np.load(out / "trajectory.npz")
-    assert set(data.files) == {"t", "x", "u", "alpha", "h"}
+    assert set(data.files) == {"t", "x", "u", "alpha", "h", "failed"}
+    assert not data["failed"].any() and summary["robots"] == [{"failed_at": None}] * 5
     np.testing.assert_array_equal(data["x"][1:], data["x"][:-1] + 0.05 * data["u"])
     for name in ("trajectories.png", "alpha.png", "barrier.png"):
         assert (out / name).stat().st_size > 10_000

@@ -10,8 +10,9 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from .core.splitting import update_alpha
-from .core.world import Events, World, WorldState, detect_events, move
+from .core.communication import links
+from .core.splitting import update_alpha, update_alpha_local
+from .core.world import Events, World, WorldState, detect_events, move, serving
 from .safety.assemble import assemble
 from .safety.backend import FilterBackend
 from .safety.problem import FilterProblem, FilterResult, FilterStatus
@@ -31,9 +32,10 @@ class StepOutput:
     """What one step produced.
 
     Attributes:
-        u_ref: the reference velocities that were filtered ``(B, N, 2)``.
-        u: the applied (filtered) velocities ``(B, N, 2)``; for a unicycle the mean velocity of
-            its look-ahead point over the step (docs/dynamics.md).
+        u_ref: the reference velocities that were filtered ``(B, N, 2)`` (zero for failed
+            robots).
+        u: the applied (filtered) velocities ``(B, N, 2)``, exactly zero for failed robots; for a
+            unicycle the mean velocity of its look-ahead point over the step (docs/dynamics.md).
         result: the filter result, flattened over ``B * N`` robots.
         events: events at the new state.
         u_unicycle: the unicycle inputs (v, omega) held over the step ``(B, N, 2)``, NaN for
@@ -82,21 +84,25 @@ def _switched_off(u: FloatArray, v_max: FloatArray) -> FilterResult:
 
 
 def filter_velocities(
-    world: World, state: WorldState, u_ref: FloatArray, backend: FilterBackend = EXACT
+    world: World, state: WorldState, u_ref: FloatArray, backend: FilterBackend | str = EXACT
 ) -> tuple[FloatArray, FilterResult]:
     """Eq. 19 for every robot: safe velocities ``(B, N, 2)`` for ``u_ref`` and the result.
 
     With the ``off`` backend, ``u_ref`` is clipped to the speed disc (and a unicycle's inputs
     to their bounds when it moves) and nothing is solved. Non-finite input raises
     :class:`FilterInputError` naming the robot. For a unicycle, ``u`` is its look-ahead point's
-    velocity (:func:`~splitcbf_env.core.world.move` turns it into (v, omega)).
+    velocity (:func:`~splitcbf_env.core.world.move` turns it into (v, omega)). A failed robot
+    (``state.failed``) gets a zero reference and no rows, and its velocity is exactly zero
+    whatever the backend returns (docs/model.md §9.1).
     """
+    backend = FilterBackend.coerce(backend)
     batch, n = state.x.shape[:2]
-    u_ref = np.asarray(u_ref, dtype=np.float64)
+    stopped = state.failed[..., None]
+    u_ref = np.where(stopped, 0.0, np.asarray(u_ref, dtype=np.float64))
     if backend.active:
         result = backend.solve(assemble(world, state, u_ref))
         _check(result, state, n)
-        return result.u.reshape(batch, n, 2), result
+        return np.where(stopped, 0.0, result.u.reshape(batch, n, 2)), result
     if not np.all(np.isfinite(u_ref)):
         raise FilterInputError("non-finite reference velocity with the filter off")
     speed = np.sqrt(np.sum(u_ref**2, axis=-1, keepdims=True))
@@ -118,16 +124,32 @@ def advance(
     environment ``(B, 1, 1)`` for a user's own clock.
     """
     new_state, events = detect_events(world, state, x_new, heading_new, t_new)
-    ctrl = world.scenario.controller
-    active = new_state.pending[:, :, None] & (new_state.h >= 0.0)
-    floor = ctrl.floor_share if ctrl.protocol == "handover" else 0.0
     step_dt = world.dt if dt is None else dt
-    alpha = update_alpha(state.alpha, new_state.h, active, ctrl.beta, step_dt, floor)
-    return replace(new_state, alpha=alpha), events
+    return _update_coefficients(world, state, new_state, step_dt), events
+
+
+def _update_coefficients(
+    world: World, state: WorldState, new_state: WorldState, dt: float | FloatArray
+) -> WorldState:
+    """Eq. 9-10 at the new state: global (docs/model.md §3) or over the links (§9.2)."""
+    ctrl = world.scenario.controller
+    comm = world.scenario.communication
+    h = new_state.h
+    active = serving(new_state, h)
+    floor = ctrl.floor_share if ctrl.protocol == "handover" else 0.0
+    if comm is None:
+        alpha = update_alpha(state.alpha, h, active, ctrl.beta, dt, floor)
+        return replace(new_state, alpha=alpha)
+    link = links(new_state.x, comm, new_state.link_seed, new_state.k)
+    alpha, held = update_alpha_local(state.alpha, state.held, h, active, link, ctrl.beta, dt, floor)
+    pending = new_state.pending[:, :, None]
+    return replace(
+        new_state, alpha=np.where(pending, alpha, 0.0), held=np.where(pending, held, 0.0)
+    )
 
 
 def step(
-    world: World, state: WorldState, u_ref: FloatArray, backend: FilterBackend = EXACT
+    world: World, state: WorldState, u_ref: FloatArray, backend: FilterBackend | str = EXACT
 ) -> tuple[WorldState, StepOutput]:
     """Advance every environment by one step: filter, integrate, events, coefficients.
 
@@ -135,14 +157,14 @@ def step(
         world: the static world.
         state: the current state (B environments).
         u_ref: reference velocities ``(B, N, 2)`` (eq. 13's u* or a policy's proposal).
-        backend: which solver runs the filter (``off`` for ablations only).
+        backend: which solver runs the filter, or its name (``off`` for ablations only).
     """
     u, result = filter_velocities(world, state, u_ref, backend)
     motion = move(world, state, u)
     t_new = np.asarray((state.k + 1) * world.dt, dtype=np.float64)
     new_state, events = advance(world, state, motion.x, motion.heading, t_new)
     return new_state, StepOutput(
-        u_ref=np.asarray(u_ref, np.float64),
+        u_ref=np.where(state.failed[..., None], 0.0, np.asarray(u_ref, dtype=np.float64)),
         u=motion.u,
         result=result,
         events=events,

@@ -15,7 +15,7 @@ import numpy as np
 from .config import Scenario
 from .core.nominal import cost_reference, coverage_gradient
 from .core.starts import random_start
-from .core.world import World, WorldState
+from .core.world import World, WorldState, initial_state
 from .engine import StepOutput
 from .errors import UsageError
 from .filter import SafetyFilter
@@ -47,7 +47,8 @@ class Trajectory:
     (T+1, M, N) eq. 6 without margin, the task and target outcomes at every recorded state:
     ``satisfied`` and ``missed`` (T+1, M), ``detected`` (T+1, K); ``heading`` (T+1, N) (constant
     for single integrators), ``u_unicycle`` (T, N, 2) the inputs (v, omega) held over each step
-    (NaN for single integrators), ``obstacles`` (T+1, K, 2) obstacle centres (docs/dynamics.md).
+    (NaN for single integrators), ``obstacles`` (T+1, K, 2) obstacle centres (docs/dynamics.md),
+    ``failed`` (T+1, N) bools (docs/model.md §9.1).
     """
 
     t: FloatArray
@@ -62,10 +63,20 @@ class Trajectory:
     heading: FloatArray
     u_unicycle: FloatArray
     obstacles: FloatArray
+    failed: BoolArray
 
     def arrays(self) -> dict[str, np.ndarray]:
         """The arrays by name, as written to ``trajectory.npz``."""
         return {name: getattr(self, name) for name in self.__dataclass_fields__}
+
+    def failed_at(self) -> list[float | None]:
+        """Per robot, the time of the first recorded state in which it is failed (None: never)."""
+        return _failure_times(self.t, self.failed)
+
+
+def _failure_times(t: FloatArray, failed: BoolArray) -> list[float | None]:
+    first = np.argmax(failed, axis=0)
+    return [float(t[k]) if failed[k, i] else None for i, k in enumerate(first.tolist())]
 
 
 @dataclass
@@ -85,6 +96,7 @@ class Recorder:
     heading: list[FloatArray] = field(default_factory=list)
     u_unicycle: list[FloatArray] = field(default_factory=list)
     obstacles: list[FloatArray] = field(default_factory=list)
+    failed: list[BoolArray] = field(default_factory=list)
     counts: dict[str, Any] = field(default_factory=dict)
 
     def start(self, state: WorldState) -> None:
@@ -115,6 +127,7 @@ class Recorder:
         self.detected.append(state.detected[0].copy())
         self.heading.append(state.heading[0].copy())
         self.obstacles.append(self.world.obstacle_centers(state.t[:1])[0])
+        self.failed.append(state.failed[0].copy())
 
     def add(self, state: WorldState, out: StepOutput) -> None:
         """Record one step's outputs and new state."""
@@ -160,6 +173,7 @@ class Recorder:
             heading=np.array(self.heading),
             u_unicycle=np.array(self.u_unicycle),
             obstacles=np.array(self.obstacles),
+            failed=np.array(self.failed, dtype=bool).reshape(len(self.t), self.world.n_robots),
         )
 
     def summary(
@@ -206,6 +220,10 @@ class Recorder:
             "deadline_margin": s.deadline_margin,
             "steps": len(self.u),
             "tasks": tasks,
+            "robots": [
+                {"failed_at": at}
+                for at in _failure_times(np.array(self.t), np.array(self.failed, dtype=bool))
+            ],
             **counts,
         }
 
@@ -222,8 +240,9 @@ def simulate(
 
     Args:
         scenario: the scenario.
-        seed: seeds the start perturbation of ``randomize``; recorded in the summary (the
-            baseline itself draws no random numbers, so without ``randomize`` it changes nothing).
+        seed: seeds the start perturbation of ``randomize`` and the link dropout draws under
+            ``[communication]``; recorded in the summary (the baseline itself draws no other
+            random numbers, so without either it changes nothing).
         backend: the filter backend or its name.
         x0: initial positions ``(N, 2)``; the scenario's by default.
         progress: called with 1 after every step (a progress bar's ``update``).
@@ -238,7 +257,7 @@ def simulate(
     world = filt.world
     if x0 is None:
         x0 = random_start(world, np.random.default_rng(seed), randomize)
-    state = filt.initial_state(np.asarray(x0, dtype=np.float64)[None])
+    state = initial_state(world, np.asarray(x0, dtype=np.float64)[None], link_seed=seed)
     rec = Recorder(world)
     rec.start(state)
     for _ in range(scenario.steps):

@@ -151,7 +151,9 @@ def test_cli_simulate_writes_everything(tmp_path, capsys):
         "heading",
         "u_unicycle",
         "obstacles",
+        "failed",
     }
+    assert not data["failed"].any() and summary["robots"] == [{"failed_at": None}] * 5
     np.testing.assert_array_equal(data["x"][1:], data["x"][:-1] + 0.05 * data["u"])
     assert data["heading"].shape == (401, 5) and np.all(data["heading"] == 0.0)
     assert data["u_unicycle"].shape == (400, 5, 2) and np.all(np.isnan(data["u_unicycle"]))

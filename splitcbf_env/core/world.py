@@ -32,6 +32,7 @@ __all__ = [
     "initial_state",
     "move",
     "select_envs",
+    "serving",
 ]
 
 
@@ -67,6 +68,7 @@ class World:
     lookahead: FloatArray  # (N,) l (0 for single integrators)
     speed: FloatArray  # (N,) eq. 6's v
     disc: FloatArray  # (N,) speed-disc radius of the filter
+    fail_at: FloatArray  # (N,) scheduled failure times (s), inf = never
 
     @classmethod
     def from_scenario(cls, scenario: Scenario) -> World:
@@ -78,6 +80,9 @@ class World:
         look = _arr([r.look for r in s.robots], (-1,))
         speed = np.where(uni, point_speed(v_max, omega, look, s.dt), v_max)
         disc = np.where(uni, polygon_radius(v_max, omega, look, s.dt), v_max)
+        fail_at = np.full(len(s.robots), np.inf)
+        for failure in s.failures:
+            fail_at[failure.robot] = failure.at
         return cls(
             scenario=s,
             x0=_arr([r.position for r in s.robots], (-1, 2)),
@@ -96,6 +101,7 @@ class World:
             lookahead=look,
             speed=speed,
             disc=disc,
+            fail_at=fail_at,
         )
 
     @property
@@ -174,6 +180,13 @@ class WorldState:
             ``(B, M, N)``; warning: pending tasks no robot can still make, even at full speed
             ``(B, M)``.
         heading: headings ``(B, N)`` (rad; constant for single integrators).
+        failed: robots that have failed ``(B, N)`` (docs/model.md §9.1): they never move again,
+        hold no share and never satisfy a task; fail_at: their failure times ``(B, N)`` (s, inf
+        = never), scheduled or drawn at reset; a robot is failed from the first step with
+        t >= fail_at.
+        held: shares of robots that can no longer serve and had no serving neighbour to hand
+        them to ``(B, M, N)``; always 0 without limited communication (docs/model.md §9.2).
+        link_seed: seed of the link dropout draws ``(B,)``.
     """
 
     k: IntArray
@@ -188,6 +201,10 @@ class WorldState:
     h: FloatArray
     warning: BoolArray
     heading: FloatArray
+    failed: BoolArray
+    fail_at: FloatArray
+    held: FloatArray
+    link_seed: IntArray
 
     @property
     def pending(self) -> BoolArray:
@@ -205,29 +222,43 @@ def initial_state(
     x: FloatArray,
     t: FloatArray | None = None,
     heading: FloatArray | None = None,
+    fail_at: FloatArray | None = None,
+    link_seed: IntArray | int = 0,
 ) -> WorldState:
-    """State for positions ``(B, N, 2)`` at times ``t`` ``(B,)`` (default 0); alpha by eq. 11.
+    """State for positions ``(B, N, 2)`` at times ``t``; alpha by eq. 11 over the live robots.
 
-    ``heading`` ``(B, N)`` defaults to the scenario's initial headings.
+    Args:
+        world, x: the world and the start positions.
+        t: times ``(B,)`` (default 0).
+        heading: headings ``(B, N)``; the scenario's initial headings by default.
+        fail_at: failure times ``(B, N)`` or ``(N,)`` (s, inf = never); the scenario's
+            ``[[failures]]`` by default. Combine them with random ones by ``np.minimum``.
+        link_seed: seed of the link dropout draws, ``(B,)`` or one for all.
     """
     batch = x.shape[0]
     t = np.zeros(batch) if t is None else np.asarray(t, dtype=np.float64)
     theta = np.broadcast_to(world.heading0 if heading is None else heading, x.shape[:2])
     h, _ = world.deadline_h(world.control_points(x, theta), t)
     m, n_targets = world.n_tasks, world.targets.shape[0]
+    times = np.broadcast_to(world.fail_at if fail_at is None else fail_at, (batch, world.n_robots))
+    failed = times <= t[:, None]
     return WorldState(
         k=np.zeros(batch, dtype=np.int64),
         t=t,
         x=np.array(x, dtype=np.float64),
-        alpha=init_alpha(h),
+        alpha=init_alpha(np.where(failed[:, None, :], -np.inf, h)),
         satisfied=np.zeros((batch, m), dtype=bool),
         satisfied_at=np.full((batch, m), np.nan),
         satisfied_by=np.full((batch, m), -1, dtype=np.int64),
         missed=np.zeros((batch, m), dtype=bool),
         detected=_detections(world, x, np.zeros((batch, n_targets), dtype=bool)),
         h=h,
-        warning=early_warning(np.ones((batch, m), dtype=bool), h),
+        warning=early_warning(np.ones((batch, m), dtype=bool), h, failed),
         heading=np.array(theta, dtype=np.float64),
+        failed=failed,
+        fail_at=np.array(times, dtype=np.float64),
+        held=np.zeros((batch, m, world.n_robots)),
+        link_seed=np.array(np.broadcast_to(link_seed, (batch,)), dtype=np.int64),
     )
 
 
@@ -248,6 +279,7 @@ class Events:
         robot_clearance, obstacle_clearance: smallest surface gap ``(B,)`` (inf if none).
         connectivity_lost: robots outside the connectivity disc ``(B, N)``.
         detected: targets detected this step ``(B, T)``.
+        failed: robots that failed this step ``(B, N)`` (docs/model.md §9.1).
     """
 
     satisfied: BoolArray
@@ -259,11 +291,21 @@ class Events:
     obstacle_clearance: FloatArray
     connectivity_lost: BoolArray
     detected: BoolArray
+    failed: BoolArray
 
 
-def early_warning(pending: BoolArray, h: FloatArray) -> BoolArray:
-    """Pending tasks that no robot can still reach in time, even at full speed ``(B, M)``."""
-    return pending & (np.max(h, axis=-1) < 0.0)
+def early_warning(pending: BoolArray, h: FloatArray, failed: BoolArray | None = None) -> BoolArray:
+    """Pending tasks that no live robot can still reach in time, even at full speed ``(B, M)``.
+
+    ``failed`` ``(B, N)``: robots that cannot serve whatever their h (none by default).
+    """
+    live = h if failed is None else np.where(failed[:, None, :], -np.inf, h)
+    return pending & (np.max(live, axis=-1) < 0.0)
+
+
+def serving(state: WorldState, h: FloatArray) -> BoolArray:
+    """Robots that can still serve each task ``(B, M, N)``: pending, h >= 0 and not failed."""
+    return state.pending[:, :, None] & (h >= 0.0) & ~state.failed[:, None, :]
 
 
 def detect_events(
@@ -273,12 +315,15 @@ def detect_events(
 
     A task is satisfied at the first step at which a robot's centre is strictly inside its disc
     and t <= t_m (ties go to the lowest robot index); it is missed once t > t_m unsatisfied.
-    Satisfied and missed tasks drop their coefficients (done by the splitting update).
+    Satisfied and missed tasks drop their coefficients (done by the splitting update). A robot
+    fails at the first step with t >= its failure time; a failed robot never satisfies a task,
+    not even at the step it fails.
     """
     t = np.asarray(t_new, dtype=np.float64)
     h, _ = world.deadline_h(world.control_points(x_new, heading_new), t)
+    failed = state.failed | (state.fail_at <= t[:, None])
     dist = np.sqrt(np.sum((x_new[:, None, :, :] - world.task_center[None, :, None, :]) ** 2, -1))
-    inside = dist < world.task_radius[None, :, None]
+    inside = (dist < world.task_radius[None, :, None]) & ~failed[:, None, :]
     in_time = t[:, None] <= world.deadline[None, :]
     new_sat = state.pending & np.any(inside, axis=-1) & in_time
     new_miss = state.pending & ~new_sat & ~in_time
@@ -287,7 +332,7 @@ def detect_events(
     by = np.where(new_sat, np.argmax(inside, axis=-1), state.satisfied_by)
     at = np.where(new_sat, t[:, None], state.satisfied_at)
     pending = ~(satisfied | missed)
-    warning = early_warning(pending, h)
+    warning = early_warning(pending, h, failed)
     gap_rr, gap_ro = world.clearances(x_new, t)
     conn = world.scenario.connectivity
     lost = np.zeros(x_new.shape[:2], dtype=bool)
@@ -304,6 +349,7 @@ def detect_events(
         obstacle_clearance=np.min(gap_ro, axis=(1, 2), initial=np.inf),
         connectivity_lost=lost,
         detected=detected & ~state.detected,
+        failed=failed & ~state.failed,
     )
     new_state = replace(
         state,
@@ -318,6 +364,7 @@ def detect_events(
         h=h,
         warning=warning,
         heading=heading_new,
+        failed=failed,
     )
     return new_state, events
 

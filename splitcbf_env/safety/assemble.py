@@ -4,6 +4,7 @@ Each barrier's condition h' + kappa(h) >= 0 becomes a row G u <= b in the robot'
 
 - obstacle k (sensed: surface within range):  -2 (x - o_k)^T u <= kappa(h_k) - 2 (x - o_k)^T o_k'
 - robot j (sensed: surface within range):      -2 (x_i - x_j)^T u <= kappa(h_ij) / 2
+  (kappa(h_ij) in full against a failed robot j, which does not move: docs/model.md §9.1)
 - connectivity:                                 2 (x - x_0)^T u <= kappa(h_0)
 - deadline m (pending, alpha > 0):  (alpha / v) n^T u <= kappa(alpha (h - eps)) - alpha
 - input (unicycles): the six rows of the input polygon (docs/dynamics.md), never relaxed
@@ -12,7 +13,7 @@ where eps is the deadline margin (SPEC 2), alpha is frozen over the step (SPEC 3
 moves at its constant velocity o_k' (docs/model.md §9). For a unicycle, x is its look-ahead
 point, the robot and obstacle radii grow by its look-ahead l, the connectivity radius and task
 radii shrink by it, and v is the input polygon's inscribed radius (docs/dynamics.md). Sensing is
-from the robot's centre.
+from the robot's centre. A failed robot has no rows (it does not move).
 """
 
 from __future__ import annotations
@@ -70,7 +71,8 @@ def assemble(world: World, state: WorldState, u_ref: FloatArray) -> FilterProble
     blocks.append(_block(-grad_o, kappa(h_o) + dh_dt, sensed, RowKind.OBSTACLE))
     h_r, grad_r = robot_barrier(p, reach)
     near = gap_rr + world.radius[:, None] <= sense
-    blocks.append(_block(-grad_r, kappa(h_r) / 2.0, near, RowKind.ROBOT))
+    share = np.where(state.failed[:, None, :], 1.0, 0.5)  # a failed robot takes no half
+    blocks.append(_block(-grad_r, kappa(h_r) * share, near, RowKind.ROBOT))
     if s.connectivity is not None:
         h_c, grad_c = connectivity_barrier(
             p, np.asarray(s.connectivity.center), s.connectivity.radius - world.lookahead
@@ -108,6 +110,7 @@ def assemble(world: World, state: WorldState, u_ref: FloatArray) -> FilterProble
         )
     )
     G, valid, *cols = (np.concatenate(parts, axis=2) for parts in zip(*blocks, strict=True))
+    valid = valid & ~state.failed[:, :, None]
     rows = valid.shape[-1]
     G, valid, (b, kind, index, weight, level) = compact_rows(
         G.reshape(-1, rows, 2), valid.reshape(-1, rows), *(c.reshape(-1, rows) for c in cols)

@@ -52,8 +52,9 @@ class DictPolicy:
     """A batched :class:`Policy` behind PettingZoo's dicts: ``policy(observations, infos)``."""
 
     def __init__(self, policy: Policy, env: Any) -> None:
-        """Wrap ``policy`` for ``env`` (a PettingZoo env of this project)."""
+        """Wrap ``policy`` for ``env`` (a PettingZoo parallel env of this project)."""
         self.policy = policy
+        self.env = env
         self.agents = list(env.possible_agents)
         self.dim = core_env(env).obs_dim
 
@@ -64,7 +65,8 @@ class DictPolicy:
     def __call__(
         self, observations: Mapping[str, np.ndarray], infos: Mapping[str, Mapping[str, Any]]
     ) -> dict[str, np.ndarray]:
-        """Actions of the live agents (absent agents are padded with zeros for the policy)."""
+        """Actions of the agents still in ``env.agents`` (a robot that failed this step is in
+        ``observations`` but gets no action); absent agents are padded with zeros."""
         live = [a for a in self.agents if a in observations]
         obs = np.zeros((1, len(self.agents), self.dim), dtype=np.float32)
         info: dict[str, np.ndarray] = {}
@@ -77,7 +79,7 @@ class DictPolicy:
             for key, value in info.items():
                 value[0, i] = infos[agent][key]
         actions = self.policy(obs, info)
-        return {a: actions[0, self.agents.index(a)] for a in live}
+        return {a: actions[0, self.agents.index(a)] for a in live if a in self.env.agents}
 
 
 def rollout(env: BatchedEnv, policy: Policy, seed: int | None = None) -> list[Transition]:

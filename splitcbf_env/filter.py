@@ -91,9 +91,15 @@ class SafetyFilter:
         positions: FloatArray,
         t: FloatArray | None = None,
         heading: FloatArray | None = None,
+        fail_at: FloatArray | None = None,
+        link_seed: IntArray | int = 0,
     ) -> WorldState:
-        """Eq. 11's coefficients and the task bookkeeping at ``positions`` ``(B, N, 2)``."""
-        return initial_state(self.world, positions, t, heading)
+        """Eq. 11's coefficients and the task bookkeeping at ``positions`` ``(B, N, 2)``.
+
+        ``fail_at`` ``(B, N)``: failure times (the scenario's by default); ``link_seed``: seeds
+        of the link dropout draws under ``[communication]``.
+        """
+        return initial_state(self.world, positions, t, heading, fail_at, link_seed)
 
     def step(self, state: WorldState, u_ref: FloatArray) -> tuple[WorldState, StepOutput]:
         """One env step from ``state`` (filter, x + dt u, events, coefficients); pure."""

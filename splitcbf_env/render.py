@@ -192,13 +192,15 @@ class Renderer:
         missed: BoolArray | None = None,
         satisfied_at: FloatArray | None = None,
         heading: FloatArray | None = None,
+        failed: BoolArray | None = None,
     ) -> np.ndarray:
         """Draw one state and return it as an ``(H, W, 3)`` uint8 array.
 
         ``missed`` defaults to the rule of docs/model.md §8 (unsatisfied once t > t_m);
         ``satisfied_at`` (s, per task) adds the time to "done"; ``u_nominal`` ``None`` draws the
         nominal arrow equal to ``u_safe``; ``heading`` ``(N,)`` draws each unicycle's heading
-        (omitted: none drawn).
+        (omitted: none drawn); ``failed`` ``(N,)`` marks failed robots (dashed black rim, "failed"
+        in the label).
         """
         deadlines = np.array([task.deadline for task in self.scenario.tasks])
         if missed is None:
@@ -234,7 +236,11 @@ class Renderer:
             self.targets.set_color([DETECTED_COLOR if d else "k" for d in detected])
         for i, patch in enumerate(self.robots):
             patch.center = (float(x[i, 0]), float(x[i, 1]))
-            share = ", ".join(f"{a:.2f}" for a in alpha[:, i])
+            down = failed is not None and bool(failed[i])
+            patch.set_edgecolor("k" if down else patch.get_facecolor())
+            patch.set_linestyle("--" if down else "-")
+            patch.set_linewidth(2.0 if down else 1.0)
+            share = "failed" if down else ", ".join(f"{a:.2f}" for a in alpha[:, i])
             self.labels[i].set_position((x[i, 0], x[i, 1] + patch.radius + 2))
             self.labels[i].set_text(f"{i}: {share}")
         self.u_safe.set_offsets(x)
@@ -275,6 +281,7 @@ def draw_recorded(renderer: Renderer, traj: Any, k: int) -> np.ndarray:
         traj.missed[k],
         at,
         heading=traj.heading[k],
+        failed=traj.failed[k],
     )
 
 

@@ -27,11 +27,12 @@ from splitcbf_env.agents import (
     NearestTaskPolicy,
     RandomPolicy,
 )
-from splitcbf_env.config import load_scenario
+from splitcbf_env.config import BUILTIN_SCENARIOS, load_scenario
 from splitcbf_env.envs.infos import INFO_KEYS
 from splitcbf_env.simulate import simulate
 
 SCENARIOS = ["paper_s1", "paper_s2", "multi_task", "search"]
+ALL = list(BUILTIN_SCENARIOS)  # with failures, moving obstacles and unicycles
 MODES = ["coverage", "velocity"]
 
 
@@ -42,7 +43,7 @@ def warnings_are_errors():
         yield
 
 
-@pytest.mark.parametrize("scenario", SCENARIOS)
+@pytest.mark.parametrize("scenario", ALL)
 @pytest.mark.parametrize("mode", MODES)
 def test_pettingzoo_checkers(scenario, mode):
     def make(**kw):
@@ -140,13 +141,18 @@ def test_copy_mid_episode_continues_identically(copier):
     assert twin.render().shape == env.render().shape
 
 
-@pytest.mark.parametrize("scenario", SCENARIOS)
+@pytest.mark.parametrize("scenario", ALL)
 def test_cbf_baseline_reproduces_simulate(scenario):
     env = splitcbf_env.parallel_env(scenario)
     history = infos_of(episode(env, CBFBaseline(env), seed=0))
     traj, summary = simulate(load_scenario(scenario))
     steps = len(history) - 1
-    u_env = np.array([[h[a]["u_safe"] for a in env.possible_agents] for h in history[1:]])
+    u_env = np.array(  # a failed robot (scenario "failure") leaves the dicts and stands still
+        [
+            [h[a]["u_safe"] if a in h else np.zeros(2) for a in env.possible_agents]
+            for h in history[1:]
+        ]
+    )
     np.testing.assert_allclose(u_env, traj.u[:steps], rtol=0, atol=1e-12)
     np.testing.assert_allclose(env.world_state.x[0], traj.x[steps], rtol=0, atol=1e-12)
     final = history[-1][env.possible_agents[0]]

@@ -275,3 +275,97 @@ def test_cli_bad_flags_exit_2_with_one_line(tmp_path, capsys, flags, message):
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and message in err
     assert not (tmp_path / "o").exists()
+
+
+def test_pettingzoo_agent_of_a_failed_robot_terminates_once_then_leaves():
+    import splitcbf_env
+
+    env = splitcbf_env.parallel_env("failure", action_mode="velocity")
+    obs, infos = env.reset(seed=0)
+    assert not infos["robot_1"]["failed"]
+    seen = []
+    while env.agents:
+        obs, _, term, _, infos = env.step({a: np.zeros(2) for a in env.agents})
+        seen.append(dict(term))
+        if "robot_1" not in env.agents:
+            break
+    assert seen[-1]["robot_1"] and infos["robot_1"]["failed"]
+    assert not any(step.get("robot_1") for step in seen[:-1])
+    assert env.world_state.t[0] == pytest.approx(5.0)  # the first step with t >= 5
+    obs, _, term, _, infos = env.step({a: np.zeros(2) for a in env.agents})
+    assert "robot_1" not in obs and "robot_1" not in term and "robot_1" not in infos
+    with pytest.raises(ValueError, match="robot_1"):
+        env.step({a: np.zeros(2) for a in [*env.agents, "robot_1"]})
+
+
+@pytest.mark.parametrize("mode", ["coverage", "velocity"])
+def test_pettingzoo_checkers_pass_with_failures(mode):
+    import types
+
+    from pettingzoo.test import (
+        api_test,
+        max_cycles_test,
+        parallel_api_test,
+        parallel_seed_test,
+        seed_test,
+    )
+    from pettingzoo.utils import parallel_to_aec
+
+    import splitcbf_env
+
+    def make(**kw):
+        return splitcbf_env.parallel_env("failure", action_mode=mode, failure_rate=0.05, **kw)
+
+    parallel_api_test(make(), num_cycles=300)
+    api_test(parallel_to_aec(make()), num_cycles=300)
+    seed_test(lambda: parallel_to_aec(make()), num_cycles=200)
+    parallel_seed_test(make, num_cycles=50)
+    max_cycles_test(
+        types.SimpleNamespace(parallel_env=make, env=lambda **kw: parallel_to_aec(make(**kw)))
+    )
+
+
+def test_random_failures_are_seeded_and_frozen():
+    from splitcbf_env import BatchedEnv
+
+    def run(seed):
+        env = BatchedEnv("paper_s1", 4, action_mode="velocity", failure_rate=0.1)
+        env.reset(seed=seed)
+        first = env.state.fail_at.copy()
+        xs = []
+        for _ in range(100):
+            tr = env.step(np.full((4, 5, 2), 0.5))
+            xs.append(tr.state.x)
+        return first, np.stack(xs), tr
+
+    a, xa, tr = run(3)
+    b, xb, _ = run(3)
+    c, _, _ = run(4)
+    np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(xa, xb)
+    assert not np.array_equal(a, c) and np.isfinite(a).any()
+    failed = tr.info["failed"]
+    assert failed.any() and np.array_equal(failed, tr.state.failed)
+    k = np.argwhere(tr.state.failed)
+    for e, i in k:
+        t_fail = tr.state.fail_at[e, i]
+        step = int(np.ceil(t_fail / 0.05 - 1e-9))  # first step with t >= fail_at
+        frozen = xa[step - 1 :, e, i]
+        assert np.all(frozen == frozen[0])  # never moves again
+    np.testing.assert_array_equal(tr.info["u_safe"][failed], 0.0)
+
+
+def test_sb3_trains_with_random_failures():
+    pytest.importorskip("stable_baselines3")
+    import torch
+    from stable_baselines3 import PPO
+
+    import splitcbf_env
+
+    torch.set_num_threads(1)
+    vec = splitcbf_env.make_vec_env("search", 4, failure_rate=0.05, randomize=10.0)
+    model = PPO("MlpPolicy", vec, seed=0, n_steps=64, batch_size=256, n_epochs=1, device="cpu")
+    model.learn(2048)
+    assert model.num_timesteps >= 2048
+    failed = vec.last.info["failed"]
+    assert failed.shape == (4, 4)

@@ -20,6 +20,7 @@ import numpy as np
 from gymnasium.utils import seeding
 
 from ..config import Scenario, load_scenario
+from ..core.failures import draw_failure_times
 from ..core.observations import ObservationConfig, ObservationLayout, observe
 from ..core.rewards import RewardConfig, rewards
 from ..core.starts import random_start
@@ -75,6 +76,9 @@ class BatchedEnv:
             disc (ablations only).
         max_cycles: steps before truncation (default ``round(horizon / dt)``).
         randomize: radius of a seeded uniform perturbation of every start; 0 keeps the starts.
+        failure_rate: random robot failures per robot per second, drawn at every reset from the
+            copy's seeded generator and combined with the scenario's ``[[failures]]``
+            (docs/model.md §9.1); 0 draws none.
         observation: neighbour slot counts; reward: reward weights.
     """
 
@@ -87,6 +91,7 @@ class BatchedEnv:
         backend: FilterBackend | str = "exact",
         max_cycles: int | None = None,
         randomize: float = 0.0,
+        failure_rate: float = 0.0,
         observation: ObservationConfig | None = None,
         reward: RewardConfig | None = None,
     ) -> None:
@@ -98,6 +103,7 @@ class BatchedEnv:
             action_mode,
             FilterBackend.coerce(backend),
             randomize,
+            failure_rate,
             observation or ObservationConfig(),
             reward or RewardConfig(),
         )
@@ -145,9 +151,16 @@ class BatchedEnv:
             for e in copies:
                 self._rngs[e] = seeding.np_random(int(seed) + int(e))[0]
         x = np.broadcast_to(self.world.x0, (b, n, 2)).copy()
+        fail_at = np.broadcast_to(self.world.fail_at, (b, n)).copy()
+        link_seed = np.zeros(b, dtype=np.int64)
+        horizon, rate = self.scenario.horizon, self.options.failure_rate
         for e in copies:
-            x[e] = random_start(self.world, self._rngs[e], self.options.randomize)
-        fresh = self.filter.initial_state(x)
+            rng = self._rngs[e]
+            x[e] = random_start(self.world, rng, self.options.randomize)
+            fail_at[e] = np.minimum(fail_at[e], draw_failure_times(rng, n, rate, horizon))
+            if self.scenario.communication is not None:
+                link_seed[e] = rng.integers(2**62)
+        fresh = self.filter.initial_state(x, fail_at=fail_at, link_seed=link_seed)
         first = self._state is None
         self._state = fresh if first else select_envs(mask, fresh, self.state)
         keep = (~mask & (not first))[:, None]  # copies that go on as they were

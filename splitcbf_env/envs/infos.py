@@ -14,6 +14,7 @@ Keys (the same from ``reset`` on; team-level values are repeated for every robot
 | ``collision``, ``action_clipped`` | bool | contact this step; the action was outside [-1, 1] |
 | ``coverage_grad`` | (2,) float | dH/dx over the robot's sensed, undetected targets |
 | ``targets_detected`` | int | team total so far |
+| ``failed`` | bool | the robot has failed: it stands still for the rest of the episode |
 """
 
 from __future__ import annotations
@@ -44,6 +45,7 @@ INFO_KEYS = (
     "action_clipped",
     "coverage_grad",
     "targets_detected",
+    "failed",
 )
 
 
@@ -93,6 +95,7 @@ def step_infos(
         "action_clipped": np.array(clipped, dtype=bool),
         "coverage_grad": coverage_gradient(world, state),
         "targets_detected": _per_robot(np.sum(state.detected, axis=-1), n).astype(np.int64),
+        "failed": state.failed.copy(),
     }
 
 

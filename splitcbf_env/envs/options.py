@@ -31,6 +31,7 @@ class EnvOptions:
     action_mode: str = "coverage"
     backend: FilterBackend = field(default_factory=FilterBackend)
     randomize: float = 0.0
+    failure_rate: float = 0.0
     observation: ObservationConfig = field(default_factory=ObservationConfig)
     reward: RewardConfig = field(default_factory=RewardConfig)
 
@@ -41,6 +42,9 @@ class EnvOptions:
         r = self.randomize
         if isinstance(r, bool) or not isinstance(r, int | float) or not math.isfinite(r) or r < 0:
             raise ValueError(f"randomize must be a finite number >= 0, got {r!r}")
+        f = self.failure_rate
+        if isinstance(f, bool) or not isinstance(f, int | float) or not math.isfinite(f) or f < 0:
+            raise ValueError(f"failure_rate must be a finite number >= 0, got {f!r}")
         if not isinstance(self.observation, ObservationConfig):
             raise TypeError("observation must be an ObservationConfig")
         if not isinstance(self.reward, RewardConfig):

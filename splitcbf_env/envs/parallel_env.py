@@ -3,7 +3,7 @@
 | property | value |
 |---|---|
 | API | PettingZoo Parallel (``parallel_env``); AEC via ``env()`` / ``raw_env()`` |
-| agents | ``robot_0 ... robot_{N-1}``, all alive until the episode ends |
+| agents | ``robot_0 ... robot_{N-1}``; a robot that fails terminates once, then leaves ``agents`` |
 | action space | ``Box(-1, 1, (2,), float32)`` for every robot |
 | observation space | ``Box(-1, 1, (D,), float32)``, D = 5 + 6 M + 3 K_team + 4 K_obs + 3 K_tgt |
 | state | ``Box(-1, 1, (N * D,), float32)``: all observations concatenated |
@@ -73,6 +73,9 @@ class SplitCBFParallelEnv(ParallelEnv):
         render_mode: ``None``, ``"rgb_array"`` or ``"human"``.
         randomize: radius (scenario length units) of a uniform perturbation of every robot's
             start, drawn from the env's seeded RNG at each reset; 0 keeps the scenario's starts.
+        failure_rate: random robot failures per robot per second, drawn from the env's seeded
+            RNG at each reset (with the scenario's ``[[failures]]``); a failed robot's agent
+            terminates once and leaves ``agents``.
         observation: neighbour slot counts; reward: reward weights.
     """
 
@@ -91,6 +94,7 @@ class SplitCBFParallelEnv(ParallelEnv):
         max_cycles: int | None = None,
         render_mode: str | None = None,
         randomize: float = 0.0,
+        failure_rate: float = 0.0,
         observation: ObservationConfig | None = None,
         reward: RewardConfig | None = None,
     ) -> None:
@@ -107,6 +111,7 @@ class SplitCBFParallelEnv(ParallelEnv):
             backend=backend,
             max_cycles=max_cycles,
             randomize=randomize,
+            failure_rate=failure_rate,
             observation=observation,
             reward=reward,
         )
@@ -150,7 +155,8 @@ class SplitCBFParallelEnv(ParallelEnv):
     ) -> tuple[dict[str, np.ndarray], dict[str, dict[str, Any]]]:
         """Start an episode; ``seed`` reseeds the env's RNG (used by ``randomize``)."""
         self._last = self.core.reset(seed=seed)
-        self.agents = list(self.possible_agents)
+        failed = self._last.state.failed[0]
+        self.agents = [a for i, a in enumerate(self.possible_agents) if not failed[i]]
         return self._obs(self._last), self._infos(self._last)
 
     def _obs(self, tr: Transition) -> dict[str, np.ndarray]:
@@ -178,6 +184,8 @@ class SplitCBFParallelEnv(ParallelEnv):
             )
         out = np.zeros((1, len(self.possible_agents), 2))
         for i, agent in enumerate(self.possible_agents):
+            if agent not in self.agents:
+                continue  # a failed robot: its action is ignored (it stands still)
             if agent not in actions:
                 raise ValueError(f"no action given for live agent {agent!r}")
             try:
@@ -207,15 +215,16 @@ class SplitCBFParallelEnv(ParallelEnv):
         self._last = tr
         term, trunc = bool(tr.terminated[0]), bool(tr.truncated[0])
         agents = self.agents
+        failed = tr.state.failed[0]
+        index = {a: i for i, a in enumerate(self.possible_agents)}
         result = (
             self._obs(tr),
-            {a: float(tr.reward[0, i]) for i, a in enumerate(self.possible_agents) if a in agents},
-            dict.fromkeys(agents, term),
+            {a: float(tr.reward[0, index[a]]) for a in agents},
+            {a: term or bool(failed[index[a]]) for a in agents},
             dict.fromkeys(agents, trunc),
             self._infos(tr),
         )
-        if term or trunc:
-            self.agents = []
+        self.agents = [] if term or trunc else [a for a in agents if not failed[index[a]]]
         if self.render_mode == "human":
             self.render()
         return result
@@ -248,6 +257,8 @@ class SplitCBFParallelEnv(ParallelEnv):
             None if out is None else out.u_ref[0],
             missed=st.missed[0],
             satisfied_at=st.satisfied_at[0],
+            heading=st.heading[0],
+            failed=st.failed[0],
         )
         return rgb if self.render_mode == "rgb_array" else None
 

@@ -1,6 +1,6 @@
 """Scenario configuration: frozen, validated dataclasses, TOML loading and the built-ins.
 
-A scenario is everything SPEC.md section 1 calls the world (robots, tasks, obstacles, targets,
+A scenario is everything docs/model.md §1 calls the world (robots, tasks, obstacles, targets,
 connectivity region, sensing) plus the controller constants of eq. 10 and eq. 13. Every class
 validates itself at construction and raises :class:`ScenarioError` naming the offending field.
 """
@@ -302,7 +302,7 @@ class ControllerConfig:
         beta: gain of the coefficient update eq. 10.
         class_k: extended class-K function: ``linear`` g r, ``quadratic`` g r|r|, ``cubic`` g r^3.
         gain: the class-K gain g.
-        protocol: ``handover`` (default, SPEC 3 "Hand-over") or ``paper`` (eq. 9-10 with the
+        protocol: ``handover`` (default, docs/model.md §3 "Hand-over") or ``paper`` (eq. 9-10 with the
             invariant fixes only).
         floor_share: share kept by the two robots with the largest h under ``handover``.
     """
@@ -339,7 +339,7 @@ class Scenario:
     Attributes:
         name: identifier used for output folders.
         dt: integration step; horizon: episode length (both > 0, horizon >= dt).
-        deadline_margin: the barrier is enforced on h - margin (SPEC 2), so tasks finish at
+        deadline_margin: the barrier is enforced on h - (margin + dt) (docs/model.md §2), so while no deadline row is relaxed tasks finish at
             least this long before their deadlines.
         failures: scheduled robot failures, at most one per robot (docs/model.md §9.1).
         communication: limited communication for the splitting update; ``None`` means every

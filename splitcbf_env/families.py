@@ -1,4 +1,4 @@
-"""Seeded generators of scenario families used to measure the splitting protocols (SPEC 3).
+"""Seeded generators of scenario families used to measure the splitting protocols (docs/model.md §3).
 
 ``blocked(seed)``: one task; the robot with the largest initial share (largest h) faces a disc
 obstacle head-on on its straight path; a second robot has a clear path with 6-9 s to spare; 0-3

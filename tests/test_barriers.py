@@ -47,7 +47,7 @@ def test_deadline_gradient_and_time_derivative(seed):
     ) / (2 * EPS)
     np.testing.assert_allclose(dt, -1.0, atol=1e-7)
     np.testing.assert_allclose(np.linalg.norm(n, axis=-1), 1.0)
-    # h' = -1 - n.u/v <= 0, reaching 0 only at full speed straight in (SPEC 2)
+    # h' = -1 - n.u/v <= 0, reaching 0 only at full speed straight in (docs/model.md §2)
     u = -v[None, None, :, None] * n
     np.testing.assert_allclose(-1 - np.sum(n * u, -1) / v, 0.0, atol=1e-12)
 

@@ -1,4 +1,4 @@
-"""Seeded scenario families (SPEC 3 "Hand-over"): the default protocol's success rates."""
+"""Seeded scenario families (docs/model.md §3 "Hand-over"): the default protocol's success rates."""
 
 import numpy as np
 import pytest
@@ -46,7 +46,7 @@ def test_handover_protocol_meets_blocked_deadlines():
 
 
 def test_paper_protocol_rate_on_blocked_family():
-    """Reported beside the default (README): as SPEC 3 predicts, the paper's rule loses them."""
+    """Reported beside the default (README): as docs/model.md §3 explains, the paper's rule loses them."""
     rate, collisions = outcomes(blocked, "paper", range(50))
     print(f"\nblocked family, 50 scenarios: paper protocol meets {rate:.0%}")
     assert rate <= 0.1 and collisions == 0

@@ -1,4 +1,4 @@
-"""Barrier functions, their gradients and the class-K functions (paper eq. 6, 15-16; SPEC 2, 4).
+"""Barrier functions, their gradients and the class-K functions (paper eq. 6, 15-16; docs/model.md §2, §4).
 
 Shapes are batch-first: positions ``x`` are ``(B, N, 2)``, times ``t`` are ``(B,)``. Every barrier
 returns its value ``h`` and its gradient with respect to the robot's own position.
@@ -23,7 +23,7 @@ __all__ = [
 def class_k(name: str, gain: float, r: FloatArray) -> FloatArray:
     """Extended class-K function kappa(r): ``linear`` g r, ``quadratic`` g r|r|, ``cubic`` g r^3.
 
-    The paper's r^2 is not extended class-K (it is not increasing for r < 0), hence r|r| (SPEC 3).
+    The paper's r^2 is not extended class-K (it is not increasing for r < 0), hence r|r| (docs/model.md §3).
     """
     if name == "linear":
         return gain * r
@@ -49,7 +49,7 @@ def deadline_barrier(
     deadlines: FloatArray,
     v_max: FloatArray,
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """Eq. 6 with SPEC 2's gradient: h = (t_m - t) - (|x - c_m| - r_m) / v.
+    """Eq. 6 with the corrected gradient (docs/model.md §2): h = (t_m - t) - (|x - c_m| - r_m) / v.
 
     Args:
         x: positions ``(B, N, 2)``; t: times ``(B,)``.
@@ -103,7 +103,7 @@ def obstacle_barrier(
 
 
 def robot_barrier(x: FloatArray, robot_radius: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """SPEC 4: h_ij = |x_i - x_j|^2 - (rho_i + rho_j)^2 ``(B, N, N)`` and 2 (x_i - x_j).
+    """docs/model.md §4: h_ij = |x_i - x_j|^2 - (rho_i + rho_j)^2 ``(B, N, N)`` and 2 (x_i - x_j).
 
     The diagonal is meaningless (``h_ii = -(2 rho_i)^2``); callers mask it.
     """

@@ -1,4 +1,4 @@
-"""The paper's cost-based reference velocity (eq. 13, SPEC 5).
+"""The paper's cost-based reference velocity (eq. 13, docs/model.md §5).
 
 Minimising J_i(u) = p1 |u|^2 + p2 (-h'_{m,i}) + p3 (-a^T u) without constraints gives
 u* = (p3 a - p2 sum_m alpha_{m,i} n_m / v) / (2 p1); eq. 19 projects u* onto the safe set.

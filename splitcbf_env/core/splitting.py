@@ -1,17 +1,17 @@
 """The splitting protocol: coefficients alpha_{m,i} that share task m's deadline (paper eq. 8-11).
 
-Arrays are ``(B, M, N)``. The invariants SPEC.md section 3 requires hold after every call, to
+Arrays are ``(B, M, N)``. The invariants of docs/model.md §3 hold after every call, to
 floating-point precision: ``0 <= alpha <= 1``, ``sum_i alpha = 1`` over the robots that can still
 serve the task (``active``), and ``alpha = 0`` elsewhere.
 
-Update rule (eq. 9-10, fixed as SPEC 3 suggests): with W = alpha * h and gamma_i = [0 < alpha_i < 1],
+Update rule (eq. 9-10, fixed as docs/model.md §3 explains): with W = alpha * h and gamma_i = [0 < alpha_i < 1],
 ``alpha_i += dt * beta * gamma_i * sum_{j: gamma_j = 1} (W_i - W_j)``, i.e. differences are summed
 only over unsaturated robots, so the step conserves the sum; then the result is projected onto
 the simplex over the active robots (which also renormalises when a robot leaves its safe set).
 
 ``handover`` protocol (the default): during that projection the two active robots with the largest
 h keep at least ``floor_share``, so the runner-up keeps its own deadline barrier and can take
-over when the leader is blocked (SPEC 3, "Hand-over"). ``paper`` uses no floor.
+over when the leader is blocked (docs/model.md §3, "Hand-over"). ``paper`` uses no floor.
 
 Under limited communication (docs/model.md §9.2) :func:`update_alpha_local` replaces the global
 projection by exchanges over the links of the step: every transfer is pairwise, so the team's

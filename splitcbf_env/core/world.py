@@ -1,4 +1,4 @@
-"""The task-deadline world: static parameters, batched state, and the event rules (SPEC 1, 8).
+"""The task-deadline world: static parameters, batched state, and the event rules (docs/model.md §1, §8).
 
 :class:`World` holds a scenario's constants as arrays; :class:`WorldState` is the batched,
 immutable state. A single environment is the batch of one.
@@ -270,7 +270,7 @@ def _detections(world: World, x: FloatArray, detected: BoolArray) -> BoolArray:
 
 @dataclass(frozen=True, slots=True, eq=False)
 class Events:
-    """What happened in one step (SPEC 8), batched.
+    """What happened in one step (docs/model.md §8), batched.
 
     Attributes:
         satisfied, missed: tasks satisfied or missed this step ``(B, M)``.

@@ -1,4 +1,4 @@
-"""Assemble the per-robot filter rows from the world state (paper eq. 17, SPEC 3-4).
+"""Assemble the per-robot filter rows from the world state (paper eq. 17, docs/model.md §3-4).
 
 Each barrier's condition h' + kappa(h) >= 0 becomes a row G u <= b in the robot's own velocity:
 
@@ -9,7 +9,7 @@ Each barrier's condition h' + kappa(h) >= 0 becomes a row G u <= b in the robot'
 - deadline m (pending, alpha > 0):  (alpha / v) n^T u <= kappa(alpha (h - eps)) - alpha
 - input (unicycles): the six rows of the input polygon (docs/dynamics.md), never relaxed
 
-where eps is the deadline margin (SPEC 2), alpha is frozen over the step (SPEC 3) and o_k(t)
+where eps is the deadline margin (docs/model.md §2), alpha is frozen over the step (§3) and o_k(t)
 moves at its constant velocity o_k' (docs/model.md §9). For a unicycle, x is its look-ahead
 point, the robot and obstacle radii grow by its look-ahead l, the connectivity radius and task
 radii shrink by it, and v is the input polygon's inscribed radius (docs/dynamics.md). Sensing is

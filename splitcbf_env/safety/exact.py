@@ -7,7 +7,7 @@ The solver (compiled with numba) returns u_ref at once when it is feasible, othe
 the candidates, keeps the feasible ones and takes the closest. An empty feasible set is detected
 exactly (no candidate is feasible).
 
-Relaxation (SPEC 6): when the set is empty, levels are relaxed in priority order. For each level
+Relaxation (docs/model.md §6): when the set is empty, levels are relaxed in priority order. For each level
 the smallest uniform slack s (speed units, rows normalised to unit normals) that makes that level
 feasible together with the higher-priority levels is found by bisection on the exact
 feasibility test; then u_ref is projected onto the relaxed set.
@@ -156,7 +156,7 @@ def _relax(
     weight: FloatArray,
     v: FloatArray,
 ) -> FloatArray:
-    """Lexicographic minimal-slack rhs for infeasible problems (SPEC 6 priority order)."""
+    """Lexicographic minimal-slack rhs for infeasible problems (docs/model.md §6 priority order)."""
     relaxed_b = b.copy()
     for lvl in range(int(np.max(np.where(live, level, 0), initial=0)) + 1):
         rows = live & (level == lvl)

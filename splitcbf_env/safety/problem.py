@@ -1,4 +1,4 @@
-"""The per-robot filter QP (paper eq. 19, SPEC 5) as data, and its result.
+"""The per-robot filter QP (paper eq. 19, docs/model.md §5) as data, and its result.
 
 Every robot solves
 
@@ -8,7 +8,7 @@ the Euclidean projection of ``u_ref`` onto half-planes intersected with the spee
 P = 2 p1 I, eq. 19 with q = -2 p1 u_ref is exactly this problem. Problems are flattened to ``P``
 robots (all robots of all environments) with ``R`` rows each; unused rows have ``valid = False``.
 
-Row kinds and their relaxation priority (SPEC 6, highest first; the speed disc is never relaxed):
+Row kinds and their relaxation priority (docs/model.md §6, highest first; the speed disc is never relaxed):
 ``input`` (level -1: a unicycle's input polygon, docs/dynamics.md; like the disc never relaxed,
 since both solvers relax levels 0, 1, ... and keep every lower level as it is), ``obstacle`` and
 ``robot`` (level 0), ``connectivity`` (level 1), ``deadline`` (level 2).

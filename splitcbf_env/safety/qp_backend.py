@@ -14,7 +14,7 @@ OSQP with near-parallel rows; the exact backend is the accurate one.)
 
 Every solution is re-verified against the rows and the disc; a problem whose solution fails
 verification, or that the solver cannot solve, is answered by the exact solver with status
-``fallback`` (a QP failure). Empty sets are relaxed level by level as in the exact solver (SPEC 6):
+``fallback`` (a QP failure). Empty sets are relaxed level by level as in the exact solver (docs/model.md §6):
 for each level a QP in (u, s) minimises s^2 + 1e-8 |u - u_ref|^2 with that level's rows shifted by
 s times their weight, over the polygon.
 

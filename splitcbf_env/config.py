@@ -339,8 +339,9 @@ class Scenario:
     Attributes:
         name: identifier used for output folders.
         dt: integration step; horizon: episode length (both > 0, horizon >= dt).
-        deadline_margin: the barrier is enforced on h - (margin + dt) (docs/model.md §2), so while no deadline row is relaxed tasks finish at
-            least this long before their deadlines.
+        deadline_margin: the barrier is enforced on h - (margin + dt) (docs/model.md §2), so
+            while no deadline row is relaxed tasks finish at least this long before their
+            deadlines.
         failures: scheduled robot failures, at most one per robot (docs/model.md §9.1).
         communication: limited communication for the splitting update; ``None`` means every
             robot hears every other at every step (the paper's assumption, docs/model.md §9.2).

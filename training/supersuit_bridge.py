@@ -1,9 +1,9 @@
 """The only SuperSuit bridge: PettingZoo parallel env -> SB3 ``VecEnv`` with parameter sharing.
 
-SuperSuit 3.11's SB3 wrapper breaks two things both fixed here:
+SuperSuit 3.11's SB3 wrapper breaks two things, both fixed here:
 
 - ``PPO(..., seed=s)`` calls ``env.seed(s)``, which the gymnasium-based concat env lacks: the
-  wrapper stores the seed and forwards it to the next ``reset`` (SB3's ``seed`` contract, I14);
+  wrapper stores the seed and forwards it to the next ``reset`` (SB3's ``seed`` contract);
 - truncation is merged into ``dones`` without ``TimeLimit.truncated``: the wrapper sets it, so
   SB3 bootstraps at the time limit instead of treating it as a terminal state.
 """

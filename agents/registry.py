@@ -1,8 +1,8 @@
 """One registry of policies for the CLI, evaluation, tests and examples.
 
-A policy spec is a built-in name (:data:`POLICIES`), a trained model (a training output folder
-or a model file inside it), or ``module:Class`` naming a user's own :class:`~.base.Policy` class,
-constructed as ``Class(env)``.
+A policy spec is a built-in name (:data:`POLICIES`), a trained model of either engine (a
+training output folder or a model inside it; its ``config.json`` names the engine), or
+``module:Class`` naming a user's own :class:`~.base.Policy` class, constructed as ``Class(env)``.
 """
 
 from __future__ import annotations
@@ -63,9 +63,9 @@ def make_policy(spec: str, env: Any) -> Policy:
     if ":" in spec and not Path(spec).exists():
         return _user_class(spec, env)
     if Path(spec).exists():
-        from splitcbf_env.training.sb3_policy import SB3Policy
+        from splitcbf_env.training.trained import load_policy
 
-        return SB3Policy(Path(spec))
+        return load_policy(Path(spec))
     close = difflib.get_close_matches(spec, list(POLICIES), n=1)
     hint = f"; did you mean {close[0]!r}?" if close else ""
     raise PolicyError(

@@ -1,4 +1,5 @@
-"""The ``splitcbf`` command: ``simulate``, ``scenarios`` and ``scenario show``."""
+"""The ``splitcbf`` command: ``simulate``, ``scenarios``, ``scenario show``; ``train``,
+``evaluate``, ``compare`` and ``sweep`` from the training subpackage."""
 
 from __future__ import annotations
 
@@ -69,19 +70,23 @@ def _simulate(args: argparse.Namespace) -> int:
     return 0
 
 
-def _training_command(args: argparse.Namespace) -> int:
-    """Dispatch ``train``/``evaluate``/``compare`` to the training subpackage (imports SB3)."""
-    from .training import evaluate, train
+_TRAINING_COMMANDS = {
+    "train": ("train", "build_parser", "run"),
+    "evaluate": ("evaluate", "add_evaluate_args", "run_evaluate"),
+    "compare": ("evaluate", "add_compare_args", "run_compare"),
+    "sweep": ("sweep", "add_sweep_args", "run_sweep"),
+}
+"""command -> (module of the training subpackage, its parser builder, its runner)."""
 
-    runner = {
-        "train": (train.build_parser, train.run),
-        "evaluate": (evaluate.add_evaluate_args, evaluate.run_evaluate),
-        "compare": (evaluate.add_compare_args, evaluate.run_compare),
-    }[args.command]
-    parsed = runner[0](argparse.ArgumentParser(prog=f"splitcbf {args.command}")).parse_args(
-        args.rest
-    )
-    return runner[1](parsed)
+
+def _training_command(args: argparse.Namespace) -> int:
+    """Dispatch to the training subpackage, importing only the command's module (train: SB3)."""
+    import importlib
+
+    module_name, build, run = _TRAINING_COMMANDS[args.command]
+    module = importlib.import_module(f"{__package__}.training.{module_name}")
+    parser = getattr(module, build)(argparse.ArgumentParser(prog=f"splitcbf {args.command}"))
+    return int(getattr(module, run)(parser.parse_args(args.rest)))
 
 
 def _scenarios(_: argparse.Namespace) -> int:
@@ -116,9 +121,10 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--quiet", action="store_true", help="no progress bar")
     sim.set_defaults(func=_simulate)
     for name, helptext in (
-        ("train", "train a shared policy with SB3 (needs the train extra)"),
+        ("train", "train a shared policy (SB3; RLlib with --engine rllib)"),
         ("evaluate", "evaluate a policy on fixed seeds"),
         ("compare", "learned policy with/without filter vs baselines"),
+        ("sweep", "Monte-Carlo safety sweep with exact confidence bounds"),
     ):
         cmd = sub.add_parser(name, help=helptext, add_help=False)
         cmd.set_defaults(func=_training_command, command=name, parser=cmd)

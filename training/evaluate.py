@@ -2,7 +2,10 @@
 
 ``splitcbf evaluate`` and ``splitcbf compare`` run :func:`evaluate` and :func:`compare`. Episode
 ``e`` uses seed ``seed + e`` for the env (randomized starts) and the policy, for every policy, so
-all policies face the same starts. Per-episode metrics are computed from the env's per-step
+all policies face the same starts. A trained policy (either engine) brings its scenario, action
+mode and start randomization from its ``config.json`` unless they are given. With ``workers`` > 1
+(or a Ray ``address``) every episode is a Ray task that builds a fresh env and policy
+(:func:`run_episode`), so the per-episode results are the same as in one process. Per-episode metrics are computed from the env's per-step
 infos: targets detected, tasks satisfied, deadlines missed, collisions (robot-steps in contact),
 interventions (mean |u_safe - u_nominal| over robots and steps), relaxed steps (steps in which any
 robot's filter relaxed a row) and energy (sum over steps and robots of |u|^2 / v_max^2 dt).
@@ -14,17 +17,30 @@ import argparse
 import json
 import math
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+import tomllib
 
 from splitcbf_env.agents import make_policy, policy_action_mode, rollout
-from splitcbf_env.config import load_scenario
+from splitcbf_env.config import Scenario, load_scenario, scenario_from_dict
 from splitcbf_env.envs.batched import BatchedEnv, Transition
 from splitcbf_env.safety.problem import FilterStatus
 
-__all__ = ["compare", "episode_metrics", "evaluate", "main", "summarize"]
+from .distributed import run_jobs
+
+__all__ = [
+    "EpisodeJob",
+    "compare",
+    "episode_metrics",
+    "evaluate",
+    "main",
+    "policy_settings",
+    "run_episode",
+    "summarize",
+]
 
 METRICS = (
     "targets_detected",
@@ -77,38 +93,81 @@ def summarize(episodes: list[dict[str, float]]) -> dict[str, dict[str, float]]:
     return out
 
 
-def _mode_and_randomize(
-    policy: str, action_mode: str | None, randomize: float | None
-) -> tuple[str, float]:
+def policy_settings(
+    policy: str,
+    scenario: str | Path | Scenario | None = None,
+    action_mode: str | None = None,
+    randomize: float | None = None,
+) -> tuple[Scenario, str, float]:
+    """Scenario, action mode and start radius: the given ones, else the trained policy's.
+
+    Without a trained policy's ``config.json`` the defaults are ``search``, the built-in
+    policy's action mode (else ``coverage``) and a radius of 30.
+    """
     config: dict[str, Any] = {}
     if policy_action_mode(policy) is None and ":" not in policy:
-        from .sb3_policy import training_config
+        from .trained import training_config
 
         config = training_config(Path(policy))[1]
+    if scenario is None:
+        toml = config.get("scenario_toml")
+        scenario = scenario_from_dict(tomllib.loads(toml)) if toml else "search"
     mode = action_mode or policy_action_mode(policy) or config.get("action_mode", "coverage")
-    return mode, config.get("randomize", 30.0) if randomize is None else randomize
+    radius = config.get("randomize", 30.0) if randomize is None else randomize
+    return load_scenario(scenario), mode, radius
+
+
+@dataclass(frozen=True, slots=True)
+class EpisodeJob:
+    """One evaluation episode: everything a Ray task needs to run it on its own."""
+
+    scenario: Scenario
+    policy: str
+    seed: int
+    action_mode: str
+    backend: str
+    randomize: float
+
+
+def run_episode(job: EpisodeJob) -> dict[str, float]:
+    """A fresh env and policy, one episode with ``job.seed``: its metrics."""
+    env = BatchedEnv(
+        job.scenario, 1, action_mode=job.action_mode, backend=job.backend, randomize=job.randomize
+    )
+    steps = rollout(env, make_policy(job.policy, env), job.seed)
+    return episode_metrics(steps, env.world.dt, env.world.v_max)
 
 
 def evaluate(
-    scenario: str,
+    scenario: str | Path | Scenario | None,
     policy: str,
     episodes: int,
     seed: int,
     safety_filter: bool = True,
     action_mode: str | None = None,
     randomize: float | None = None,
+    workers: int = 1,
+    address: str | None = None,
 ) -> dict[str, Any]:
-    """Run ``episodes`` episodes; return per-episode metrics and their summary."""
-    mode, radius = _mode_and_randomize(policy, action_mode, randomize)
+    """Run ``episodes`` episodes; return per-episode metrics and their summary.
+
+    ``scenario`` None takes the trained policy's; ``workers`` > 1 or ``address`` runs the
+    episodes as Ray tasks (:func:`run_episode`).
+    """
+    sc, mode, radius = policy_settings(policy, scenario, action_mode, randomize)
     backend = "exact" if safety_filter else "off"
-    env = BatchedEnv(scenario, 1, action_mode=mode, backend=backend, randomize=radius)
-    agent = make_policy(policy, env)
-    rows = [
-        episode_metrics(rollout(env, agent, seed + e), env.world.dt, env.world.v_max)
-        for e in range(episodes)
-    ]
+    if workers > 1 or address is not None:
+        jobs = [EpisodeJob(sc, policy, seed + e, mode, backend, radius) for e in range(episodes)]
+        rows = run_jobs(run_episode, jobs, workers, address)
+    else:
+        env = BatchedEnv(sc, 1, action_mode=mode, backend=backend, randomize=radius)
+        agent = make_policy(policy, env)
+        rows = [
+            episode_metrics(rollout(env, agent, seed + e), env.world.dt, env.world.v_max)
+            for e in range(episodes)
+        ]
     return {
-        "scenario": env.scenario.name,
+        "scenario": sc.name,
         "policy": policy,
         "episodes": episodes,
         "seed": seed,
@@ -147,7 +206,7 @@ def compare(scenario: str, model: Path, episodes: int, seed: int, out: Path) -> 
     report = {"labels": labels, "results": results}
     (out / "comparison.json").write_text(json.dumps(report, indent=2) + "\n")
     _plot_comparison(labels, results, out / "comparison.png")
-    progress = model.parent / "progress.csv"
+    progress = (model if model.is_dir() else model.parent) / "progress.csv"
     if progress.is_file():
         baseline = results[2]["summary"]["targets_detected"]["mean"]
         _plot_learning_curve(progress, out / "learning_curve.png", baseline)
@@ -203,15 +262,33 @@ def _plot_learning_curve(progress: Path, path: Path, baseline: float) -> None:
 
 def add_evaluate_args(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
     """Arguments of ``splitcbf evaluate``."""
-    p.add_argument("--scenario", default="search")
-    p.add_argument("--policy", default="cbf", help="cbf | random | nearest | PATH to model.zip")
+    p.add_argument(
+        "--scenario", default=None, help="default: the trained policy's scenario, else search"
+    )
+    p.add_argument(
+        "--policy",
+        default="cbf",
+        help="cbf | random | nearest | adversarial | a training output folder (either engine) "
+        "or a model in it | module:Class",
+    )
     p.add_argument("--episodes", type=int, default=50)
     p.add_argument("--seed", type=int, default=1000)
     p.add_argument("--no-filter", action="store_true", help="turn the safety filter off")
     p.add_argument("--action-mode", choices=("coverage", "velocity"), default=None)
     p.add_argument("--randomize", type=float, default=None)
     p.add_argument("--out", type=Path, default=None)
+    add_ray_args(p)
     return p
+
+
+def add_ray_args(p: argparse.ArgumentParser) -> None:
+    """``--workers`` and ``--address`` (episodes as Ray tasks)."""
+    p.add_argument(
+        "--workers", type=int, default=1, help="episodes in parallel as Ray tasks (1: no Ray)"
+    )
+    p.add_argument(
+        "--address", default=None, help="a running Ray cluster (default: start Ray here)"
+    )
 
 
 def add_compare_args(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
@@ -234,6 +311,8 @@ def run_evaluate(args: argparse.Namespace) -> int:
         not args.no_filter,
         args.action_mode,
         args.randomize,
+        args.workers,
+        args.address,
     )
     out = args.out or Path("runs") / "evaluate" / res["scenario"]
     out.mkdir(parents=True, exist_ok=True)

@@ -2,30 +2,15 @@
 
 from __future__ import annotations
 
-import json
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from splitcbf_env.agents.registry import PolicyError
+from .trained import training_config
 
 __all__ = ["SB3Policy", "training_config"]
-
-
-def training_config(path: Path) -> tuple[Path, dict[str, Any]]:
-    """The model file and ``config.json`` of a training output folder or a model file in it."""
-    model = path / "model.zip" if path.is_dir() else path
-    config = model.parent / "config.json"
-    if not model.is_file():
-        raise PolicyError(f"--policy {path}: no model file {model}")
-    if not config.is_file():
-        raise PolicyError(
-            f"--policy {path}: {config} is missing (a model needs the config.json that "
-            "`splitcbf train` writes beside it)"
-        )
-    return model, json.loads(config.read_text())
 
 
 class SB3Policy:

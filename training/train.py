@@ -15,7 +15,6 @@ the share of it spent inside the env (``env_share``).
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import time
 from collections.abc import Sequence
@@ -30,6 +29,8 @@ from tqdm import tqdm
 from splitcbf_env.config import load_scenario, scenario_to_toml
 from splitcbf_env.envs.vec_env import SplitCBFVecEnv
 
+from .curve import EpisodeTally, curve_row, read_curve, write_curve
+
 __all__ = ["build_parser", "main", "train"]
 
 ALGOS = {"ppo": PPO, "sac": SAC}
@@ -38,13 +39,13 @@ ALGOS = {"ppo": PPO, "sac": SAC}
 class _Progress(BaseCallback):
     """tqdm progress bar plus the learning curve: episode statistics per rollout, to CSV."""
 
-    def __init__(self, total: int, path: Path, robots: int, quiet: bool) -> None:
+    def __init__(self, total: int, path: Path, robots: int, quiet: bool, done: int = 0) -> None:
         super().__init__()
-        self.bar = tqdm(total=total, unit="step", disable=quiet)
+        self.bar = tqdm(total=total, initial=done, unit="step", disable=quiet)
         self.path, self.robots = path, robots
-        self.rows: list[dict[str, float]] = []
+        self.rows = read_curve(path, done)  # a resumed run keeps the curve up to its checkpoint
         self.window: list[dict[str, float]] = []
-        self.start = time.perf_counter()
+        self.start = time.perf_counter() - (self.rows[-1]["wall_s"] if self.rows else 0.0)
 
     def _on_step(self) -> bool:
         self.bar.update(self.training_env.num_envs)
@@ -54,21 +55,11 @@ class _Progress(BaseCallback):
         return True
 
     def _on_rollout_end(self) -> None:
-        recent = self.window[-50:]
-        if not recent:
+        if not self.window:
             return
-        row = {
-            "timesteps": float(self.num_timesteps),
-            "wall_s": time.perf_counter() - self.start,
-            "episodes": float(len(self.window)),
-        }
-        for key in ("return", "targets", "missed", "collisions"):
-            row[key] = float(np.mean([ep[key] for ep in recent]))
-        self.rows.append(row)
-        with self.path.open("w", newline="") as f:
-            writer = csv.DictWriter(f, fieldnames=list(row))
-            writer.writeheader()
-            writer.writerows(self.rows)
+        wall = time.perf_counter() - self.start
+        self.rows.append(curve_row(self.num_timesteps, wall, len(self.window), self.window))
+        write_curve(self.path, self.rows)
 
     def _on_training_end(self) -> None:
         self.bar.close()
@@ -82,8 +73,7 @@ class EpisodeStats(SplitCBFVecEnv):
     def reset(self) -> np.ndarray:
         """Reset and clear the running statistics."""
         start = time.perf_counter()
-        self._ret = np.zeros(self.copies)
-        self._coll = np.zeros(self.copies)
+        self._tally = EpisodeTally(self.copies)
         obs = super().reset()
         self.env_seconds += time.perf_counter() - start
         return obs
@@ -93,21 +83,14 @@ class EpisodeStats(SplitCBFVecEnv):
         start = time.perf_counter()
         obs, rew, dones, infos = super().step_wait()
         assert self.last is not None
-        state = self.last.state
-        self._coll += np.sum(self.last.info["collision"], axis=-1)
-        self._ret += rew.reshape(self.copies, self.n).mean(axis=-1)
-        for e in np.flatnonzero(dones.reshape(self.copies, self.n)[:, 0]):
-            stats = {
-                "return": float(self._ret[e]),
-                "targets": float(np.sum(state.detected[e])),
-                "missed": float(np.sum(state.missed[e])),
-                "collisions": float(self._coll[e]),
-            }
+        for e, stats in self._tally.add(self.last):
             infos[e * self.n]["splitcbf_episode"] = stats
             # SB3's Monitor convention, so rollout/ep_rew_mean reaches TensorBoard
-            infos[e * self.n]["episode"] = {"r": stats["return"], "l": int(state.k[e]), "t": 0.0}
-            self._ret[e] = 0.0
-            self._coll[e] = 0.0
+            infos[e * self.n]["episode"] = {
+                "r": stats["return"],
+                "l": int(stats["length"]),
+                "t": 0.0,
+            }
         self.env_seconds += time.perf_counter() - start
         return obs, rew, dones, infos
 
@@ -122,9 +105,18 @@ def train(
     action_mode: str = "coverage",
     randomize: float = 30.0,
     quiet: bool = False,
+    *,
+    resume: bool = False,
+    checkpoint_every: int | None = None,
     **hyper: Any,
 ) -> Path:
-    """Train and save; return the model path (see module docstring for the outputs)."""
+    """Train and save; return the model path (see module docstring for the outputs).
+
+    ``resume`` continues from the latest checkpoint in ``out/checkpoints`` (if any) up to
+    ``timesteps`` in all (weights, optimizer and step count; SAC's replay buffer is not kept, it
+    refills); checkpoints are written every ``checkpoint_every`` robot-steps (default: five per
+    run).
+    """
     import torch
 
     torch.manual_seed(seed)
@@ -153,6 +145,12 @@ def train(
         tensorboard_log=str(out / "tb"),
         **params,
     )
+    start_from = latest_sb3_checkpoint(out / "checkpoints", algo) if resume else None
+    if start_from is not None:
+        model = ALGOS[algo].load(
+            start_from, env=venv, device="cpu", tensorboard_log=str(out / "tb")
+        )
+    done = model.num_timesteps
     config: dict[str, Any] = {
         "scenario": sc.name,
         "scenario_toml": scenario_to_toml(sc),
@@ -164,21 +162,48 @@ def train(
         "randomize": randomize,
         "hyperparameters": params,
         "robots": venv.n,
+        "engine": "sb3",
+        "checkpoint_every": checkpoint_every,
+        "resumed_from": done if start_from is not None else None,
     }
     (out / "config.json").write_text(json.dumps(config, indent=2) + "\n")
     (out / "scenario.toml").write_text(config["scenario_toml"])
-    progress = _Progress(timesteps, out / "progress.csv", venv.n, quiet)
+    progress = _Progress(timesteps, out / "progress.csv", venv.n, quiet, done)
     checkpoints = CheckpointCallback(
-        max(timesteps // (5 * venv.num_envs), 1), str(out / "checkpoints"), name_prefix=algo
+        max((checkpoint_every or timesteps // 5) // venv.num_envs, 1),
+        str(out / "checkpoints"),
+        name_prefix=algo,
     )
     start = time.perf_counter()
-    model.learn(total_timesteps=timesteps, callback=CallbackList([progress, checkpoints]))
+    model.learn(
+        total_timesteps=max(timesteps - done, 0),
+        callback=CallbackList([progress, checkpoints]),
+        reset_num_timesteps=start_from is None,
+    )
     config["wall_s"] = time.perf_counter() - start
     config["env_s"] = venv.env_seconds
     config["env_share"] = venv.env_seconds / config["wall_s"]
     (out / "config.json").write_text(json.dumps(config, indent=2) + "\n")
     model.save(out / "model.zip")
     return out / "model.zip"
+
+
+def latest_sb3_checkpoint(folder: Path, algo: str) -> Path | None:
+    """The newest complete checkpoint ``{algo}_{steps}_steps.zip`` in ``folder`` (or None).
+
+    A checkpoint cut short by a kill is not a valid zip file and is skipped.
+    """
+    import zipfile
+
+    found = sorted(
+        (int(p.stem.split("_")[-2]), p)
+        for p in folder.glob(f"{algo}_*_steps.zip")
+        if p.stem.split("_")[-2].isdigit()
+    )
+    for _, path in reversed(found):
+        if zipfile.is_zipfile(path):
+            return path
+    return None
 
 
 def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
@@ -201,7 +226,65 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
         "--set 'policy_kwargs={\"net_arch\": [128, 128]}'",
     )
     p.add_argument("--quiet", action="store_true")
+    add_scale_args(p)
     return p
+
+
+def add_scale_args(p: argparse.ArgumentParser) -> None:
+    """The engine, Ray and checkpoint arguments of ``splitcbf train``."""
+    p.add_argument(
+        "--engine",
+        choices=("sb3", "rllib"),
+        default="sb3",
+        help="sb3: stable-baselines3 in this process; rllib: RLlib PPO on Ray (the rllib extra)",
+    )
+    p.add_argument(
+        "--num-env-runners",
+        type=int,
+        default=0,
+        help="rllib: Ray actors that sample (0: sample in this process)",
+    )
+    p.add_argument(
+        "--envs-per-runner",
+        type=int,
+        default=16,
+        help="rllib: scenario copies per runner, stepped as one batch",
+    )
+    p.add_argument(
+        "--address", default=None, help="rllib: a running Ray cluster (default: start Ray here)"
+    )
+    p.add_argument(
+        "--checkpoint-every",
+        type=int,
+        default=None,
+        metavar="STEPS",
+        help="robot-steps between checkpoints in OUT/checkpoints (default: 5 per run)",
+    )
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue OUT's run (its config.json settings) from its latest checkpoint",
+    )
+
+
+def resume_settings(args: argparse.Namespace, out: Path) -> None:
+    """Take a resumed run's settings from ``out/config.json`` (only ``--timesteps`` is new)."""
+    config_file = out / "config.json"
+    if not config_file.is_file():
+        print(f"--resume: {config_file} does not exist; starting a new run")
+        return
+    config = json.loads(config_file.read_text())
+    args.engine = config.get("engine", "sb3")
+    args.scenario = str(out / "scenario.toml")
+    for key in ("algo", "seed", "action_mode", "randomize"):
+        setattr(args, key, config[key])
+    args.checkpoint_every = config.get("checkpoint_every")
+    args.set = [f"{k}={json.dumps(v)}" for k, v in config["hyperparameters"].items()]
+    if args.engine == "sb3":
+        args.num_envs = config["num_envs"]
+    else:
+        args.num_env_runners = config["num_env_runners"]
+        args.envs_per_runner = config["envs_per_runner"]
 
 
 def _overrides(pairs: list[str]) -> dict[str, Any]:
@@ -226,6 +309,12 @@ def main(argv: Sequence[str] | None = None) -> int:
 def run(args: argparse.Namespace) -> int:
     """Run a parsed ``train`` command."""
     out = args.out or Path("runs") / "train" / load_scenario(args.scenario).name
+    if args.resume:
+        resume_settings(args, out)
+    if args.engine == "rllib":
+        from .rllib_train import run_rllib
+
+        return run_rllib(args, out, _overrides(args.set))
     path = train(
         args.scenario,
         args.algo,
@@ -236,6 +325,8 @@ def run(args: argparse.Namespace) -> int:
         args.action_mode,
         args.randomize,
         args.quiet,
+        resume=args.resume,
+        checkpoint_every=args.checkpoint_every,
         **_overrides(args.set),
     )
     print(f"saved {path}")

@@ -1,0 +1,309 @@
+"""``splitcbf sweep``: Monte-Carlo safety evaluation with exact confidence bounds.
+
+Episode ``e`` (of ``episodes``) uses seed ``s = seed + e``: on a scenario family it runs the
+family's scenario ``s`` (:data:`FAMILIES`), on a scenario (built-in or TOML) the scenario with
+its starts randomized by ``randomize`` from seed ``s``; the policy (default: the pure CBF
+baseline) is reset with ``s`` too. Per episode it counts every event of :data:`EVENTS`
+(:func:`episode_events`); over the sweep it reports, per event, the number of episodes in which
+it occurred, their rate and the exact one-sided Clopper-Pearson 95% upper confidence bound on
+the per-episode probability (:func:`clopper_pearson_upper`): with no event in n episodes the
+bound is ``1 - 0.05 ** (1 / n)`` (3.0e-5 for n = 100,000).
+
+Episodes run in this process (``workers`` = 1) or as Ray tasks; each finished episode is appended
+to ``OUT/episodes.jsonl`` at once, so ``resume`` skips the episodes already there after a kill.
+``OUT/sweep.json`` holds the settings and the table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from splitcbf_env import families
+from splitcbf_env.agents import make_policy, rollout
+from splitcbf_env.config import Scenario, load_scenario
+from splitcbf_env.envs.batched import BatchedEnv, Transition
+from splitcbf_env.safety.problem import FilterStatus
+from splitcbf_env.safety.qp_backend import POLYGON_ERROR
+
+from .distributed import run_jobs
+from .evaluate import add_ray_args, policy_settings
+
+__all__ = [
+    "EVENTS",
+    "FAMILIES",
+    "INVARIANT_TOL",
+    "SweepJob",
+    "clopper_pearson_upper",
+    "episode_events",
+    "run_sweep_episode",
+    "summarize_events",
+    "sweep",
+]
+
+FAMILIES: dict[str, Callable[[int], Scenario]] = {
+    "unblocked": families.unblocked,
+    "blocked": families.blocked,
+}
+"""Seeded scenario families: name -> generator of scenario ``seed``."""
+
+PLANNED_FAMILIES = {"failure": "the robot-failure family is not part of this version yet"}
+"""Families the command knows by name but cannot generate yet (a clean error)."""
+
+EVENTS = {
+    "collision": "robot-steps in contact with a teammate",
+    "penetration": "robot-steps overlapping an obstacle",
+    "missed_deadline": "tasks missed",
+    "early_warning": "tasks that got an early warning (nobody can make it)",
+    "relaxed_step": "steps in which a filter relaxed a row",
+    "qp_failure": "robot-steps answered by the fallback solver (status fallback)",
+    "invariant_break": "steps breaking sum alpha = 1, 0 <= alpha <= 1 or |u| <= v_max",
+}
+"""Event -> what its per-episode count counts (docs/model.md §8)."""
+
+INVARIANT_TOL = 1e-9
+"""Tolerance of the alpha invariants (sum over serving robots, bounds) and of |u| / v_max."""
+
+
+def clopper_pearson_upper(k: int, n: int, confidence: float = 0.95) -> float:
+    """Exact one-sided upper bound on a probability after ``k`` events in ``n`` trials."""
+    from scipy.stats import beta
+
+    if not 0 <= k <= n or n < 1:
+        raise ValueError(f"need 0 <= k <= n and n >= 1, got k={k}, n={n}")
+    return 1.0 if k == n else float(beta.ppf(confidence, k + 1, n - k))
+
+
+def _speed_tolerance(backend: str) -> float:
+    """How far |u| may exceed v_max (relative): the 128-gon's error with qpsolvers."""
+    return POLYGON_ERROR + INVARIANT_TOL if backend == "qpsolvers" else INVARIANT_TOL
+
+
+def episode_events(steps: list[Transition], v_max: np.ndarray, backend: str) -> dict[str, int]:
+    """Counts of every event of :data:`EVENTS` in copy 0's episode (a rollout, reset first)."""
+    moves = [tr for tr in steps[1:] if tr.output is not None]
+    status = np.stack([tr.output.result.status.reshape(tr.reward.shape)[0] for tr in moves])
+    robot = sum(int(np.sum(tr.output.events.robot_collision[0])) for tr in moves)
+    obstacle = sum(int(np.sum(tr.output.events.obstacle_collision[0])) for tr in moves)
+    warned = np.any(np.stack([tr.state.warning[0] for tr in moves]), axis=0)
+    speed_limit = v_max * (1.0 + _speed_tolerance(backend))
+    breaks = 0
+    for tr in moves:
+        st = tr.state
+        serving = st.pending[0][:, None] & (st.h[0] >= 0.0)
+        alpha = st.alpha[0]
+        total = np.sum(np.where(serving, alpha, 0.0), axis=-1)
+        bad_sum = np.any(np.abs(total - 1.0)[np.any(serving, axis=-1)] > INVARIANT_TOL)
+        bad_range = np.any((alpha < -INVARIANT_TOL) | (alpha > 1.0 + INVARIANT_TOL))
+        bad_speed = np.any(np.linalg.norm(tr.output.u[0], axis=-1) > speed_limit)
+        breaks += int(bad_sum or bad_range or bad_speed)
+    return {
+        "collision": robot,
+        "penetration": obstacle,
+        "missed_deadline": int(np.sum(moves[-1].state.missed[0])),
+        "early_warning": int(np.sum(warned)),
+        "relaxed_step": int(np.sum(np.any(status == FilterStatus.RELAXED, axis=-1))),
+        "qp_failure": int(np.sum(status == FilterStatus.FALLBACK)),
+        "invariant_break": breaks,
+    }
+
+
+@dataclass(frozen=True, slots=True)
+class SweepJob:
+    """One sweep episode: a family (generated from ``seed``) or a scenario, and the policy."""
+
+    episode: int
+    seed: int
+    policy: str
+    action_mode: str
+    backend: str
+    randomize: float
+    family: str | None = None
+    scenario: Scenario | None = None
+
+
+def run_sweep_episode(job: SweepJob) -> dict[str, Any]:
+    """A fresh env and policy, one episode: its JSONL row (episode, seed, steps, events)."""
+    sc = FAMILIES[job.family](job.seed) if job.family is not None else job.scenario
+    assert sc is not None
+    env = BatchedEnv(
+        sc, 1, action_mode=job.action_mode, backend=job.backend, randomize=job.randomize
+    )
+    steps = rollout(env, make_policy(job.policy, env), job.seed)
+    return {
+        "episode": job.episode,
+        "seed": job.seed,
+        "scenario": sc.name,
+        "steps": len(steps) - 1,
+        "events": episode_events(steps, env.world.v_max, job.backend),
+    }
+
+
+def summarize_events(rows: Sequence[dict[str, Any]]) -> dict[str, dict[str, float]]:
+    """Per event: episodes with it (count), their rate, the 95% upper bound, and the total."""
+    n = len(rows)
+    out = {}
+    for event in EVENTS:
+        counts = [row["events"][event] for row in rows]
+        k = sum(1 for c in counts if c > 0)
+        out[event] = {
+            "episodes": k,
+            "rate": k / n,
+            "upper95": clopper_pearson_upper(k, n),
+            "total": int(sum(counts)),
+        }
+    return out
+
+
+def format_events(summary: dict[str, dict[str, float]], n: int) -> str:
+    """The table: one line per event."""
+    lines = [
+        f"{'event':16s}{'episodes':>10s}{'rate':>12s}{'95% upper':>12s}{'total':>10s}  (n={n})"
+    ]
+    for event, s in summary.items():
+        lines.append(
+            f"{event:16s}{s['episodes']:>10d}{s['rate']:>12.3g}{s['upper95']:>12.3g}"
+            f"{s['total']:>10d}"
+        )
+    return "\n".join(lines)
+
+
+def _read_done(path: Path) -> dict[int, dict[str, Any]]:
+    """Finished episodes of a JSONL file (a line cut short by a kill is dropped)."""
+    done = {}
+    for line in path.read_text().splitlines() if path.is_file() else []:
+        try:
+            row = json.loads(line)
+        except json.JSONDecodeError:
+            continue
+        done[int(row["episode"])] = row
+    return done
+
+
+def sweep(
+    policy: str = "cbf",
+    family: str | None = None,
+    scenario: str | Path | Scenario | None = None,
+    episodes: int = 100,
+    seed: int = 0,
+    out: Path = Path("runs/sweep"),
+    workers: int = 1,
+    address: str | None = None,
+    randomize: float | None = None,
+    backend: str = "exact",
+    resume: bool = False,
+    quiet: bool = False,
+) -> dict[str, Any]:
+    """Run the sweep (see the module docstring); return ``sweep.json``'s content."""
+    from tqdm import tqdm
+
+    if (family is None) == (scenario is None):
+        raise SystemExit("sweep: give exactly one of --family and --scenario")
+    if family in PLANNED_FAMILIES:
+        raise SystemExit(f"--family {family}: {PLANNED_FAMILIES[family]}")
+    if family is not None and family not in FAMILIES:
+        raise SystemExit(f"--family {family!r}: known families are {', '.join(FAMILIES)}")
+    if episodes < 1:
+        raise SystemExit(f"--episodes must be >= 1, got {episodes}")
+    first = FAMILIES[family](seed) if family is not None else load_scenario(scenario)  # type: ignore[arg-type]
+    radius = 0.0 if family is not None and randomize is None else randomize
+    sc, mode, radius = policy_settings(policy, first, None, radius)
+    settings = {
+        "policy": policy,
+        "family": family,
+        "scenario": None if family is not None else sc.name,
+        "episodes": episodes,
+        "seed": seed,
+        "randomize": radius,
+        "action_mode": mode,
+        "backend": backend,
+    }
+    out.mkdir(parents=True, exist_ok=True)
+    settings_file, rows_file = out / "sweep.json", out / "episodes.jsonl"
+    done: dict[int, dict[str, Any]] = {}
+    if resume and settings_file.is_file():
+        before = json.loads(settings_file.read_text())["settings"]
+        changed = [k for k in settings if k != "episodes" and before.get(k) != settings[k]]
+        if changed:
+            raise SystemExit(
+                f"--resume: {out} holds a sweep with other settings ({changed[0]}: "
+                f"{before.get(changed[0])!r}, now {settings[changed[0]]!r})"
+            )
+        done = {e: row for e, row in _read_done(rows_file).items() if e < episodes}
+    elif rows_file.exists():
+        rows_file.unlink()
+    settings_file.write_text(json.dumps({"settings": settings}, indent=2) + "\n")
+    jobs = [
+        SweepJob(e, seed + e, policy, mode, backend, radius, family, None if family else sc)
+        for e in range(episodes)
+        if e not in done
+    ]
+    bar = tqdm(total=episodes, initial=len(done), unit="episode", disable=quiet, file=sys.stderr)
+    with rows_file.open("a") as f:
+
+        def record(_: int, row: dict[str, Any]) -> None:
+            f.write(json.dumps(row) + "\n")
+            f.flush()
+            done[row["episode"]] = row
+            bar.update(1)
+
+        run_jobs(run_sweep_episode, jobs, workers, address, on_result=record)
+    bar.close()
+    rows = [done[e] for e in range(episodes)]
+    report = {"settings": settings, "events": EVENTS, "summary": summarize_events(rows)}
+    settings_file.write_text(json.dumps(report, indent=2) + "\n")
+    return report
+
+
+def add_sweep_args(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
+    """Arguments of ``splitcbf sweep``."""
+    p.add_argument("--policy", default="cbf", help="a policy spec, as for evaluate (default cbf)")
+    p.add_argument(
+        "--family",
+        choices=[*FAMILIES, *PLANNED_FAMILIES],
+        default=None,
+        help="a seeded scenario family (episode e: scenario seed + e)",
+    )
+    p.add_argument("--scenario", default=None, help="or a built-in name or TOML file")
+    p.add_argument(
+        "--randomize",
+        type=float,
+        default=None,
+        help="start perturbation radius (default 0 on a family, 30 on a scenario)",
+    )
+    p.add_argument("--episodes", type=int, default=100)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--backend", choices=("exact", "qpsolvers"), default="exact")
+    p.add_argument("--out", type=Path, default=Path("runs/sweep"))
+    p.add_argument("--resume", action="store_true", help="skip the episodes already in OUT")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_ray_args(p)
+    return p
+
+
+def run_sweep(args: argparse.Namespace) -> int:
+    """Run a parsed ``sweep`` command."""
+    report = sweep(
+        args.policy,
+        args.family,
+        args.scenario,
+        args.episodes,
+        args.seed,
+        args.out,
+        args.workers,
+        args.address,
+        args.randomize,
+        args.backend,
+        args.resume,
+        args.quiet,
+    )
+    print(format_events(report["summary"], args.episodes))
+    print(f"wrote {args.out / 'sweep.json'}, {args.out / 'episodes.jsonl'}")
+    return 0

@@ -1,0 +1,57 @@
+"""A training output folder of either engine: its ``config.json`` and the policy it trained.
+
+``splitcbf train`` writes ``config.json`` into its output folder with ``engine`` = ``"sb3"``
+(``model.zip`` beside it) or ``"rllib"`` (the shared RLModule in ``model/``, checkpoints in
+``checkpoints/``). A policy path is that folder or a model inside it: an SB3 ``.zip`` file, or an
+RLlib checkpoint or RLModule folder; ``config.json`` is looked up in the path's folder and the
+folders above it.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+from splitcbf_env.agents.base import Policy
+from splitcbf_env.agents.registry import PolicyError
+
+__all__ = ["ENGINES", "load_policy", "training_config"]
+
+ENGINES = ("sb3", "rllib")
+"""The training engines; ``config.json``'s ``engine`` (absent: ``"sb3"``, older outputs)."""
+
+_DEFAULT_MODEL = {"sb3": "model.zip", "rllib": "model"}
+
+
+def training_config(path: Path) -> tuple[Path, dict[str, Any]]:
+    """The model and ``config.json`` of a training output folder or of a model inside it."""
+    path = Path(path)
+    for folder in [path, *path.parents][:5]:
+        config_file = folder / "config.json"
+        if folder.is_dir() and config_file.is_file():
+            break
+    else:
+        raise PolicyError(
+            f"--policy {path}: no config.json in it or above it (a model needs the config.json "
+            "that `splitcbf train` writes into its output folder)"
+        )
+    config = json.loads(config_file.read_text())
+    engine = config.get("engine", "sb3")
+    if engine not in ENGINES:
+        raise PolicyError(f"--policy {path}: {config_file} names an unknown engine {engine!r}")
+    model = folder / _DEFAULT_MODEL[engine] if path == folder else path
+    if not model.exists():
+        raise PolicyError(f"--policy {path}: no model {model} (did the {engine} run finish?)")
+    return model, {**config, "engine": engine}
+
+
+def load_policy(path: Path) -> Policy:
+    """The trained policy at ``path``, for the engine its ``config.json`` names."""
+    if training_config(path)[1]["engine"] == "rllib":
+        from .rllib_policy import RLlibPolicy
+
+        return RLlibPolicy(path)
+    from .sb3_policy import SB3Policy
+
+    return SB3Policy(path)

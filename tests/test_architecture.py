@@ -1,4 +1,4 @@
-"""Dependency rules: the math imports no RL stack; the main job does not load torch."""
+"""Dependency rules: the math imports no RL stack; the main job and the env load no torch or Ray."""
 
 import ast
 import subprocess
@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 PACKAGE = Path(__file__).resolve().parents[1] / "splitcbf_env"
-FORBIDDEN = {"gymnasium", "pettingzoo", "supersuit", "stable_baselines3", "torch"}
+FORBIDDEN = {"gymnasium", "pettingzoo", "supersuit", "stable_baselines3", "torch", "ray"}
 
 
 @pytest.mark.parametrize("sub", ["core", "safety"])
@@ -29,7 +29,7 @@ def test_main_job_does_not_import_torch(tmp_path):
     code = (
         "import sys; from splitcbf_env.cli import main; "
         f"main(['simulate', '--out', {str(tmp_path)!r}, '--quiet']); "
-        "assert 'torch' not in sys.modules and 'stable_baselines3' not in sys.modules"
+        "assert not {'torch', 'stable_baselines3', 'ray'} & set(sys.modules)"
     )
     subprocess.run([sys.executable, "-c", code], check=True, capture_output=True)
 
@@ -38,6 +38,15 @@ def test_pettingzoo_env_does_not_import_torch():
     code = (
         "import sys, numpy as np, splitcbf_env; e = splitcbf_env.parallel_env('paper_s2'); "
         "e.reset(seed=0); e.step({a: np.zeros(2) for a in e.agents}); "
-        "assert 'torch' not in sys.modules and 'stable_baselines3' not in sys.modules"
+        "assert not {'torch', 'stable_baselines3', 'ray'} & set(sys.modules)"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True, capture_output=True)
+
+
+def test_sweep_of_a_builtin_policy_does_not_import_torch_or_ray(tmp_path):
+    code = (
+        "import sys; from splitcbf_env.cli import main; "
+        f"main(['sweep', '--family', 'blocked', '--episodes', '1', '--out', {str(tmp_path)!r}, "
+        "'--quiet']); assert not {'torch', 'stable_baselines3', 'ray'} & set(sys.modules)"
     )
     subprocess.run([sys.executable, "-c", code], check=True, capture_output=True)

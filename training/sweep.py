@@ -237,8 +237,8 @@ def sweep(
                 f"{before.get(changed[0])!r}, now {settings[changed[0]]!r})"
             )
         done = {e: row for e, row in _read_done(rows_file).items() if e < episodes}
-    elif rows_file.exists():
-        rows_file.unlink()
+    # keep only complete rows: a line cut short by a kill must not swallow the next one
+    rows_file.write_text("".join(json.dumps(row) + "\n" for row in done.values()))
     settings_file.write_text(json.dumps({"settings": settings}, indent=2) + "\n")
     jobs = [
         SweepJob(e, seed + e, policy, mode, backend, radius, family, None if family else sc)

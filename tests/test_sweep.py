@@ -1,0 +1,122 @@
+"""``splitcbf sweep``: exact bounds, event counts against a serial recount, Ray, resume."""
+
+import dataclasses
+import json
+import math
+
+import numpy as np
+import pytest
+
+pytest.importorskip("scipy")
+
+from splitcbf_env import families
+from splitcbf_env.agents import CBFBaseline, rollout
+from splitcbf_env.cli import main
+from splitcbf_env.envs.batched import BatchedEnv
+from splitcbf_env.safety.problem import FilterStatus
+from splitcbf_env.training.sweep import (
+    EVENTS,
+    clopper_pearson_upper,
+    episode_events,
+    summarize_events,
+    sweep,
+)
+
+
+def test_clopper_pearson_against_known_values():
+    assert clopper_pearson_upper(0, 100_000) == pytest.approx(2.9957e-5, rel=1e-4)
+    for n in (1, 7, 50, 1000):
+        assert clopper_pearson_upper(0, n) == pytest.approx(1 - 0.05 ** (1 / n), rel=1e-12)
+    assert clopper_pearson_upper(1, 10) == pytest.approx(0.39416, abs=1e-5)  # tables
+    assert clopper_pearson_upper(5, 5) == 1.0
+    for k, n in ((1, 10), (3, 40), (17, 200)):  # the bound p solves P(X <= k | n, p) = 0.05
+        p = clopper_pearson_upper(k, n)
+        cdf = sum(math.comb(n, i) * p**i * (1 - p) ** (n - i) for i in range(k + 1))
+        assert cdf == pytest.approx(0.05, abs=1e-9)
+    with pytest.raises(ValueError, match="0 <= k <= n"):
+        clopper_pearson_upper(3, 2)
+
+
+def _recount(seed):
+    """Serial recount of one blocked-family episode from the per-robot infos alone."""
+    env = BatchedEnv(families.blocked(seed), 1)
+    steps = rollout(env, CBFBaseline(env), seed)[1:]
+    info = {k: np.stack([tr.info[k][0] for tr in steps]) for k in steps[0].info}
+    status = info["filter_status"]
+    serving = ~(info["tasks_satisfied"] | info["deadline_missed"]) & (info["h"] >= 0)
+    sums = np.sum(np.where(serving, info["alpha"], 0.0), axis=1)  # over robots (T, M)
+    has = np.any(serving, axis=1)
+    speed = np.linalg.norm(info["u_safe"], axis=-1) > env.world.v_max * (1 + 1e-9)
+    bad = np.any(has & (np.abs(sums - 1) > 1e-9), axis=1) | np.any(speed, axis=1)
+    return {
+        "missed_deadline": int(np.sum(info["deadline_missed"][-1, 0])),
+        "early_warning": int(np.sum(np.any(info["deadline_warning"][:, 0], axis=0))),
+        "relaxed_step": int(np.sum(np.any(status == FilterStatus.RELAXED, axis=1))),
+        "qp_failure": int(np.sum(status == FilterStatus.FALLBACK)),
+        "contacts": int(np.sum(info["collision"])),
+        "invariant_break": int(np.sum(bad)),
+    }
+
+
+def test_sweep_counts_equal_a_serial_recount(tmp_path):
+    report = sweep(family="blocked", episodes=4, seed=3, out=tmp_path, quiet=True)
+    rows = [json.loads(line) for line in (tmp_path / "episodes.jsonl").read_text().splitlines()]
+    assert [r["episode"] for r in rows] == [0, 1, 2, 3]
+    for row in rows:
+        expected = _recount(row["seed"])
+        events = row["events"]
+        assert events["collision"] + events["penetration"] == expected.pop("contacts")
+        assert {k: events[k] for k in expected} == expected
+    assert sum(r["events"]["relaxed_step"] > 0 for r in rows) > 0  # the recount sees events
+    summary = report["summary"]
+    assert (
+        summary
+        == summarize_events(rows)
+        == json.loads((tmp_path / "sweep.json").read_text())["summary"]
+    )
+    for event in EVENTS:
+        k = sum(r["events"][event] > 0 for r in rows)
+        assert summary[event]["episodes"] == k and summary[event]["rate"] == k / 4
+        assert summary[event]["upper95"] == clopper_pearson_upper(k, 4)
+
+
+def test_invariant_breaks_are_counted():
+    env = BatchedEnv("paper_s1", 1)
+    steps = rollout(env, CBFBaseline(env), 0)
+    assert episode_events(steps, env.world.v_max, "exact")["invariant_break"] == 0
+    tr = steps[5]
+    broken = dataclasses.replace(tr.state, alpha=tr.state.alpha * 0.9)  # sum alpha = 0.9
+    steps[5] = dataclasses.replace(tr, state=broken)
+    assert episode_events(steps, env.world.v_max, "exact")["invariant_break"] == 1
+
+
+def _rows(folder):
+    return {r["episode"]: r for r in map(json.loads, (folder / "episodes.jsonl").open())}
+
+
+def test_sweep_on_ray_equals_serial_and_resumes(local_ray, tmp_path):
+    sweep(scenario="paper_s2", randomize=25.0, episodes=4, out=tmp_path / "a", quiet=True)
+    serial = _rows(tmp_path / "a")
+    argv = ["sweep", "--scenario", "paper_s2", "--randomize", "25", "--workers", "2"]
+    out = tmp_path / "b"
+    assert main([*argv, "--episodes", "3", "--out", str(out), "--quiet"]) == 0
+    assert _rows(out) == {e: serial[e] for e in range(3)}
+    lines = (out / "episodes.jsonl").read_text().splitlines()
+    kept = json.loads(lines[0])
+    kept["events"]["relaxed_step"] = 999  # marks a kept episode: it must not run again
+    cut = [json.dumps(kept), lines[1], lines[2][:17]]  # the last line cut short by a kill
+    (out / "episodes.jsonl").write_text("\n".join(cut))
+    assert main([*argv, "--episodes", "4", "--out", str(out), "--resume", "--quiet"]) == 0
+    rows = _rows(out)
+    assert sorted(rows) == [0, 1, 2, 3] and rows[kept["episode"]] == kept
+    assert all(rows[e] == serial[e] for e in rows if e != kept["episode"])
+
+
+def test_sweep_rejects_what_it_cannot_run(tmp_path, capsys):
+    with pytest.raises(SystemExit, match="robot-failure family is not part of this version"):
+        main(["sweep", "--family", "failure", "--episodes", "2", "--out", str(tmp_path)])
+    sweep(family="unblocked", episodes=1, out=tmp_path, quiet=True)
+    with pytest.raises(SystemExit, match="other settings \\(family: 'unblocked', now 'blocked'\\)"):
+        sweep(family="blocked", episodes=2, out=tmp_path, resume=True, quiet=True)
+    with pytest.raises(SystemExit, match="exactly one of --family and --scenario"):
+        sweep(episodes=2, out=tmp_path)

@@ -11,6 +11,7 @@ since every job is a pure function of its arguments the retried result is the sa
 from __future__ import annotations
 
 import contextlib
+import logging
 import os
 from collections import deque
 from collections.abc import Callable, Iterator, Sequence
@@ -34,9 +35,9 @@ def ray_session(address: str | None = None) -> Iterator[None]:
         yield
         return
     if address:
-        ray.init(address=address, logging_level="warning")
+        ray.init(address=address, logging_level=logging.WARNING)
     else:
-        ray.init(num_cpus=os.cpu_count(), include_dashboard=False, logging_level="warning")
+        ray.init(num_cpus=os.cpu_count(), include_dashboard=False, logging_level=logging.WARNING)
     try:
         yield
     finally:

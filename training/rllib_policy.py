@@ -51,4 +51,4 @@ class RLlibPolicy:
         with torch.no_grad():
             out = self.module.forward_inference({"obs": flat})
             actions = self._dist.from_logits(out["action_dist_inputs"]).to_deterministic().sample()
-        return np.clip(actions.numpy(), -1.0, 1.0).reshape(*obs.shape[:2], 2)
+        return np.clip(np.asarray(actions), -1.0, 1.0).reshape(*obs.shape[:2], 2)

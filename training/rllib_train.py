@@ -24,6 +24,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import ray
 from ray.rllib.algorithms.ppo import PPOConfig
 from ray.rllib.callbacks.callbacks import RLlibCallback
@@ -75,7 +76,7 @@ class StatsEnv(SplitCBFMultiAgentEnv):
     def step(self, action_dict: Any) -> Any:
         """Step, then record the statistics of every copy whose episode ended."""
         start = time.perf_counter()
-        live = self._live.any(axis=1)
+        live = np.any(self._live, axis=1)
         result = super().step(action_dict)
         assert self.last is not None
         self.finished.extend(stats for _, stats in self._tally.add(self.last, live))
@@ -86,7 +87,9 @@ class StatsEnv(SplitCBFMultiAgentEnv):
 class StatsCallback(RLlibCallback):
     """Hands each runner's finished-episode statistics and env time to the driver."""
 
-    def on_sample_end(self, *, env_runner: Any, metrics_logger: Any, **kwargs: Any) -> None:
+    def on_sample_end(  # type: ignore[override]  # RLlib passes these by keyword
+        self, *, env_runner: Any, metrics_logger: Any, **kwargs: Any
+    ) -> None:
         """Log the statistics gathered since the last ``sample()`` call as item series."""
         env = env_runner.env.envs[0].unwrapped
         for stats in env.finished:
@@ -287,7 +290,9 @@ def train_rllib(
         writer.close()
         model = out / "model"
         shutil.rmtree(model, ignore_errors=True)
-        algo.get_module(MODULE_ID).save_to_path(str(model.resolve()))
+        module = algo.get_module(MODULE_ID)
+        assert module is not None
+        module.save_to_path(str(model.resolve()))
         algo.stop()
     wall = time.perf_counter() - session_start
     runners_n = max(num_env_runners, 1)

@@ -88,26 +88,26 @@ def _speed_tolerance(backend: str) -> float:
 
 def episode_events(steps: list[Transition], v_max: np.ndarray, backend: str) -> dict[str, int]:
     """Counts of every event of :data:`EVENTS` in copy 0's episode (a rollout, reset first)."""
-    moves = [tr for tr in steps[1:] if tr.output is not None]
-    status = np.stack([tr.output.result.status.reshape(tr.reward.shape)[0] for tr in moves])
-    robot = sum(int(np.sum(tr.output.events.robot_collision[0])) for tr in moves)
-    obstacle = sum(int(np.sum(tr.output.events.obstacle_collision[0])) for tr in moves)
-    warned = np.any(np.stack([tr.state.warning[0] for tr in moves]), axis=0)
+    moves = [(tr, tr.output) for tr in steps[1:] if tr.output is not None]
+    status = np.stack([out.result.status.reshape(tr.reward.shape)[0] for tr, out in moves])
+    robot = sum(int(np.sum(out.events.robot_collision[0])) for _, out in moves)
+    obstacle = sum(int(np.sum(out.events.obstacle_collision[0])) for _, out in moves)
+    warned = np.any(np.stack([tr.state.warning[0] for tr, _ in moves]), axis=0)
     speed_limit = v_max * (1.0 + _speed_tolerance(backend))
     breaks = 0
-    for tr in moves:
+    for tr, out in moves:
         st = tr.state
         serving = st.pending[0][:, None] & (st.h[0] >= 0.0)
         alpha = st.alpha[0]
         total = np.sum(np.where(serving, alpha, 0.0), axis=-1)
         bad_sum = np.any(np.abs(total - 1.0)[np.any(serving, axis=-1)] > INVARIANT_TOL)
         bad_range = np.any((alpha < -INVARIANT_TOL) | (alpha > 1.0 + INVARIANT_TOL))
-        bad_speed = np.any(np.linalg.norm(tr.output.u[0], axis=-1) > speed_limit)
+        bad_speed = np.any(np.linalg.norm(out.u[0], axis=-1) > speed_limit)
         breaks += int(bad_sum or bad_range or bad_speed)
     return {
         "collision": robot,
         "penetration": obstacle,
-        "missed_deadline": int(np.sum(moves[-1].state.missed[0])),
+        "missed_deadline": int(np.sum(moves[-1][0].state.missed[0])),
         "early_warning": int(np.sum(warned)),
         "relaxed_step": int(np.sum(np.any(status == FilterStatus.RELAXED, axis=-1))),
         "qp_failure": int(np.sum(status == FilterStatus.FALLBACK)),

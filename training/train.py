@@ -147,9 +147,8 @@ def train(
     )
     start_from = latest_sb3_checkpoint(out / "checkpoints", algo) if resume else None
     if start_from is not None:
-        model = ALGOS[algo].load(
-            start_from, env=venv, device="cpu", tensorboard_log=str(out / "tb")
-        )
+        loader: Any = ALGOS[algo]
+        model = loader.load(start_from, env=venv, device="cpu", tensorboard_log=str(out / "tb"))
     done = model.num_timesteps
     config: dict[str, Any] = {
         "scenario": sc.name,

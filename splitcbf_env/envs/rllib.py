@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 from ray.rllib.env.multi_agent_env import MultiAgentEnv
+from ray.rllib.utils.typing import AgentID, MultiAgentDict
 
 from ..types import BoolArray
 from .batched import BatchedEnv, Transition
@@ -66,8 +67,8 @@ class SplitCBFMultiAgentEnv(MultiAgentEnv):
         self._ids = np.array(
             [[agent_id(e, i) for i in range(self.n)] for e in range(copies)], dtype=object
         )
-        self.possible_agents = list(self._ids.reshape(-1))
-        self.agents: list[str] = []
+        self.possible_agents: list[AgentID] = list(self._ids.reshape(-1))
+        self.agents: list[AgentID] = []
         obs_space = spaces.Box(-1.0, 1.0, (self.core.obs_dim,), np.float32)
         act_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
         self.observation_spaces = dict.fromkeys(self.possible_agents, obs_space)
@@ -76,9 +77,9 @@ class SplitCBFMultiAgentEnv(MultiAgentEnv):
         self._terminated = np.zeros(copies, dtype=bool)
         self.last: Transition | None = None
 
-    def reset(
+    def reset(  # type: ignore[override]  # RLlib's multi-agent reset, not gymnasium's
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
-    ) -> tuple[dict[str, np.ndarray], dict[str, dict[str, Any]]]:
+    ) -> tuple[MultiAgentDict, MultiAgentDict]:
         """Start all E copies; an int ``seed`` seeds copy e with seed + e."""
         tr = self.core.reset(seed=seed)
         self.last = tr
@@ -87,19 +88,19 @@ class SplitCBFMultiAgentEnv(MultiAgentEnv):
         self.agents = list(self.possible_agents)
         return self._select(tr.obs, self._live), self._infos(tr, self._live)
 
-    def _select(self, values: np.ndarray, mask: BoolArray) -> dict[str, Any]:
+    def _select(self, values: np.ndarray, mask: BoolArray) -> MultiAgentDict:
         """``values`` ``(E, N, ...)`` as a dict over the agents in ``mask`` ``(E, N)``."""
         return dict(zip(self._ids[mask], values[mask], strict=True))
 
-    def _infos(self, tr: Transition, mask: BoolArray) -> dict[str, dict[str, Any]]:
+    def _infos(self, tr: Transition, mask: BoolArray) -> MultiAgentDict:
         if not self.full_infos:
             return {aid: {} for aid in self._ids[mask].tolist()}
         dicts = np.array(robot_dicts(tr.info), dtype=object).reshape(self.copies, self.n)
         return dict(zip(self._ids[mask], dicts[mask], strict=True))
 
-    def _actions(self, action_dict: Mapping[str, Any]) -> np.ndarray:
+    def _actions(self, action_dict: MultiAgentDict) -> np.ndarray:
         """The actions ``(E, N, 2)``; agents that left act zero (their copy idles)."""
-        unknown = sorted(set(action_dict) - set(self.agents))
+        unknown = sorted(map(str, set(action_dict) - set(self.agents)))
         if unknown:
             raise ValueError(f"action given for unknown or finished agent {unknown[0]!r}")
         out = np.zeros((self.copies, self.n, 2))
@@ -116,15 +117,9 @@ class SplitCBFMultiAgentEnv(MultiAgentEnv):
         truncated = np.repeat(tr.truncated[:, None], self.n, axis=1) & ~terminated
         return self._live & terminated, self._live & truncated
 
-    def step(
-        self, action_dict: Mapping[str, Any]
-    ) -> tuple[
-        dict[str, np.ndarray],
-        dict[str, float],
-        dict[str, bool],
-        dict[str, bool],
-        dict[str, dict[str, Any]],
-    ]:
+    def step(  # type: ignore[override]  # RLlib's multi-agent step, not gymnasium's
+        self, action_dict: MultiAgentDict
+    ) -> tuple[MultiAgentDict, MultiAgentDict, MultiAgentDict, MultiAgentDict, MultiAgentDict]:
         """Step all copies; the agents that acted get their observation, reward and flags."""
         tr = self.core.step(self._actions(action_dict))
         self.last = tr

@@ -12,6 +12,7 @@ pytest.importorskip("scipy")
 from splitcbf_env import families
 from splitcbf_env.agents import CBFBaseline, rollout
 from splitcbf_env.cli import main
+from splitcbf_env.config import ScenarioError
 from splitcbf_env.envs.batched import BatchedEnv
 from splitcbf_env.safety.problem import FilterStatus
 from splitcbf_env.training.sweep import (
@@ -120,3 +121,11 @@ def test_sweep_rejects_what_it_cannot_run(tmp_path, capsys):
         sweep(family="blocked", episodes=2, out=tmp_path, resume=True, quiet=True)
     with pytest.raises(SystemExit, match="exactly one of --family and --scenario"):
         sweep(episodes=2, out=tmp_path)
+
+
+def test_an_invalid_family_scenario_is_left_out_and_listed(tmp_path):
+    with pytest.raises(ScenarioError, match="starts inside obstacles"):
+        families.blocked(150)  # a robot starts inside the obstacle
+    report = sweep(family="blocked", episodes=2, seed=149, out=tmp_path, quiet=True)
+    assert report["episodes"] == 1 and list(report["invalid_scenarios"]) == [150]
+    assert report["summary"]["relaxed_step"]["upper95"] == 1.0  # n = 1, the event occurred

@@ -217,9 +217,17 @@ def train_rllib(
     resume: bool = False,
     checkpoint_every: int | None = None,
     hyper: dict[str, Any] | None = None,
+    torch_threads: int = 1,
 ) -> Path:
-    """Train; return the folder of the saved shared module (see the module docstring)."""
+    """Train; return the folder of the saved shared module (see the module docstring).
+
+    ``torch_threads`` is this process's torch thread count (learner, and sampling when
+    ``num_env_runners`` = 0); Ray's env runners use one thread each.
+    """
+    import torch
     from torch.utils.tensorboard import SummaryWriter
+
+    torch.set_num_threads(torch_threads)
 
     if num_env_runners < 0 or envs_per_runner < 1:
         raise SystemExit("--num-env-runners must be >= 0 and --envs-per-runner >= 1")
@@ -248,6 +256,7 @@ def train_rllib(
         "hyperparameters": params,
         "robots": len(sc.robots),
         "checkpoint_every": checkpoint_every,
+        "torch_threads": torch_threads,
         "resumed_from": done if start_from is not None else None,
         "ray": ray.__version__,
     }
@@ -324,6 +333,7 @@ def run_rllib(args: argparse.Namespace, out: Path, hyper: dict[str, Any]) -> int
         resume=args.resume,
         checkpoint_every=args.checkpoint_every,
         hyper=hyper,
+        torch_threads=args.torch_threads,
     )
     print(f"saved {path}")
     return 0

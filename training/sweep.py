@@ -9,6 +9,8 @@ it occurred, their rate and the exact one-sided Clopper-Pearson 95% upper confid
 the per-episode probability (:func:`clopper_pearson_upper`): with no event in n episodes the
 bound is ``1 - 0.05 ** (1 / n)`` (3.0e-5 for n = 100,000).
 
+A family seed whose scenario fails validation (``blocked`` generates a robot inside the obstacle
+for about 3 seeds in 1000) is left out of the statistics and listed in ``invalid_scenarios``.
 Episodes run in this process (``workers`` = 1) or as Ray tasks; each finished episode is appended
 to ``OUT/episodes.jsonl`` at once, so ``resume`` skips the episodes already there after a kill.
 ``OUT/sweep.json`` holds the settings and the table.
@@ -28,7 +30,7 @@ import numpy as np
 
 from splitcbf_env import families
 from splitcbf_env.agents import make_policy, rollout
-from splitcbf_env.config import Scenario, load_scenario
+from splitcbf_env.config import Scenario, ScenarioError, load_scenario
 from splitcbf_env.envs.batched import BatchedEnv, Transition
 from splitcbf_env.safety.problem import FilterStatus
 from splitcbf_env.safety.qp_backend import POLYGON_ERROR
@@ -130,8 +132,15 @@ class SweepJob:
 
 
 def run_sweep_episode(job: SweepJob) -> dict[str, Any]:
-    """A fresh env and policy, one episode: its JSONL row (episode, seed, steps, events)."""
-    sc = FAMILIES[job.family](job.seed) if job.family is not None else job.scenario
+    """A fresh env and policy, one episode: its JSONL row (episode, seed, steps, events).
+
+    A family seed whose generated scenario fails validation gives a row with ``invalid`` (the
+    error) instead: it is left out of the statistics and listed in the report.
+    """
+    try:
+        sc = FAMILIES[job.family](job.seed) if job.family is not None else job.scenario
+    except ScenarioError as exc:
+        return {"episode": job.episode, "seed": job.seed, "invalid": str(exc)}
     assert sc is not None
     env = BatchedEnv(
         sc, 1, action_mode=job.action_mode, backend=job.backend, randomize=job.randomize
@@ -256,8 +265,17 @@ def sweep(
 
         run_jobs(run_sweep_episode, jobs, workers, address, on_result=record)
     bar.close()
-    rows = [done[e] for e in range(episodes)]
-    report = {"settings": settings, "events": EVENTS, "summary": summarize_events(rows)}
+    rows = [done[e] for e in range(episodes) if "invalid" not in done[e]]
+    invalid = {done[e]["seed"]: done[e]["invalid"] for e in range(episodes) if "invalid" in done[e]}
+    if not rows:
+        raise SystemExit(f"sweep: no valid scenario among {episodes} episodes: {invalid}")
+    report = {
+        "settings": settings,
+        "events": EVENTS,
+        "episodes": len(rows),
+        "invalid_scenarios": invalid,
+        "summary": summarize_events(rows),
+    }
     settings_file.write_text(json.dumps(report, indent=2) + "\n")
     return report
 
@@ -304,6 +322,8 @@ def run_sweep(args: argparse.Namespace) -> int:
         args.resume,
         args.quiet,
     )
-    print(format_events(report["summary"], args.episodes))
+    print(format_events(report["summary"], report["episodes"]))
+    for seed, error in report["invalid_scenarios"].items():
+        print(f"left out: seed {seed} generates an invalid scenario ({error})")
     print(f"wrote {args.out / 'sweep.json'}, {args.out / 'episodes.jsonl'}")
     return 0

@@ -253,6 +253,12 @@ def add_scale_args(p: argparse.ArgumentParser) -> None:
         "--address", default=None, help="rllib: a running Ray cluster (default: start Ray here)"
     )
     p.add_argument(
+        "--torch-threads",
+        type=int,
+        default=1,
+        help="rllib: torch threads of this process (learner; sampling with 0 runners)",
+    )
+    p.add_argument(
         "--checkpoint-every",
         type=int,
         default=None,
@@ -284,6 +290,7 @@ def resume_settings(args: argparse.Namespace, out: Path) -> None:
     else:
         args.num_env_runners = config["num_env_runners"]
         args.envs_per_runner = config["envs_per_runner"]
+        args.torch_threads = config.get("torch_threads", 1)
 
 
 def _overrides(pairs: list[str]) -> dict[str, Any]:

@@ -27,7 +27,7 @@ _DEFAULT_MODEL = {"sb3": "model.zip", "rllib": "model"}
 def training_config(path: Path) -> tuple[Path, dict[str, Any]]:
     """The model and ``config.json`` of a training output folder or of a model inside it."""
     path = Path(path)
-    for folder in [path, *path.parents][:5]:
+    for folder in [path, *path.parents][:8]:
         config_file = folder / "config.json"
         if folder.is_dir() and config_file.is_file():
             break

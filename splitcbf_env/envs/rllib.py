@@ -112,7 +112,11 @@ class SplitCBFMultiAgentEnv(MultiAgentEnv):
         return out
 
     def _leaving(self, tr: Transition) -> tuple[BoolArray, BoolArray]:
-        """Which live agents leave now, terminated or truncated ``(E, N)`` each."""
+        """Which live agents leave now, terminated or truncated ``(E, N)`` each.
+
+        Every agent of a copy leaves with its copy; a robot that fails would leave on its own
+        with ``terminated |= tr.state.failed`` (docs/model.md §9), the only change it needs.
+        """
         terminated = np.repeat(tr.terminated[:, None], self.n, axis=1)
         truncated = np.repeat(tr.truncated[:, None], self.n, axis=1) & ~terminated
         return self._live & terminated, self._live & truncated

@@ -33,14 +33,14 @@ def local_ray(tmp_path_factory):
 
 @pytest.fixture
 def wait_for():
-    """``wait_for(pattern, folder, proc)``: poll until a file matching ``pattern`` appears in
-    ``folder`` while the subprocess ``proc`` still runs (a guard of 300 s against hangs)."""
+    """``wait_for(ready, proc, log)``: poll ``ready()`` until it holds while the subprocess
+    ``proc`` (writing to the file ``log``) still runs; a guard of 300 s against hangs."""
 
-    def wait(pattern, folder, proc, limit=300.0):
+    def wait(ready, proc, log, limit=300.0):
         deadline = time.monotonic() + limit
-        while not list(folder.glob(pattern)):
-            assert proc.poll() is None, proc.stdout.read() if proc.stdout else ""
-            assert time.monotonic() < deadline, f"no {pattern} appeared"
+        while not ready():
+            assert proc.poll() is None, f"the run ended early: {log.read_text()[-2000:]}"
+            assert time.monotonic() < deadline, "no checkpoint appeared"
             time.sleep(0.05)
 
     return wait

@@ -18,12 +18,14 @@ def test_sb3_resume_after_sigkill(tmp_path, wait_for):
     argv = [sys.executable, "-m", "splitcbf_env.training.train", "--scenario", "search"]
     argv += ["--num-envs", "1", "--timesteps", "5120", "--checkpoint-every", "1024"]
     argv += ["--set", "batch_size=256", "--set", "n_epochs=1", "--out", str(out), "--quiet"]
-    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
-    wait_for("checkpoints/ppo_*_steps.zip", out, proc)
-    os.kill(proc.pid, signal.SIGKILL)
-    proc.wait()
     from splitcbf_env.training.train import latest_sb3_checkpoint
 
+    log = tmp_path / "train.log"
+    with log.open("w") as f:
+        proc = subprocess.Popen(argv, stdout=f, stderr=subprocess.STDOUT)
+        wait_for(lambda: latest_sb3_checkpoint(out / "checkpoints", "ppo") is not None, proc, log)
+        os.kill(proc.pid, signal.SIGKILL)  # maybe while the next checkpoint is being written
+        proc.wait()
     latest = latest_sb3_checkpoint(out / "checkpoints", "ppo")
     assert latest is not None and not (out / "model.zip").exists()
     killed_at = PPO.load(latest, device="cpu").num_timesteps

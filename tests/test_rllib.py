@@ -17,6 +17,7 @@ from splitcbf_env.cli import main
 from splitcbf_env.envs.batched import BatchedEnv
 from splitcbf_env.envs.rllib import SplitCBFMultiAgentEnv, agent_id
 from splitcbf_env.training.evaluate import evaluate
+from splitcbf_env.training.rllib_train import latest_rllib_checkpoint
 
 TINY = ["--set", "minibatch_size=600", "--set", "num_epochs=1", "--quiet"]
 
@@ -122,11 +123,13 @@ def test_rllib_resume_after_sigkill(local_ray, tmp_path, wait_for):
     argv += ["--scenario", "search", "--envs-per-runner", "1", "--out", str(out), *TINY]
     argv += ["--timesteps", "6000", "--checkpoint-every", "1200", "--address", local_ray.address]
     argv += ["--set", "train_batch_size_per_learner=1200"]
-    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
-    wait_for("checkpoints/step_*", out, proc)
-    proc.send_signal(signal.SIGKILL)
-    proc.wait()
-    killed_at = max(int(p.name[5:]) for p in (out / "checkpoints").glob("step_*"))
+    log = tmp_path / "train.log"
+    with log.open("w") as f:
+        proc = subprocess.Popen(argv, stdout=f, stderr=subprocess.STDOUT)
+        wait_for(lambda: latest_rllib_checkpoint(out / "checkpoints") is not None, proc, log)
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+    killed_at = latest_rllib_checkpoint(out / "checkpoints")[1]
     assert killed_at < 6000
     resume = [sys.executable, "-m", "splitcbf_env.training.train", "--out", str(out), "--resume"]
     resume += ["--timesteps", "6000", "--quiet", "--address", local_ray.address]

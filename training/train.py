@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -168,7 +169,7 @@ def train(
     (out / "config.json").write_text(json.dumps(config, indent=2) + "\n")
     (out / "scenario.toml").write_text(config["scenario_toml"])
     progress = _Progress(timesteps, out / "progress.csv", venv.n, quiet, done)
-    checkpoints = CheckpointCallback(
+    checkpoints = _AtomicCheckpoints(
         max((checkpoint_every or timesteps // 5) // venv.num_envs, 1),
         str(out / "checkpoints"),
         name_prefix=algo,
@@ -187,22 +188,26 @@ def train(
     return out / "model.zip"
 
 
+class _AtomicCheckpoints(CheckpointCallback):
+    """SB3's checkpoints, each written under a temporary name and renamed when complete."""
+
+    def _on_step(self) -> bool:
+        if self.n_calls % self.save_freq == 0:
+            path = Path(self._checkpoint_path(extension="zip"))
+            partial = path.with_name(f".partial_{path.name}")
+            self.model.save(partial)
+            os.replace(partial, path)  # a kill never leaves a partial checkpoint
+        return True
+
+
 def latest_sb3_checkpoint(folder: Path, algo: str) -> Path | None:
-    """The newest complete checkpoint ``{algo}_{steps}_steps.zip`` in ``folder`` (or None).
-
-    A checkpoint cut short by a kill is not a valid zip file and is skipped.
-    """
-    import zipfile
-
-    found = sorted(
+    """The newest checkpoint ``{algo}_{steps}_steps.zip`` in ``folder`` (or None)."""
+    found = [
         (int(p.stem.split("_")[-2]), p)
         for p in folder.glob(f"{algo}_*_steps.zip")
         if p.stem.split("_")[-2].isdigit()
-    )
-    for _, path in reversed(found):
-        if zipfile.is_zipfile(path):
-            return path
-    return None
+    ]
+    return max(found)[1] if found else None
 
 
 def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:

@@ -1,7 +1,8 @@
 """Environments: the batched core (:mod:`.batched`) and thin adapters over it.
 
 - :mod:`.parallel_env`: PettingZoo parallel (B = 1) and AEC envs;
-- :mod:`.vec_env`: the stable-baselines3 ``VecEnv`` (needs stable-baselines3).
+- :mod:`.vec_env`: the stable-baselines3 ``VecEnv`` (needs stable-baselines3);
+- :mod:`.rllib`: the RLlib ``MultiAgentEnv`` of E copies (needs ray[rllib]).
 
 Nothing is imported here, so using one adapter loads no other trainer's stack.
 """

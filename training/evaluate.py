@@ -284,10 +284,17 @@ def add_evaluate_args(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
 def add_ray_args(p: argparse.ArgumentParser) -> None:
     """``--workers`` and ``--address`` (episodes as Ray tasks)."""
     p.add_argument(
-        "--workers", type=int, default=1, help="episodes in parallel as Ray tasks (1: no Ray)"
+        "--workers",
+        type=int,
+        default=1,
+        metavar="K",
+        help="episodes in parallel as Ray tasks (1: no Ray)",
     )
     p.add_argument(
-        "--address", default=None, help="a running Ray cluster (default: start Ray here)"
+        "--address",
+        default=None,
+        metavar="ADDR",
+        help="a running Ray cluster (default: start Ray here)",
     )
 
 

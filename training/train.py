@@ -10,6 +10,9 @@ included), ``scenario.toml``, ``progress.csv`` (the learning curve: per rollout 
 return, targets detected, deadlines missed and collisions of the last 50 finished episodes),
 ``checkpoints/`` and TensorBoard logs in ``tb/``. ``config.json`` also records the wall time and
 the share of it spent inside the env (``env_share``).
+
+``--engine rllib`` trains with RLlib PPO on Ray instead (:mod:`.rllib_train`, the same outputs);
+``--resume`` continues a killed run of either engine from the latest checkpoint in ``--out``.
 """
 
 from __future__ import annotations
@@ -246,21 +249,27 @@ def add_scale_args(p: argparse.ArgumentParser) -> None:
         "--num-env-runners",
         type=int,
         default=0,
+        metavar="K",
         help="rllib: Ray actors that sample (0: sample in this process)",
     )
     p.add_argument(
         "--envs-per-runner",
         type=int,
         default=16,
+        metavar="E",
         help="rllib: scenario copies per runner, stepped as one batch",
     )
     p.add_argument(
-        "--address", default=None, help="rllib: a running Ray cluster (default: start Ray here)"
+        "--address",
+        default=None,
+        metavar="ADDR",
+        help="rllib: a running Ray cluster (default: start Ray here)",
     )
     p.add_argument(
         "--torch-threads",
         type=int,
         default=1,
+        metavar="T",
         help="rllib: torch threads of this process (learner; sampling with 0 runners)",
     )
     p.add_argument(

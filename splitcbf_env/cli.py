@@ -1,4 +1,4 @@
-"""The ``splitcbf`` command: simulate, train, evaluate, compare and the scenario tools.
+"""The ``splitcbf`` command: simulate, train, evaluate, compare, sweep and the scenario tools.
 
 A user error (a bad flag, a bad scenario field) is reported as one line naming the flag or field,
 with exit status 2 and no traceback.
@@ -179,17 +179,24 @@ def _backend(name: str, solver: str | None) -> FilterBackend:
         raise UsageError(f"argument --solver: {exc}") from None
 
 
-def _training_command(args: argparse.Namespace) -> int:
-    """Dispatch ``train``/``evaluate``/``compare`` to the training subpackage (imports SB3)."""
-    from .training import evaluate, train
+_TRAINING_COMMANDS = {
+    "train": ("train", "build_parser", "run"),
+    "evaluate": ("evaluate", "add_evaluate_args", "run_evaluate"),
+    "compare": ("evaluate", "add_compare_args", "run_compare"),
+    "sweep": ("sweep", "add_sweep_args", "run_sweep"),
+}
+"""command -> (module of the training subpackage, its parser builder, its runner)."""
 
-    runner = {
-        "train": (train.build_parser, train.run),
-        "evaluate": (evaluate.add_evaluate_args, evaluate.run_evaluate),
-        "compare": (evaluate.add_compare_args, evaluate.run_compare),
-    }[args.command]
+
+def _training_command(args: argparse.Namespace) -> int:
+    """Dispatch to the training subpackage, importing only the command's module (train: SB3)."""
+    import importlib
+
+    module_name, build, run = _TRAINING_COMMANDS[args.command]
+    module = importlib.import_module(f"{__package__}.training.{module_name}")
     parser = _Parser(prog=f"splitcbf {args.command}", description=args.summary)
-    return runner[1](runner[0](parser).parse_args(args.rest))
+    parser = getattr(module, build)(parser)
+    return int(getattr(module, run)(parser.parse_args(args.rest)))
 
 
 def _scenarios(_: argparse.Namespace) -> int:
@@ -268,9 +275,10 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--dropout", metavar="P", help="probability that a link is down at a step")
     sim.set_defaults(func=_simulate)
     for name, helptext in (
-        ("train", "train a shared policy with stable-baselines3 through the filter"),
-        ("evaluate", "evaluate a policy (cbf, random, nearest or a model.zip) on fixed seeds"),
+        ("train", "train a shared policy through the filter (SB3; RLlib with --engine rllib)"),
+        ("evaluate", "evaluate a policy (cbf, random, nearest, a training folder) on fixed seeds"),
         ("compare", "a learned policy with and without the filter against the baselines"),
+        ("sweep", "Monte-Carlo safety sweep with exact (Clopper-Pearson) confidence bounds"),
     ):
         cmd = sub.add_parser(name, help=helptext, add_help=False)
         cmd.set_defaults(func=_training_command, command=name, summary=helptext.capitalize())

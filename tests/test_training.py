@@ -259,7 +259,7 @@ def test_evaluate_policy_errors_are_named(trained, tmp_path, capsys):
     fails_cleanly(capsys, ["evaluate", "--policy", "nerest"], "did you mean 'nearest'")
     (tmp_path / "lonely").mkdir()
     lonely = shutil.copy(trained / "model.zip", tmp_path / "lonely" / "model.zip")
-    fails_cleanly(capsys, ["evaluate", "--policy", str(lonely)], "config.json", "is missing")
+    fails_cleanly(capsys, ["evaluate", "--policy", str(lonely)], "no config.json")
     model = str(trained / "model.zip")
     fails_cleanly(
         capsys,

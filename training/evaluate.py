@@ -2,7 +2,10 @@
 
 ``splitcbf evaluate`` and ``splitcbf compare`` run :func:`evaluate` and :func:`compare`. Episode
 ``e`` uses seed ``seed + e`` for the env (randomized starts) and the policy, for every policy, so
-all policies face the same starts. Per-episode metrics are computed from the env's per-step
+all policies face the same starts. A trained policy (either engine) brings its scenario, action
+mode and start randomization from its ``config.json`` unless they are given. With ``workers`` > 1
+(or a Ray ``address``) every episode is a Ray task that builds a fresh env and policy
+(:func:`run_episode`), so the per-episode results are the same as in one process. Per-episode metrics are computed from the env's per-step
 infos: targets detected, tasks satisfied, deadlines missed, collisions (robot-steps in contact),
 interventions (mean |u_safe - u_nominal| over robots and steps), relaxed steps (steps in which any
 robot's filter relaxed a row) and energy (sum over steps and robots of |u|^2 / v_max^2 dt).
@@ -15,18 +18,31 @@ import json
 import math
 import sys
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+import tomllib
 
 from splitcbf_env.agents import make_policy, policy_action_mode, rollout
-from splitcbf_env.config import load_scenario
+from splitcbf_env.config import Scenario, load_scenario, scenario_from_dict
 from splitcbf_env.envs.batched import BatchedEnv, Transition
 from splitcbf_env.errors import UsageError, non_negative_float, positive_int
 from splitcbf_env.safety.problem import FilterStatus
 
-__all__ = ["compare", "episode_metrics", "evaluate", "main", "summarize"]
+from .distributed import run_jobs
+
+__all__ = [
+    "EpisodeJob",
+    "compare",
+    "episode_metrics",
+    "evaluate",
+    "main",
+    "policy_settings",
+    "run_episode",
+    "summarize",
+]
 
 METRICS = (
     "targets_detected",
@@ -80,38 +96,81 @@ def summarize(episodes: list[dict[str, float]]) -> dict[str, dict[str, float | N
     return out
 
 
-def _mode_and_randomize(
-    policy: str, action_mode: str | None, randomize: float | None
-) -> tuple[str, float]:
+def policy_settings(
+    policy: str,
+    scenario: str | Path | Scenario | None = None,
+    action_mode: str | None = None,
+    randomize: float | None = None,
+) -> tuple[Scenario, str, float]:
+    """Scenario, action mode and start radius: the given ones, else the trained policy's.
+
+    Without a trained policy's ``config.json`` the defaults are ``search``, the built-in
+    policy's action mode (else ``coverage``) and a radius of 0 (the scenario's own starts).
+    """
     config: dict[str, Any] = {}
     if policy_action_mode(policy) is None and ":" not in policy:
-        from .sb3_policy import training_config
+        from .trained import training_config
 
         config = training_config(Path(policy))[1]
+    if scenario is None:
+        toml = config.get("scenario_toml")
+        scenario = scenario_from_dict(tomllib.loads(toml)) if toml else "search"
     mode = action_mode or policy_action_mode(policy) or config.get("action_mode", "coverage")
-    return mode, config.get("randomize", 30.0) if randomize is None else randomize
+    radius = config.get("randomize", 0.0) if randomize is None else randomize
+    return load_scenario(scenario), mode, radius
+
+
+@dataclass(frozen=True, slots=True)
+class EpisodeJob:
+    """One evaluation episode: everything a Ray task needs to run it on its own."""
+
+    scenario: Scenario
+    policy: str
+    seed: int
+    action_mode: str
+    backend: str
+    randomize: float
+
+
+def run_episode(job: EpisodeJob) -> dict[str, float]:
+    """A fresh env and policy, one episode with ``job.seed``: its metrics."""
+    env = BatchedEnv(
+        job.scenario, 1, action_mode=job.action_mode, backend=job.backend, randomize=job.randomize
+    )
+    steps = rollout(env, make_policy(job.policy, env), job.seed)
+    return episode_metrics(steps, env.world.dt, env.world.v_max)
 
 
 def evaluate(
-    scenario: str,
+    scenario: str | Path | Scenario | None,
     policy: str,
     episodes: int,
     seed: int,
     safety_filter: bool = True,
     action_mode: str | None = None,
     randomize: float | None = None,
+    workers: int = 1,
+    address: str | None = None,
 ) -> dict[str, Any]:
-    """Run ``episodes`` episodes; return per-episode metrics and their summary."""
-    mode, radius = _mode_and_randomize(policy, action_mode, randomize)
+    """Run ``episodes`` episodes; return per-episode metrics and their summary.
+
+    ``scenario`` None takes the trained policy's; ``workers`` > 1 or ``address`` runs the
+    episodes as Ray tasks (:func:`run_episode`).
+    """
+    sc, mode, radius = policy_settings(policy, scenario, action_mode, randomize)
     backend = "exact" if safety_filter else "off"
-    env = BatchedEnv(scenario, 1, action_mode=mode, backend=backend, randomize=radius)
-    agent = make_policy(policy, env)
-    rows = [
-        episode_metrics(rollout(env, agent, seed + e), env.world.dt, env.world.v_max)
-        for e in range(episodes)
-    ]
+    if workers > 1 or address is not None:
+        jobs = [EpisodeJob(sc, policy, seed + e, mode, backend, radius) for e in range(episodes)]
+        rows = run_jobs(run_episode, jobs, workers, address)
+    else:
+        env = BatchedEnv(sc, 1, action_mode=mode, backend=backend, randomize=radius)
+        agent = make_policy(policy, env)
+        rows = [
+            episode_metrics(rollout(env, agent, seed + e), env.world.dt, env.world.v_max)
+            for e in range(episodes)
+        ]
     return {
-        "scenario": env.scenario.name,
+        "scenario": sc.name,
         "policy": policy,
         "episodes": episodes,
         "seed": seed,
@@ -146,19 +205,26 @@ def policy_label(policy: str) -> str:
 
 
 def compare(scenario: str, model: Path, episodes: int, seed: int, out: Path) -> dict[str, Any]:
-    """Learned policy with and without the filter, the CBF baseline and random, same seeds."""
+    """Learned policy with and without the filter, the CBF baseline and random, same seeds.
+
+    Every policy runs on the learned policy's start randomization (its ``config.json``).
+    """
+    radius = policy_settings(str(model), scenario)[2]
     runs = [
         ("learned + filter", str(model), True),
         ("learned, no filter", str(model), False),
         ("pure CBF baseline", "cbf", True),
         ("random + filter", "random", True),
     ]
-    results = [evaluate(scenario, pol, episodes, seed, safety_filter=filt) for _, pol, filt in runs]
+    results = [
+        evaluate(scenario, pol, episodes, seed, safety_filter=filt, randomize=radius)
+        for _, pol, filt in runs
+    ]
     labels = [label for label, _, _ in runs]
     out.mkdir(parents=True, exist_ok=True)
     files = [out / "comparison.json", out / "comparison.png"]
     _plot_comparison(labels, results, files[1])
-    progress = model.parent / "progress.csv"
+    progress = (model if model.is_dir() else model.parent) / "progress.csv"
     skipped = _curve_missing(progress)
     if skipped is None:
         baseline = results[2]["summary"]["targets_detected"]["mean"]
@@ -236,13 +302,13 @@ def _plot_learning_curve(progress: Path, path: Path, baseline: float) -> None:
 def add_evaluate_args(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
     """Arguments of ``splitcbf evaluate``."""
     p.add_argument(
-        "--scenario", default="search", help="built-in name or TOML file (default search)"
+        "--scenario", default=None, help="default: the trained policy's scenario, else search"
     )
     p.add_argument(
         "--policy",
         default="cbf",
-        help="cbf (the paper's controller), random, nearest, or PATH to a model.zip written by "
-        "splitcbf train (default cbf)",
+        help="cbf (the paper's controller), random, nearest, adversarial, a training output "
+        "folder of either engine or a model in it, or module:Class (default cbf)",
     )
     _add_episodes_and_seed(p)
     p.add_argument(
@@ -254,18 +320,19 @@ def add_evaluate_args(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
         "--action-mode",
         choices=("coverage", "velocity"),
         default=None,
-        help="env action mode (default: the model's, coverage for cbf and random, velocity for "
-        "nearest)",
+        help="env action mode (default: the trained policy's, coverage for cbf and random, "
+        "velocity for nearest and adversarial)",
     )
     p.add_argument(
         "--randomize",
         type=non_negative_float,
         default=None,
-        help="radius of the seeded start perturbation (default: the model's, else 30)",
+        help="radius of the seeded start perturbation (default: the trained policy's, else 0)",
     )
     p.add_argument(
         "--out", type=Path, default=None, help="output folder (default runs/evaluate/<scenario>)"
     )
+    add_ray_args(p)
     return p
 
 
@@ -278,6 +345,23 @@ def _add_episodes_and_seed(p: argparse.ArgumentParser) -> None:
         type=int,
         default=1000,
         help="episode e uses seed SEED + e for the starts and the policy (default 1000)",
+    )
+
+
+def add_ray_args(p: argparse.ArgumentParser) -> None:
+    """``--workers`` and ``--address`` (episodes as Ray tasks)."""
+    p.add_argument(
+        "--workers",
+        type=positive_int,
+        default=1,
+        metavar="K",
+        help="episodes in parallel as Ray tasks (1: no Ray)",
+    )
+    p.add_argument(
+        "--address",
+        default=None,
+        metavar="ADDR",
+        help="a running Ray cluster (default: start Ray here)",
     )
 
 
@@ -309,6 +393,8 @@ def run_evaluate(args: argparse.Namespace) -> int:
         not args.no_filter,
         args.action_mode,
         args.randomize,
+        args.workers,
+        args.address,
     )
     out = args.out or Path("runs") / "evaluate" / res["scenario"]
     out.mkdir(parents=True, exist_ok=True)

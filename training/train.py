@@ -15,16 +15,19 @@ deadlines missed and collisions of the last 50 finished episodes, or of all of t
 have finished), ``checkpoints/`` (every ``--checkpoint-every`` robot-steps) and TensorBoard logs
 in ``tb/``. ``config.json`` also records the wall time and the share of it spent inside the env
 (``env_share``).
+
+``--engine rllib`` trains with RLlib PPO on Ray instead (:mod:`.rllib_train`, the same outputs);
+``--resume`` continues a killed run of either engine from the latest checkpoint in ``--out``.
 """
 
 from __future__ import annotations
 
 import argparse
-import csv
 import difflib
 import inspect
 import json
 import math
+import os
 import sys
 import time
 from collections.abc import Sequence
@@ -43,21 +46,12 @@ from splitcbf_env.config import load_scenario, scenario_to_toml
 from splitcbf_env.envs.vec_env import SplitCBFVecEnv
 from splitcbf_env.errors import UsageError, non_negative_float, non_negative_int, positive_int
 
+from .curve import EpisodeTally, curve_row, read_curve, write_curve
+
 __all__ = ["build_parser", "check_hyperparameters", "main", "train"]
 
 ALGOS = {"ppo": PPO, "sac": SAC}
-CURVE_FIELDS = (
-    "timesteps",
-    "wall_s",
-    "episodes",
-    "window",
-    "return",
-    "targets",
-    "missed",
-    "collisions",
-)
 OUTPUTS = ("model.zip", "config.json", "scenario.toml", "progress.csv", "tb/", "checkpoints/")
-WINDOW = 50  # finished episodes averaged per learning-curve row
 # constructor arguments that `train` sets itself, and the flag that sets each
 _OWN_ARGS = {
     "policy": None,
@@ -71,22 +65,20 @@ _OWN_ARGS = {
 
 
 class _Progress(BaseCallback):
-    """tqdm progress bar plus the learning curve: episode statistics per rollout, to CSV."""
+    """tqdm progress bar plus the learning curve (:mod:`.curve`), to CSV.
 
-    def __init__(self, total: int, path: Path, robots: int, quiet: bool) -> None:
+    A row is written at every rollout end after which episodes have finished since the last
+    row; the file always has its header. A resumed run keeps the rows up to its checkpoint.
+    """
+
+    def __init__(self, total: int, path: Path, robots: int, quiet: bool, done: int = 0) -> None:
         super().__init__()
-        self.bar = tqdm(total=total, unit="step", disable=quiet)
+        self.bar = tqdm(total=total, initial=done, unit="step", disable=quiet)
         self.path, self.robots = path, robots
-        self.rows: list[dict[str, float]] = []
+        self.rows = read_curve(path, done)
         self.episodes: list[dict[str, float]] = []
-        self.start = time.perf_counter()
-        self._write()
-
-    def _write(self) -> None:
-        with self.path.open("w", newline="") as f:
-            writer = csv.DictWriter(f, fieldnames=CURVE_FIELDS)
-            writer.writeheader()
-            writer.writerows(self.rows)
+        self.start = time.perf_counter() - (self.rows[-1]["wall_s"] if self.rows else 0.0)
+        write_curve(self.path, self.rows)
 
     def _on_step(self) -> bool:
         self.bar.update(self.training_env.num_envs)
@@ -97,19 +89,11 @@ class _Progress(BaseCallback):
 
     def _on_rollout_end(self) -> None:
         logged = int(self.rows[-1]["episodes"]) if self.rows else 0
-        if len(self.episodes) == logged:
+        if not self.episodes or len(self.episodes) == logged:
             return  # no episode finished since the last row
-        recent = self.episodes[-WINDOW:]
-        row = {
-            "timesteps": float(self.num_timesteps),
-            "wall_s": time.perf_counter() - self.start,
-            "episodes": float(len(self.episodes)),
-            "window": float(len(recent)),
-        }
-        for key in ("return", "targets", "missed", "collisions"):
-            row[key] = float(np.mean([ep[key] for ep in recent]))
-        self.rows.append(row)
-        self._write()
+        wall = time.perf_counter() - self.start
+        self.rows.append(curve_row(self.num_timesteps, wall, len(self.episodes), self.episodes))
+        write_curve(self.path, self.rows)
 
     def _on_training_end(self) -> None:
         self.bar.close()
@@ -123,8 +107,7 @@ class EpisodeStats(SplitCBFVecEnv):
     def reset(self) -> np.ndarray:
         """Reset and clear the running statistics."""
         start = time.perf_counter()
-        self._ret = np.zeros(self.copies)
-        self._coll = np.zeros(self.copies)
+        self._tally = EpisodeTally(self.copies)
         obs = super().reset()
         self.env_seconds += time.perf_counter() - start
         return obs
@@ -134,21 +117,14 @@ class EpisodeStats(SplitCBFVecEnv):
         start = time.perf_counter()
         obs, rew, dones, infos = super().step_wait()
         assert self.last is not None
-        state = self.last.state
-        self._coll += np.sum(self.last.info["collision"], axis=-1)
-        self._ret += rew.reshape(self.copies, self.n).mean(axis=-1)
-        for e in np.flatnonzero(dones.reshape(self.copies, self.n)[:, 0]):
-            stats = {
-                "return": float(self._ret[e]),
-                "targets": float(np.sum(state.detected[e])),
-                "missed": float(np.sum(state.missed[e])),
-                "collisions": float(self._coll[e]),
-            }
+        for e, stats in self._tally.add(self.last):
             infos[e * self.n]["splitcbf_episode"] = stats
             # SB3's Monitor convention, so rollout/ep_rew_mean reaches TensorBoard
-            infos[e * self.n]["episode"] = {"r": stats["return"], "l": int(state.k[e]), "t": 0.0}
-            self._ret[e] = 0.0
-            self._coll[e] = 0.0
+            infos[e * self.n]["episode"] = {
+                "r": stats["return"],
+                "l": int(stats["length"]),
+                "t": 0.0,
+            }
         self.env_seconds += time.perf_counter() - start
         return obs, rew, dones, infos
 
@@ -197,13 +173,17 @@ def train(
     action_mode: str = "coverage",
     randomize: float = 30.0,
     quiet: bool = False,
+    *,
+    resume: bool = False,
     checkpoint_every: int = 1_000_000,
     **hyper: Any,
 ) -> Path:
     """Train and save; return the model path (see module docstring for the outputs).
 
     ``timesteps`` (robot-steps) is rounded up to whole rollouts (printed, and recorded in
-    ``config.json`` next to the request); ``checkpoint_every`` robot-steps a checkpoint is saved
+    ``config.json`` next to the request); ``resume`` continues from the latest checkpoint in
+    ``out/checkpoints`` (if any) up to that total (weights, optimizer and step count; SAC's replay
+    buffer is not kept, it refills); a checkpoint is saved every ``checkpoint_every`` robot-steps
     (0: none); ``hyper`` overrides the algorithm's constructor arguments
     (:func:`check_hyperparameters`).
     """
@@ -256,9 +236,15 @@ def train(
             f"{'' if count == 1 else 's'})"
         )
     out.mkdir(parents=True, exist_ok=True)
+    start_from = latest_sb3_checkpoint(out / "checkpoints", algo) if resume else None
+    if start_from is not None:
+        loader: Any = ALGOS[algo]
+        model = loader.load(start_from, env=venv, device="cpu", tensorboard_log=str(out / "tb"))
+    done = model.num_timesteps
     config: dict[str, Any] = {
         "scenario": sc.name,
         "scenario_toml": scenario_to_toml(sc),
+        "engine": "sb3",
         "algo": algo,
         "timesteps": total,
         "timesteps_requested": timesteps,
@@ -269,16 +255,21 @@ def train(
         "randomize": randomize,
         "hyperparameters": params,
         "robots": venv.n,
+        "resumed_from": done if start_from is not None else None,
     }
     (out / "config.json").write_text(json.dumps(config, indent=2) + "\n")
     (out / "scenario.toml").write_text(config["scenario_toml"])
-    progress = _Progress(total, out / "progress.csv", venv.n, quiet)
+    progress = _Progress(total, out / "progress.csv", venv.n, quiet, done)
     callbacks: list[BaseCallback] = [progress]
     if 0 < checkpoint_every <= total:
         every = max(checkpoint_every // venv.num_envs, 1)
-        callbacks.append(CheckpointCallback(every, str(out / "checkpoints"), name_prefix=algo))
+        callbacks.append(_AtomicCheckpoints(every, str(out / "checkpoints"), name_prefix=algo))
     start = time.perf_counter()
-    model.learn(total_timesteps=total, callback=CallbackList(callbacks))
+    model.learn(
+        total_timesteps=max(total - done, 0),
+        callback=CallbackList(callbacks),
+        reset_num_timesteps=start_from is None,
+    )
     config["wall_s"] = time.perf_counter() - start
     config["env_s"] = venv.env_seconds
     config["env_share"] = venv.env_seconds / config["wall_s"]
@@ -292,6 +283,28 @@ def train(
             "only its header"
         )
     return out / "model.zip"
+
+
+class _AtomicCheckpoints(CheckpointCallback):
+    """SB3's checkpoints, each written under a temporary name and renamed when complete."""
+
+    def _on_step(self) -> bool:
+        if self.n_calls % self.save_freq == 0:
+            path = Path(self._checkpoint_path(extension="zip"))
+            partial = path.with_name(f".partial_{path.name}")
+            self.model.save(partial)
+            os.replace(partial, path)  # a kill never leaves a partial checkpoint
+        return True
+
+
+def latest_sb3_checkpoint(folder: Path, algo: str) -> Path | None:
+    """The newest checkpoint ``{algo}_{steps}_steps.zip`` in ``folder`` (or None)."""
+    found = [
+        (int(p.stem.split("_")[-2]), p)
+        for p in folder.glob(f"{algo}_*_steps.zip")
+        if p.stem.split("_")[-2].isdigit()
+    ]
+    return max(found)[1] if found else None
 
 
 def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
@@ -334,14 +347,6 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
         help="radius of the seeded start perturbation at every reset (default 30)",
     )
     p.add_argument(
-        "--checkpoint-every",
-        type=non_negative_int,
-        default=1_000_000,
-        metavar="STEPS",
-        help="save a checkpoint every STEPS robot-steps into checkpoints/ (default 1000000; 0: "
-        "none)",
-    )
-    p.add_argument(
         "--set",
         action="append",
         default=[],
@@ -350,7 +355,79 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
         "--set 'policy_kwargs={\"net_arch\": [128, 128]}'",
     )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_scale_args(p)
     return p
+
+
+def add_scale_args(p: argparse.ArgumentParser) -> None:
+    """The engine, Ray and checkpoint arguments of ``splitcbf train``."""
+    p.add_argument(
+        "--engine",
+        choices=("sb3", "rllib"),
+        default="sb3",
+        help="sb3: stable-baselines3 in this process; rllib: RLlib PPO on Ray (the rllib extra)",
+    )
+    p.add_argument(
+        "--num-env-runners",
+        type=non_negative_int,
+        default=0,
+        metavar="K",
+        help="rllib: Ray actors that sample (0: sample in this process)",
+    )
+    p.add_argument(
+        "--envs-per-runner",
+        type=positive_int,
+        default=16,
+        metavar="E",
+        help="rllib: scenario copies per runner, stepped as one batch",
+    )
+    p.add_argument(
+        "--address",
+        default=None,
+        metavar="ADDR",
+        help="rllib: a running Ray cluster (default: start Ray here)",
+    )
+    p.add_argument(
+        "--torch-threads",
+        type=positive_int,
+        default=1,
+        metavar="T",
+        help="rllib: torch threads of this process (learner; sampling with 0 runners)",
+    )
+    p.add_argument(
+        "--checkpoint-every",
+        type=non_negative_int,
+        default=1_000_000,
+        metavar="STEPS",
+        help="save a checkpoint every STEPS robot-steps into OUT/checkpoints (default 1000000; "
+        "0: none for sb3, five per run for rllib)",
+    )
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue OUT's run (its config.json settings) from its latest checkpoint",
+    )
+
+
+def resume_settings(args: argparse.Namespace, out: Path) -> None:
+    """Take a resumed run's settings from ``out/config.json`` (only ``--timesteps`` is new)."""
+    config_file = out / "config.json"
+    if not config_file.is_file():
+        print(f"--resume: {config_file} does not exist; starting a new run")
+        return
+    config = json.loads(config_file.read_text())
+    args.engine = config.get("engine", "sb3")
+    args.scenario = str(out / "scenario.toml")
+    for key in ("algo", "seed", "action_mode", "randomize"):
+        setattr(args, key, config[key])
+    args.checkpoint_every = config.get("checkpoint_every", args.checkpoint_every)
+    args.set = [f"{k}={json.dumps(v)}" for k, v in config["hyperparameters"].items()]
+    if args.engine == "sb3":
+        args.num_envs = config["num_envs"]
+    else:
+        args.num_env_runners = config["num_env_runners"]
+        args.envs_per_runner = config["envs_per_runner"]
+        args.torch_threads = config.get("torch_threads", 1)
 
 
 def _overrides(pairs: list[str]) -> dict[str, Any]:
@@ -376,7 +453,13 @@ def main(argv: Sequence[str] | None = None) -> int:
 def run(args: argparse.Namespace) -> int:
     """Run a parsed ``train`` command."""
     out = args.out or Path("runs") / "train" / load_scenario(args.scenario).name
+    if args.resume:
+        resume_settings(args, out)
     hyper = _overrides(args.set)
+    if args.engine == "rllib":
+        from .rllib_train import run_rllib
+
+        return run_rllib(args, out, hyper)
     check_hyperparameters(args.algo, hyper)  # before they can collide with train()'s arguments
     path = train(
         args.scenario,
@@ -388,7 +471,8 @@ def run(args: argparse.Namespace) -> int:
         args.action_mode,
         args.randomize,
         args.quiet,
-        args.checkpoint_every,
+        resume=args.resume,
+        checkpoint_every=args.checkpoint_every,
         **hyper,
     )
     written = [name for name in OUTPUTS if (path.parent / name).exists()]

@@ -43,6 +43,9 @@ class Sizes:
         vec_envs: numbers of batched envs; robots: robot counts of the scaling sweep.
         scaling_steps: world steps timed per robot count.
         memory_envs, memory_steps: batch size and steps of the memory measurement.
+        ring_robots, ring_steps: robot counts and timed steps of the ring scaling (the first
+            count is the reference of the ratio, the last the one compared with it).
+        ppo_timesteps: robot-steps of the PPO run (rounded up to whole rollouts by SB3).
     """
 
     problems: int
@@ -55,10 +58,13 @@ class Sizes:
     scaling_steps: int
     memory_envs: int
     memory_steps: int
+    ring_robots: tuple[int, ...] = (100, 1000)
+    ring_steps: int = 20
+    ppo_timesteps: int = 3 * 128 * 128
 
 
 FULL = Sizes(4000, 500, 100_000, 7, 3.0, (1, 64, 1024), (10, 50, 100), 50, 1024, 100)
-QUICK = Sizes(200, 50, 10_000, 2, 0.3, (1, 8), (10,), 10, 8, 20)
+QUICK = Sizes(200, 50, 10_000, 2, 0.3, (1, 8), (10,), 10, 8, 20, (10, 40), 3, 128 * 128)
 
 
 def repeat_times(fn: Callable[[], object], repeats: int) -> list[float]:

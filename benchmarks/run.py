@@ -28,6 +28,7 @@ from .envs import mpe2_single, ours_batch, ours_single, vec_rate, vmas_batch
 from .memory import measure_memory
 from .qp import QP_SOLVERS, measure_qp
 from .scaling import BASELINE_SOLVERS, measure_scaling
+from .targets import PPO_ENVS, ppo_share, ring_scaling, startup, velocity_single
 
 __all__ = ["Row", "main", "run", "table"]
 
@@ -36,6 +37,10 @@ SPEEDUP_TARGET = 500.0  # solve_exact against OSQP
 ACCURACY_TARGET = 1e-6  # |u_exact - u_reference| / v_max
 STEP_TARGET_MS = 5.0  # one filtered world step at N = 100
 STEP_TARGET_N = 100
+VELOCITY_TARGET = 3.0  # single env, velocity mode, against MPE2
+VEC_TARGET = 4.0  # make_vec_env B=1024 against VMAS
+PPO_SHARE_TARGET = 0.15  # share of PPO's wall time inside the VecEnv
+RING_TARGET = 12.0  # cost per step at N=1000 over N=100
 NOTES = {
     "qp": "solve_exact on the whole batch (median of repeats / P); the qpsolvers backend "
     "(solve_qpsolvers, its defaults: OSQP eps 1e-9 + polishing) once on the first `subset` "
@@ -53,6 +58,11 @@ NOTES = {
     "qpsolvers (OSQP eps 1e-3, no polishing: looser than ours).",
     "memory": "each side in a fresh process; RSS is VmHWM (Linux); ours imports torch through "
     "stable-baselines3, so both RSS include torch.",
+    "targets": "velocity: parallel_env paper_s1 action_mode=velocity, zero actions; ppo: SB3 "
+    "PPO n_steps=128 batch_size=2048 on make_vec_env('search', 32), share of learn() inside "
+    "reset/step_wait; ring: BatchedEnv B=1 velocity mode, robots 30 apart on a ring around one "
+    "task, sensing 60, full env step; startup: fresh process, import to first step, empty "
+    "NUMBA_CACHE_DIR then the same directory again.",
 }
 
 
@@ -87,12 +97,12 @@ def run(sizes: Sizes, seed: int, torch_threads: int) -> dict[str, Any]:
         "notes": NOTES,
     }
     start = time.perf_counter()
-    _log("1/5 filter QPs")
+    _log("1/6 filter QPs")
     out["qp"] = measure_qp(sizes, np.random.default_rng(seed))
-    _log("2/5 single env")
+    _log("2/6 single env")
     ours = ours_single(sizes.seconds)
     out["single_env"] = {"ours": ours, "mpe2": _try(mpe2_single, sizes.seconds, ours["max_cycles"])}
-    _log("3/5 vectorized envs")
+    _log("3/6 vectorized envs")
     out["vec_env"] = {
         str(b): {
             "ours": _try(vec_rate, ours_batch, b, sizes.seconds),
@@ -100,11 +110,18 @@ def run(sizes: Sizes, seed: int, torch_threads: int) -> dict[str, Any]:
         }
         for b in sizes.vec_envs
     }
-    _log("4/5 scaling in robots")
+    _log("4/6 scaling in robots")
     out["scaling"] = {str(n): measure_scaling(n, sizes.scaling_steps) for n in sizes.robots}
-    _log("5/5 memory")
+    _log("5/6 memory")
     b, steps = sizes.memory_envs, sizes.memory_steps
     out["memory"] = {w: measure_memory(w, b, steps, torch_threads) for w in ("ours", "vmas")}
+    _log("6/6 targets: velocity mode, PPO share, ring scaling, start-up")
+    out["targets"] = {
+        "velocity_single": velocity_single(sizes.seconds),
+        "ppo": _try(ppo_share, sizes.ppo_timesteps, seed),
+        "ring": ring_scaling(sizes.ring_robots, sizes.ring_steps),
+        "startup": startup(),
+    }
     out["wall_seconds"] = time.perf_counter() - start
     out["table"] = [asdict(row) for row in table(out)]
     return out
@@ -230,6 +247,61 @@ def _qp_rows(qp: dict[str, Any]) -> list[Row]:
     return rows
 
 
+def _velocity_row(ours: dict[str, Any], mpe2: dict[str, Any]) -> Row:
+    base = _value(mpe2, "per_second")
+    target, met = "", None
+    if isinstance(base, float):
+        target, met = f">= {VELOCITY_TARGET:g}x", ours["per_second"] / base >= VELOCITY_TARGET
+    return _row(
+        "env-steps/s: parallel_env paper_s1 velocity mode vs MPE2 simple_spread N=5",
+        ours["per_second"],
+        base,
+        "higher",
+        target,
+        met,
+    )
+
+
+def _target_rows(targets: dict[str, Any]) -> list[Row]:
+    """PPO's share inside the VecEnv, the ring's cost ratio and the start-up times."""
+    rows = []
+    ppo = targets["ppo"]
+    share = _value(ppo, "env_share")
+    rows.append(
+        Row(
+            f"PPO on make_vec_env('search', {PPO_ENVS}): share of wall time in the VecEnv",
+            _cell(share),
+            "-",
+            "-",
+            f"<= {PPO_SHARE_TARGET:g}",
+            None if isinstance(share, dict) else share <= PPO_SHARE_TARGET,
+        )
+    )
+    ring = targets["ring"]
+    small, large = ring[min(ring, key=int)], ring[max(ring, key=int)]
+    ratio = large["ms_per_step"] / small["ms_per_step"]
+    rows.append(
+        Row(
+            f"ms/step ring N={large['robots']} vs N={small['robots']} (BatchedEnv, sensing 60)",
+            _num(large["ms_per_step"]),
+            _num(small["ms_per_step"]),
+            f"{ratio:.3g}x slower",
+            f"<= {RING_TARGET:g}x",
+            ratio <= RING_TARGET,
+        )
+    )
+    boot = targets["startup"]
+    rows.append(
+        _row(
+            "s from import to first step: warm vs cold numba cache",
+            boot["warm_seconds"],
+            boot["cold_seconds"],
+            "lower",
+        )
+    )
+    return rows
+
+
 def table(out: dict[str, Any]) -> list[Row]:
     """The summary rows of a results dict."""
     rows = _qp_rows(out["qp"])
@@ -242,13 +314,20 @@ def table(out: dict[str, Any]) -> list[Row]:
             "higher",
         )
     )
+    rows.append(_velocity_row(out["targets"]["velocity_single"], single["mpe2"]))
     for b, pair in out["vec_env"].items():
+        ours, vmas = (_value(pair[k], "env_steps_per_second") for k in ("ours", "vmas"))
+        target, met = "", None
+        if b == "1024" and all(isinstance(x, float) for x in (ours, vmas)):
+            target, met = f">= {VEC_TARGET:g}x", ours / vmas >= VEC_TARGET
         rows.append(
             _row(
                 f"env-steps/s: make_vec_env B={b} vs VMAS navigation",
-                _value(pair["ours"], "env_steps_per_second"),
-                _value(pair["vmas"], "env_steps_per_second"),
+                ours,
+                vmas,
                 "higher",
+                target,
+                met,
             )
         )
     for n, res in out["scaling"].items():
@@ -267,6 +346,7 @@ def table(out: dict[str, Any]) -> list[Row]:
                     met,
                 )
             )
+    rows.extend(_target_rows(out["targets"]))
     mem = out["memory"]
     b = out["sizes"]["memory_envs"]
     for key, label in (("max_rss_mb", "max RSS"), ("rss_above_warmup_mb", "RSS above warm-up")):

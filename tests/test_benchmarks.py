@@ -65,5 +65,12 @@ def test_quick_benchmark_writes_expected_json(tmp_path):
     if _has("stable_baselines3"):
         assert isinstance(data["memory"]["ours"]["tracemalloc_peak_mb"], float)
 
+    targets = data["targets"]
+    assert isinstance(targets["velocity_single"]["per_second"], float)
+    _check(targets["ppo"], "env_share", _has("stable_baselines3"))
+    assert set(targets["ring"]) == {"10", "40"}
+    assert all(isinstance(r["ms_per_step"], float) for r in targets["ring"].values())
+    assert {"cold_seconds", "warm_seconds"} <= set(targets["startup"])
+
     row_keys = {"measurement", "ours", "baseline", "ratio", "target", "met"}
     assert data["table"] and all(set(row) == row_keys for row in data["table"])

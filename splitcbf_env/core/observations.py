@@ -132,6 +132,53 @@ def _nearest(feat: FloatArray, dist: FloatArray, ok: BoolArray, k: int) -> Float
     return out.reshape(batch, n, -1)
 
 
+def _dense_teammates(x: FloatArray, scale: float, k: int) -> FloatArray:
+    """The k nearest teammates of every robot (any distance), ties to the lower index."""
+    n = x.shape[1]
+    rel_mate = (x[:, None, :, :] - x[:, :, None, :]) / scale  # (B, N, N, 2): j relative to i
+    dist_mate = np.sum(rel_mate * rel_mate, axis=-1)
+    return _nearest(rel_mate, dist_mate, ~np.eye(n, dtype=bool)[None], k)
+
+
+def _teammates(world: World, x: FloatArray, scale: float, k: int) -> FloatArray:
+    """:func:`_dense_teammates` through the grid where it pays off, with the same result.
+
+    The teammates within the sensing range plus a radius are sorted as the dense path sorts
+    them (distance, then index); a robot whose k-th nearest is not certainly among them is
+    computed densely.
+    """
+    batch, n = x.shape[:2]
+    cutoff = world.scenario.sensing.range + float(np.max(world.radius, initial=0.0))
+    near = world.near_gaps(x, cutoff) if 0 < k < n else None
+    if near is None:
+        return _dense_teammates(x, scale, k)
+    env, i, j, _ = near
+    rel = (x[env, j] - x[env, i]) / scale
+    dist = np.sum(rel * rel, axis=-1)
+    group = env * n + i
+    order = np.lexsort((j, dist, group))
+    group, rel, dist = group[order], rel[order], dist[order]
+    slot = np.arange(group.size) - np.searchsorted(group, group)
+    take = slot < k
+    out = np.zeros((batch * n, k, 3))
+    out[group[take], slot[take], :2] = rel[take]
+    out[group[take], slot[take], 2] = 1.0
+    # a teammate beyond the cutoff is farther than `bound`: the k-th must be strictly closer
+    bound = (cutoff / scale) ** 2 * (1.0 - 1e-9)
+    sure = np.zeros(batch * n, dtype=bool)
+    sure[group[(slot == k - 1) & (dist < bound)]] = True
+    unsure = np.flatnonzero(~sure)
+    if unsure.size:  # each such robot against every robot of its environment
+        e, r = np.divmod(unsure, n)
+        rel_all = (x[e] - x[e, r][:, None, :]) / scale  # (U, N, 2)
+        ok = np.arange(n)[None, :] != r[:, None]
+        rows = _nearest(
+            rel_all[:, None], np.sum(rel_all * rel_all, axis=-1)[:, None], ok[:, None], k
+        )
+        out[unsure] = rows.reshape(unsure.size, k, 3)
+    return out.reshape(batch, n, -1)
+
+
 def observe(
     world: World,
     state: WorldState,
@@ -166,9 +213,7 @@ def observe(
         axis=-1,
     )
     parts.append(np.swapaxes(per_task, 1, 2).reshape(batch, n, -1))
-    rel_mate = (x[:, None, :, :] - x[:, :, None, :]) / scale  # (B, N, N, 2): j relative to i
-    dist_mate = np.sum(rel_mate * rel_mate, axis=-1)
-    parts.append(_nearest(rel_mate, dist_mate, ~np.eye(n, dtype=bool)[None], cfg.teammates))
+    parts.append(_teammates(world, x, scale, cfg.teammates))
     rel_obs = (world.obstacle_centers(t)[:, None] - x[:, :, None, :]) / scale
     surface = np.linalg.norm(rel_obs, axis=-1) * scale - world.obstacle_radius
     radius = np.broadcast_to(world.obstacle_radius / scale, surface.shape)[..., None]

@@ -13,6 +13,7 @@ import numpy as np
 from ..config import Scenario
 from ..types import BoolArray, FloatArray, IntArray
 from .barriers import deadline_barrier
+from .neighbours import near_pairs, use_grid
 from .splitting import init_alpha
 from .unicycle import (
     arc_step,
@@ -157,13 +158,60 @@ class World:
             p, reach = x, self.radius
         else:
             p, reach = self.control_points(x, heading), self.radius + self.lookahead
+        return self.robot_gaps(p, reach), self.obstacle_gaps(p, t, reach)
+
+    def robot_gaps(self, p: FloatArray, reach: FloatArray) -> FloatArray:
+        """Surface gaps ``(B, N, N)`` of discs of radii ``reach`` ``(N,)`` at ``p`` (inf on the
+        diagonal)."""
         d_rr = np.sqrt(np.sum((p[:, :, None, :] - p[:, None, :, :]) ** 2, axis=-1))
         gap_rr = d_rr - (reach[:, None] + reach[None, :])
-        gap_rr = np.where(np.eye(self.n_robots, dtype=bool), np.inf, gap_rr)
+        return np.where(np.eye(self.n_robots, dtype=bool), np.inf, gap_rr)
+
+    def obstacle_gaps(self, p: FloatArray, t: FloatArray, reach: FloatArray) -> FloatArray:
+        """Surface gaps ``(B, N, K)`` of discs of radii ``reach`` ``(N,)`` at ``p`` to o(t)."""
         o = self.obstacle_centers(t)
         d_ro = np.sqrt(np.sum((p[:, :, None, :] - o[:, None, :, :]) ** 2, axis=-1))
-        gap_ro = d_ro - (reach[:, None] + self.obstacle_radius)
-        return gap_rr, gap_ro
+        return d_ro - (reach[:, None] + self.obstacle_radius)
+
+    def near_gaps(self, x: FloatArray, cutoff: float) -> tuple[IntArray, ...] | None:
+        """Robot-robot surface gaps of the bodies at ``x`` for the pairs within ``cutoff``.
+
+        Returns environment, robot and neighbour indices and the gaps ``(P,)`` (the entries of
+        :meth:`clearances`' ``gap_rr``, computed the same way), sorted by environment, robot
+        and neighbour, or ``None`` where the dense path is used (few robots or non-finite
+        positions, :func:`~splitcbf_env.core.neighbours.use_grid`).
+        """
+        if not use_grid(x):
+            return None
+        env, i, j = near_pairs(x, cutoff)
+        dist = np.sqrt(np.sum((x[env, i] - x[env, j]) ** 2, axis=-1))
+        return env, i, j, dist - (self.radius[i] + self.radius[j])
+
+    def robot_contacts(self, x: FloatArray) -> tuple[BoolArray, FloatArray]:
+        """Robots in contact with another ``(B, N)`` and the smallest robot-robot gap ``(B,)``.
+
+        The reductions of :meth:`clearances`' ``gap_rr`` at centres ``x``; from
+        :data:`~splitcbf_env.core.neighbours.GRID_MIN_ROBOTS` robots on, over the pairs within
+        the sensing range plus two radii (environments whose smallest gap is not certainly
+        among them are computed densely).
+        """
+        rmax = float(np.max(self.radius, initial=0.0))
+        cutoff = self.scenario.sensing.range + 2.0 * rmax
+        near = self.near_gaps(x, cutoff)
+        if near is None:
+            gap_rr = self.robot_gaps(x, self.radius)
+            return np.any(gap_rr < 0.0, axis=-1), np.min(gap_rr, axis=(1, 2), initial=np.inf)
+        env, i, _, gap = near
+        contact = np.zeros(x.shape[:2], dtype=bool)
+        contact[env[gap < 0.0], i[gap < 0.0]] = True
+        smallest = np.full(x.shape[0], np.inf)
+        np.minimum.at(smallest, env, gap)
+        # a pair beyond the cutoff has a gap above cutoff - 2 rmax: below that, the min is exact
+        unsure = np.flatnonzero(~(smallest < cutoff - 2.0 * rmax))
+        if unsure.size:
+            gap_rr = self.robot_gaps(x[unsure], self.radius)
+            smallest[unsure] = np.min(gap_rr, axis=(1, 2), initial=np.inf)
+        return contact, smallest
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -333,7 +381,8 @@ def detect_events(
     at = np.where(new_sat, t[:, None], state.satisfied_at)
     pending = ~(satisfied | missed)
     warning = early_warning(pending, h, failed)
-    gap_rr, gap_ro = world.clearances(x_new, t)
+    contact, clearance = world.robot_contacts(x_new)
+    gap_ro = world.obstacle_gaps(x_new, t, world.radius)
     conn = world.scenario.connectivity
     lost = np.zeros(x_new.shape[:2], dtype=bool)
     if conn is not None:
@@ -343,9 +392,9 @@ def detect_events(
         satisfied=new_sat,
         missed=new_miss,
         warning=warning,
-        robot_collision=np.any(gap_rr < 0.0, axis=-1),
+        robot_collision=contact,
         obstacle_collision=np.any(gap_ro < 0.0, axis=-1),
-        robot_clearance=np.min(gap_rr, axis=(1, 2), initial=np.inf),
+        robot_clearance=clearance,
         obstacle_clearance=np.min(gap_ro, axis=(1, 2), initial=np.inf),
         connectivity_lost=lost,
         detected=detected & ~state.detected,

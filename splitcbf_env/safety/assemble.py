@@ -18,6 +18,8 @@ from the robot's centre. A failed robot has no rows (it does not move).
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
 from ..core.barriers import (
@@ -41,12 +43,50 @@ def _block(
     kind: RowKind,
     weight: FloatArray | None = None,
     rank: IntArray | None = None,
+    index: IntArray | None = None,
 ) -> tuple[np.ndarray, ...]:
-    """Rows of one kind, shaped ``(B, N, R_kind, ...)``, with kind, index, weight and level."""
-    idx = np.broadcast_to(np.arange(b.shape[-1]), b.shape)
+    """Rows of one kind, shaped ``(B, N, R_kind, ...)``, with kind, index, weight and level.
+
+    ``index`` names each row's obstacle, robot or task (by default its slot).
+    """
+    idx = np.broadcast_to(np.arange(b.shape[-1]), b.shape) if index is None else index
     w = np.ones(b.shape) if weight is None else weight
     level = np.full(b.shape, kind.level) + (0 if rank is None else rank)
     return G, valid, b, np.full(b.shape, kind), idx, w, level
+
+
+def _near_robot_rows(
+    world: World, state: WorldState, p: FloatArray, kappa: Callable[[FloatArray], FloatArray]
+) -> tuple[np.ndarray, ...] | None:
+    """The robot rows through the grid (valid ones first, by neighbour), or ``None``.
+
+    The same rows as the dense block in the same order, with fewer invalid slots; ``None``
+    where the dense path is used (:meth:`~splitcbf_env.core.world.World.near_gaps`).
+    """
+    sense = world.scenario.sensing.range
+    near = world.near_gaps(state.x, sense + float(np.max(world.radius, initial=0.0)))
+    if near is None:
+        return None
+    batch, n = p.shape[:2]
+    env, i, j, gap = near
+    keep = gap + world.radius[i] <= sense
+    env, i, j = env[keep], i[keep], j[keep]
+    reach = world.radius + world.lookahead
+    diff = p[env, i] - p[env, j]
+    h = np.sum(diff * diff, axis=-1) - (reach[i] + reach[j]) ** 2
+    share = np.where(state.failed[env, j], 1.0, 0.5)  # a failed robot takes no half
+    group = env * n + i
+    slot = np.arange(group.size) - np.searchsorted(group, group)
+    width = int(np.max(slot, initial=-1)) + 1
+    G = np.zeros((batch, n, width, 2))
+    b = np.zeros((batch, n, width))
+    valid = np.zeros((batch, n, width), dtype=bool)
+    index = np.zeros((batch, n, width), dtype=np.int64)
+    G[env, i, slot] = -(2.0 * diff)
+    b[env, i, slot] = kappa(h) * share
+    valid[env, i, slot] = True
+    index[env, i, slot] = j
+    return _block(G, b, valid, RowKind.ROBOT, index=index)
 
 
 def assemble(world: World, state: WorldState, u_ref: FloatArray) -> FilterProblem:
@@ -62,17 +102,20 @@ def assemble(world: World, state: WorldState, u_ref: FloatArray) -> FilterProble
     batch, n = p.shape[:2]
     sense = s.sensing.range
     reach = world.radius + world.lookahead
-    gap_rr, gap_ro = world.clearances(state.x, t)
+    gap_ro = world.obstacle_gaps(state.x, t, world.radius)
     blocks = []
     h_o, grad_o, dh_dt = obstacle_barrier(
         p, reach, world.obstacle_centers(t), world.obstacle_radius, world.obstacle_velocity
     )
     sensed = gap_ro + world.radius[:, None] <= sense
     blocks.append(_block(-grad_o, kappa(h_o) + dh_dt, sensed, RowKind.OBSTACLE))
-    h_r, grad_r = robot_barrier(p, reach)
-    near = gap_rr + world.radius[:, None] <= sense
-    share = np.where(state.failed[:, None, :], 1.0, 0.5)  # a failed robot takes no half
-    blocks.append(_block(-grad_r, kappa(h_r) * share, near, RowKind.ROBOT))
+    robot_rows = _near_robot_rows(world, state, p, kappa)
+    if robot_rows is None:
+        h_r, grad_r = robot_barrier(p, reach)
+        near = world.robot_gaps(state.x, world.radius) + world.radius[:, None] <= sense
+        share = np.where(state.failed[:, None, :], 1.0, 0.5)  # a failed robot takes no half
+        robot_rows = _block(-grad_r, kappa(h_r) * share, near, RowKind.ROBOT)
+    blocks.append(robot_rows)
     if s.connectivity is not None:
         h_c, grad_c = connectivity_barrier(
             p, np.asarray(s.connectivity.center), s.connectivity.radius - world.lookahead
@@ -113,7 +156,10 @@ def assemble(world: World, state: WorldState, u_ref: FloatArray) -> FilterProble
     valid = valid & ~state.failed[:, :, None]
     rows = valid.shape[-1]
     G, valid, (b, kind, index, weight, level) = compact_rows(
-        G.reshape(-1, rows, 2), valid.reshape(-1, rows), *(c.reshape(-1, rows) for c in cols)
+        G.reshape(-1, rows, 2),
+        valid.reshape(-1, rows),
+        *(c.reshape(-1, rows) for c in cols),
+        force=n != robot_rows[0].shape[2],  # the grid's robot block: as the dense one compacts
     )
     return FilterProblem(
         u_ref=np.asarray(u_ref, dtype=np.float64).reshape(-1, 2),

@@ -157,16 +157,17 @@ _KEEP_ROWS = 16  # below this many row slots, compaction costs more than it save
 
 
 def compact_rows(
-    G: FloatArray, valid: BoolArray, *columns: FloatArray
+    G: FloatArray, valid: BoolArray, *columns: FloatArray, force: bool = False
 ) -> tuple[FloatArray, BoolArray, list[FloatArray]]:
     """Move valid rows first and drop row slots no problem uses (keeps ``R`` small).
 
-    Problems with at most 16 row slots are returned as they are.
+    Problems with at most 16 row slots, or whose slots are all used by some problem, are
+    returned as they are, unless ``force``.
 
     ``G`` is ``(P, R, 2)``; ``valid`` and every extra column are ``(P, R)``.
     """
     width = int(np.max(np.sum(valid, axis=-1), initial=0))
-    if G.shape[1] <= _KEEP_ROWS or width == G.shape[1]:
+    if not force and (G.shape[1] <= _KEEP_ROWS or width == G.shape[1]):
         return G, valid, list(columns)  # small enough: unused slots cost the solver nothing
     order = np.argsort(~valid, axis=-1, kind="stable")[:, :width]
     take = [np.take_along_axis(c, order, axis=1) for c in columns]

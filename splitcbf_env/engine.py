@@ -10,6 +10,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from .core.barriers import sq_norm
 from .core.communication import links
 from .core.splitting import update_alpha, update_alpha_local
 from .core.world import Events, World, WorldState, detect_events, move, serving
@@ -105,7 +106,7 @@ def filter_velocities(
         return np.where(stopped, 0.0, result.u.reshape(batch, n, 2)), result
     if not np.all(np.isfinite(u_ref)):
         raise FilterInputError("non-finite reference velocity with the filter off")
-    speed = np.sqrt(np.sum(u_ref**2, axis=-1, keepdims=True))
+    speed = np.sqrt(sq_norm(u_ref))[..., None]
     u = u_ref * np.minimum(1.0, world.disc[:, None] / np.where(speed > 0.0, speed, 1.0))
     return u, _switched_off(u.reshape(-1, 2), np.broadcast_to(world.disc, (batch, n)))
 

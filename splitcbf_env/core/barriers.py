@@ -16,6 +16,7 @@ __all__ = [
     "deadline_barrier",
     "obstacle_barrier",
     "robot_barrier",
+    "sq_norm",
     "unit_and_norm",
 ]
 
@@ -34,9 +35,17 @@ def class_k(name: str, gain: float, r: FloatArray) -> FloatArray:
     raise ValueError(f"unknown class_k {name!r}")
 
 
+def sq_norm(v: FloatArray) -> FloatArray:
+    """``|v|^2`` over a last axis of length 2, as ``np.sum(v * v, axis=-1)`` gives it.
+
+    Written out, since numpy's reduction over a two-entry axis costs far more than the sum.
+    """
+    return v[..., 0] * v[..., 0] + v[..., 1] * v[..., 1]
+
+
 def unit_and_norm(diff: FloatArray) -> tuple[FloatArray, FloatArray]:
     """Return ``diff / |diff|`` (zero where ``diff`` is zero) and ``|diff|`` over the last axis."""
-    dist = np.sqrt(np.sum(diff * diff, axis=-1))
+    dist = np.sqrt(sq_norm(diff))
     safe = np.where(dist > 0.0, dist, 1.0)
     return diff / safe[..., None], dist
 
@@ -74,7 +83,7 @@ def connectivity_barrier(
     ``radius`` is r_0, or one radius per robot ``(N,)``.
     """
     diff = x - center
-    return radius**2 - np.sum(diff * diff, axis=-1), -2.0 * diff
+    return radius**2 - sq_norm(diff), -2.0 * diff
 
 
 def obstacle_barrier(
@@ -98,8 +107,8 @@ def obstacle_barrier(
     diff = x[:, :, None, :] - centers[:, None, :, :]
     grad = 2.0 * diff
     reach = robot_radius[:, None] + radii[None, :]
-    h_t = -np.sum(grad * velocities[None, None], axis=-1)
-    return np.sum(diff * diff, axis=-1) - reach**2, grad, h_t
+    h_t = -(grad[..., 0] * velocities[:, 0] + grad[..., 1] * velocities[:, 1])
+    return sq_norm(diff) - reach**2, grad, h_t
 
 
 def robot_barrier(x: FloatArray, robot_radius: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -109,4 +118,4 @@ def robot_barrier(x: FloatArray, robot_radius: FloatArray) -> tuple[FloatArray, 
     """
     diff = x[:, :, None, :] - x[:, None, :, :]
     reach = robot_radius[:, None] + robot_radius[None, :]
-    return np.sum(diff * diff, axis=-1) - reach**2, 2.0 * diff
+    return sq_norm(diff) - reach**2, 2.0 * diff

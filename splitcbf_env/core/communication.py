@@ -13,6 +13,7 @@ import numpy as np
 
 from ..config import Communication
 from ..types import BoolArray, FloatArray, IntArray
+from .barriers import sq_norm
 
 __all__ = ["link_uniforms", "links"]
 
@@ -53,7 +54,7 @@ def links(x: FloatArray, comm: Communication, seed: IntArray, k: IntArray) -> Bo
     batch, n = x.shape[:2]
     up = np.broadcast_to(~np.eye(n, dtype=bool), (batch, n, n))
     if comm.range is not None:
-        d2 = np.sum((x[:, :, None, :] - x[:, None, :, :]) ** 2, axis=-1)
+        d2 = sq_norm(x[:, :, None, :] - x[:, None, :, :])
         up = up & (d2 <= comm.range**2)
     if comm.dropout > 0.0:
         up = up & (link_uniforms(seed, k, n) >= comm.dropout)

@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..types import BoolArray, FloatArray
+from .barriers import sq_norm
 from .world import World, WorldState
 
 __all__ = ["FIELDS", "ObservationConfig", "ObservationLayout", "observe", "world_frame"]
@@ -136,7 +137,7 @@ def _dense_teammates(x: FloatArray, scale: float, k: int) -> FloatArray:
     """The k nearest teammates of every robot (any distance), ties to the lower index."""
     n = x.shape[1]
     rel_mate = (x[:, None, :, :] - x[:, :, None, :]) / scale  # (B, N, N, 2): j relative to i
-    dist_mate = np.sum(rel_mate * rel_mate, axis=-1)
+    dist_mate = sq_norm(rel_mate)
     return _nearest(rel_mate, dist_mate, ~np.eye(n, dtype=bool)[None], k)
 
 
@@ -154,7 +155,7 @@ def _teammates(world: World, x: FloatArray, scale: float, k: int) -> FloatArray:
         return _dense_teammates(x, scale, k)
     env, i, j, _ = near
     rel = (x[env, j] - x[env, i]) / scale
-    dist = np.sum(rel * rel, axis=-1)
+    dist = sq_norm(rel)
     group = env * n + i
     order = np.lexsort((j, dist, group))
     group, rel, dist = group[order], rel[order], dist[order]
@@ -172,9 +173,7 @@ def _teammates(world: World, x: FloatArray, scale: float, k: int) -> FloatArray:
         e, r = np.divmod(unsure, n)
         rel_all = (x[e] - x[e, r][:, None, :]) / scale  # (U, N, 2)
         ok = np.arange(n)[None, :] != r[:, None]
-        rows = _nearest(
-            rel_all[:, None], np.sum(rel_all * rel_all, axis=-1)[:, None], ok[:, None], k
-        )
+        rows = _nearest(rel_all[:, None], sq_norm(rel_all)[:, None], ok[:, None], k)
         out[unsure] = rows.reshape(unsure.size, k, 3)
     return out.reshape(batch, n, -1)
 

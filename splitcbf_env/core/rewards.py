@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..types import FloatArray
+from .barriers import sq_norm
 from .world import Events, World, WorldState
 
 __all__ = ["RewardConfig", "rewards"]
@@ -51,7 +52,7 @@ def rewards(
     world: World, new_state: WorldState, u: FloatArray, events: Events, cfg: RewardConfig
 ) -> FloatArray:
     """Per-robot rewards ``(B, N)`` for one step that applied ``u`` ``(B, N, 2)``."""
-    energy = np.sum(u * u, axis=-1) / world.v_max**2 * world.dt
+    energy = sq_norm(u) / world.v_max**2 * world.dt
     missed = np.sum(events.missed, axis=-1).astype(np.float64)
     if cfg.team:
         gain = (
@@ -63,7 +64,7 @@ def rewards(
             (gain - cfg.energy * energy.mean(axis=-1))[:, None], energy.shape
         ).copy()
     diff = new_state.x[:, :, None, :] - world.targets[None, None]
-    near = np.sum(diff * diff, axis=-1) <= world.scenario.sensing.detection_radius**2
+    near = sq_norm(diff) <= world.scenario.sensing.detection_radius**2
     found = np.sum(near & events.detected[:, None, :], axis=-1)
     n = world.n_robots
     by = np.where(events.satisfied, new_state.satisfied_by, -1)

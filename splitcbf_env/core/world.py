@@ -12,7 +12,7 @@ import numpy as np
 
 from ..config import Scenario
 from ..types import BoolArray, FloatArray, IntArray
-from .barriers import deadline_barrier
+from .barriers import deadline_barrier, sq_norm
 from .neighbours import near_pairs, use_grid
 from .splitting import init_alpha
 from .unicycle import (
@@ -163,14 +163,14 @@ class World:
     def robot_gaps(self, p: FloatArray, reach: FloatArray) -> FloatArray:
         """Surface gaps ``(B, N, N)`` of discs of radii ``reach`` ``(N,)`` at ``p`` (inf on the
         diagonal)."""
-        d_rr = np.sqrt(np.sum((p[:, :, None, :] - p[:, None, :, :]) ** 2, axis=-1))
+        d_rr = np.sqrt(sq_norm(p[:, :, None, :] - p[:, None, :, :]))
         gap_rr = d_rr - (reach[:, None] + reach[None, :])
         return np.where(np.eye(self.n_robots, dtype=bool), np.inf, gap_rr)
 
     def obstacle_gaps(self, p: FloatArray, t: FloatArray, reach: FloatArray) -> FloatArray:
         """Surface gaps ``(B, N, K)`` of discs of radii ``reach`` ``(N,)`` at ``p`` to o(t)."""
         o = self.obstacle_centers(t)
-        d_ro = np.sqrt(np.sum((p[:, :, None, :] - o[:, None, :, :]) ** 2, axis=-1))
+        d_ro = np.sqrt(sq_norm(p[:, :, None, :] - o[:, None, :, :]))
         return d_ro - (reach[:, None] + self.obstacle_radius)
 
     def near_gaps(self, x: FloatArray, cutoff: float) -> tuple[IntArray, ...] | None:
@@ -184,7 +184,7 @@ class World:
         if not use_grid(x):
             return None
         env, i, j = near_pairs(x, cutoff)
-        dist = np.sqrt(np.sum((x[env, i] - x[env, j]) ** 2, axis=-1))
+        dist = np.sqrt(sq_norm(x[env, i] - x[env, j]))
         return env, i, j, dist - (self.radius[i] + self.radius[j])
 
     def robot_contacts(self, x: FloatArray) -> tuple[BoolArray, FloatArray]:
@@ -312,7 +312,7 @@ def initial_state(
 
 def _detections(world: World, x: FloatArray, detected: BoolArray) -> BoolArray:
     diff = x[:, :, None, :] - world.targets[None, None, :, :]
-    near = np.sum(diff * diff, axis=-1) <= world.scenario.sensing.detection_radius**2
+    near = sq_norm(diff) <= world.scenario.sensing.detection_radius**2
     return detected | np.any(near, axis=1)
 
 
@@ -370,7 +370,7 @@ def detect_events(
     t = np.asarray(t_new, dtype=np.float64)
     h, _ = world.deadline_h(world.control_points(x_new, heading_new), t)
     failed = state.failed | (state.fail_at <= t[:, None])
-    dist = np.sqrt(np.sum((x_new[:, None, :, :] - world.task_center[None, :, None, :]) ** 2, -1))
+    dist = np.sqrt(sq_norm(x_new[:, None, :, :] - world.task_center[None, :, None, :]))
     inside = (dist < world.task_radius[None, :, None]) & ~failed[:, None, :]
     in_time = t[:, None] <= world.deadline[None, :]
     new_sat = state.pending & np.any(inside, axis=-1) & in_time
@@ -386,7 +386,7 @@ def detect_events(
     conn = world.scenario.connectivity
     lost = np.zeros(x_new.shape[:2], dtype=bool)
     if conn is not None:
-        lost = np.sum((x_new - np.asarray(conn.center)) ** 2, axis=-1) > conn.radius**2
+        lost = sq_norm(x_new - np.asarray(conn.center)) > conn.radius**2
     detected = _detections(world, x_new, state.detected)
     events = Events(
         satisfied=new_sat,

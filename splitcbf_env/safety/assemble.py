@@ -27,6 +27,7 @@ from ..core.barriers import (
     connectivity_barrier,
     obstacle_barrier,
     robot_barrier,
+    sq_norm,
 )
 from ..core.unicycle import input_rows
 from ..core.world import World, WorldState
@@ -73,7 +74,7 @@ def _near_robot_rows(
     env, i, j = env[keep], i[keep], j[keep]
     reach = world.radius + world.lookahead
     diff = p[env, i] - p[env, j]
-    h = np.sum(diff * diff, axis=-1) - (reach[i] + reach[j]) ** 2
+    h = sq_norm(diff) - (reach[i] + reach[j]) ** 2
     share = np.where(state.failed[env, j], 1.0, 0.5)  # a failed robot takes no half
     group = env * n + i
     slot = np.arange(group.size) - np.searchsorted(group, group)

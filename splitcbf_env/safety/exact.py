@@ -18,6 +18,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from ..core.barriers import sq_norm
 from ..types import BoolArray, FloatArray
 from .problem import FilterProblem, FilterResult, FilterStatus
 
@@ -29,7 +30,7 @@ _BISECTIONS = 60
 
 def normalise_rows(problem: FilterProblem) -> tuple[FloatArray, FloatArray, BoolArray, FloatArray]:
     """Unit row normals, scaled rhs, rows that constrain u, and the slack of zero rows."""
-    norm = np.sqrt(np.sum(problem.G**2, axis=-1))
+    norm = np.sqrt(sq_norm(problem.G))
     live = problem.valid & (norm > 1e-12 * (1.0 + np.abs(problem.b)))
     scale = np.where(live, norm, 1.0)
     with np.errstate(invalid="ignore"):

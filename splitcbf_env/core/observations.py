@@ -122,6 +122,8 @@ def _nearest(feat: FloatArray, dist: FloatArray, ok: BoolArray, k: int) -> Float
     Returns ``(B, N, k * (F + 1))``.
     """
     batch, n, entries, width_f = feat.shape
+    if entries == 0 or k == 0:
+        return np.zeros((batch, n, k * (width_f + 1)))
     d = np.where(ok, dist, np.inf)
     width = min(k, entries)
     order = np.argsort(d, axis=-1, kind="stable")[..., :width]
@@ -214,7 +216,7 @@ def observe(
     parts.append(np.swapaxes(per_task, 1, 2).reshape(batch, n, -1))
     parts.append(_teammates(world, x, scale, cfg.teammates))
     rel_obs = (world.obstacle_centers(t)[:, None] - x[:, :, None, :]) / scale
-    surface = np.linalg.norm(rel_obs, axis=-1) * scale - world.obstacle_radius
+    surface = np.sqrt(sq_norm(rel_obs)) * scale - world.obstacle_radius
     radius = np.broadcast_to(world.obstacle_radius / scale, surface.shape)[..., None]
     parts.append(
         _nearest(
@@ -225,7 +227,7 @@ def observe(
         )
     )
     rel_tgt = (world.targets[None, None] - x[:, :, None, :]) / scale
-    dist_tgt = np.linalg.norm(rel_tgt, axis=-1) * scale
+    dist_tgt = np.sqrt(sq_norm(rel_tgt)) * scale
     seen = (dist_tgt <= s.sensing.range) & ~state.detected[:, None]
     parts.append(_nearest(rel_tgt, dist_tgt, seen, cfg.targets))
     out = np.concatenate([np.asarray(p, dtype=np.float64) for p in parts], axis=-1)

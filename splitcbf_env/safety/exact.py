@@ -179,15 +179,20 @@ def _relax(
     return relaxed_b
 
 
+def _finite_pairs(a: FloatArray) -> BoolArray:
+    """Both entries of the last axis (length 2) finite."""
+    return np.isfinite(a[..., 0]) & np.isfinite(a[..., 1])
+
+
 def solve_exact(problem: FilterProblem) -> FilterResult:
     """Solve a batch exactly; infeasible problems come back ``relaxed`` with minimal slack."""
     g, b, live, zero_slack = normalise_rows(problem)
     v = problem.v_max
     finite = (
-        np.all(np.isfinite(problem.u_ref), axis=-1)
+        _finite_pairs(problem.u_ref)
         & np.isfinite(v)
         & (v > 0.0)
-        & np.all(np.isfinite(problem.G).all(axis=-1) | ~problem.valid, axis=-1)
+        & np.all(_finite_pairs(problem.G) | ~problem.valid, axis=-1)
         & np.all(np.isfinite(problem.b) | ~problem.valid, axis=-1)
     )
     u_ref = np.where(finite[:, None], problem.u_ref, 0.0)

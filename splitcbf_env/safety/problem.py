@@ -139,14 +139,17 @@ class FilterResult:
 
     def relaxed_kinds(self) -> BoolArray:
         """Which row kinds were relaxed, per problem ``(P, len(RowKind))``."""
-        kinds = np.arange(len(RowKind))
-        return np.any(self.relaxed[..., None] & (self.problem.kind[..., None] == kinds), axis=1)
+        p, r = np.nonzero(self.relaxed)
+        out = np.zeros((self.relaxed.shape[0], len(RowKind)), dtype=bool)
+        out[p, self.problem.kind[p, r]] = True
+        return out
 
     def relaxed_tasks(self, n_tasks: int) -> BoolArray:
         """Which tasks' deadline rows were relaxed, per problem ``(P, n_tasks)``."""
-        deadline = self.relaxed & (self.problem.kind == RowKind.DEADLINE)
-        tasks = np.arange(n_tasks)
-        return np.any(deadline[..., None] & (self.problem.index[..., None] == tasks), axis=1)
+        p, r = np.nonzero(self.relaxed & (self.problem.kind == RowKind.DEADLINE))
+        out = np.zeros((self.relaxed.shape[0], n_tasks), dtype=bool)
+        out[p, self.problem.index[p, r]] = True
+        return out
 
     def max_slack(self) -> FloatArray:
         """Largest slack per problem ``(P,)``."""

@@ -183,3 +183,22 @@ def test_grid_is_used_above_the_threshold():
     bad = state.x.copy()
     bad[0, 0] = np.nan
     assert world.near_gaps(bad, 50.0) is None
+
+
+@pytest.mark.parametrize("k", [0, 2, 4, 7])
+def test_nearest_slots_follow_distance_then_index(k):
+    """The observation slots: k nearest valid entries by (distance, index), padded with zeros."""
+    from splitcbf_env.core.observations import _nearest
+
+    rng = np.random.default_rng(k)
+    feat = rng.normal(size=(3, 4, 6, 2))
+    dist = rng.integers(0, 3, size=(3, 4, 6)).astype(float)  # many ties
+    ok = rng.uniform(size=(3, 4, 6)) < 0.7
+    got = _nearest(feat, dist, ok, k).reshape(3, 4, k, 3)
+    for b in range(3):
+        for i in range(4):
+            keep = sorted((dist[b, i, e], e) for e in range(6) if ok[b, i, e])[:k]
+            want = np.zeros((k, 3))
+            for s, (_, e) in enumerate(keep):
+                want[s] = (*feat[b, i, e], 1.0)
+            np.testing.assert_array_equal(got[b, i], want)

@@ -127,10 +127,11 @@ def _nearest(feat: FloatArray, dist: FloatArray, ok: BoolArray, k: int) -> Float
     d = np.where(ok, dist, np.inf)
     width = min(k, entries)
     order = np.argsort(d, axis=-1, kind="stable")[..., :width]
-    bi, ni = np.arange(batch)[:, None, None], np.arange(n)[None, :, None]
-    present = np.isfinite(d[bi, ni, order])
+    flat = (np.arange(batch * n)[:, None] * entries + order.reshape(batch * n, width)).reshape(-1)
+    present = np.isfinite(d.reshape(-1)[flat]).reshape(batch, n, width)
+    picked = feat.reshape(-1, width_f)[flat].reshape(batch, n, width, width_f)
     out = np.zeros((batch, n, k, width_f + 1))
-    out[:, :, :width, :width_f] = np.where(present[..., None], feat[bi, ni, order], 0.0)
+    out[:, :, :width, :width_f] = np.where(present[..., None], picked, 0.0)
     out[:, :, :width, width_f] = present
     return out.reshape(batch, n, -1)
 
@@ -231,4 +232,4 @@ def observe(
     seen = (dist_tgt <= s.sensing.range) & ~state.detected[:, None]
     parts.append(_nearest(rel_tgt, dist_tgt, seen, cfg.targets))
     out = np.concatenate([np.asarray(p, dtype=np.float64) for p in parts], axis=-1)
-    return np.clip(out, -1.0, 1.0).astype(np.float32)
+    return np.clip(out, -1.0, 1.0, out=out).astype(np.float32)

@@ -60,11 +60,11 @@ def _visit(
 
 
 @njit(cache=True, nogil=True)
-def _cells(x: FloatArray, cell: float) -> tuple[IntArray, IntArray, int]:
+def _cells(x: FloatArray, cell: float) -> tuple[IntArray, np.ndarray, int]:
     """Cell keys of one environment's robots, their sorting order and the cells per column."""
     cx = np.floor((x[:, 0] - np.min(x[:, 0])) / cell).astype(np.int64)
     cy = np.floor((x[:, 1] - np.min(x[:, 1])) / cell).astype(np.int64)
-    ny = np.max(cy) + 3
+    ny = int(np.max(cy)) + 3
     keys = (cx + 1) * ny + cy + 1  # a ring of empty cells around the occupied ones
     return keys, np.argsort(keys, kind="mergesort"), ny
 

@@ -173,7 +173,9 @@ class World:
         d_ro = np.sqrt(sq_norm(p[:, :, None, :] - o[:, None, :, :]))
         return d_ro - (reach[:, None] + self.obstacle_radius)
 
-    def near_gaps(self, x: FloatArray, cutoff: float) -> tuple[IntArray, ...] | None:
+    def near_gaps(
+        self, x: FloatArray, cutoff: float
+    ) -> tuple[IntArray, IntArray, IntArray, FloatArray] | None:
         """Robot-robot surface gaps of the bodies at ``x`` for the pairs within ``cutoff``.
 
         Returns environment, robot and neighbour indices and the gaps ``(P,)`` (the entries of

@@ -34,6 +34,19 @@ def use_grid(x: FloatArray) -> bool:
 
 
 @njit(cache=True, nogil=True)
+def _first_at_least(a: IntArray, v: int) -> int:
+    """Index of the first entry of the sorted ``a`` that is >= ``v`` (binary search)."""
+    lo, hi = 0, a.shape[0]
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if a[mid] < v:
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo
+
+
+@njit(cache=True, nogil=True)
 def _visit(
     x: FloatArray, order: IntArray, keys: IntArray, ny: int, reach2: float, env: int, out: IntArray
 ) -> int:
@@ -45,17 +58,17 @@ def _visit(
     count = 0
     for i in range(x.shape[0]):
         for dx in range(-1, 2):
-            for dy in range(-1, 2):
-                target = keys[i] + dx * ny + dy
-                lo = np.searchsorted(sorted_keys, target, side="left")
-                hi = np.searchsorted(sorted_keys, target, side="right")
-                for s in range(lo, hi):
-                    j = order[s]
-                    ex, ey = x[i, 0] - x[j, 0], x[i, 1] - x[j, 1]
-                    if j != i and ex * ex + ey * ey <= reach2:
-                        if out.shape[0] > 0:
-                            out[count, 0], out[count, 1], out[count, 2] = env, i, j
-                        count += 1
+            # the cells (cx + dx, cy - 1 .. cy + 1) are consecutive keys: one run of the sort
+            low = keys[i] + dx * ny - 1
+            s = _first_at_least(sorted_keys, low)
+            while s < sorted_keys.shape[0] and sorted_keys[s] <= low + 2:
+                j = order[s]
+                ex, ey = x[i, 0] - x[j, 0], x[i, 1] - x[j, 1]
+                if j != i and ex * ex + ey * ey <= reach2:
+                    if out.shape[0] > 0:
+                        out[count, 0], out[count, 1], out[count, 2] = env, i, j
+                    count += 1
+                s += 1
     return count
 
 

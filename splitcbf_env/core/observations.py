@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..types import BoolArray, FloatArray
+from .barriers import sq_norm
 from .world import World, WorldState
 
 __all__ = ["FIELDS", "ObservationConfig", "ObservationLayout", "observe", "world_frame"]
@@ -121,14 +122,62 @@ def _nearest(feat: FloatArray, dist: FloatArray, ok: BoolArray, k: int) -> Float
     Returns ``(B, N, k * (F + 1))``.
     """
     batch, n, entries, width_f = feat.shape
+    if entries == 0 or k == 0:
+        return np.zeros((batch, n, k * (width_f + 1)))
     d = np.where(ok, dist, np.inf)
     width = min(k, entries)
     order = np.argsort(d, axis=-1, kind="stable")[..., :width]
-    bi, ni = np.arange(batch)[:, None, None], np.arange(n)[None, :, None]
-    present = np.isfinite(d[bi, ni, order])
+    flat = (np.arange(batch * n)[:, None] * entries + order.reshape(batch * n, width)).reshape(-1)
+    present = np.isfinite(d.reshape(-1)[flat]).reshape(batch, n, width)
+    picked = feat.reshape(-1, width_f)[flat].reshape(batch, n, width, width_f)
     out = np.zeros((batch, n, k, width_f + 1))
-    out[:, :, :width, :width_f] = np.where(present[..., None], feat[bi, ni, order], 0.0)
+    out[:, :, :width, :width_f] = np.where(present[..., None], picked, 0.0)
     out[:, :, :width, width_f] = present
+    return out.reshape(batch, n, -1)
+
+
+def _dense_teammates(x: FloatArray, scale: float, k: int) -> FloatArray:
+    """The k nearest teammates of every robot (any distance), ties to the lower index."""
+    n = x.shape[1]
+    rel_mate = (x[:, None, :, :] - x[:, :, None, :]) / scale  # (B, N, N, 2): j relative to i
+    dist_mate = sq_norm(rel_mate)
+    return _nearest(rel_mate, dist_mate, ~np.eye(n, dtype=bool)[None], k)
+
+
+def _teammates(world: World, x: FloatArray, scale: float, k: int) -> FloatArray:
+    """:func:`_dense_teammates` through the grid where it pays off, with the same result.
+
+    The teammates within the sensing range plus a radius are sorted as the dense path sorts
+    them (distance, then index); a robot whose k-th nearest is not certainly among them is
+    computed densely.
+    """
+    batch, n = x.shape[:2]
+    cutoff = world.scenario.sensing.range + float(np.max(world.radius, initial=0.0))
+    near = world.near_gaps(x, cutoff) if 0 < k < n else None
+    if near is None:
+        return _dense_teammates(x, scale, k)
+    env, i, j, _ = near
+    rel = (x[env, j] - x[env, i]) / scale
+    dist = sq_norm(rel)
+    group = env * n + i
+    order = np.lexsort((j, dist, group))
+    group, rel, dist = group[order], rel[order], dist[order]
+    slot = np.arange(group.size) - np.searchsorted(group, group)
+    take = slot < k
+    out = np.zeros((batch * n, k, 3))
+    out[group[take], slot[take], :2] = rel[take]
+    out[group[take], slot[take], 2] = 1.0
+    # a teammate beyond the cutoff is farther than `bound`: the k-th must be strictly closer
+    bound = (cutoff / scale) ** 2 * (1.0 - 1e-9)
+    sure = np.zeros(batch * n, dtype=bool)
+    sure[group[(slot == k - 1) & (dist < bound)]] = True
+    unsure = np.flatnonzero(~sure)
+    if unsure.size:  # each such robot against every robot of its environment
+        e, r = np.divmod(unsure, n)
+        rel_all = (x[e] - x[e, r][:, None, :]) / scale  # (U, N, 2)
+        ok = np.arange(n)[None, :] != r[:, None]
+        rows = _nearest(rel_all[:, None], sq_norm(rel_all)[:, None], ok[:, None], k)
+        out[unsure] = rows.reshape(unsure.size, k, 3)
     return out.reshape(batch, n, -1)
 
 
@@ -166,11 +215,9 @@ def observe(
         axis=-1,
     )
     parts.append(np.swapaxes(per_task, 1, 2).reshape(batch, n, -1))
-    rel_mate = (x[:, None, :, :] - x[:, :, None, :]) / scale  # (B, N, N, 2): j relative to i
-    dist_mate = np.sum(rel_mate * rel_mate, axis=-1)
-    parts.append(_nearest(rel_mate, dist_mate, ~np.eye(n, dtype=bool)[None], cfg.teammates))
+    parts.append(_teammates(world, x, scale, cfg.teammates))
     rel_obs = (world.obstacle_centers(t)[:, None] - x[:, :, None, :]) / scale
-    surface = np.linalg.norm(rel_obs, axis=-1) * scale - world.obstacle_radius
+    surface = np.sqrt(sq_norm(rel_obs)) * scale - world.obstacle_radius
     radius = np.broadcast_to(world.obstacle_radius / scale, surface.shape)[..., None]
     parts.append(
         _nearest(
@@ -181,8 +228,8 @@ def observe(
         )
     )
     rel_tgt = (world.targets[None, None] - x[:, :, None, :]) / scale
-    dist_tgt = np.linalg.norm(rel_tgt, axis=-1) * scale
+    dist_tgt = np.sqrt(sq_norm(rel_tgt)) * scale
     seen = (dist_tgt <= s.sensing.range) & ~state.detected[:, None]
     parts.append(_nearest(rel_tgt, dist_tgt, seen, cfg.targets))
     out = np.concatenate([np.asarray(p, dtype=np.float64) for p in parts], axis=-1)
-    return np.clip(out, -1.0, 1.0).astype(np.float32)
+    return np.clip(out, -1.0, 1.0, out=out).astype(np.float32)

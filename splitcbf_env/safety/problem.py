@@ -139,14 +139,17 @@ class FilterResult:
 
     def relaxed_kinds(self) -> BoolArray:
         """Which row kinds were relaxed, per problem ``(P, len(RowKind))``."""
-        kinds = np.arange(len(RowKind))
-        return np.any(self.relaxed[..., None] & (self.problem.kind[..., None] == kinds), axis=1)
+        p, r = np.nonzero(self.relaxed)
+        out = np.zeros((self.relaxed.shape[0], len(RowKind)), dtype=bool)
+        out[p, self.problem.kind[p, r]] = True
+        return out
 
     def relaxed_tasks(self, n_tasks: int) -> BoolArray:
         """Which tasks' deadline rows were relaxed, per problem ``(P, n_tasks)``."""
-        deadline = self.relaxed & (self.problem.kind == RowKind.DEADLINE)
-        tasks = np.arange(n_tasks)
-        return np.any(deadline[..., None] & (self.problem.index[..., None] == tasks), axis=1)
+        p, r = np.nonzero(self.relaxed & (self.problem.kind == RowKind.DEADLINE))
+        out = np.zeros((self.relaxed.shape[0], n_tasks), dtype=bool)
+        out[p, self.problem.index[p, r]] = True
+        return out
 
     def max_slack(self) -> FloatArray:
         """Largest slack per problem ``(P,)``."""
@@ -157,16 +160,17 @@ _KEEP_ROWS = 16  # below this many row slots, compaction costs more than it save
 
 
 def compact_rows(
-    G: FloatArray, valid: BoolArray, *columns: FloatArray
+    G: FloatArray, valid: BoolArray, *columns: FloatArray, force: bool = False
 ) -> tuple[FloatArray, BoolArray, list[FloatArray]]:
     """Move valid rows first and drop row slots no problem uses (keeps ``R`` small).
 
-    Problems with at most 16 row slots are returned as they are.
+    Problems with at most 16 row slots, or whose slots are all used by some problem, are
+    returned as they are, unless ``force``.
 
     ``G`` is ``(P, R, 2)``; ``valid`` and every extra column are ``(P, R)``.
     """
     width = int(np.max(np.sum(valid, axis=-1), initial=0))
-    if G.shape[1] <= _KEEP_ROWS or width == G.shape[1]:
+    if not force and (G.shape[1] <= _KEEP_ROWS or width == G.shape[1]):
         return G, valid, list(columns)  # small enough: unused slots cost the solver nothing
     order = np.argsort(~valid, axis=-1, kind="stable")[:, :width]
     take = [np.take_along_axis(c, order, axis=1) for c in columns]

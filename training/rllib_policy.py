@@ -33,7 +33,7 @@ class RLlibPolicy:
         """Load a training output folder's ``model/`` (or a checkpoint inside it)."""
         from ray.rllib.core.rl_module.rl_module import RLModule
 
-        model, self.config = training_config(path)
+        model, self.config = training_config(Path(path).resolve())  # RLlib needs absolute paths
         self.module = RLModule.from_checkpoint(module_path(model))
         self._dist = self.module.get_inference_action_dist_cls()
 

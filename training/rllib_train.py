@@ -232,6 +232,7 @@ def train_rllib(
 
     if num_env_runners < 0 or envs_per_runner < 1:
         raise UsageError("--num-env-runners must be >= 0 and --envs-per-runner >= 1")
+    out = Path(out).resolve()  # RLlib's checkpoint paths must be absolute (pyarrow URIs)
     out.mkdir(parents=True, exist_ok=True)
     sc = load_scenario(scenario)
     folder = out / "checkpoints"
@@ -280,6 +281,7 @@ def train_rllib(
             runners = result["env_runners"]
             steps = int(runners["num_module_steps_sampled"][MODULE_ID])
             done += steps
+            bar.total = max(bar.total, done)  # RLlib samples whole batches: can overshoot
             bar.update(steps)
             stats = runners.get("splitcbf", {})
             new = _items(stats.get("episodes"))
@@ -297,6 +299,8 @@ def train_rllib(
                 _save_checkpoint(algo, folder, done)
                 next_checkpoint = done + every
         bar.close()
+        if done > timesteps:
+            print(f"trained {done} robot-steps: RLlib samples whole train batches ({steps} last)")
         writer.close()
         model = out / "model"
         shutil.rmtree(model, ignore_errors=True)

@@ -88,6 +88,14 @@ def _non_negative(name: str, value: object) -> float:
     return out
 
 
+def _fraction(name: str, value: object, below: float) -> float:
+    """``value`` in [0, below), or a ScenarioError naming ``name``."""
+    out = _non_negative(name, value)
+    if out >= below:
+        raise ScenarioError(f"{name} must be < {below:g}, got {value!r}")
+    return out
+
+
 def _point(name: str, value: object) -> tuple[float, float]:
     if isinstance(value, str) or not isinstance(value, Sequence) or len(value) != 2:
         raise ScenarioError(f"{name} must be a pair [x, y], got {value!r}")
@@ -287,10 +295,7 @@ class Communication:
     def __post_init__(self) -> None:
         if self.range is not None:
             _set(self, "range", _positive("range", self.range))
-        dropout = _non_negative("dropout", self.dropout)
-        if dropout >= 1.0:
-            raise ScenarioError(f"dropout must be < 1, got {self.dropout!r}")
-        _set(self, "dropout", dropout)
+        _set(self, "dropout", _fraction("dropout", self.dropout, 1.0))
 
 
 @dataclass(frozen=True, slots=True)
@@ -326,10 +331,7 @@ class ControllerConfig:
             raise ScenarioError(f"class_k must be one of {CLASS_K_NAMES}, got {self.class_k!r}")
         if self.protocol not in PROTOCOLS:
             raise ScenarioError(f"protocol must be one of {PROTOCOLS}, got {self.protocol!r}")
-        share = _non_negative("floor_share", self.floor_share)
-        if share >= 0.5:
-            raise ScenarioError(f"floor_share must be < 0.5, got {share!r}")
-        _set(self, "floor_share", share)
+        _set(self, "floor_share", _fraction("floor_share", self.floor_share, 0.5))
 
 
 @dataclass(frozen=True, slots=True)

@@ -79,24 +79,22 @@ def _failure_times(t: FloatArray, failed: BoolArray) -> list[float | None]:
     return [float(t[k]) if failed[k, i] else None for i, k in enumerate(first.tolist())]
 
 
+_STATE_SERIES = ("x", "alpha", "h", "satisfied", "missed", "detected", "heading", "failed")
+_STEP_SERIES = {
+    "u": "u",
+    "u_nominal": "u_ref",
+    "u_unicycle": "u_unicycle",
+}  # name: StepOutput field
+
+
 @dataclass
 class Recorder:
     """Accumulates the per-step outputs of environment 0 into a trajectory and counters."""
 
     world: World
-    t: list[float] = field(default_factory=list)
-    x: list[FloatArray] = field(default_factory=list)
-    u: list[FloatArray] = field(default_factory=list)
-    alpha: list[FloatArray] = field(default_factory=list)
-    h: list[FloatArray] = field(default_factory=list)
-    u_nominal: list[FloatArray] = field(default_factory=list)
-    satisfied: list[BoolArray] = field(default_factory=list)
-    missed: list[BoolArray] = field(default_factory=list)
-    detected: list[BoolArray] = field(default_factory=list)
-    heading: list[FloatArray] = field(default_factory=list)
-    u_unicycle: list[FloatArray] = field(default_factory=list)
-    obstacles: list[FloatArray] = field(default_factory=list)
-    failed: list[BoolArray] = field(default_factory=list)
+    series: dict[str, list[Any]] = field(
+        default_factory=lambda: {name: [] for name in Trajectory.__dataclass_fields__}
+    )
     counts: dict[str, Any] = field(default_factory=dict)
 
     def start(self, state: WorldState) -> None:
@@ -118,25 +116,18 @@ class Recorder:
         }
 
     def _record(self, state: WorldState) -> None:
-        self.t.append(float(state.t[0]))
-        self.x.append(state.x[0].copy())
-        self.alpha.append(state.alpha[0].copy())
-        self.h.append(state.h[0].copy())
-        self.satisfied.append(state.satisfied[0].copy())
-        self.missed.append(state.missed[0].copy())
-        self.detected.append(state.detected[0].copy())
-        self.heading.append(state.heading[0].copy())
-        self.obstacles.append(self.world.obstacle_centers(state.t[:1])[0])
-        self.failed.append(state.failed[0].copy())
+        self.series["t"].append(float(state.t[0]))
+        for name in _STATE_SERIES:
+            self.series[name].append(getattr(state, name)[0].copy())
+        self.series["obstacles"].append(self.world.obstacle_centers(state.t[:1])[0])
 
     def add(self, state: WorldState, out: StepOutput) -> None:
         """Record one step's outputs and new state."""
         n = self.world.n_robots
         c, ev, res = self.counts, out.events, out.result
-        self.u.append(out.u[0].copy())
-        self.u_nominal.append(out.u_ref[0].copy())
+        for name, attr in _STEP_SERIES.items():
+            self.series[name].append(getattr(out, attr)[0].copy())
         self._record(state)
-        self.u_unicycle.append(out.u_unicycle[0].copy())
         c["robot_collisions"] += int(np.sum(ev.robot_collision[0]))
         c["obstacle_collisions"] += int(np.sum(ev.obstacle_collision[0]))
         c["connectivity_lost_steps"] += int(np.any(ev.connectivity_lost[0]))
@@ -155,26 +146,12 @@ class Recorder:
             c["deadline_relaxed_steps"][m] += 1
         for m in np.flatnonzero(ev.warning[0]):
             if c["warning_at"][m] is None:
-                c["warning_at"][m] = self.t[-1]
+                c["warning_at"][m] = self.series["t"][-1]
         c["targets_detected"] += int(np.sum(ev.detected[0]))
 
     def trajectory(self) -> Trajectory:
         """The recorded arrays."""
-        return Trajectory(
-            t=np.array(self.t),
-            x=np.array(self.x),
-            u=np.array(self.u),
-            alpha=np.array(self.alpha),
-            h=np.array(self.h),
-            u_nominal=np.array(self.u_nominal),
-            satisfied=np.array(self.satisfied),
-            missed=np.array(self.missed),
-            detected=np.array(self.detected),
-            heading=np.array(self.heading),
-            u_unicycle=np.array(self.u_unicycle),
-            obstacles=np.array(self.obstacles),
-            failed=np.array(self.failed, dtype=bool).reshape(len(self.t), self.world.n_robots),
-        )
+        return Trajectory(**{name: np.array(values) for name, values in self.series.items()})
 
     def summary(
         self, state: WorldState, seed: int, backend: str, randomize: float = 0.0
@@ -218,11 +195,13 @@ class Recorder:
             "backend": backend,
             "dt": s.dt,
             "deadline_margin": s.deadline_margin,
-            "steps": len(self.u),
+            "steps": len(self.series["u"]),
             "tasks": tasks,
             "robots": [
                 {"failed_at": at}
-                for at in _failure_times(np.array(self.t), np.array(self.failed, dtype=bool))
+                for at in _failure_times(
+                    np.array(self.series["t"]), np.array(self.series["failed"])
+                )
             ],
             **counts,
         }

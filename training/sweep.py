@@ -32,7 +32,7 @@ from splitcbf_env import families
 from splitcbf_env.agents import make_policy, rollout
 from splitcbf_env.config import Scenario, ScenarioError, load_scenario
 from splitcbf_env.envs.batched import BatchedEnv, Transition
-from splitcbf_env.errors import UsageError
+from splitcbf_env.errors import UsageError, non_negative_float, positive_int
 from splitcbf_env.safety.problem import FilterStatus
 from splitcbf_env.safety.qp_backend import POLYGON_ERROR
 
@@ -289,14 +289,16 @@ def add_sweep_args(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
     p.add_argument("--scenario", default=None, help="or a built-in name or TOML file")
     p.add_argument(
         "--randomize",
-        type=float,
+        type=non_negative_float,
         default=None,
         help="start perturbation radius (default 0 on a family, 30 on a scenario)",
     )
-    p.add_argument("--episodes", type=int, default=100)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--backend", choices=("exact", "qpsolvers"), default="exact")
-    p.add_argument("--out", type=Path, default=Path("runs/sweep"))
+    p.add_argument("--episodes", type=positive_int, default=100, help="episodes (default 100)")
+    p.add_argument("--seed", type=int, default=0, help="episode e uses seed SEED + e (default 0)")
+    p.add_argument(
+        "--backend", choices=("exact", "qpsolvers"), default="exact", help="filter backend"
+    )
+    p.add_argument("--out", type=Path, default=Path("runs/sweep"), help="output folder")
     p.add_argument("--resume", action="store_true", help="skip the episodes already in OUT")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     add_ray_args(p)

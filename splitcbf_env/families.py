@@ -121,6 +121,9 @@ def blocked(seed: int, protocol: str = "handover") -> Scenario:
     obs = _polar(
         c, lay.th_a, lay.r_task + r_obs + _RHO + 5.0 + frac * max(gap - 2 * (r_obs + _RHO), 0)
     )
+    if np.linalg.norm(a - obs) < r_obs + _RHO:  # a starts too near the task for this obstacle:
+        r_obs = (gap - 2 * _RHO - 10.0) / 2.0  # a smaller one, 5 clear of the task and of a
+        obs = _polar(c, lay.th_a, lay.r_task + r_obs + _RHO + 5.0)
     positions = [a, lay.b]
     _add_bystanders(
         rng,

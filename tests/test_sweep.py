@@ -19,6 +19,7 @@ from splitcbf_env.envs.batched import BatchedEnv
 from splitcbf_env.safety.problem import FilterStatus
 from splitcbf_env.training.sweep import (
     EVENTS,
+    FAMILIES,
     clopper_pearson_upper,
     episode_events,
     summarize_events,
@@ -123,9 +124,13 @@ def test_sweep_rejects_what_it_cannot_run(tmp_path, capsys):
         sweep(episodes=2, out=tmp_path)
 
 
-def test_an_invalid_family_scenario_is_left_out_and_listed(tmp_path):
-    with pytest.raises(ScenarioError, match="starts inside obstacles"):
-        families.blocked(150)  # a robot starts inside the obstacle
+def test_an_invalid_family_scenario_is_left_out_and_listed(tmp_path, monkeypatch):
+    def flaky(seed):
+        if seed == 150:
+            raise ScenarioError("robots[0] starts inside obstacles[0]")
+        return families.blocked(seed)
+
+    monkeypatch.setitem(FAMILIES, "blocked", flaky)
     report = sweep(family="blocked", episodes=2, seed=149, out=tmp_path, quiet=True)
     assert report["episodes"] == 1 and list(report["invalid_scenarios"]) == [150]
     assert report["summary"]["relaxed_step"]["upper95"] == 1.0  # n = 1, the event occurred

@@ -9,8 +9,8 @@ it occurred, their rate and the exact one-sided Clopper-Pearson 95% upper confid
 the per-episode probability (:func:`clopper_pearson_upper`): with no event in n episodes the
 bound is ``1 - 0.05 ** (1 / n)`` (3.0e-5 for n = 100,000).
 
-A family seed whose scenario fails validation (``blocked`` generates a robot inside the obstacle
-for about 3 seeds in 1000) is left out of the statistics and listed in ``invalid_scenarios``.
+A family seed whose scenario fails validation is left out of the statistics and listed in
+``invalid_scenarios`` (no built-in family has one on seeds 0-1999).
 Episodes run in this process (``workers`` = 1) or as Ray tasks; each finished episode is appended
 to ``OUT/episodes.jsonl`` at once, so ``resume`` skips the episodes already there after a kill.
 ``OUT/sweep.json`` holds the settings and the table.

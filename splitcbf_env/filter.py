@@ -86,21 +86,6 @@ class SafetyFilter:
         self.backend = FilterBackend.coerce(backend)
         self.state: WorldState | None = None
 
-    def initial_state(
-        self,
-        positions: FloatArray,
-        t: FloatArray | None = None,
-        heading: FloatArray | None = None,
-        fail_at: FloatArray | None = None,
-        link_seed: IntArray | int = 0,
-    ) -> WorldState:
-        """Eq. 11's coefficients and the task bookkeeping at ``positions`` ``(B, N, 2)``.
-
-        ``fail_at`` ``(B, N)``: failure times (the scenario's by default); ``link_seed``: seeds
-        of the link dropout draws under ``[communication]``.
-        """
-        return initial_state(self.world, positions, t, heading, fail_at, link_seed)
-
     def step(self, state: WorldState, u_ref: FloatArray) -> tuple[WorldState, StepOutput]:
         """One env step from ``state`` (filter, x + dt u, events, coefficients); pure."""
         return step(self.world, state, u_ref, self.backend)
@@ -119,7 +104,7 @@ class SafetyFilter:
             "positions", self.world.x0 if positions is None else positions, self.world.n_robots
         )
         times = np.broadcast_to(np.asarray(t, float), x.shape[:1])
-        self.state = self.initial_state(x, times, self._heading(heading, x))
+        self.state = initial_state(self.world, x, times, self._heading(heading, x))
 
     def _heading(self, heading: FloatArray | None, x: FloatArray) -> FloatArray | None:
         if heading is None:

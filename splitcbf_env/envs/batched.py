@@ -24,7 +24,7 @@ from ..core.failures import draw_failure_times
 from ..core.observations import ObservationConfig, ObservationLayout, observe
 from ..core.rewards import RewardConfig, rewards
 from ..core.starts import random_start
-from ..core.world import WorldState, select_envs
+from ..core.world import WorldState, initial_state, select_envs
 from ..engine import StepOutput
 from ..filter import SafetyFilter
 from ..safety.backend import FilterBackend
@@ -160,7 +160,7 @@ class BatchedEnv:
             fail_at[e] = np.minimum(fail_at[e], draw_failure_times(rng, n, rate, horizon))
             if self.scenario.communication is not None:
                 link_seed[e] = rng.integers(2**62)
-        fresh = self.filter.initial_state(x, fail_at=fail_at, link_seed=link_seed)
+        fresh = initial_state(self.world, x, fail_at=fail_at, link_seed=link_seed)
         first = self._state is None
         self._state = fresh if first else select_envs(mask, fresh, self.state)
         keep = (~mask & (not first))[:, None]  # copies that go on as they were

@@ -42,6 +42,7 @@ def _block(
     b: FloatArray,
     valid: BoolArray,
     kind: RowKind,
+    *,
     weight: FloatArray | None = None,
     rank: IntArray | None = None,
     index: IntArray | None = None,
@@ -149,8 +150,8 @@ def assemble(world: World, state: WorldState, u_ref: FloatArray) -> FilterProble
             np.swapaxes(b_d, 1, 2),
             np.swapaxes(use, 1, 2),
             RowKind.DEADLINE,
-            np.swapaxes(weight, 1, 2),
-            np.swapaxes(rank, 1, 2),
+            weight=np.swapaxes(weight, 1, 2),
+            rank=np.swapaxes(rank, 1, 2),
         )
     )
     G, valid, *cols = (np.concatenate(parts, axis=2) for parts in zip(*blocks, strict=True))

@@ -167,6 +167,16 @@ def _simulate(args: argparse.Namespace) -> int:
     return 0
 
 
+def add_backend_arg(parser: argparse.ArgumentParser) -> None:
+    """``--backend exact|qpsolvers`` (``simulate`` and ``sweep``)."""
+    parser.add_argument(
+        "--backend",
+        choices=("exact", "qpsolvers"),
+        default="exact",
+        help="filter solver: the exact 2-D projection (default) or qpsolvers",
+    )
+
+
 def _backend(name: str, solver: str | None) -> FilterBackend:
     """The filter backend, its solver checked against the installed ones before anything runs."""
     if name != "qpsolvers" and solver is not None:
@@ -250,12 +260,7 @@ def build_parser() -> argparse.ArgumentParser:
         "overlapping anything), as the env's randomize option does (default 0: the scenario's)",
     )
     sim.add_argument("--out", default=None, help="output folder (default runs/<scenario>)")
-    sim.add_argument(
-        "--backend",
-        choices=("exact", "qpsolvers"),
-        default="exact",
-        help="filter solver: the exact 2-D projection (default) or qpsolvers",
-    )
+    add_backend_arg(sim)
     sim.add_argument(
         "--solver",
         default=None,

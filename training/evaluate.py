@@ -310,7 +310,7 @@ def add_evaluate_args(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
         help="cbf (the paper's controller), random, nearest, adversarial, a training output "
         "folder of either engine or a model in it, or module:Class (default cbf)",
     )
-    _add_episodes_and_seed(p)
+    add_episodes_args(p)
     p.add_argument(
         "--no-filter",
         action="store_true",
@@ -336,15 +336,19 @@ def add_evaluate_args(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
     return p
 
 
-def _add_episodes_and_seed(p: argparse.ArgumentParser) -> None:
+def add_episodes_args(p: argparse.ArgumentParser, episodes: int = 50, seed: int = 1000) -> None:
+    """``--episodes`` and ``--seed`` (episode e uses seed + e), with their defaults."""
     p.add_argument(
-        "--episodes", type=positive_int, default=50, help="episodes per policy (default 50)"
+        "--episodes",
+        type=positive_int,
+        default=episodes,
+        help=f"episodes per policy (default {episodes})",
     )
     p.add_argument(
         "--seed",
         type=int,
-        default=1000,
-        help="episode e uses seed SEED + e for the starts and the policy (default 1000)",
+        default=seed,
+        help=f"episode e uses seed SEED + e for the starts and the policy (default {seed})",
     )
 
 
@@ -376,7 +380,7 @@ def add_compare_args(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
         required=True,
         help="model.zip written by splitcbf train (its config.json and progress.csv beside it)",
     )
-    _add_episodes_and_seed(p)
+    add_episodes_args(p)
     p.add_argument(
         "--out", type=Path, default=None, help="output folder (default runs/compare/<scenario>)"
     )

@@ -30,14 +30,15 @@ import numpy as np
 
 from splitcbf_env import families
 from splitcbf_env.agents import make_policy, rollout
+from splitcbf_env.cli import add_backend_arg
 from splitcbf_env.config import Scenario, ScenarioError, load_scenario
 from splitcbf_env.envs.batched import BatchedEnv, Transition
-from splitcbf_env.errors import UsageError, non_negative_float, positive_int
+from splitcbf_env.errors import UsageError, non_negative_float
 from splitcbf_env.safety.problem import FilterStatus
 from splitcbf_env.safety.qp_backend import POLYGON_ERROR
 
 from .distributed import run_jobs
-from .evaluate import add_ray_args, policy_settings
+from .evaluate import add_episodes_args, add_ray_args, policy_settings
 
 __all__ = [
     "EVENTS",
@@ -293,11 +294,8 @@ def add_sweep_args(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
         default=None,
         help="start perturbation radius (default 0 on a family, 30 on a scenario)",
     )
-    p.add_argument("--episodes", type=positive_int, default=100, help="episodes (default 100)")
-    p.add_argument("--seed", type=int, default=0, help="episode e uses seed SEED + e (default 0)")
-    p.add_argument(
-        "--backend", choices=("exact", "qpsolvers"), default="exact", help="filter backend"
-    )
+    add_episodes_args(p, episodes=100, seed=0)
+    add_backend_arg(p)
     p.add_argument("--out", type=Path, default=Path("runs/sweep"), help="output folder")
     p.add_argument("--resume", action="store_true", help="skip the episodes already in OUT")
     p.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -94,6 +94,17 @@ def test_invariant_breaks_are_counted():
     assert episode_events(steps, env.world.v_max, "exact")["invariant_break"] == 1
 
 
+def test_shares_held_under_limited_communication_are_no_invariant_break():
+    """With [communication] the invariant is sum(alpha + held) = 1 (docs/failures.md)."""
+    from splitcbf_env.config import Communication
+
+    scenario = dataclasses.replace(families.failure(0), communication=Communication(range=100.0))
+    env = BatchedEnv(scenario, 1)
+    steps = rollout(env, CBFBaseline(env), 0)
+    assert max(float(tr.state.held.max()) for tr in steps) > 0.1  # shares were held
+    assert episode_events(steps, env.world.v_max, "exact")["invariant_break"] == 0
+
+
 def _rows(folder):
     return {r["episode"]: r for r in map(json.loads, (folder / "episodes.jsonl").open())}
 

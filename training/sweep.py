@@ -32,6 +32,7 @@ from splitcbf_env import families
 from splitcbf_env.agents import make_policy, rollout
 from splitcbf_env.cli import add_backend_arg
 from splitcbf_env.config import Scenario, ScenarioError, load_scenario
+from splitcbf_env.core.world import serving
 from splitcbf_env.envs.batched import BatchedEnv, Transition
 from splitcbf_env.errors import UsageError, non_negative_float
 from splitcbf_env.safety.problem import FilterStatus
@@ -66,7 +67,7 @@ EVENTS = {
     "early_warning": "tasks that got an early warning (nobody can make it)",
     "relaxed_step": "steps in which a filter relaxed a row",
     "qp_failure": "robot-steps answered by the fallback solver (status fallback)",
-    "invariant_break": "steps breaking sum alpha = 1, 0 <= alpha <= 1 or |u| <= v_max",
+    "invariant_break": "steps breaking sum alpha (+ held) = 1, 0 <= alpha <= 1 or |u| <= v_max",
 }
 """Event -> what its per-episode count counts (docs/model.md §8)."""
 
@@ -99,10 +100,10 @@ def episode_events(steps: list[Transition], v_max: np.ndarray, backend: str) -> 
     breaks = 0
     for tr, out in moves:
         st = tr.state
-        serving = st.pending[0][:, None] & (st.h[0] >= 0.0)
+        can_serve = np.any(serving(st, st.h)[0], axis=-1)
         alpha = st.alpha[0]
-        total = np.sum(np.where(serving, alpha, 0.0), axis=-1)
-        bad_sum = np.any(np.abs(total - 1.0)[np.any(serving, axis=-1)] > INVARIANT_TOL)
+        total = np.sum(alpha + st.held[0], axis=-1)  # held: shares nobody heard (§9.2)
+        bad_sum = np.any(np.abs(total - 1.0)[can_serve] > INVARIANT_TOL)
         bad_range = np.any((alpha < -INVARIANT_TOL) | (alpha > 1.0 + INVARIANT_TOL))
         bad_speed = np.any(np.linalg.norm(out.u[0], axis=-1) > speed_limit)
         breaks += int(bad_sum or bad_range or bad_speed)

@@ -32,6 +32,7 @@ __all__ = [
     "early_warning",
     "initial_state",
     "move",
+    "pick_envs",
     "select_envs",
     "serving",
 ]
@@ -464,10 +465,12 @@ def move(world: World, state: WorldState, u: FloatArray) -> Motion:
     return Motion(x=x_new, heading=heading, u=u_out, u_unicycle=inputs)
 
 
+def pick_envs(mask: BoolArray, new: np.ndarray, old: np.ndarray) -> np.ndarray:
+    """Per environment (leading axis), ``new`` where ``mask`` ``(B,)`` is set, else ``old``."""
+    return np.where(mask.reshape((-1,) + (1,) * (new.ndim - 1)), new, old)
+
+
 def select_envs(mask: BoolArray, new: WorldState, old: WorldState) -> WorldState:
     """Per environment, ``new`` where ``mask`` ``(B,)`` is set and ``old`` elsewhere."""
-
-    def pick(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-        return np.where(mask.reshape((-1,) + (1,) * (a.ndim - 1)), a, b)
-
-    return WorldState(**{f: pick(getattr(new, f), getattr(old, f)) for f in WorldState.__slots__})
+    fields = WorldState.__slots__
+    return WorldState(**{f: pick_envs(mask, getattr(new, f), getattr(old, f)) for f in fields})

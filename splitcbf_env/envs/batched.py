@@ -24,7 +24,7 @@ from ..core.failures import draw_failure_times
 from ..core.observations import ObservationConfig, ObservationLayout, observe
 from ..core.rewards import RewardConfig, rewards
 from ..core.starts import random_start
-from ..core.world import WorldState, initial_state, select_envs
+from ..core.world import WorldState, initial_state, pick_envs, select_envs
 from ..engine import StepOutput
 from ..filter import SafetyFilter
 from ..safety.backend import FilterBackend
@@ -161,16 +161,16 @@ class BatchedEnv:
             if self.scenario.communication is not None:
                 link_seed[e] = rng.integers(2**62)
         fresh = initial_state(self.world, x, fail_at=fail_at, link_seed=link_seed)
-        first = self._state is None
-        self._state = fresh if first else select_envs(mask, fresh, self.state)
-        keep = (~mask & (not first))[:, None]  # copies that go on as they were
-        self._u = np.where(keep[..., None], self._u, 0.0)
-        self._cycles = np.where(keep[:, 0], self._cycles, 0)
+        if self._state is not None:  # the copies outside mask go on as they were
+            fresh = select_envs(mask, fresh, self._state)
+        self._state = fresh
+        self._u = pick_envs(mask, np.zeros((b, n, 2)), self._u)
+        self._cycles = pick_envs(mask, np.zeros(b, dtype=np.int64), self._cycles)
         infos = step_infos(
             self.world, self.state, np.zeros((b, n, 2)), np.zeros((b, n), bool), None
         )
-        if not first:
-            infos = {k: _merge(keep, self._info[k], v) for k, v in infos.items()}
+        if self._info:
+            infos = {k: pick_envs(mask, v, self._info[k]) for k, v in infos.items()}
         self._info = infos
         none = np.zeros(b, dtype=bool)
         return Transition(self._observe(), np.zeros((b, n)), none, none, infos, self.state, None)
@@ -208,8 +208,3 @@ class BatchedEnv:
         return Transition(
             self._observe(), reward, terminated, truncated, self._info, new_state, out
         )
-
-
-def _merge(keep: BoolArray, old: np.ndarray, new: np.ndarray) -> np.ndarray:
-    """Per copy, ``old`` where ``keep`` ``(B, 1)`` is set, else ``new``."""
-    return np.where(keep.reshape(keep.shape + (1,) * (new.ndim - 2)), old, new)

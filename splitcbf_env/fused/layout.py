@@ -1,0 +1,235 @@
+"""Plain-array views of a world, its state and one step's outputs, as the compiled kernels read them.
+
+Numba compiles functions of named tuples of arrays and scalars: :class:`Consts` holds a world's
+constants (and the env's options), :class:`State` the fields of a
+:class:`~splitcbf_env.core.world.WorldState` in the same order, :class:`Step` one step's outputs.
+Every array of :class:`State` and :class:`Step` has the batch axis first.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+from ..core.observations import ObservationConfig, ObservationLayout, world_frame
+from ..core.rewards import RewardConfig
+from ..core.world import World, WorldState
+from ..safety.problem import RowKind
+
+__all__ = ["CLASS_K", "Consts", "State", "Step", "allocate", "pack", "to_state", "to_world_state"]
+
+CLASS_K = ("linear", "quadratic", "cubic")
+"""Codes of the class-K functions: :attr:`Consts.class_k` is an index into this tuple."""
+
+
+class Consts(NamedTuple):
+    """A world's constants and the env's options (N robots, M tasks, K obstacles, T targets)."""
+
+    radius: np.ndarray  # (N,)
+    v_max: np.ndarray  # (N,)
+    speed: np.ndarray  # (N,) eq. 6's v
+    disc: np.ndarray  # (N,) the filter's speed-disc radius
+    lookahead: np.ndarray  # (N,) l (0 for single integrators)
+    omega_max: np.ndarray  # (N,)
+    unicycle: np.ndarray  # (N,) bool
+    any_unicycle: bool
+    task_center: np.ndarray  # (M, 2)
+    task_radius: np.ndarray  # (M,)
+    deadline: np.ndarray  # (M,)
+    deadline_key: np.ndarray  # (M,) 1e-9 * deadline / max(deadline): the rank tie-break
+    obstacle_center: np.ndarray  # (K, 2) at t = 0
+    obstacle_radius: np.ndarray  # (K,)
+    obstacle_velocity: np.ndarray  # (K, 2)
+    targets: np.ndarray  # (T, 2)
+    dt: float
+    horizon: float
+    sense: float  # sensing range
+    detect: float  # detection radius
+    sigma: float  # coverage footprint
+    class_k: int  # index into CLASS_K
+    gain: float
+    margin: float  # deadline margin
+    beta: float
+    floor_share: float  # 0 under the paper protocol
+    p1: float
+    p2: float
+    p3: float
+    has_conn: bool
+    conn_center: np.ndarray  # (2,) (zeros without connectivity)
+    conn_radius: float
+    has_comm: bool
+    comm_range: float  # inf without a range
+    dropout: float
+    velocity_mode: bool  # action_mode == "velocity"
+    teammates: int  # observation slots
+    obstacles: int
+    targets_slots: int
+    obs_dim: int
+    frame_center: np.ndarray  # (2,) world_frame's c0
+    frame_scale: float  # world_frame's L
+    r_target: float  # reward weights
+    r_energy: float
+    r_task: float
+    r_miss: float
+    r_team: bool
+
+
+class State(NamedTuple):
+    """The fields of a :class:`~splitcbf_env.core.world.WorldState`, in its order."""
+
+    k: np.ndarray  # (B,) int64
+    t: np.ndarray  # (B,)
+    x: np.ndarray  # (B, N, 2)
+    alpha: np.ndarray  # (B, M, N)
+    satisfied: np.ndarray  # (B, M) bool
+    satisfied_at: np.ndarray  # (B, M)
+    satisfied_by: np.ndarray  # (B, M) int64
+    missed: np.ndarray  # (B, M) bool
+    detected: np.ndarray  # (B, T) bool
+    h: np.ndarray  # (B, M, N)
+    warning: np.ndarray  # (B, M) bool
+    heading: np.ndarray  # (B, N)
+    failed: np.ndarray  # (B, N) bool
+    fail_at: np.ndarray  # (B, N)
+    held: np.ndarray  # (B, M, N)
+    link_seed: np.ndarray  # (B,) int64
+
+
+class Step(NamedTuple):
+    """One step's outputs besides the new state (B copies)."""
+
+    action: np.ndarray  # (B, N, 2) the clipped actions (input)
+    u_ref: np.ndarray  # (B, N, 2) the reference velocities (before failed robots are zeroed)
+    u_filter: np.ndarray  # (B, N, 2) the filter's velocities (zero for failed robots)
+    status: np.ndarray  # (B, N) int64 FilterStatus codes
+    slack: np.ndarray  # (B, N) largest row slack
+    relaxed: np.ndarray  # (B, N, len(RowKind)) bool
+    deadline_relaxed: np.ndarray  # (B, N, M) bool
+    u: np.ndarray  # (B, N, 2) the applied velocities (Motion.u)
+    u_unicycle: np.ndarray  # (B, N, 2) (v, omega), NaN for single integrators
+    satisfied: np.ndarray  # (B, M) bool: satisfied this step (Events.satisfied)
+    missed: np.ndarray  # (B, M) bool: missed this step
+    detected: np.ndarray  # (B, T) bool: detected this step
+    collision: np.ndarray  # (B, N) bool: robot or obstacle contact after the step
+    reward: np.ndarray  # (B, N)
+    obs: np.ndarray  # (B, N, D) float32
+    coverage_grad: np.ndarray  # (B, N, 2)
+
+
+def pack(
+    world: World,
+    *,
+    velocity_mode: bool,
+    observation: ObservationConfig,
+    reward: RewardConfig,
+) -> Consts:
+    """The constants of ``world`` and the env's options as :class:`Consts`."""
+    s = world.scenario
+    ctrl = s.controller
+    conn, comm = s.connectivity, s.communication
+    centre, scale = world_frame(world)
+    deadline_max = float(np.max(world.deadline)) if world.n_tasks else 1.0
+    return Consts(
+        radius=world.radius,
+        v_max=world.v_max,
+        speed=world.speed,
+        disc=world.disc,
+        lookahead=world.lookahead,
+        omega_max=world.omega_max,
+        unicycle=world.unicycle,
+        any_unicycle=bool(np.any(world.unicycle)),
+        task_center=world.task_center,
+        task_radius=world.task_radius,
+        deadline=world.deadline,
+        deadline_key=1e-9 * world.deadline / deadline_max,
+        obstacle_center=world.obstacle_center,
+        obstacle_radius=world.obstacle_radius,
+        obstacle_velocity=world.obstacle_velocity,
+        targets=world.targets,
+        dt=float(s.dt),
+        horizon=float(s.horizon),
+        sense=float(s.sensing.range),
+        detect=float(s.sensing.detection_radius),
+        sigma=float(s.sensing.sigma),
+        class_k=CLASS_K.index(ctrl.class_k),
+        gain=float(ctrl.gain),
+        margin=float(s.deadline_margin),
+        beta=float(ctrl.beta),
+        floor_share=float(ctrl.floor_share) if ctrl.protocol == "handover" else 0.0,
+        p1=float(ctrl.p1),
+        p2=float(ctrl.p2),
+        p3=float(ctrl.p3),
+        has_conn=conn is not None,
+        conn_center=np.asarray(conn.center if conn is not None else (0.0, 0.0), dtype=np.float64),
+        conn_radius=float(conn.radius) if conn is not None else 0.0,
+        has_comm=comm is not None,
+        comm_range=math.inf if comm is None or comm.range is None else float(comm.range),
+        dropout=0.0 if comm is None else float(comm.dropout),
+        velocity_mode=velocity_mode,
+        teammates=observation.teammates,
+        obstacles=observation.obstacles,
+        targets_slots=observation.targets,
+        obs_dim=ObservationLayout.of(world, observation).size,
+        frame_center=np.asarray(centre, dtype=np.float64),
+        frame_scale=float(scale),
+        r_target=float(reward.target),
+        r_energy=float(reward.energy),
+        r_task=float(reward.task_bonus),
+        r_miss=float(reward.miss_penalty),
+        r_team=bool(reward.team),
+    )
+
+
+def to_state(state: WorldState) -> State:
+    """A world state's arrays (contiguous, in the dtypes the kernels expect)."""
+    return State(*(np.ascontiguousarray(getattr(state, f)) for f in State._fields))
+
+
+def to_world_state(arrays: State) -> WorldState:
+    """The :class:`~splitcbf_env.core.world.WorldState` of kernel arrays."""
+    return WorldState(**arrays._asdict())
+
+
+def allocate(c: Consts, batch: int) -> tuple[State, Step]:
+    """Fresh output arrays for a step of ``batch`` copies: the new state and the step's outputs."""
+    n, m, t = c.radius.shape[0], c.deadline.shape[0], c.targets.shape[0]
+    f8, b1, i8 = np.float64, np.bool_, np.int64
+    state = State(
+        k=np.empty(batch, i8),
+        t=np.empty(batch, f8),
+        x=np.empty((batch, n, 2), f8),
+        alpha=np.empty((batch, m, n), f8),
+        satisfied=np.empty((batch, m), b1),
+        satisfied_at=np.empty((batch, m), f8),
+        satisfied_by=np.empty((batch, m), i8),
+        missed=np.empty((batch, m), b1),
+        detected=np.empty((batch, t), b1),
+        h=np.empty((batch, m, n), f8),
+        warning=np.empty((batch, m), b1),
+        heading=np.empty((batch, n), f8),
+        failed=np.empty((batch, n), b1),
+        fail_at=np.empty((batch, n), f8),
+        held=np.empty((batch, m, n), f8),
+        link_seed=np.empty(batch, i8),
+    )
+    step = Step(
+        action=np.empty((batch, n, 2), f8),
+        u_ref=np.empty((batch, n, 2), f8),
+        u_filter=np.empty((batch, n, 2), f8),
+        status=np.empty((batch, n), i8),
+        slack=np.empty((batch, n), f8),
+        relaxed=np.empty((batch, n, len(RowKind)), b1),
+        deadline_relaxed=np.empty((batch, n, m), b1),
+        u=np.empty((batch, n, 2), f8),
+        u_unicycle=np.empty((batch, n, 2), f8),
+        satisfied=np.empty((batch, m), b1),
+        missed=np.empty((batch, m), b1),
+        detected=np.empty((batch, t), b1),
+        collision=np.empty((batch, n), b1),
+        reward=np.empty((batch, n), f8),
+        obs=np.empty((batch, n, c.obs_dim), np.float32),
+        coverage_grad=np.empty((batch, n, 2), f8),
+    )
+    return state, step

@@ -15,6 +15,7 @@ import numpy as np
 
 from ..core.observations import ObservationConfig, ObservationLayout, world_frame
 from ..core.rewards import RewardConfig
+from ..core.unicycle import turn_bound
 from ..core.world import World, WorldState
 from ..safety.problem import RowKind
 
@@ -74,6 +75,8 @@ class Consts(NamedTuple):
     r_task: float
     r_miss: float
     r_team: bool
+    turn_half: np.ndarray  # (N,) the input polygon's h_m (core/unicycle.py: turn_bound)
+    turn_ymax: np.ndarray  # (N,) the input polygon's Y_max
 
 
 class State(NamedTuple):
@@ -131,6 +134,7 @@ def pack(
     conn, comm = s.connectivity, s.communication
     centre, scale = world_frame(world)
     deadline_max = float(np.max(world.deadline)) if world.n_tasks else 1.0
+    turn_half, turn_ymax = turn_bound(world.v_max, world.omega_max, world.lookahead, world.dt)
     return Consts(
         radius=world.radius,
         v_max=world.v_max,
@@ -179,6 +183,8 @@ def pack(
         r_task=float(reward.task_bonus),
         r_miss=float(reward.miss_penalty),
         r_team=bool(reward.team),
+        turn_half=np.ascontiguousarray(turn_half, dtype=np.float64),
+        turn_ymax=np.ascontiguousarray(turn_ymax, dtype=np.float64),
     )
 
 

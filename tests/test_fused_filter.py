@@ -80,7 +80,9 @@ def _compare(env, state, action, *, raising=True, atol=1e-12):
     ref = _numpy(env.world, state, action, env.action_mode, raising=raising)
     out = _fused(env, state, action)
     got = (out.u_ref, out.u_filter, out.status, out.slack, out.relaxed, out.deadline_relaxed)
-    for name, a, b in zip(("u_ref", "u", "status", "slack", "relaxed", "tasks"), got, ref):
+    for name, a, b in zip(
+        ("u_ref", "u", "status", "slack", "relaxed", "tasks"), got, ref, strict=True
+    ):
         if a.dtype.kind == "f":
             np.testing.assert_allclose(a, b, rtol=0, atol=atol, err_msg=name)
         else:
@@ -194,3 +196,31 @@ def test_deadline_ranks_are_numpys_stable_double_argsort():
             _ranks(key, order, rank)
             expect = np.argsort(np.argsort(key, kind="stable"), kind="stable")
             np.testing.assert_array_equal(rank, expect)
+
+
+@pytest.mark.parametrize("name", ["paper_s1", "crossing", "paper_s1_unicycle", "multi_task"])
+def test_crowded_states_relax_every_level(name):
+    """Overlapping robots (two at one spot, one at a task centre), some far outside: the
+    obstacle, robot and connectivity rows relax too, and zero-normal rows count as slack."""
+    env = BatchedEnv(name, 8)
+    tr = env.reset(seed=0)
+    rng = np.random.default_rng(4)
+    b, n = 8, env.n_robots
+    centre = env.world.task_center[0]
+    spread = np.where(np.arange(b) < 6, 25.0, 900.0)[:, None, None]  # the last two: scattered
+    x = centre + spread * rng.uniform(-1.0, 1.0, (b, n, 2))
+    if len(env.world.obstacle_radius):
+        x[:3, 0] = env.world.obstacle_center[0]  # inside an obstacle
+    x[:, 1] = x[:, 2]
+    x[::2, n - 1] = centre
+    heading = rng.uniform(-np.pi, np.pi, (b, n))
+    state = replace(tr.state, x=x, heading=heading)
+    kinds = np.zeros(len(RowKind), bool)
+    for mode in ("coverage", "velocity"):
+        env.action_mode = mode
+        for _ in range(3):
+            action = rng.uniform(-1.0, 1.0, (b, n, 2))
+            _compare(env, state, action)
+            kinds |= _numpy(env.world, state, action, mode)[4].any(axis=(0, 1))
+    assert kinds[RowKind.ROBOT] and kinds[RowKind.DEADLINE]
+    assert kinds[RowKind.OBSTACLE] or not len(env.world.obstacle_radius)

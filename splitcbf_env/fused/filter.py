@@ -49,7 +49,7 @@ def _kappa(code: int, gain: float, r: float) -> float:
 @njit(cache=True, nogil=True)
 def _before(a: float, b: float) -> bool:
     """numpy's sort order of floats: a < b, NaN last."""
-    return a < b or (b != b and a == a)
+    return a < b or (math.isnan(b) and not math.isnan(a))
 
 
 @njit(cache=True, nogil=True)
@@ -66,146 +66,77 @@ def _ranks(key: FloatArray, order: IntArray, rank: IntArray) -> None:
 
 
 @njit(cache=True, nogil=True)
-def _control_points(c: Consts, s: State, e: int, p: FloatArray) -> None:
+def _control_points(
+    x: FloatArray, heading: FloatArray, lookahead: FloatArray, unicycles: bool, p: FloatArray
+) -> None:
     """p = x + l e(theta) (docs/model.md §9.4); p = x without unicycles."""
-    x = s.x[e]
     for i in range(x.shape[0]):
-        if c.any_unicycle:
-            look = c.lookahead[i]
-            p[i, 0] = x[i, 0] + look * math.cos(s.heading[e, i])
-            p[i, 1] = x[i, 1] + look * math.sin(s.heading[e, i])
+        if unicycles:
+            p[i, 0] = x[i, 0] + lookahead[i] * math.cos(heading[i])
+            p[i, 1] = x[i, 1] + lookahead[i] * math.sin(heading[i])
         else:
             p[i, 0], p[i, 1] = x[i, 0], x[i, 1]
 
 
 @njit(cache=True, nogil=True)
-def _deadline(c: Consts, t: float, p: FloatArray, h: FloatArray, unit: FloatArray) -> None:
-    """Eq. 6 at the filtered points (docs/model.md §2): h ``(M, N)`` and the unit n ``(M, N, 2)``."""
-    for m in range(c.deadline.shape[0]):
+def _deadline(
+    center: FloatArray,
+    radius: FloatArray,
+    deadline: FloatArray,
+    lookahead: FloatArray,
+    speed: FloatArray,
+    t: float,
+    p: FloatArray,
+    h: FloatArray,
+    unit: FloatArray,
+) -> None:
+    """Eq. 6 at the filtered points (docs/model.md §2): h ``(M, N)`` and the unit n ``(M, N, 2)``.
+
+    A unicycle's task disc shrinks by its look-ahead l (docs/model.md §9.4).
+    """
+    for m in range(deadline.shape[0]):
         for i in range(p.shape[0]):
-            dx, dy = p[i, 0] - c.task_center[m, 0], p[i, 1] - c.task_center[m, 1]
+            dx, dy = p[i, 0] - center[m, 0], p[i, 1] - center[m, 1]
             dist = np.sqrt(dx * dx + dy * dy)
             safe = dist if dist > 0.0 else 1.0
             unit[m, i, 0], unit[m, i, 1] = dx / safe, dy / safe
-            reach = c.task_radius[m] - c.lookahead[i]
-            h[m, i] = (c.deadline[m] - t) - (dist - reach) / c.speed[i]
+            h[m, i] = (deadline[m] - t) - (dist - (radius[m] - lookahead[i])) / speed[i]
 
 
 @njit(cache=True, nogil=True)
 def _reference(
-    c: Consts, s: State, e: int, unit: FloatArray, action: FloatArray, u_ref: FloatArray
+    v_max: FloatArray,
+    speed: FloatArray,
+    velocity: bool,
+    p1: float,
+    p2: float,
+    alpha: FloatArray,
+    pending: BoolArray,
+    unit: FloatArray,
+    action: FloatArray,
+    u_ref: FloatArray,
 ) -> None:
-    """u_ref = v_max a, plus eq. 13's deadline term -p2 sum_m alpha n_m / (2 p1 v) in coverage mode."""
+    """u_ref = v_max a, plus eq. 13's deadline term -p2 sum_m alpha n_m / (2 p1 v) unless in
+    ``velocity`` mode (``envs/actions.py: reference``)."""
     for i in range(u_ref.shape[0]):
         for d in range(2):
-            scaled = action[i, d] * c.v_max[i]
-            if c.velocity_mode:
+            scaled = action[i, d] * v_max[i]
+            if velocity:
                 u_ref[i, d] = scaled
                 continue
             pull = 0.0
-            for m in range(c.deadline.shape[0]):
-                pending = not (s.satisfied[e, m] or s.missed[e, m])
-                term = (s.alpha[e, m, i] if pending else 0.0) * unit[m, i, d]
+            for m in range(pending.shape[0]):
+                term = (alpha[m, i] if pending[m] else 0.0) * unit[m, i, d]
                 pull = term if m == 0 else pull + term
-            pull = pull / c.speed[i]
-            u_ref[i, d] = scaled + -c.p2 * pull / (2.0 * c.p1)
-
-
-@njit(cache=True, nogil=True)
-def _assemble_robot(
-    c: Consts,
-    s: State,
-    e: int,
-    i: int,
-    p: FloatArray,
-    h_task: FloatArray,
-    unit: FloatArray,
-    rank: IntArray,
-    G: FloatArray,
-    b: FloatArray,
-    kind: IntArray,
-    index: IntArray,
-    weight: FloatArray,
-    level: IntArray,
-) -> int:
-    """Robot i's valid rows G u <= b (eq. 17, docs/model.md §4, §9), in ``assemble``'s order.
-
-    Obstacles, robots, connectivity, input polygon, deadlines; returns the number of rows.
-    """
-    x, t, code, gain = s.x[e], s.t[e], c.class_k, c.gain
-    sense, rad_i = c.sense, c.radius[i]
-    reach_i = c.radius[i] + c.lookahead[i]
-    count = 0
-    for k in range(c.obstacle_radius.shape[0]):
-        ox = c.obstacle_center[k, 0] + c.obstacle_velocity[k, 0] * t
-        oy = c.obstacle_center[k, 1] + c.obstacle_velocity[k, 1] * t
-        cx, cy = x[i, 0] - ox, x[i, 1] - oy
-        gap = np.sqrt(cx * cx + cy * cy) - (rad_i + c.obstacle_radius[k])
-        if not gap + rad_i <= sense:
-            continue
-        dx, dy = p[i, 0] - ox, p[i, 1] - oy
-        gx, gy = 2.0 * dx, 2.0 * dy
-        reach = reach_i + c.obstacle_radius[k]
-        h = dx * dx + dy * dy - reach * reach
-        h_t = -(gx * c.obstacle_velocity[k, 0] + gy * c.obstacle_velocity[k, 1])
-        G[count, 0], G[count, 1] = -gx, -gy
-        b[count] = _kappa(code, gain, h) + h_t
-        kind[count], index[count], weight[count] = _OBSTACLE, k, 1.0
-        level[count] = _LEVEL_OBSTACLE
-        count += 1
-    for j in range(x.shape[0]):
-        if j == i:
-            continue
-        cx, cy = x[i, 0] - x[j, 0], x[i, 1] - x[j, 1]
-        gap = np.sqrt(cx * cx + cy * cy) - (rad_i + c.radius[j])
-        if not gap + rad_i <= sense:
-            continue
-        dx, dy = p[i, 0] - p[j, 0], p[i, 1] - p[j, 1]
-        reach = reach_i + (c.radius[j] + c.lookahead[j])
-        h = dx * dx + dy * dy - reach * reach
-        G[count, 0], G[count, 1] = -(2.0 * dx), -(2.0 * dy)
-        b[count] = _kappa(code, gain, h) * (1.0 if s.failed[e, j] else 0.5)
-        kind[count], index[count], weight[count] = _ROBOT, j, 1.0
-        level[count] = _LEVEL_ROBOT
-        count += 1
-    if c.has_conn:
-        dx, dy = p[i, 0] - c.conn_center[0], p[i, 1] - c.conn_center[1]
-        r0 = c.conn_radius - c.lookahead[i]
-        G[count, 0], G[count, 1] = -(-2.0 * dx), -(-2.0 * dy)
-        b[count] = _kappa(code, gain, r0 * r0 - (dx * dx + dy * dy))
-        kind[count], index[count], weight[count] = _CONNECTIVITY, 0, 1.0
-        level[count] = _LEVEL_CONNECTIVITY
-        count += 1
-    if c.unicycle[i]:
-        # core/unicycle.py: input_rows, the body-frame normals rotated by the heading
-        cos, sin = math.cos(s.heading[e, i]), math.sin(s.heading[e, i])
-        half = c.turn_half[i]
-        for r in range(6):
-            bx = (1.0, 1.0, -1.0, -1.0, 0.0, 0.0)[r]
-            by = (half, -half, half, -half, 1.0, -1.0)[r]
-            G[count, 0], G[count, 1] = cos * bx - sin * by, sin * bx + cos * by
-            b[count] = c.v_max[i] if r < 4 else c.turn_ymax[i]
-            kind[count], index[count], weight[count] = _INPUT, r, 1.0
-            level[count] = _LEVEL_INPUT
-            count += 1
-    for m in range(c.deadline.shape[0]):
-        alpha = s.alpha[e, m, i]
-        if s.satisfied[e, m] or s.missed[e, m] or not alpha > 0.0:
-            continue
-        G[count, 0] = alpha * unit[m, i, 0] / c.speed[i]
-        G[count, 1] = alpha * unit[m, i, 1] / c.speed[i]
-        b[count] = _kappa(code, gain, alpha * (h_task[m, i] - c.margin - c.dt)) - alpha
-        kind[count], index[count], weight[count] = _DEADLINE, m, 1.0 / alpha
-        level[count] = _LEVEL_DEADLINE + rank[m]
-        count += 1
-    return count
+            pull = pull / speed[i]
+            u_ref[i, d] = scaled + -p2 * pull / (2.0 * p1)
 
 
 @njit(cache=True, nogil=True)
 def _min_level_slack(
     g: FloatArray, b: FloatArray, shift: FloatArray, v: float, hi: float, cands: FloatArray
 ) -> float:
-    """Smallest s in [0, hi] with {g u <= b + s shift} ∩ disc non-empty (bisection, §6)."""
+    """Smallest s in [0, hi] with {g u <= b + s shift} ∩ disc non-empty (bisection, docs/model.md §6)."""
     if _project_one(0.0, 0.0, g, b, v, cands)[2]:
         return 0.0
     lo = 0.0
@@ -254,59 +185,40 @@ def _relax(
 
 
 @njit(cache=True, nogil=True)
-def _finite_rows(G: FloatArray, b: FloatArray, count: int) -> bool:
-    """Every row's normal and rhs finite."""
-    for r in range(count):
-        if not (np.isfinite(G[r, 0]) and np.isfinite(G[r, 1]) and np.isfinite(b[r])):
-            return False
-    return True
-
-
-@njit(cache=True, nogil=True)
 def _solve_robot(
     ux: float,
     uy: float,
     v: float,
-    G: FloatArray,
-    b: FloatArray,
-    kind: IntArray,
-    index: IntArray,
-    weight: FloatArray,
-    level: IntArray,
+    rows: FloatArray,
+    levels: IntArray,
     count: int,
     normals: FloatArray,
-    scratch: FloatArray,
-    rows: IntArray,
+    work: FloatArray,
+    slots: IntArray,
     cands: FloatArray,
-    relaxed_kinds: BoolArray,
-    relaxed_tasks: BoolArray,
-) -> tuple[float, float, int, float]:
-    """Eq. 19 for one robot as ``solve_exact`` solves it: u, status and the largest slack.
+) -> tuple[float, float, int]:
+    """Eq. 19 for one robot as ``solve_exact`` solves it: u and the status (OK or FALLBACK).
 
-    Rows are normalised (``exact.normalise_rows``: rows with a vanishing normal do not constrain
-    u and count max(-b, 0) as slack); an empty set is relaxed level by level (§6); the kinds and
-    tasks of the relaxed rows are flagged in ``relaxed_kinds`` and ``relaxed_tasks``.
-    ``normals`` ``(R, 2)``, ``scratch`` ``(3, R)`` and ``rows`` ``(2, R)`` are work space for
-    at least ``count`` rows.
+    ``rows`` ``(R, 4)`` holds each row's normal, rhs and weight and ``levels`` ``(R,)`` its
+    level. The rows are normalised (``exact.normalise_rows``: a row with a vanishing normal
+    does not constrain u and counts max(-b, 0) as its slack), an empty set is relaxed level by
+    level (docs/model.md §6) and each row's slack is left in ``work[2]``. ``normals``
+    ``(R, 2)``, ``work`` ``(3, R)`` and ``slots`` ``(2, R)`` are work space for ``count`` rows;
+    ``cands`` holds the candidates of ``count`` rows.
     """
-    relaxed_kinds[:] = False
-    relaxed_tasks[:] = False
-    if not (np.isfinite(ux) and np.isfinite(uy) and np.isfinite(v) and v > 0.0) or not _finite_rows(
-        G, b, count
-    ):
-        return np.nan, np.nan, _INVALID, 0.0
-    g, bn, wt, zero_slack = normals, scratch[0], scratch[1], scratch[2]
-    lv, row = rows[0], rows[1]  # the live rows' levels and slots
-    zero_slack[:count] = 0.0
+    g, bn, wt, slack = normals, work[0], work[1], work[2]
+    lv, slot = slots[0], slots[1]  # the live rows' levels and slots
     live = 0
     for r in range(count):
-        norm = np.sqrt(G[r, 0] * G[r, 0] + G[r, 1] * G[r, 1])
-        if norm > 1e-12 * (1.0 + abs(b[r])):
-            g[live, 0], g[live, 1], bn[live] = G[r, 0] / norm, G[r, 1] / norm, b[r] / norm
-            lv[live], wt[live], row[live] = level[r], weight[r], r
+        gx, gy, b = rows[r, 0], rows[r, 1], rows[r, 2]
+        norm = np.sqrt(gx * gx + gy * gy)
+        slack[r] = 0.0
+        if norm > 1e-12 * (1.0 + abs(b)):
+            g[live, 0], g[live, 1], bn[live] = gx / norm, gy / norm, b / norm
+            lv[live], wt[live], slot[live] = levels[r], rows[r, 3], r
             live += 1
         else:
-            zero_slack[r] = max(-b[r], 0.0)
+            slack[r] = max(-b, 0.0)
     g, bn = g[:live], bn[:live]
     status = _OK
     u0, u1, found = _project_one(ux, uy, g, bn, v, cands)
@@ -317,21 +229,9 @@ def _solve_robot(
             u0, u1, ok_zero = _project_one(0.0, 0.0, g, rb, v, cands)
             if not ok_zero:
                 u0, u1, status = 0.0, 0.0, _FALLBACK
-    slack = zero_slack
     for q in range(live):
-        slack[row[q]] = max(g[q, 0] * u0 + g[q, 1] * u1 - bn[q], 0.0) + 0.0
-    tol = FEAS_TOL * (1.0 + v)
-    largest, relaxed = 0.0, False
-    for r in range(count):
-        largest = max(largest, slack[r])
-        if slack[r] > tol:
-            relaxed = True
-            relaxed_kinds[kind[r]] = True
-            if kind[r] == _DEADLINE:
-                relaxed_tasks[index[r]] = True
-    if status == _OK and relaxed:
-        status = _RELAXED
-    return u0, u1, status, largest
+        slack[slot[q]] = max(g[q, 0] * u0 + g[q, 1] * u1 - bn[q], 0.0) + 0.0
+    return u0, u1, status
 
 
 @njit(cache=True, nogil=True)
@@ -343,56 +243,130 @@ def filter_copy(c: Consts, s: State, e: int, out: Step) -> None:
     reference and no rows, docs/model.md §9.1; NaN where the input is not finite),
     ``out.status[e]``, ``out.slack[e]`` (the largest row slack), ``out.relaxed[e]`` (relaxed row
     kinds) and ``out.deadline_relaxed[e]`` (tasks whose deadline row was relaxed).
+
+    Each robot's rows G u <= b (eq. 17, docs/model.md §4, §9) come in ``assemble``'s order:
+    obstacles, robots, connectivity, the input polygon, deadlines. They are built in this
+    function's own loop: a helper taking the named tuples would pay their reference counts
+    at every call.
     """
-    n, n_tasks = c.radius.shape[0], c.deadline.shape[0]
+    n, n_tasks, n_obs = c.radius.shape[0], c.deadline.shape[0], c.obstacle_radius.shape[0]
+    x, heading, alpha, failed, t = s.x[e], s.heading[e], s.alpha[e], s.failed[e], s.t[e]
+    pending = np.empty(n_tasks, dtype=np.bool_)
+    for m in range(n_tasks):
+        pending[m] = not (s.satisfied[e, m] or s.missed[e, m])
     p = np.empty((n, 2))
     h_task, unit = np.empty((n_tasks, n)), np.empty((n_tasks, n, 2))
-    _control_points(c, s, e, p)
-    _deadline(c, s.t[e], p, h_task, unit)
+    _control_points(x, heading, c.lookahead, c.any_unicycle, p)
+    _deadline(c.task_center, c.task_radius, c.deadline, c.lookahead, c.speed, t, p, h_task, unit)
     u_ref = out.u_ref[e]
-    _reference(c, s, e, unit, out.action[e], u_ref)
-    rows = c.obstacle_radius.shape[0] + n + 1 + 6 + n_tasks
-    G, b, weight = np.empty((rows, 2)), np.empty(rows), np.empty(rows)
-    kind, index = np.empty(rows, dtype=np.int64), np.empty(rows, dtype=np.int64)
-    level = np.empty(rows, dtype=np.int64)
+    _reference(
+        c.v_max, c.speed, c.velocity_mode, c.p1, c.p2, alpha, pending, unit, out.action[e], u_ref
+    )
+    obs = np.empty((n_obs, 2))  # o_k(t) = o_k + v_k t (docs/model.md §9.3)
+    for k in range(n_obs):
+        obs[k, 0] = c.obstacle_center[k, 0] + c.obstacle_velocity[k, 0] * t
+        obs[k, 1] = c.obstacle_center[k, 1] + c.obstacle_velocity[k, 1] * t
+    width = n_obs + n + 1 + 6 + n_tasks
+    rows, levels = np.empty((width, 4)), np.empty(width, dtype=np.int64)
+    kind, index = np.empty(width, dtype=np.int64), np.empty(width, dtype=np.int64)
+    normals, work = np.empty((width, 2)), np.empty((3, width))
+    slots = np.empty((2, width), dtype=np.int64)
     key, order = np.empty(n_tasks), np.empty(n_tasks, dtype=np.int64)
     rank = np.empty(n_tasks, dtype=np.int64)
-    normals, scratch = np.empty((rows, 2)), np.empty((3, rows))
-    work = np.empty((2, rows), dtype=np.int64)
     cands = np.empty((1, 2))
+    code, gain, sense = c.class_k, c.gain, c.sense
     for i in range(n):
-        if s.failed[e, i]:
-            count, ux, uy = 0, 0.0, 0.0
-        else:
-            for m in range(n_tasks):
-                key[m] = -s.alpha[e, m, i] + c.deadline_key[m]
+        count = 0
+        if not failed[i]:
+            rad_i, reach_i = c.radius[i], c.radius[i] + c.lookahead[i]
+            for k in range(n_obs):  # sensed from the centre; h = |p - o|^2 - (rho + l + r_k)^2
+                cx, cy = x[i, 0] - obs[k, 0], x[i, 1] - obs[k, 1]
+                gap = np.sqrt(cx * cx + cy * cy) - (rad_i + c.obstacle_radius[k])
+                if not gap + rad_i <= sense:
+                    continue
+                dx, dy = p[i, 0] - obs[k, 0], p[i, 1] - obs[k, 1]
+                gx, gy = 2.0 * dx, 2.0 * dy
+                reach = reach_i + c.obstacle_radius[k]
+                h = dx * dx + dy * dy - reach * reach
+                h_t = -(gx * c.obstacle_velocity[k, 0] + gy * c.obstacle_velocity[k, 1])
+                rows[count, 0], rows[count, 1] = -gx, -gy
+                rows[count, 2], rows[count, 3] = _kappa(code, gain, h) + h_t, 1.0
+                kind[count], index[count], levels[count] = _OBSTACLE, k, _LEVEL_OBSTACLE
+                count += 1
+            for j in range(n):  # kappa(h) / 2, in full against a failed robot (§9.1)
+                if j == i:
+                    continue
+                cx, cy = x[i, 0] - x[j, 0], x[i, 1] - x[j, 1]
+                gap = np.sqrt(cx * cx + cy * cy) - (rad_i + c.radius[j])
+                if not gap + rad_i <= sense:
+                    continue
+                dx, dy = p[i, 0] - p[j, 0], p[i, 1] - p[j, 1]
+                reach = reach_i + (c.radius[j] + c.lookahead[j])
+                h = dx * dx + dy * dy - reach * reach
+                rows[count, 0], rows[count, 1] = -(2.0 * dx), -(2.0 * dy)
+                share = 1.0 if failed[j] else 0.5
+                rows[count, 2], rows[count, 3] = _kappa(code, gain, h) * share, 1.0
+                kind[count], index[count], levels[count] = _ROBOT, j, _LEVEL_ROBOT
+                count += 1
+            if c.has_conn:  # h_0 = (r_0 - l)^2 - |p - x_0|^2
+                dx, dy = p[i, 0] - c.conn_center[0], p[i, 1] - c.conn_center[1]
+                r0 = c.conn_radius - c.lookahead[i]
+                rows[count, 0], rows[count, 1] = -(-2.0 * dx), -(-2.0 * dy)
+                rows[count, 2] = _kappa(code, gain, r0 * r0 - (dx * dx + dy * dy))
+                rows[count, 3] = 1.0
+                kind[count], index[count], levels[count] = _CONNECTIVITY, 0, _LEVEL_CONNECTIVITY
+                count += 1
+            if c.unicycle[i]:  # core/unicycle.py: input_rows, body normals turned by theta
+                cos, sin = math.cos(heading[i]), math.sin(heading[i])
+                half = c.turn_half[i]
+                for r in range(6):
+                    bx = (1.0, 1.0, -1.0, -1.0, 0.0, 0.0)[r]
+                    by = (half, -half, half, -half, 1.0, -1.0)[r]
+                    rows[count, 0], rows[count, 1] = cos * bx - sin * by, sin * bx + cos * by
+                    rows[count, 2] = c.v_max[i] if r < 4 else c.turn_ymax[i]
+                    rows[count, 3] = 1.0
+                    kind[count], index[count], levels[count] = _INPUT, r, _LEVEL_INPUT
+                    count += 1
+            for m in range(n_tasks):  # level 2 + rank by (-alpha, deadline), stable
+                key[m] = -alpha[m, i] + c.deadline_key[m]
             _ranks(key, order, rank)
-            count = _assemble_robot(
-                c, s, e, i, p, h_task, unit, rank, G, b, kind, index, weight, level
-            )
-            ux, uy = u_ref[i, 0], u_ref[i, 1]
+            for m in range(n_tasks):  # (alpha / v) n^T u <= kappa(alpha (h - eps - dt)) - alpha
+                a = alpha[m, i]
+                if not (pending[m] and a > 0.0):
+                    continue
+                rows[count, 0] = a * unit[m, i, 0] / c.speed[i]
+                rows[count, 1] = a * unit[m, i, 1] / c.speed[i]
+                rows[count, 2] = _kappa(code, gain, a * (h_task[m, i] - c.margin - c.dt)) - a
+                rows[count, 3] = 1.0 / a
+                kind[count], index[count] = _DEADLINE, m
+                levels[count] = _LEVEL_DEADLINE + rank[m]
+                count += 1
+        ux, uy = (0.0, 0.0) if failed[i] else (u_ref[i, 0], u_ref[i, 1])
+        v = c.disc[i]
+        finite = np.isfinite(ux) and np.isfinite(uy) and np.isfinite(v) and v > 0.0
+        for r in range(count):
+            finite = finite and np.isfinite(rows[r, 0]) and np.isfinite(rows[r, 1])
+            finite = finite and np.isfinite(rows[r, 2])
+        out.relaxed[e, i, :] = False
+        out.deadline_relaxed[e, i, :] = False
+        if not finite:  # the input is not finite: no solve, NaN velocity
+            out.u_filter[e, i, 0] = out.u_filter[e, i, 1] = 0.0 if failed[i] else np.nan
+            out.status[e, i], out.slack[e, i] = _INVALID, 0.0
+            continue
         size = 1 + 3 * count + count * (count - 1) // 2
         if cands.shape[0] < size:
             cands = np.empty((size, 2))
-        u0, u1, status, largest = _solve_robot(
-            ux,
-            uy,
-            c.disc[i],
-            G,
-            b,
-            kind,
-            index,
-            weight,
-            level,
-            count,
-            normals,
-            scratch,
-            work,
-            cands,
-            out.relaxed[e, i],
-            out.deadline_relaxed[e, i],
-        )
-        failed = s.failed[e, i]
-        out.u_filter[e, i, 0] = 0.0 if failed else u0
-        out.u_filter[e, i, 1] = 0.0 if failed else u1
+        u0, u1, status = _solve_robot(ux, uy, v, rows, levels, count, normals, work, slots, cands)
+        largest, tol = 0.0, FEAS_TOL * (1.0 + v)
+        for r in range(count):
+            slack = work[2, r]
+            largest = max(largest, slack)
+            if slack > tol:
+                out.relaxed[e, i, kind[r]] = True
+                if kind[r] == _DEADLINE:
+                    out.deadline_relaxed[e, i, index[r]] = True
+                if status == _OK:
+                    status = _RELAXED
+        out.u_filter[e, i, 0] = 0.0 if failed[i] else u0
+        out.u_filter[e, i, 1] = 0.0 if failed[i] else u1
         out.status[e, i], out.slack[e, i] = status, largest

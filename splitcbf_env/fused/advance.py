@@ -132,22 +132,24 @@ def _move(c: Consts, s: State, e: int, out: Step, new: State) -> None:
     point by dt u, clipped to the input bounds, the arc, and the point's mean velocity.
     """
     dt = c.dt
-    for i in range(c.radius.shape[0]):
-        ux, uy = out.u_filter[e, i, 0], out.u_filter[e, i, 1]
-        x0, x1, theta = s.x[e, i, 0], s.x[e, i, 1], s.heading[e, i]
-        if not c.unicycle[i]:
-            new.x[e, i, 0], new.x[e, i, 1] = x0 + dt * ux, x1 + dt * uy
-            new.heading[e, i] = theta
-            out.u[e, i, 0], out.u[e, i, 1] = ux, uy
-            out.u_unicycle[e, i, 0], out.u_unicycle[e, i, 1] = np.nan, np.nan
+    unicycle, lookahead, v_max, omega_max = c.unicycle, c.lookahead, c.v_max, c.omega_max
+    u_in, x, theta_old = out.u_filter[e], s.x[e], s.heading[e]
+    x_new, theta_new, u_out, inputs = new.x[e], new.heading[e], out.u[e], out.u_unicycle[e]
+    for i in range(x.shape[0]):
+        ux, uy = u_in[i, 0], u_in[i, 1]
+        x0, x1, theta = x[i, 0], x[i, 1], theta_old[i]
+        if not unicycle[i]:
+            x_new[i, 0], x_new[i, 1], theta_new[i] = x0 + dt * ux, x1 + dt * uy, theta
+            u_out[i, 0], u_out[i, 1] = ux, uy
+            inputs[i, 0], inputs[i, 1] = np.nan, np.nan
             continue
-        look, v_max, w_max = c.lookahead[i], c.v_max[i], c.omega_max[i]
+        look = lookahead[i]
         cos, sin = np.cos(theta), np.sin(theta)
         fwd = cos * ux + sin * uy
         left = -sin * ux + cos * uy
         half = np.arctan2(left, 2.0 * look / dt + fwd)
-        v = _clip(fwd * _x_over_tan(half) + left * half, -v_max, v_max)
-        omega = _clip(2.0 * half / dt, -w_max, w_max)
+        v = _clip(fwd * _x_over_tan(half) + left * half, -v_max[i], v_max[i])
+        omega = _clip(2.0 * half / dt, -omega_max[i], omega_max[i])
         arc = 0.5 * omega * dt
         step = v * dt * _sinc(arc / np.pi)
         n0, n1 = x0 + step * np.cos(theta + arc), x1 + step * np.sin(theta + arc)
@@ -155,9 +157,9 @@ def _move(c: Consts, s: State, e: int, out: Step, new: State) -> None:
         heading = np.arctan2(np.sin(turned), np.cos(turned))
         p0, p1 = x0 + look * cos, x1 + look * sin
         q0, q1 = n0 + look * np.cos(heading), n1 + look * np.sin(heading)
-        new.x[e, i, 0], new.x[e, i, 1], new.heading[e, i] = n0, n1, heading
-        out.u[e, i, 0], out.u[e, i, 1] = (q0 - p0) / dt, (q1 - p1) / dt
-        out.u_unicycle[e, i, 0], out.u_unicycle[e, i, 1] = v, omega
+        x_new[i, 0], x_new[i, 1], theta_new[i] = n0, n1, heading
+        u_out[i, 0], u_out[i, 1] = (q0 - p0) / dt, (q1 - p1) / dt
+        inputs[i, 0], inputs[i, 1] = v, omega
 
 
 @njit(cache=True, nogil=True)
@@ -167,66 +169,79 @@ def _events(c: Consts, s: State, e: int, t: float, out: Step, new: State) -> Non
     Writes h (eq. 6 at the filtered points), failures, satisfied/missed tasks (ties to the lowest
     robot index; a failed robot never satisfies), the early warning, detections and contacts.
     """
-    n, m = c.radius.shape[0], c.deadline.shape[0]
+    radius, look, speed, task_radius, deadline = (
+        c.radius,
+        c.lookahead,
+        c.speed,
+        c.task_radius,
+        c.deadline,
+    )
+    n, m = radius.shape[0], deadline.shape[0]
+    x, heading, h = new.x[e], new.heading[e], new.h[e]
+    failed, fail_at, was_failed = new.failed[e], s.fail_at[e], s.failed[e]
     new.k[e], new.t[e], new.link_seed[e] = s.k[e] + 1, t, s.link_seed[e]
     for i in range(n):
-        new.fail_at[e, i] = s.fail_at[e, i]
-        new.failed[e, i] = s.failed[e, i] or s.fail_at[e, i] <= t
+        new.fail_at[e, i] = fail_at[i]
+        failed[i] = was_failed[i] or fail_at[i] <= t
+    was_sat, was_miss, sat_by, sat_at = (
+        s.satisfied[e],
+        s.missed[e],
+        s.satisfied_by[e],
+        s.satisfied_at[e],
+    )
     for mm in range(m):
         cx, cy = c.task_center[mm, 0], c.task_center[mm, 1]
-        pending = not (s.satisfied[e, mm] or s.missed[e, mm])
+        pending = not (was_sat[mm] or was_miss[mm])
         first = -1
         best = -np.inf
         for i in range(n):
-            x0, x1 = new.x[e, i, 0], new.x[e, i, 1]
-            p0, p1 = x0, x1
+            p0, p1 = x[i, 0], x[i, 1]  # the filtered point
             if c.any_unicycle:
-                p0 = x0 + c.lookahead[i] * np.cos(new.heading[e, i])
-                p1 = x1 + c.lookahead[i] * np.sin(new.heading[e, i])
+                p0 = x[i, 0] + look[i] * np.cos(heading[i])
+                p1 = x[i, 1] + look[i] * np.sin(heading[i])
             d0, d1 = p0 - cx, p1 - cy
-            reach = c.task_radius[mm] - c.lookahead[i]
-            h = (c.deadline[mm] - t) - (np.sqrt(d0 * d0 + d1 * d1) - reach) / c.speed[i]
-            new.h[e, mm, i] = h
-            live = -np.inf if new.failed[e, i] else h
+            reach = task_radius[mm] - look[i]
+            hi = (deadline[mm] - t) - (np.sqrt(d0 * d0 + d1 * d1) - reach) / speed[i]
+            h[mm, i] = hi
+            live = -np.inf if failed[i] else hi
             if not np.isnan(best) and (live > best or np.isnan(live)):  # np.max: NaN propagates
                 best = live
-            d0, d1 = x0 - cx, x1 - cy
-            inside = np.sqrt(d0 * d0 + d1 * d1) < c.task_radius[mm] and not new.failed[e, i]
+            d0, d1 = x[i, 0] - cx, x[i, 1] - cy
+            inside = np.sqrt(d0 * d0 + d1 * d1) < task_radius[mm] and not failed[i]
             if inside and first < 0:
                 first = i
-        in_time = t <= c.deadline[mm]
+        in_time = t <= deadline[mm]
         sat = pending and first >= 0 and in_time
         miss = pending and not sat and not in_time
         out.satisfied[e, mm], out.missed[e, mm] = sat, miss
-        new.satisfied[e, mm] = s.satisfied[e, mm] or sat
-        new.missed[e, mm] = s.missed[e, mm] or miss
-        new.satisfied_by[e, mm] = first if sat else s.satisfied_by[e, mm]
-        new.satisfied_at[e, mm] = t if sat else s.satisfied_at[e, mm]
-        still = not (new.satisfied[e, mm] or new.missed[e, mm])
-        new.warning[e, mm] = still and best < 0.0
+        new.satisfied[e, mm] = was_sat[mm] or sat
+        new.missed[e, mm] = was_miss[mm] or miss
+        new.satisfied_by[e, mm] = first if sat else sat_by[mm]
+        new.satisfied_at[e, mm] = t if sat else sat_at[mm]
+        new.warning[e, mm] = pending and not sat and not miss and best < 0.0
     r2 = c.detect * c.detect
-    for q in range(c.targets.shape[0]):
+    targets, was_detected = c.targets, s.detected[e]
+    for q in range(targets.shape[0]):
         near = False
         for i in range(n):
-            d0, d1 = new.x[e, i, 0] - c.targets[q, 0], new.x[e, i, 1] - c.targets[q, 1]
+            d0, d1 = x[i, 0] - targets[q, 0], x[i, 1] - targets[q, 1]
             near = near or d0 * d0 + d1 * d1 <= r2
-        new.detected[e, q] = s.detected[e, q] or near
-        out.detected[e, q] = near and not s.detected[e, q]
+        new.detected[e, q] = was_detected[q] or near
+        out.detected[e, q] = near and not was_detected[q]
+    o_centre, o_velocity, o_radius = c.obstacle_center, c.obstacle_velocity, c.obstacle_radius
+    collision = out.collision[e]
     for i in range(n):
-        x0, x1 = new.x[e, i, 0], new.x[e, i, 1]
+        x0, x1 = x[i, 0], x[i, 1]
         hit = False
         for j in range(n):
             if j != i:
-                d0, d1 = x0 - new.x[e, j, 0], x1 - new.x[e, j, 1]
-                gap = np.sqrt(d0 * d0 + d1 * d1) - (c.radius[i] + c.radius[j])
-                hit = hit or gap < 0.0
-        for k in range(c.obstacle_radius.shape[0]):
-            o0 = c.obstacle_center[k, 0] + c.obstacle_velocity[k, 0] * t
-            o1 = c.obstacle_center[k, 1] + c.obstacle_velocity[k, 1] * t
-            d0, d1 = x0 - o0, x1 - o1
-            gap = np.sqrt(d0 * d0 + d1 * d1) - (c.radius[i] + c.obstacle_radius[k])
-            hit = hit or gap < 0.0
-        out.collision[e, i] = hit
+                d0, d1 = x0 - x[j, 0], x1 - x[j, 1]
+                hit = hit or np.sqrt(d0 * d0 + d1 * d1) - (radius[i] + radius[j]) < 0.0
+        for k in range(o_radius.shape[0]):
+            d0 = x0 - (o_centre[k, 0] + o_velocity[k, 0] * t)
+            d1 = x1 - (o_centre[k, 1] + o_velocity[k, 1] * t)
+            hit = hit or np.sqrt(d0 * d0 + d1 * d1) - (radius[i] + o_radius[k]) < 0.0
+        collision[i] = hit
 
 
 @njit(cache=True, nogil=True)
@@ -234,7 +249,10 @@ def _top_two(h: FloatArray, active: BoolArray, lower: FloatArray, floor_share: f
     """The hand-over floor (docs/model.md §3): ``floor_share`` for the two active robots with
     the largest h (ties to the lower index), 0 elsewhere, written into ``lower``."""
     n = h.shape[0]
-    lower[:] = 0.0
+    for i in range(n):
+        lower[i] = 0.0
+    if floor_share <= 0.0:  # the paper protocol: no floor
+        return
     if n < 2:
         for i in range(n):
             lower[i] = floor_share if active[i] else 0.0
@@ -253,62 +271,86 @@ def _top_two(h: FloatArray, active: BoolArray, lower: FloatArray, floor_share: f
 
 @njit(cache=True, nogil=True)
 def _project_simplex(
-    v: FloatArray, mask: BoolArray, lower: FloatArray, y: FloatArray, out: FloatArray
+    v: FloatArray,
+    mask: BoolArray,
+    lower: FloatArray,
+    y: FloatArray,
+    srt: FloatArray,
+    out: FloatArray,
 ) -> None:
     """Euclidean projection onto {a >= lower, sum a = 1, a = 0 outside mask} (docs/model.md §3).
 
-    Sort, cumulative sum and threshold as ``core.splitting.project_simplex``; ``y`` is scratch.
+    Sort, cumulative sum and threshold as ``core.splitting.project_simplex``; ``y`` and ``srt``
+    are scratch.
     """
     n = v.shape[0]
     mass = 1.0 - np_sum(lower)
     anyone = False
     for i in range(n):
         y[i] = v[i] - lower[i] if mask[i] else -np.inf
+        srt[i] = y[i]
         anyone = anyone or mask[i]
-    srt = np.sort(y)[::-1]
+    srt.sort()  # ascending: srt[n - 1 - q] is the q-th largest
     csum, count = 0.0, 0
     for q in range(n):
-        finite = np.isfinite(srt[q])
-        csum += srt[q] if finite else 0.0
-        if finite and srt[q] - (csum - mass) / (q + 1) > 0.0:
+        top = srt[n - 1 - q]
+        finite = np.isfinite(top)
+        csum += top if finite else 0.0
+        if finite and top - (csum - mass) / (q + 1) > 0.0:
             count += 1
     count = max(count, 1)
     csum = 0.0
     for q in range(count):  # the cumulative sum again, up to the threshold's entry
-        csum += srt[q] if np.isfinite(srt[q]) else 0.0
+        top = srt[n - 1 - q]
+        csum += top if np.isfinite(top) else 0.0
     theta = (csum - mass) / count
     for i in range(n):
         out[i] = _maximum(y[i] - theta, 0.0) + lower[i] if mask[i] and anyone else 0.0
 
 
 @njit(cache=True, nogil=True)
-def _update_global(c: Consts, s: State, e: int, new: State) -> None:
-    """Eq. 9-10 with gamma-only sums, then the projection with the hand-over floor (§3)."""
-    n, m = c.radius.shape[0], c.deadline.shape[0]
+def _split_global(
+    alpha_old: FloatArray,
+    held_old: FloatArray,
+    h: FloatArray,
+    failed: BoolArray,
+    satisfied: BoolArray,
+    missed: BoolArray,
+    beta: float,
+    dt: float,
+    floor_share: float,
+    alpha: FloatArray,
+    held: FloatArray,
+) -> None:
+    """Eq. 9-10 with gamma-only sums, then the projection with the hand-over floor (§3).
+
+    ``core.splitting.update_alpha`` for one copy: ``(M, N)`` arrays, ``h``, ``failed``,
+    ``satisfied`` and ``missed`` of the new state; writes ``alpha`` and ``held`` (= ``held_old``).
+    """
+    m, n = h.shape
     active = np.empty(n, np.bool_)
-    weight, buf, lower, y, v = np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+    work = np.empty((6, n))
+    weight, buf, lower, y, v, srt = work[0], work[1], work[2], work[3], work[4], work[5]
     for mm in range(m):
-        pending = not (new.satisfied[e, mm] or new.missed[e, mm])
+        pending = not (satisfied[mm] or missed[mm])
         n_gamma = 0
         for i in range(n):
-            h, a = new.h[e, mm, i], s.alpha[e, mm, i]
-            active[i] = pending and h >= 0.0 and not new.failed[e, i]
-            weight[i] = a * h
+            hi, a = h[mm, i], alpha_old[mm, i]
+            active[i] = pending and hi >= 0.0 and not failed[i]
+            weight[i] = a * hi
             gamma = a > 0.0 and a < 1.0 and active[i]
             n_gamma += gamma
             buf[i] = weight[i] if gamma else 0.0
         w_sum = np_sum(buf)
         for i in range(n):
-            a = s.alpha[e, mm, i]
+            a = alpha_old[mm, i]
             gamma = a > 0.0 and a < 1.0 and active[i]
-            rate = c.beta * (n_gamma * weight[i] - w_sum if gamma else 0.0)
-            v[i] = a + c.dt * rate
-        if c.floor_share > 0.0:
-            _top_two(new.h[e, mm], active, lower, c.floor_share)
-        else:
-            lower[:] = 0.0
-        _project_simplex(v, active, lower, y, new.alpha[e, mm])
-        new.held[e, mm] = s.held[e, mm]
+            rate = beta * (n_gamma * weight[i] - w_sum if gamma else 0.0)
+            v[i] = a + dt * rate
+        _top_two(h[mm], active, lower, floor_share)
+        _project_simplex(v, active, lower, y, srt, alpha[mm])
+        for i in range(n):
+            held[mm, i] = held_old[mm, i]
 
 
 @njit(cache=True, nogil=True)
@@ -321,82 +363,103 @@ def _splitmix(z: np.uint64) -> np.uint64:
 
 
 @njit(cache=True, nogil=True)
-def _links(c: Consts, e: int, new: State, link: BoolArray) -> None:
-    """Who hears whom at the new state (docs/model.md §9.2), as ``core.communication.links``:
-    centres within range and the pair's counter-based draw at least the dropout."""
-    n = link.shape[0]
-    ranged = c.comm_range < np.inf
-    r2 = c.comm_range * c.comm_range
-    base = _splitmix(_splitmix(np.uint64(new.link_seed[e])) ^ np.uint64(new.k[e]))
+def _links(
+    x: FloatArray, seed: int, k: int, comm_range: float, dropout: float, link: BoolArray
+) -> None:
+    """Who hears whom at centres ``x`` at step k (docs/model.md §9.2), as
+    ``core.communication.links``: within range, and the pair's counter-based draw (splitmix64
+    of seed, step and pair) at least the dropout; symmetric, no self link."""
+    n = x.shape[0]
+    ranged = comm_range < np.inf
+    r2 = comm_range * comm_range
+    base = _splitmix(_splitmix(np.uint64(seed)) ^ np.uint64(k))
     for i in range(n):
         link[i, i] = False
         for j in range(i + 1, n):
             up = True
             if ranged:
-                d0, d1 = new.x[e, i, 0] - new.x[e, j, 0], new.x[e, i, 1] - new.x[e, j, 1]
+                d0, d1 = x[i, 0] - x[j, 0], x[i, 1] - x[j, 1]
                 up = d0 * d0 + d1 * d1 <= r2
-            if c.dropout > 0.0:
+            if dropout > 0.0:
                 z = _splitmix(base ^ np.uint64(i * n + j))
-                up = up and np.float64(z >> np.uint64(11)) * 2.0**-53 >= c.dropout
+                up = up and np.float64(z >> np.uint64(11)) * 2.0**-53 >= dropout
             link[i, j] = link[j, i] = up
 
 
 @njit(cache=True, nogil=True)
-def _update_local(c: Consts, s: State, e: int, new: State) -> None:
-    """The splitting protocol over the links (docs/model.md §9.2), as ``update_alpha_local``:
-    exchange, hand-off, floor; then alpha and held zeroed for tasks no longer pending."""
-    n, m = c.radius.shape[0], c.deadline.shape[0]
+def _split_local(
+    alpha_old: FloatArray,
+    held_old: FloatArray,
+    h_new: FloatArray,
+    failed: BoolArray,
+    satisfied: BoolArray,
+    missed: BoolArray,
+    x: FloatArray,
+    seed: int,
+    k: int,
+    comm_range: float,
+    dropout: float,
+    beta: float,
+    dt: float,
+    floor_share: float,
+    alpha_new: FloatArray,
+    held: FloatArray,
+) -> None:
+    """The splitting protocol over the links of step k (docs/model.md §9.2), as
+    ``core.splitting.update_alpha_local`` (exchange, hand-off, floor) for one copy, then alpha
+    and held zeroed for tasks no longer pending (``engine._update_coefficients``)."""
+    m, n = h_new.shape
     link = np.empty((n, n), np.bool_)
-    _links(c, e, new, link)
+    _links(x, seed, k, comm_range, dropout, link)
     flow = np.empty((n, n))
     serve, gamma = np.empty(n, np.bool_), np.empty(n, np.bool_)
     work = np.empty((9, n))
     floor, weight, outflow, scale, alpha = work[0], work[1], work[2], work[3], work[4]
     give, each, surplus, col = work[5], work[6], work[7], work[8]
     count = np.empty(n, np.int64)
-    rate = c.dt * c.beta
+    rate = dt * beta
     for mm in range(m):
-        h = new.h[e, mm]
-        pending = not (new.satisfied[e, mm] or new.missed[e, mm])
+        h = h_new[mm]
+        pending = not (satisfied[mm] or missed[mm])
         for i in range(n):
-            serve[i] = pending and h[i] >= 0.0 and not new.failed[e, i]
+            serve[i] = pending and h[i] >= 0.0 and not failed[i]
         for i in range(n):  # local_floor: rank among the serving robots i hears
             rank = 0
             for j in range(n):
                 ahead = h[j] > h[i] or (h[j] == h[i] and j < i)
                 rank += link[i, j] and serve[j] and ahead
-            floor[i] = c.floor_share if serve[i] and rank < 2 else 0.0
-            a = s.alpha[e, mm, i]
+            floor[i] = floor_share if serve[i] and rank < 2 else 0.0
+            a = alpha_old[mm, i]
             gamma[i] = a > 0.0 and a < 1.0 and serve[i]
             weight[i] = a * h[i]
-        outflow[:] = 0.0
+        outflow.fill(0.0)
         for i in range(n):  # 1. exchange
             for j in range(n):
                 both = link[i, j] and gamma[i] and gamma[j]
                 flow[i, j] = rate * (weight[i] - weight[j]) if both else 0.0
                 outflow[j] += _maximum(flow[i, j], 0.0)
         for j in range(n):
-            spare = _maximum(s.alpha[e, mm, j] - floor[j], 0.0)
+            spare = _maximum(alpha_old[mm, j] - floor[j], 0.0)
             scale[j] = _minimum(1.0, spare / outflow[j] if outflow[j] > 0.0 else 1.0)
         for i in range(n):
             for j in range(n):
                 f = flow[i, j]
                 flow[i, j] = f * scale[j] if f > 0.0 else f * scale[i]
-            alpha[i] = s.alpha[e, mm, i] + np_sum(flow[i])
+            alpha[i] = alpha_old[mm, i] + np_sum(flow[i])
         for i in range(n):  # 2. hand-off
-            give[i] = 0.0 if serve[i] else alpha[i] + s.held[e, mm, i]
+            give[i] = 0.0 if serve[i] else alpha[i] + held_old[mm, i]
             takers = 0
             for j in range(n):
                 takers += link[i, j] and serve[j]
             count[i] = takers
             each[i] = give[i] / takers if takers > 0 else 0.0
-        col[:] = 0.0
+        col.fill(0.0)
         for i in range(n):
             for j in range(n):
                 col[j] += (1.0 if link[i, j] and serve[j] else 0.0) * each[i]
         for i in range(n):
             alpha[i] = (alpha[i] if serve[i] else 0.0) + col[i]
-            new.held[e, mm, i] = 0.0 if count[i] > 0 else give[i]
+            held[mm, i] = 0.0 if count[i] > 0 else give[i]
         for i in range(n):  # 3. floor requests
             surplus[i] = _maximum(alpha[i] - floor[i], 0.0) if serve[i] else 0.0
         for i in range(n):
@@ -407,7 +470,7 @@ def _update_local(c: Consts, s: State, e: int, new: State) -> None:
             share = _minimum(1.0, deficit / total if total > 0.0 else 0.0)
             for j in range(n):
                 flow[i, j] = flow[i, j] * share
-        col[:] = 0.0
+        col.fill(0.0)
         for i in range(n):
             for j in range(n):
                 col[j] += flow[i, j]
@@ -415,15 +478,15 @@ def _update_local(c: Consts, s: State, e: int, new: State) -> None:
             grant = _minimum(1.0, surplus[j] / col[j] if col[j] > 0.0 else 1.0)
             for i in range(n):
                 flow[i, j] = flow[i, j] * grant
-        col[:] = 0.0
+        col.fill(0.0)
         for i in range(n):
             for j in range(n):
                 col[j] += flow[i, j]
         for i in range(n):
             a = _clip(alpha[i] + np_sum(flow[i]) - col[i], 0.0, 1.0)
-            new.alpha[e, mm, i] = a if pending else 0.0
+            alpha_new[mm, i] = a if pending else 0.0
             if not pending:
-                new.held[e, mm, i] = 0.0
+                held[mm, i] = 0.0
 
 
 @njit(cache=True, nogil=True)
@@ -437,7 +500,38 @@ def advance_copy(c: Consts, s: State, e: int, out: Step, new: State) -> None:
     _move(c, s, e, out, new)
     t = (s.k[e] + 1) * c.dt
     _events(c, s, e, t, out, new)
+    alpha_old, held_old, h, failed = s.alpha[e], s.held[e], new.h[e], new.failed[e]
+    satisfied, missed, alpha, held = new.satisfied[e], new.missed[e], new.alpha[e], new.held[e]
     if c.has_comm:
-        _update_local(c, s, e, new)
+        _split_local(
+            alpha_old,
+            held_old,
+            h,
+            failed,
+            satisfied,
+            missed,
+            new.x[e],
+            new.link_seed[e],
+            new.k[e],
+            c.comm_range,
+            c.dropout,
+            c.beta,
+            c.dt,
+            c.floor_share,
+            alpha,
+            held,
+        )
     else:
-        _update_global(c, s, e, new)
+        _split_global(
+            alpha_old,
+            held_old,
+            h,
+            failed,
+            satisfied,
+            missed,
+            c.beta,
+            c.dt,
+            c.floor_share,
+            alpha,
+            held,
+        )

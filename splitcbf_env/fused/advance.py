@@ -15,14 +15,12 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from ..core.communication import _GOLDEN, _MUL1, _MUL2  # the link draws' splitmix64 constants
 from ..types import BoolArray, FloatArray
 from .layout import Consts, State, Step
 
 __all__ = ["advance_copy", "np_sum"]
 
-_GOLDEN = np.uint64(0x9E3779B97F4A7C15)
-_MUL1 = np.uint64(0xBF58476D1CE4E5B9)
-_MUL2 = np.uint64(0x94D049BB133111EB)
 _EPS = float(np.finfo(np.float64).eps)  # np.sinc's stand-in for 0
 _BLOCK = 128  # numpy's pairwise block size
 
@@ -376,14 +374,21 @@ def _links(
     for i in range(n):
         link[i, i] = False
         for j in range(i + 1, n):
-            up = True
-            if ranged:
-                d0, d1 = x[i, 0] - x[j, 0], x[i, 1] - x[j, 1]
-                up = d0 * d0 + d1 * d1 <= r2
+            d0, d1 = x[i, 0] - x[j, 0], x[i, 1] - x[j, 1]
+            up = not ranged or d0 * d0 + d1 * d1 <= r2
             if dropout > 0.0:
                 z = _splitmix(base ^ np.uint64(i * n + j))
-                up = up and np.float64(z >> np.uint64(11)) * 2.0**-53 >= dropout
+                up = up and float(z >> np.uint64(11)) * 2.0**-53 >= dropout
             link[i, j] = link[j, i] = up
+
+
+@njit(cache=True, nogil=True)
+def _column_sums(a: FloatArray, out: FloatArray) -> None:
+    """``np.sum(a, axis=-2)`` of a square ``a``: sequential over the rows, as numpy sums it."""
+    out.fill(0.0)
+    for i in range(a.shape[0]):
+        for j in range(a.shape[1]):
+            out[j] += a[i, j]
 
 
 @njit(cache=True, nogil=True)
@@ -470,18 +475,12 @@ def _split_local(
             share = _minimum(1.0, deficit / total if total > 0.0 else 0.0)
             for j in range(n):
                 flow[i, j] = flow[i, j] * share
-        col.fill(0.0)
-        for i in range(n):
-            for j in range(n):
-                col[j] += flow[i, j]
+        _column_sums(flow, col)
         for j in range(n):
             grant = _minimum(1.0, surplus[j] / col[j] if col[j] > 0.0 else 1.0)
             for i in range(n):
                 flow[i, j] = flow[i, j] * grant
-        col.fill(0.0)
-        for i in range(n):
-            for j in range(n):
-                col[j] += flow[i, j]
+        _column_sums(flow, col)
         for i in range(n):
             a = _clip(alpha[i] + np_sum(flow[i]) - col[i], 0.0, 1.0)
             alpha_new[mm, i] = a if pending else 0.0

@@ -1,0 +1,536 @@
+"""Motion, events and the coefficient update of one copy: the compiled twin of ``move`` + ``advance``.
+
+:func:`advance_copy` computes, for copy e of a batch, what :func:`~splitcbf_env.core.world.move`
+and :func:`~splitcbf_env.engine.advance` compute for the whole batch: the exact step of single
+integrators and unicycles (docs/model.md §1, §9.4), the outcome rules and events (§8, §9.1, §9.3)
+and one step of the splitting protocol, global (eq. 9-10, §3) or over the links of the step
+(§9.2). Every operation follows the numpy path's order, so the numbers agree bit for bit except
+where numpy's vectorised ``tan`` and ``arctan2`` (unicycles only) differ from libm by an ulp.
+Sums over robots replicate ``np.sum``'s pairwise summation (:func:`np_sum`), sums over the
+second-to-last axis are sequential, as numpy's are.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from ..core.communication import _GOLDEN, _MUL1, _MUL2  # the link draws' splitmix64 constants
+from ..types import BoolArray, FloatArray
+from .layout import Consts, State, Step
+
+__all__ = ["advance_copy", "np_sum"]
+
+_EPS = float(np.finfo(np.float64).eps)  # np.sinc's stand-in for 0
+_BLOCK = 128  # numpy's pairwise block size
+
+
+@njit(cache=True, nogil=True)
+def _block(a: FloatArray, lo: int, n: int) -> float:
+    """numpy's sum of ``a[lo:lo + n]``, n <= 128: sequential below 8 entries, else 8 accumulators."""
+    if n < 8:
+        res = 0.0
+        for i in range(lo, lo + n):
+            res += a[i]
+        return res
+    r0, r1, r2, r3 = a[lo], a[lo + 1], a[lo + 2], a[lo + 3]
+    r4, r5, r6, r7 = a[lo + 4], a[lo + 5], a[lo + 6], a[lo + 7]
+    i = 8
+    stop = n - n % 8
+    while i < stop:
+        b = lo + i
+        r0, r1, r2, r3 = r0 + a[b], r1 + a[b + 1], r2 + a[b + 2], r3 + a[b + 3]
+        r4, r5, r6, r7 = r4 + a[b + 4], r5 + a[b + 5], r6 + a[b + 6], r7 + a[b + 7]
+        i += 8
+    res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+    while i < n:
+        res += a[lo + i]
+        i += 1
+    return res
+
+
+@njit(cache=True, nogil=True)
+def _pairwise(a: FloatArray, n: int) -> float:
+    """numpy's pairwise sum of ``a[:n]``: blocks of up to 128, halves (multiples of 8) above.
+
+    The recursion of numpy's ``pairwise_sum`` as a loop over an explicit stack (numba's cache
+    does not reload self-recursive functions).
+    """
+    if n <= _BLOCK:
+        return _block(a, 0, n)
+    depth = 64
+    los, ns = np.zeros(depth, np.int64), np.zeros(depth, np.int64)
+    left, done = np.zeros(depth), np.zeros(depth, np.bool_)
+    top = 0
+    ns[0] = n
+    while True:
+        size = ns[top]
+        if size > _BLOCK:  # a fresh node: descend into its left half
+            half = size // 2 - (size // 2) % 8
+            los[top + 1], ns[top + 1], done[top + 1] = los[top], half, False
+            top += 1
+            continue
+        v = _block(a, los[top], size)
+        top -= 1
+        while top >= 0 and done[top]:  # both halves summed: left + right
+            v = left[top] + v
+            top -= 1
+        if top < 0:
+            return v
+        left[top], done[top] = v, True
+        half = ns[top] // 2 - (ns[top] // 2) % 8
+        los[top + 1], ns[top + 1], done[top + 1] = los[top] + half, ns[top] - half, False
+        top += 1
+
+
+@njit(cache=True, nogil=True)
+def np_sum(a: FloatArray) -> float:
+    """``np.sum`` of a contiguous 1-D float array, in numpy's order (pairwise from 8 entries)."""
+    return 0.0 + _pairwise(a, a.shape[0])
+
+
+@njit(cache=True, nogil=True)
+def _maximum(a: float, b: float) -> float:
+    """``np.maximum`` of two floats (NaN propagates)."""
+    return a if a >= b or np.isnan(a) else b
+
+
+@njit(cache=True, nogil=True)
+def _minimum(a: float, b: float) -> float:
+    """``np.minimum`` of two floats (NaN propagates)."""
+    return a if a <= b or np.isnan(a) else b
+
+
+@njit(cache=True, nogil=True)
+def _clip(a: float, lo: float, hi: float) -> float:
+    """``np.clip`` of a float."""
+    return _minimum(_maximum(a, lo), hi)
+
+
+@njit(cache=True, nogil=True)
+def _x_over_tan(z: float) -> float:
+    """z / tan(z), 1 at z = 0."""
+    return 1.0 if z == 0.0 else z / np.tan(z)
+
+
+@njit(cache=True, nogil=True)
+def _sinc(z: float) -> float:
+    """``np.sinc``: sin(pi z) / (pi z), with numpy's eps stand-in at 0."""
+    y = np.pi * z
+    if y == 0.0:
+        y = _EPS
+    return np.sin(y) / y
+
+
+@njit(cache=True, nogil=True)
+def _move(c: Consts, s: State, e: int, out: Step, new: State) -> None:
+    """One step of motion (docs/model.md §1, §9.4): new centres, headings and applied velocities.
+
+    Single integrators: x + dt u. Unicycles: the (v, omega) whose exact arc moves the look-ahead
+    point by dt u, clipped to the input bounds, the arc, and the point's mean velocity.
+    """
+    dt = c.dt
+    unicycle, lookahead, v_max, omega_max = c.unicycle, c.lookahead, c.v_max, c.omega_max
+    u_in, x, theta_old = out.u_filter[e], s.x[e], s.heading[e]
+    x_new, theta_new, u_out, inputs = new.x[e], new.heading[e], out.u[e], out.u_unicycle[e]
+    for i in range(x.shape[0]):
+        ux, uy = u_in[i, 0], u_in[i, 1]
+        x0, x1, theta = x[i, 0], x[i, 1], theta_old[i]
+        if not unicycle[i]:
+            x_new[i, 0], x_new[i, 1], theta_new[i] = x0 + dt * ux, x1 + dt * uy, theta
+            u_out[i, 0], u_out[i, 1] = ux, uy
+            inputs[i, 0], inputs[i, 1] = np.nan, np.nan
+            continue
+        look = lookahead[i]
+        cos, sin = np.cos(theta), np.sin(theta)
+        fwd = cos * ux + sin * uy
+        left = -sin * ux + cos * uy
+        half = np.arctan2(left, 2.0 * look / dt + fwd)
+        v = _clip(fwd * _x_over_tan(half) + left * half, -v_max[i], v_max[i])
+        omega = _clip(2.0 * half / dt, -omega_max[i], omega_max[i])
+        arc = 0.5 * omega * dt
+        step = v * dt * _sinc(arc / np.pi)
+        n0, n1 = x0 + step * np.cos(theta + arc), x1 + step * np.sin(theta + arc)
+        turned = theta + omega * dt
+        heading = np.arctan2(np.sin(turned), np.cos(turned))
+        p0, p1 = x0 + look * cos, x1 + look * sin
+        q0, q1 = n0 + look * np.cos(heading), n1 + look * np.sin(heading)
+        x_new[i, 0], x_new[i, 1], theta_new[i] = n0, n1, heading
+        u_out[i, 0], u_out[i, 1] = (q0 - p0) / dt, (q1 - p1) / dt
+        inputs[i, 0], inputs[i, 1] = v, omega
+
+
+@njit(cache=True, nogil=True)
+def _events(c: Consts, s: State, e: int, t: float, out: Step, new: State) -> None:
+    """The outcome rules at the new centres and time t (docs/model.md §8, §9.1, §9.3).
+
+    Writes h (eq. 6 at the filtered points), failures, satisfied/missed tasks (ties to the lowest
+    robot index; a failed robot never satisfies), the early warning, detections and contacts.
+    """
+    radius, look, speed, task_radius, deadline = (
+        c.radius,
+        c.lookahead,
+        c.speed,
+        c.task_radius,
+        c.deadline,
+    )
+    n, m = radius.shape[0], deadline.shape[0]
+    x, heading, h = new.x[e], new.heading[e], new.h[e]
+    failed, fail_at, was_failed = new.failed[e], s.fail_at[e], s.failed[e]
+    new.k[e], new.t[e], new.link_seed[e] = s.k[e] + 1, t, s.link_seed[e]
+    for i in range(n):
+        new.fail_at[e, i] = fail_at[i]
+        failed[i] = was_failed[i] or fail_at[i] <= t
+    was_sat, was_miss, sat_by, sat_at = (
+        s.satisfied[e],
+        s.missed[e],
+        s.satisfied_by[e],
+        s.satisfied_at[e],
+    )
+    for mm in range(m):
+        cx, cy = c.task_center[mm, 0], c.task_center[mm, 1]
+        pending = not (was_sat[mm] or was_miss[mm])
+        first = -1
+        best = -np.inf
+        for i in range(n):
+            p0, p1 = x[i, 0], x[i, 1]  # the filtered point
+            if c.any_unicycle:
+                p0 = x[i, 0] + look[i] * np.cos(heading[i])
+                p1 = x[i, 1] + look[i] * np.sin(heading[i])
+            d0, d1 = p0 - cx, p1 - cy
+            reach = task_radius[mm] - look[i]
+            hi = (deadline[mm] - t) - (np.sqrt(d0 * d0 + d1 * d1) - reach) / speed[i]
+            h[mm, i] = hi
+            live = -np.inf if failed[i] else hi
+            if not np.isnan(best) and (live > best or np.isnan(live)):  # np.max: NaN propagates
+                best = live
+            d0, d1 = x[i, 0] - cx, x[i, 1] - cy
+            inside = np.sqrt(d0 * d0 + d1 * d1) < task_radius[mm] and not failed[i]
+            if inside and first < 0:
+                first = i
+        in_time = t <= deadline[mm]
+        sat = pending and first >= 0 and in_time
+        miss = pending and not sat and not in_time
+        out.satisfied[e, mm], out.missed[e, mm] = sat, miss
+        new.satisfied[e, mm] = was_sat[mm] or sat
+        new.missed[e, mm] = was_miss[mm] or miss
+        new.satisfied_by[e, mm] = first if sat else sat_by[mm]
+        new.satisfied_at[e, mm] = t if sat else sat_at[mm]
+        new.warning[e, mm] = pending and not sat and not miss and best < 0.0
+    r2 = c.detect * c.detect
+    targets, was_detected = c.targets, s.detected[e]
+    for q in range(targets.shape[0]):
+        near = False
+        for i in range(n):
+            d0, d1 = x[i, 0] - targets[q, 0], x[i, 1] - targets[q, 1]
+            near = near or d0 * d0 + d1 * d1 <= r2
+        new.detected[e, q] = was_detected[q] or near
+        out.detected[e, q] = near and not was_detected[q]
+    o_centre, o_velocity, o_radius = c.obstacle_center, c.obstacle_velocity, c.obstacle_radius
+    collision = out.collision[e]
+    for i in range(n):
+        x0, x1 = x[i, 0], x[i, 1]
+        hit = False
+        for j in range(n):
+            if j != i:
+                d0, d1 = x0 - x[j, 0], x1 - x[j, 1]
+                hit = hit or np.sqrt(d0 * d0 + d1 * d1) - (radius[i] + radius[j]) < 0.0
+        for k in range(o_radius.shape[0]):
+            d0 = x0 - (o_centre[k, 0] + o_velocity[k, 0] * t)
+            d1 = x1 - (o_centre[k, 1] + o_velocity[k, 1] * t)
+            hit = hit or np.sqrt(d0 * d0 + d1 * d1) - (radius[i] + o_radius[k]) < 0.0
+        collision[i] = hit
+
+
+@njit(cache=True, nogil=True)
+def _top_two(h: FloatArray, active: BoolArray, lower: FloatArray, floor_share: float) -> None:
+    """The hand-over floor (docs/model.md §3): ``floor_share`` for the two active robots with
+    the largest h (ties to the lower index), 0 elsewhere, written into ``lower``."""
+    n = h.shape[0]
+    for i in range(n):
+        lower[i] = 0.0
+    if floor_share <= 0.0:  # the paper protocol: no floor
+        return
+    if n < 2:
+        for i in range(n):
+            lower[i] = floor_share if active[i] else 0.0
+        return
+    first, second = -1, -1
+    for i in range(n):
+        v = h[i] if active[i] else -np.inf
+        if first < 0 or v > (h[first] if active[first] else -np.inf):
+            first, second = i, first
+        elif second < 0 or v > (h[second] if active[second] else -np.inf):
+            second = i
+    for i in (first, second):
+        if active[i]:
+            lower[i] = floor_share
+
+
+@njit(cache=True, nogil=True)
+def _project_simplex(
+    v: FloatArray,
+    mask: BoolArray,
+    lower: FloatArray,
+    y: FloatArray,
+    srt: FloatArray,
+    out: FloatArray,
+) -> None:
+    """Euclidean projection onto {a >= lower, sum a = 1, a = 0 outside mask} (docs/model.md §3).
+
+    Sort, cumulative sum and threshold as ``core.splitting.project_simplex``; ``y`` and ``srt``
+    are scratch.
+    """
+    n = v.shape[0]
+    mass = 1.0 - np_sum(lower)
+    anyone = False
+    for i in range(n):
+        y[i] = v[i] - lower[i] if mask[i] else -np.inf
+        srt[i] = y[i]
+        anyone = anyone or mask[i]
+    srt.sort()  # ascending: srt[n - 1 - q] is the q-th largest
+    csum, count = 0.0, 0
+    for q in range(n):
+        top = srt[n - 1 - q]
+        finite = np.isfinite(top)
+        csum += top if finite else 0.0
+        if finite and top - (csum - mass) / (q + 1) > 0.0:
+            count += 1
+    count = max(count, 1)
+    csum = 0.0
+    for q in range(count):  # the cumulative sum again, up to the threshold's entry
+        top = srt[n - 1 - q]
+        csum += top if np.isfinite(top) else 0.0
+    theta = (csum - mass) / count
+    for i in range(n):
+        out[i] = _maximum(y[i] - theta, 0.0) + lower[i] if mask[i] and anyone else 0.0
+
+
+@njit(cache=True, nogil=True)
+def _split_global(
+    alpha_old: FloatArray,
+    held_old: FloatArray,
+    h: FloatArray,
+    failed: BoolArray,
+    satisfied: BoolArray,
+    missed: BoolArray,
+    beta: float,
+    dt: float,
+    floor_share: float,
+    alpha: FloatArray,
+    held: FloatArray,
+) -> None:
+    """Eq. 9-10 with gamma-only sums, then the projection with the hand-over floor (§3).
+
+    ``core.splitting.update_alpha`` for one copy: ``(M, N)`` arrays, ``h``, ``failed``,
+    ``satisfied`` and ``missed`` of the new state; writes ``alpha`` and ``held`` (= ``held_old``).
+    """
+    m, n = h.shape
+    active = np.empty(n, np.bool_)
+    work = np.empty((6, n))
+    weight, buf, lower, y, v, srt = work[0], work[1], work[2], work[3], work[4], work[5]
+    for mm in range(m):
+        pending = not (satisfied[mm] or missed[mm])
+        n_gamma = 0
+        for i in range(n):
+            hi, a = h[mm, i], alpha_old[mm, i]
+            active[i] = pending and hi >= 0.0 and not failed[i]
+            weight[i] = a * hi
+            gamma = a > 0.0 and a < 1.0 and active[i]
+            n_gamma += gamma
+            buf[i] = weight[i] if gamma else 0.0
+        w_sum = np_sum(buf)
+        for i in range(n):
+            a = alpha_old[mm, i]
+            gamma = a > 0.0 and a < 1.0 and active[i]
+            rate = beta * (n_gamma * weight[i] - w_sum if gamma else 0.0)
+            v[i] = a + dt * rate
+        _top_two(h[mm], active, lower, floor_share)
+        _project_simplex(v, active, lower, y, srt, alpha[mm])
+        for i in range(n):
+            held[mm, i] = held_old[mm, i]
+
+
+@njit(cache=True, nogil=True)
+def _splitmix(z: np.uint64) -> np.uint64:
+    """The splitmix64 finaliser of ``z + golden`` (wrapping uint64 arithmetic)."""
+    z = z + _GOLDEN
+    z = (z ^ (z >> np.uint64(30))) * _MUL1
+    z = (z ^ (z >> np.uint64(27))) * _MUL2
+    return z ^ (z >> np.uint64(31))
+
+
+@njit(cache=True, nogil=True)
+def _links(
+    x: FloatArray, seed: int, k: int, comm_range: float, dropout: float, link: BoolArray
+) -> None:
+    """Who hears whom at centres ``x`` at step k (docs/model.md §9.2), as
+    ``core.communication.links``: within range, and the pair's counter-based draw (splitmix64
+    of seed, step and pair) at least the dropout; symmetric, no self link."""
+    n = x.shape[0]
+    ranged = comm_range < np.inf
+    r2 = comm_range * comm_range
+    base = _splitmix(_splitmix(np.uint64(seed)) ^ np.uint64(k))
+    for i in range(n):
+        link[i, i] = False
+        for j in range(i + 1, n):
+            d0, d1 = x[i, 0] - x[j, 0], x[i, 1] - x[j, 1]
+            up = not ranged or d0 * d0 + d1 * d1 <= r2
+            if dropout > 0.0:
+                z = _splitmix(base ^ np.uint64(i * n + j))
+                up = up and float(z >> np.uint64(11)) * 2.0**-53 >= dropout
+            link[i, j] = link[j, i] = up
+
+
+@njit(cache=True, nogil=True)
+def _column_sums(a: FloatArray, out: FloatArray) -> None:
+    """``np.sum(a, axis=-2)`` of a square ``a``: sequential over the rows, as numpy sums it."""
+    out.fill(0.0)
+    for i in range(a.shape[0]):
+        for j in range(a.shape[1]):
+            out[j] += a[i, j]
+
+
+@njit(cache=True, nogil=True)
+def _split_local(
+    alpha_old: FloatArray,
+    held_old: FloatArray,
+    h_new: FloatArray,
+    failed: BoolArray,
+    satisfied: BoolArray,
+    missed: BoolArray,
+    x: FloatArray,
+    seed: int,
+    k: int,
+    comm_range: float,
+    dropout: float,
+    beta: float,
+    dt: float,
+    floor_share: float,
+    alpha_new: FloatArray,
+    held: FloatArray,
+) -> None:
+    """The splitting protocol over the links of step k (docs/model.md §9.2), as
+    ``core.splitting.update_alpha_local`` (exchange, hand-off, floor) for one copy, then alpha
+    and held zeroed for tasks no longer pending (``engine._update_coefficients``)."""
+    m, n = h_new.shape
+    link = np.empty((n, n), np.bool_)
+    _links(x, seed, k, comm_range, dropout, link)
+    flow = np.empty((n, n))
+    serve, gamma = np.empty(n, np.bool_), np.empty(n, np.bool_)
+    work = np.empty((9, n))
+    floor, weight, outflow, scale, alpha = work[0], work[1], work[2], work[3], work[4]
+    give, each, surplus, col = work[5], work[6], work[7], work[8]
+    count = np.empty(n, np.int64)
+    rate = dt * beta
+    for mm in range(m):
+        h = h_new[mm]
+        pending = not (satisfied[mm] or missed[mm])
+        for i in range(n):
+            serve[i] = pending and h[i] >= 0.0 and not failed[i]
+        for i in range(n):  # local_floor: rank among the serving robots i hears
+            rank = 0
+            for j in range(n):
+                ahead = h[j] > h[i] or (h[j] == h[i] and j < i)
+                rank += link[i, j] and serve[j] and ahead
+            floor[i] = floor_share if serve[i] and rank < 2 else 0.0
+            a = alpha_old[mm, i]
+            gamma[i] = a > 0.0 and a < 1.0 and serve[i]
+            weight[i] = a * h[i]
+        outflow.fill(0.0)
+        for i in range(n):  # 1. exchange
+            for j in range(n):
+                both = link[i, j] and gamma[i] and gamma[j]
+                flow[i, j] = rate * (weight[i] - weight[j]) if both else 0.0
+                outflow[j] += _maximum(flow[i, j], 0.0)
+        for j in range(n):
+            spare = _maximum(alpha_old[mm, j] - floor[j], 0.0)
+            scale[j] = _minimum(1.0, spare / outflow[j] if outflow[j] > 0.0 else 1.0)
+        for i in range(n):
+            for j in range(n):
+                f = flow[i, j]
+                flow[i, j] = f * scale[j] if f > 0.0 else f * scale[i]
+            alpha[i] = alpha_old[mm, i] + np_sum(flow[i])
+        for i in range(n):  # 2. hand-off
+            give[i] = 0.0 if serve[i] else alpha[i] + held_old[mm, i]
+            takers = 0
+            for j in range(n):
+                takers += link[i, j] and serve[j]
+            count[i] = takers
+            each[i] = give[i] / takers if takers > 0 else 0.0
+        col.fill(0.0)
+        for i in range(n):
+            for j in range(n):
+                col[j] += (1.0 if link[i, j] and serve[j] else 0.0) * each[i]
+        for i in range(n):
+            alpha[i] = (alpha[i] if serve[i] else 0.0) + col[i]
+            held[mm, i] = 0.0 if count[i] > 0 else give[i]
+        for i in range(n):  # 3. floor requests
+            surplus[i] = _maximum(alpha[i] - floor[i], 0.0) if serve[i] else 0.0
+        for i in range(n):
+            deficit = _maximum(floor[i] - alpha[i], 0.0)
+            for j in range(n):
+                flow[i, j] = surplus[j] if link[i, j] else 0.0
+            total = np_sum(flow[i])
+            share = _minimum(1.0, deficit / total if total > 0.0 else 0.0)
+            for j in range(n):
+                flow[i, j] = flow[i, j] * share
+        _column_sums(flow, col)
+        for j in range(n):
+            grant = _minimum(1.0, surplus[j] / col[j] if col[j] > 0.0 else 1.0)
+            for i in range(n):
+                flow[i, j] = flow[i, j] * grant
+        _column_sums(flow, col)
+        for i in range(n):
+            a = _clip(alpha[i] + np_sum(flow[i]) - col[i], 0.0, 1.0)
+            alpha_new[mm, i] = a if pending else 0.0
+            if not pending:
+                held[mm, i] = 0.0
+
+
+@njit(cache=True, nogil=True)
+def advance_copy(c: Consts, s: State, e: int, out: Step, new: State) -> None:
+    """Copy e's motion, events and coefficient update: ``move`` then ``engine.advance``.
+
+    Reads the old state ``s`` and the filter's velocities ``out.u_filter[e]``; writes every field
+    of ``new`` at e and ``out.u``, ``u_unicycle``, ``satisfied``, ``missed``, ``detected`` and
+    ``collision`` (robot or obstacle contact) at e. The time is t = (k + 1) dt.
+    """
+    _move(c, s, e, out, new)
+    t = (s.k[e] + 1) * c.dt
+    _events(c, s, e, t, out, new)
+    alpha_old, held_old, h, failed = s.alpha[e], s.held[e], new.h[e], new.failed[e]
+    satisfied, missed, alpha, held = new.satisfied[e], new.missed[e], new.alpha[e], new.held[e]
+    if c.has_comm:
+        _split_local(
+            alpha_old,
+            held_old,
+            h,
+            failed,
+            satisfied,
+            missed,
+            new.x[e],
+            new.link_seed[e],
+            new.k[e],
+            c.comm_range,
+            c.dropout,
+            c.beta,
+            c.dt,
+            c.floor_share,
+            alpha,
+            held,
+        )
+    else:
+        _split_global(
+            alpha_old,
+            held_old,
+            h,
+            failed,
+            satisfied,
+            missed,
+            c.beta,
+            c.dt,
+            c.floor_share,
+            alpha,
+            held,
+        )

@@ -1,6 +1,7 @@
 """Measurement 5: peak memory of a batched env, in a fresh process so its RSS is the env's own.
 
-``python -m benchmarks.memory {ours,vmas} ENVS STEPS [--torch-threads T]`` prints one JSON line:
+``python -m benchmarks.memory {ours,core,vmas} ENVS STEPS [--torch-threads T]`` prints one JSON
+line (ours: ``make_vec_env``, which imports torch through SB3; core: the ``BatchedEnv`` alone):
 the max RSS after the imports and a one-env, one-step warm-up (which loads ours' compiled
 kernels), the max RSS after building ENVS envs, reset and STEPS zero-action steps, and (ours
 only; torch's allocator is invisible to it) the ``tracemalloc`` peak of a second build and STEPS
@@ -20,7 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from .common import Unavailable, max_rss_mb, set_torch_threads
-from .envs import ours_batch, vmas_batch
+from .envs import core_batch, ours_batch, vmas_batch
 
 __all__ = ["measure_memory"]
 
@@ -34,7 +35,7 @@ def _steps(batch: Callable[[int], tuple[Any, Any]], envs: int, steps: int) -> No
 
 
 def _measure(which: str, envs: int, steps: int) -> dict[str, Any]:
-    batch = ours_batch if which == "ours" else vmas_batch
+    batch = {"ours": ours_batch, "core": core_batch, "vmas": vmas_batch}[which]
     _steps(batch, 1, 1)
     warm = max_rss_mb()
     _steps(batch, envs, steps)
@@ -46,7 +47,7 @@ def _measure(which: str, envs: int, steps: int) -> dict[str, Any]:
         "max_rss_mb": peak,
         "rss_above_warmup_mb": peak - warm,
     }
-    if which == "ours":
+    if which != "vmas":
         gc.collect()
         tracemalloc.start()
         _steps(batch, envs, steps)
@@ -77,7 +78,7 @@ def measure_memory(which: str, envs: int, steps: int, torch_threads: int) -> dic
 def main() -> None:
     """Command-line entry point (see module docstring)."""
     parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("which", choices=("ours", "vmas"))
+    parser.add_argument("which", choices=("ours", "core", "vmas"))
     parser.add_argument("envs", type=int)
     parser.add_argument("steps", type=int)
     parser.add_argument("--torch-threads", type=int, default=1)

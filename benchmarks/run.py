@@ -24,7 +24,15 @@ import numba
 import numpy as np
 
 from .common import FULL, QUICK, Sizes, Unavailable, machine, set_torch_threads
-from .envs import mpe2_single, ours_batch, ours_single, vec_rate, vmas_batch
+from .envs import (
+    core_batch,
+    mpe2_single,
+    ours_batch,
+    ours_single,
+    reference_batch,
+    vec_rate,
+    vmas_batch,
+)
 from .memory import measure_memory
 from .qp import QP_SOLVERS, measure_qp
 from .scaling import BASELINE_SOLVERS, measure_scaling
@@ -106,6 +114,8 @@ def run(sizes: Sizes, seed: int, torch_threads: int) -> dict[str, Any]:
     out["vec_env"] = {
         str(b): {
             "ours": _try(vec_rate, ours_batch, b, sizes.seconds),
+            "core": _try(vec_rate, core_batch, b, sizes.seconds),
+            "reference": _try(vec_rate, reference_batch, b, sizes.seconds),
             "vmas": _try(vec_rate, vmas_batch, b, sizes.seconds),
         }
         for b in sizes.vec_envs
@@ -114,7 +124,9 @@ def run(sizes: Sizes, seed: int, torch_threads: int) -> dict[str, Any]:
     out["scaling"] = {str(n): measure_scaling(n, sizes.scaling_steps) for n in sizes.robots}
     _log("5/6 memory")
     b, steps = sizes.memory_envs, sizes.memory_steps
-    out["memory"] = {w: measure_memory(w, b, steps, torch_threads) for w in ("ours", "vmas")}
+    out["memory"] = {
+        w: measure_memory(w, b, steps, torch_threads) for w in ("ours", "core", "vmas")
+    }
     _log("6/6 targets: velocity mode, PPO share, ring scaling, start-up")
     out["targets"] = {
         "velocity_single": velocity_single(sizes.seconds),
@@ -330,6 +342,12 @@ def table(out: dict[str, Any]) -> list[Row]:
                 met,
             )
         )
+        core = _value(pair.get("core", {"unavailable": "not run"}), "env_steps_per_second")
+        rows.append(_row(f"env-steps/s: BatchedEnv B={b} vs VMAS", core, vmas, "higher"))
+        ref = _value(pair.get("reference", {"unavailable": "not run"}), "env_steps_per_second")
+        rows.append(
+            _row(f"env-steps/s: BatchedEnv B={b}, fused vs reference engine", core, ref, "higher")
+        )
     for n, res in out["scaling"].items():
         for solver in BASELINE_SOLVERS:
             base = res["baseline_ms"].get(solver, {"unavailable": solver})
@@ -358,6 +376,18 @@ def table(out: dict[str, Any]) -> list[Row]:
                 "lower",
             )
         )
+    rows.append(
+        _row(
+            f"MB max RSS: BatchedEnv B={b} (no torch) vs VMAS",
+            _value(mem["core"], "max_rss_mb"),
+            _value(mem["vmas"], "max_rss_mb"),
+            "lower",
+            "<= VMAS",
+            _value(mem["core"], "max_rss_mb") <= _value(mem["vmas"], "max_rss_mb")
+            if all(isinstance(_value(mem[k], "max_rss_mb"), float) for k in ("core", "vmas"))
+            else None,
+        )
+    )
     rows.append(
         _row(
             f"MB tracemalloc peak: make_vec_env B={b}, build + steps",

@@ -17,9 +17,17 @@ from .core.world import Events, World, WorldState, detect_events, move, serving
 from .safety.assemble import assemble
 from .safety.backend import FilterBackend
 from .safety.problem import FilterProblem, FilterResult, FilterStatus
-from .types import FloatArray
+from .types import FloatArray, IntArray
 
-__all__ = ["EXACT", "FilterInputError", "StepOutput", "advance", "filter_velocities", "step"]
+__all__ = [
+    "EXACT",
+    "FilterInputError",
+    "StepOutput",
+    "advance",
+    "check_input",
+    "filter_velocities",
+    "step",
+]
 
 EXACT = FilterBackend("exact")
 
@@ -50,13 +58,18 @@ class StepOutput:
     u_unicycle: FloatArray
 
 
-def _check(result: FilterResult, state: WorldState, n: int) -> None:
-    bad = np.flatnonzero(result.status == FilterStatus.INVALID_INPUT)
+def check_input(status: IntArray, u_ref: FloatArray, state: WorldState) -> None:
+    """Raise :class:`FilterInputError` naming the first robot whose status is ``invalid_input``.
+
+    ``status`` is ``(B, N)`` or flat; ``u_ref`` the references the filter saw ``(B, N, 2)``.
+    """
+    n = state.x.shape[1]
+    bad = np.flatnonzero(status == FilterStatus.INVALID_INPUT)
     if bad.size:
         env, robot = divmod(int(bad[0]), n)
         raise FilterInputError(
             f"non-finite filter input for robot {robot} of env {env} at step {state.k[env]}: "
-            f"u_ref={result.problem.u_ref[bad[0]].tolist()}, x={state.x[env, robot].tolist()}"
+            f"u_ref={u_ref[env, robot].tolist()}, x={state.x[env, robot].tolist()}"
         )
 
 
@@ -102,7 +115,7 @@ def filter_velocities(
     u_ref = np.where(stopped, 0.0, np.asarray(u_ref, dtype=np.float64))
     if backend.active:
         result = backend.solve(assemble(world, state, u_ref))
-        _check(result, state, n)
+        check_input(result.status, u_ref, state)
         return np.where(stopped, 0.0, result.u.reshape(batch, n, 2)), result
     if not np.all(np.isfinite(u_ref)):
         raise FilterInputError("non-finite reference velocity with the filter off")

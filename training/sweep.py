@@ -143,8 +143,13 @@ def run_sweep_episode(job: SweepJob) -> dict[str, Any]:
     except ScenarioError as exc:
         return {"episode": job.episode, "seed": job.seed, "invalid": str(exc)}
     assert sc is not None
-    env = BatchedEnv(
-        sc, 1, action_mode=job.action_mode, backend=job.backend, randomize=job.randomize
+    env = BatchedEnv(  # the reference engine: the counts need the filter result and the events
+        sc,
+        1,
+        action_mode=job.action_mode,
+        backend=job.backend,
+        randomize=job.randomize,
+        engine="reference",
     )
     steps = rollout(env, make_policy(job.policy, env), job.seed)
     return {

@@ -28,7 +28,10 @@ p can move in every direction).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
+from numba import vectorize
 
 from ..types import FloatArray
 
@@ -44,6 +47,20 @@ __all__ = [
     "turn_bound",
 ]
 
+# tan and atan2 of the C library, as the compiled step (splitcbf_env.fused) calls them: numpy's
+# SIMD float64 versions differ from them in the last bit on some CPUs, and the two step paths
+# must agree bit for bit (a last-bit difference can flip the splitting update's switch, §3).
+
+
+@vectorize(["float64(float64)"], cache=True)
+def _tan(z: float) -> float:
+    return math.tan(z)
+
+
+@vectorize(["float64(float64, float64)"], cache=True)
+def _atan2(y: float, x: float) -> float:
+    return math.atan2(y, x)
+
 
 def heading_vector(heading: FloatArray) -> FloatArray:
     """e(theta) = (cos theta, sin theta), shape ``heading.shape + (2,)``."""
@@ -55,7 +72,7 @@ def turn_bound(
 ) -> tuple[FloatArray, FloatArray]:
     """The polygon's constants h_m = omega_max dt / 2 and Y_max = (2 l / dt - v_max) tan(h_m)."""
     half = 0.5 * np.asarray(omega_max, dtype=np.float64) * dt
-    return half, (2.0 * np.asarray(lookahead) / dt - v_max) * np.tan(half)
+    return half, (2.0 * np.asarray(lookahead) / dt - v_max) * _tan(half)
 
 
 def point_speed(v_max: Scalars, omega_max: Scalars, lookahead: Scalars, dt: float) -> FloatArray:
@@ -118,14 +135,14 @@ def inputs_for_step(
     c, s = np.cos(heading), np.sin(heading)
     fwd = c * u[..., 0] + s * u[..., 1]
     left = -s * u[..., 0] + c * u[..., 1]
-    half = np.arctan2(left, 2.0 * lookahead / dt + fwd)
+    half = _atan2(left, 2.0 * lookahead / dt + fwd)
     return fwd * _x_over_tan(half) + left * half, 2.0 * half / dt
 
 
 def _x_over_tan(z: FloatArray) -> FloatArray:
     """z / tan(z), 1 at z = 0."""
     safe = np.where(z == 0.0, 1.0, z)
-    return np.where(z == 0.0, 1.0, safe / np.tan(safe))
+    return np.where(z == 0.0, 1.0, safe / _tan(safe))
 
 
 def arc_step(
@@ -140,4 +157,4 @@ def arc_step(
     move = v * dt * np.sinc(half / np.pi)  # np.sinc(z) = sin(pi z) / (pi z)
     x_new = x + move[..., None] * heading_vector(heading + half)
     turned = heading + omega * dt
-    return x_new, np.arctan2(np.sin(turned), np.cos(turned))
+    return x_new, _atan2(np.sin(turned), np.cos(turned))

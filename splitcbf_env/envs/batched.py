@@ -15,6 +15,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 from gymnasium.utils import seeding
@@ -30,8 +31,11 @@ from ..filter import SafetyFilter
 from ..safety.backend import FilterBackend
 from ..types import BoolArray, FloatArray
 from .actions import clip_actions, reference
-from .infos import step_infos
+from .infos import fused_infos, step_infos
 from .options import EnvOptions, check_max_cycles
+
+if TYPE_CHECKING:
+    from ..fused.step import FusedStep
 
 __all__ = ["BatchedEnv", "Transition"]
 
@@ -47,7 +51,8 @@ class Transition:
         truncated: ``max_cycles`` reached without termination ``(B,)``.
         info: numeric infos, every value ``(B, N, ...)`` (:mod:`splitcbf_env.envs.infos`).
         state: the world state after the step.
-        output: the step's filter result and events (``None`` after a reset).
+        output: the step's filter result and events (``None`` after a reset, and with the fused
+            engine: its infos carry the same numbers).
     """
 
     obs: np.ndarray
@@ -80,6 +85,9 @@ class BatchedEnv:
             copy's seeded generator and combined with the scenario's ``[[failures]]``
             (docs/model.md §9.1); 0 draws none.
         observation: neighbour slot counts; reward: reward weights.
+        engine: ``"auto"`` (default), ``"fused"`` (the compiled step, exact backend only) or
+            ``"reference"`` (the numpy step); both give the same numbers (docs/model.md §10).
+            ``Transition.output`` (the full filter result) comes from the reference engine only.
     """
 
     def __init__(
@@ -94,6 +102,7 @@ class BatchedEnv:
         failure_rate: float = 0.0,
         observation: ObservationConfig | None = None,
         reward: RewardConfig | None = None,
+        engine: str = "auto",
     ) -> None:
         """Validate everything once (errors name the option)."""
         if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
@@ -106,6 +115,7 @@ class BatchedEnv:
             failure_rate,
             observation or ObservationConfig(),
             reward or RewardConfig(),
+            engine,
         )
         self.filter = SafetyFilter(self.scenario, self.options.backend)
         self.world = self.filter.world
@@ -118,6 +128,21 @@ class BatchedEnv:
         self._u: FloatArray = np.zeros((num_envs, self.n_robots, 2))
         self._cycles: np.ndarray = np.zeros(num_envs, dtype=np.int64)
         self._info: dict[str, np.ndarray] = {}
+        self._fused: FusedStep | None = None
+        if self.options.fused(self.n_robots):
+            from ..fused.step import FusedStep  # compiles (or loads from the cache) on first use
+
+            self._fused = FusedStep(
+                self.world,
+                velocity_mode=self.action_mode == "velocity",
+                observation=self.options.observation,
+                reward=self.options.reward,
+            )
+
+    @property
+    def engine(self) -> str:
+        """The step's implementation in use: ``"fused"`` or ``"reference"``."""
+        return "reference" if self._fused is None else "fused"
 
     @property
     def max_cycles(self) -> int:
@@ -197,14 +222,19 @@ class BatchedEnv:
         """Reference -> filter -> integrate -> events -> coefficients -> rewards -> observe."""
         state = self.state
         action, clipped = self._decode(actions)
-        u_ref = reference(self.world, state, action, self.action_mode)
-        new_state, out = self.filter.step(state, u_ref)
-        self._state, self._u = new_state, out.u
+        if self._fused is not None:
+            new_state, fused = self._fused(state, action)
+            self._state, self._u = new_state, fused.u
+            obs, reward, out = fused.obs, fused.reward, None
+            self._info = fused_infos(new_state, fused, clipped)
+        else:
+            u_ref = reference(self.world, state, action, self.action_mode)
+            new_state, out = self.filter.step(state, u_ref)
+            self._state, self._u = new_state, out.u
+            reward = rewards(self.world, new_state, out.u, out.events, self.options.reward)
+            obs = self._observe()
+            self._info = step_infos(self.world, new_state, u_ref, clipped, out)
         self._cycles = self._cycles + 1
-        reward = rewards(self.world, new_state, out.u, out.events, self.options.reward)
         terminated = new_state.finished
         truncated = (self._cycles >= self.max_cycles) & ~terminated
-        self._info = step_infos(self.world, new_state, u_ref, clipped, out)
-        return Transition(
-            self._observe(), reward, terminated, truncated, self._info, new_state, out
-        )
+        return Transition(obs, reward, terminated, truncated, self._info, new_state, out)

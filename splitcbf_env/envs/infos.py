@@ -24,10 +24,11 @@ import numpy as np
 from ..core.nominal import coverage_gradient
 from ..core.world import World, WorldState
 from ..engine import StepOutput
+from ..fused.layout import Step
 from ..safety.problem import FilterStatus, RowKind
 from ..types import BoolArray, FloatArray
 
-__all__ = ["INFO_KEYS", "robot_dicts", "step_infos"]
+__all__ = ["INFO_KEYS", "fused_infos", "robot_dicts", "step_infos"]
 
 INFO_KEYS = (
     "tasks_satisfied",
@@ -61,24 +62,66 @@ def step_infos(
     clipped: BoolArray,
     out: StepOutput | None,
 ) -> dict[str, np.ndarray]:
-    """The infos after a step (``out``) or a reset (``out`` None: no filter data yet)."""
+    """The infos after a reference-path step (``out``) or a reset (``out`` None: no filter data)."""
     batch, n = state.x.shape[:2]
     m = world.n_tasks
     if out is None:
-        u = np.zeros((batch, n, 2))
-        status = np.full((batch, n), int(FilterStatus.OK))
-        slack = np.zeros((batch, n))
-        relaxed = np.zeros((batch, n, len(RowKind)), dtype=bool)
-        deadline_relaxed = np.zeros((batch, n, m), dtype=bool)
-        collision = np.zeros((batch, n), dtype=bool)
-    else:
-        res = out.result
-        u = out.u
-        status = res.status.reshape(batch, n)
-        slack = res.max_slack().reshape(batch, n)
-        relaxed = res.relaxed_kinds().reshape(batch, n, len(RowKind))
-        deadline_relaxed = res.relaxed_tasks(m).reshape(batch, n, m)
-        collision = out.events.robot_collision | out.events.obstacle_collision
+        return _infos(
+            state,
+            u_ref,
+            np.zeros((batch, n, 2)),
+            np.full((batch, n), int(FilterStatus.OK)),
+            np.zeros((batch, n)),
+            np.zeros((batch, n, len(RowKind)), dtype=bool),
+            np.zeros((batch, n, m), dtype=bool),
+            np.zeros((batch, n), dtype=bool),
+            clipped,
+            coverage_gradient(world, state),
+        )
+    res = out.result
+    return _infos(
+        state,
+        u_ref,
+        out.u,
+        res.status.reshape(batch, n),
+        res.max_slack().reshape(batch, n),
+        res.relaxed_kinds().reshape(batch, n, len(RowKind)),
+        res.relaxed_tasks(m).reshape(batch, n, m),
+        out.events.robot_collision | out.events.obstacle_collision,
+        clipped,
+        coverage_gradient(world, state),
+    )
+
+
+def fused_infos(state: WorldState, out: Step, clipped: BoolArray) -> dict[str, np.ndarray]:
+    """The infos after a fused step (:mod:`splitcbf_env.fused`): the same keys and values."""
+    return _infos(
+        state,
+        out.u_ref,
+        out.u,
+        out.status,
+        out.slack,
+        out.relaxed,
+        out.deadline_relaxed,
+        out.collision,
+        clipped,
+        out.coverage_grad,
+    )
+
+
+def _infos(
+    state: WorldState,
+    u_ref: FloatArray,
+    u: FloatArray,
+    status: np.ndarray,
+    slack: FloatArray,
+    relaxed: BoolArray,
+    deadline_relaxed: BoolArray,
+    collision: BoolArray,
+    clipped: BoolArray,
+    coverage_grad: FloatArray,
+) -> dict[str, np.ndarray]:
+    n = state.x.shape[1]
     return {
         "tasks_satisfied": _per_robot(state.satisfied, n),
         "deadline_missed": _per_robot(state.missed, n),
@@ -93,7 +136,7 @@ def step_infos(
         "deadline_relaxed": deadline_relaxed,
         "collision": collision,
         "action_clipped": np.array(clipped, dtype=bool),
-        "coverage_grad": coverage_gradient(world, state),
+        "coverage_grad": coverage_grad,
         "targets_detected": _per_robot(np.sum(state.detected, axis=-1), n).astype(np.int64),
         "failed": state.failed.copy(),
     }

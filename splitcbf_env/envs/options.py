@@ -5,12 +5,16 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from ..core.neighbours import GRID_MIN_ROBOTS
 from ..core.observations import ObservationConfig
 from ..core.rewards import RewardConfig
 from ..safety.backend import FilterBackend
 from .actions import ACTION_MODES
 
-__all__ = ["EnvOptions", "check_max_cycles"]
+__all__ = ["ENGINES", "EnvOptions", "check_max_cycles"]
+
+ENGINES = ("auto", "fused", "reference")
+"""Step implementations: ``fused`` (compiled, :mod:`splitcbf_env.fused`), ``reference`` (numpy)."""
 
 
 def check_max_cycles(value: object) -> int:
@@ -25,7 +29,8 @@ class EnvOptions:
     """Everything but the scenario, the batch size, the horizon and rendering.
 
     ``backend`` may be given as a name (``"exact"``, ``"qpsolvers"``, ``"off"``); it is stored
-    as a :class:`~splitcbf_env.safety.backend.FilterBackend`.
+    as a :class:`~splitcbf_env.safety.backend.FilterBackend`. ``engine`` picks the step's
+    implementation (:data:`ENGINES`); both give the same numbers (docs/model.md §10).
     """
 
     action_mode: str = "coverage"
@@ -34,6 +39,7 @@ class EnvOptions:
     failure_rate: float = 0.0
     observation: ObservationConfig = field(default_factory=ObservationConfig)
     reward: RewardConfig = field(default_factory=RewardConfig)
+    engine: str = "auto"
 
     def __post_init__(self) -> None:
         if self.action_mode not in ACTION_MODES:
@@ -49,3 +55,21 @@ class EnvOptions:
             raise TypeError("observation must be an ObservationConfig")
         if not isinstance(self.reward, RewardConfig):
             raise TypeError("reward must be a RewardConfig")
+        if self.engine not in ENGINES:
+            raise ValueError(f"engine must be one of {ENGINES}, got {self.engine!r}")
+        if self.engine == "fused" and self.backend.name != "exact":
+            raise ValueError(
+                f"engine='fused' runs the exact solver only, got backend {self.backend.name!r}"
+                " (use engine='reference' or 'auto')"
+            )
+
+    def fused(self, n_robots: int) -> bool:
+        """Whether a team of ``n_robots`` steps through the fused engine.
+
+        ``auto``: with the exact backend and fewer than
+        :data:`~splitcbf_env.core.neighbours.GRID_MIN_ROBOTS` robots (larger teams take the
+        reference path, whose pairwise work goes through the grid).
+        """
+        if self.engine == "auto":
+            return self.backend.name == "exact" and n_robots < GRID_MIN_ROBOTS
+        return self.engine == "fused"

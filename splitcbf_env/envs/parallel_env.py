@@ -77,6 +77,8 @@ class SplitCBFParallelEnv(ParallelEnv):
             RNG at each reset (with the scenario's ``[[failures]]``); a failed robot's agent
             terminates once and leaves ``agents``.
         observation: neighbour slot counts; reward: reward weights.
+        engine: ``"auto"``, ``"fused"`` or ``"reference"``
+            (:class:`~splitcbf_env.envs.batched.BatchedEnv`; the same numbers either way).
     """
 
     metadata: ClassVar[dict[str, Any]] = {
@@ -97,6 +99,7 @@ class SplitCBFParallelEnv(ParallelEnv):
         failure_rate: float = 0.0,
         observation: ObservationConfig | None = None,
         reward: RewardConfig | None = None,
+        engine: str = "auto",
     ) -> None:
         """Validate the options and build the spaces (see class docstring)."""
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
@@ -114,6 +117,7 @@ class SplitCBFParallelEnv(ParallelEnv):
             failure_rate=failure_rate,
             observation=observation,
             reward=reward,
+            engine=engine,
         )
         self.render_mode = render_mode
         self.possible_agents = [f"robot_{i}" for i in range(self.core.n_robots)]
@@ -245,16 +249,16 @@ class SplitCBFParallelEnv(ParallelEnv):
         if self._renderer is None:
             self._renderer = Renderer(self.core.scenario, window=self.render_mode == "human")
         st = self.world_state
-        last = self._last
-        out = None if last is None else last.output
+        moved = self._last is not None and st.k[0] > 0  # a reset has no velocities to draw
+        info = self._last.info if moved and self._last is not None else None
         rgb = self._renderer.frame(
             float(st.t[0]),
             st.x[0],
             st.alpha[0],
             st.satisfied[0],
             st.detected[0],
-            np.zeros((self.core.n_robots, 2)) if out is None else out.u[0],
-            None if out is None else out.u_ref[0],
+            np.zeros((self.core.n_robots, 2)) if info is None else info["u_safe"][0],
+            None if info is None else np.where(st.failed[0, :, None], 0.0, info["u_nominal"][0]),
             missed=st.missed[0],
             satisfied_at=st.satisfied_at[0],
             heading=st.heading[0],

@@ -19,6 +19,8 @@ Keys (the same from ``reset`` on; team-level values are repeated for every robot
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+
 import numpy as np
 
 from ..core.nominal import coverage_gradient
@@ -142,11 +144,12 @@ def _infos(
     }
 
 
-def robot_dicts(info: dict[str, np.ndarray]) -> list[dict[str, object]]:
-    """Per-robot info dicts, copy-major (``e * N + i``): scalars as Python numbers, fresh arrays."""
+def robot_dicts(info: Mapping[str, np.ndarray]) -> list[dict[str, object]]:
+    """Per-robot info dicts, copy-major (``e * N + i``): scalars as Python numbers, fresh arrays.
+
+    Each array value is a row of a fresh copy, so no two dicts (and not the env) share memory.
+    """
     batch, n = info["slack"].shape
     flat = {k: v.reshape(batch * n, *v.shape[2:]) for k, v in info.items()}
-    return [
-        {k: v[j].item() if v.ndim == 1 else v[j].copy() for k, v in flat.items()}
-        for j in range(batch * n)
-    ]
+    columns = {k: v.tolist() if v.ndim == 1 else list(v.copy()) for k, v in flat.items()}
+    return [{k: col[j] for k, col in columns.items()} for j in range(batch * n)]

@@ -75,25 +75,40 @@ def _check(env, tr, u):
         np.testing.assert_array_equal(out.reward, tr.reward)
 
 
+def _around(rng, points, reach):
+    """One of ``points`` ``(B, E, 2)`` per robot, moved by ``reach`` ``(B, N)`` in a random direction."""
+    b, n = reach.shape
+    pick = points[np.arange(b)[:, None], rng.integers(points.shape[1], size=(b, n))]
+    angle = rng.uniform(0.0, 2.0 * np.pi, (b, n))
+    return pick + reach[..., None] * np.stack([np.cos(angle), np.sin(angle)], -1)
+
+
 def _redrawn(env, tr, rng):
-    """The transition's state and events with flags, times, some positions and events redrawn."""
-    s, ev = tr.state, tr.output.events
+    """The transition's state and events with flags, times, some positions and events redrawn.
+
+    Robots are moved onto, next to and around targets and moving obstacles (inside and outside
+    the detection radius and the sensing range).
+    """
+    s, ev, world = tr.state, tr.output.events, env.world
     b, n = s.x.shape[:2]
     m, t = s.satisfied.shape[1], s.detected.shape[1]
+    sensing = env.scenario.sensing
+    time = rng.uniform(0.0, 1.2 * env.scenario.horizon, b)
     x = s.x.copy()
-    if t:  # half the robots onto, next to and around targets (inside and outside the radii)
-        sensing = env.scenario.sensing
+    if t:
         reach = rng.choice([0.0, 0.5, 1.2], size=(b, n)) * sensing.detection_radius
         reach = np.where(rng.random((b, n)) < 0.3, 0.9 * sensing.range, reach)
-        angle = rng.uniform(0.0, 2.0 * np.pi, (b, n))
-        near = env.world.targets[rng.integers(t, size=(b, n))]
-        near = near + reach[..., None] * np.stack([np.cos(angle), np.sin(angle)], -1)
-        x = np.where(rng.random((b, n, 1)) < 0.5, near, x)
+        near = _around(rng, np.broadcast_to(world.targets, (b, t, 2)), reach)
+        x = np.where(rng.random((b, n, 1)) < 0.4, near, x)
+    if world.obstacle_radius.size:
+        reach = np.max(world.obstacle_radius) + rng.uniform(0.0, 1.1 * sensing.range, (b, n))
+        near = _around(rng, world.obstacle_centers(time), reach)
+        x = np.where(rng.random((b, n, 1)) < 0.3, near, x)
     x[:, -1] = x[:, 0]  # a teammate at distance 0, and equal distances to it and robot 0
     state = replace(
         s,
         x=x,
-        t=rng.uniform(0.0, 1.2 * env.scenario.horizon, b),
+        t=time,
         satisfied=rng.random((b, m)) < 0.5,
         satisfied_by=rng.integers(-1, n, (b, m)),
         warning=rng.random((b, m)) < 0.3,
@@ -199,7 +214,7 @@ def _lattice_team(rows=7, cols=10, spacing=25.0):
         tasks=(Task(centre, 20.0, 25.0), Task((-60.0, centre[1]), 15.0, 30.0)),
         sensing=Sensing(range=60.0, detection_radius=20.0),
         obstacles=(
-            Obstacle((centre[0], -80.0), 10.0, velocity=(0.0, 3.0)),
+            Obstacle((centre[0], -80.0), 10.0, velocity=(2.0, 3.0)),
             Obstacle((cols * spacing + 40.0, 0.0), 8.0),
         ),
         targets=tuple(Target((spacing * q + 7.0, 11.0 * (q % 5))) for q in range(9)),

@@ -11,8 +11,15 @@ of :class:`~splitcbf_env.fused.layout.Step`:
   (:func:`~splitcbf_env.core.nominal.coverage_gradient`, docs/model.md §5).
 
 Every quantity is computed in the numpy path's operation order (sums in index order, numpy's
-pairwise summation where numpy uses it, stable ordering of equal distances: lower index first).
-The one libm difference is ``exp`` in the coverage kernel (last-bit differences from numpy's).
+pairwise summation where numpy uses it, stable ordering of equal distances: lower index first),
+so observations and rewards agree bit for bit. The one libm difference is ``exp`` in the
+coverage kernel (last-bit differences from numpy's). Squares of Python floats (``r**2``, which
+CPython computes with ``pow``) are written ``r * r``; they agree wherever ``pow`` rounds
+correctly.
+
+Each public kernel only unpacks the named tuples and calls one worker with plain arrays: a call
+that passes the tuples on, where LLVM does not inline it, pays a reference count for each of
+their arrays (measured at about 0.4 us a call).
 """
 
 from __future__ import annotations
@@ -85,7 +92,7 @@ def pairwise_sum(a: FloatArray, start: int, n: int) -> float:
     return sums[0]
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def _put(obs: np.ndarray, i: int, col: int, value: float) -> int:
     """Write ``value`` clipped to [-1, 1] (NaN stays NaN) as float32 at ``obs[i, col]``.
 
@@ -99,31 +106,28 @@ def _put(obs: np.ndarray, i: int, col: int, value: float) -> int:
     return col + 1
 
 
-@njit(cache=True, nogil=True)
-def _keep(best_d: FloatArray, best_j: IntArray, count: int, d: float, j: int) -> int:
+@njit(cache=True, nogil=True, inline="always")
+def _keep(best: FloatArray, k: int, count: int, d: float, j: int) -> int:
     """Insert entry ``j`` at distance ``d`` into the ``count`` sorted nearest; the new count.
 
-    The list keeps the ``len(best_d)`` (>= 1) smallest distances, ties in index order (entries
-    arrive by increasing index), as a stable argsort orders them.
+    ``best`` rows are (distance, index); the list keeps the ``k`` (>= 1) smallest distances,
+    ties in index order (entries arrive by increasing index), as a stable argsort orders them.
     """
-    k = best_d.shape[0]
     if count == k:
-        if not d < best_d[k - 1]:
+        if not d < best[k - 1, 0]:
             return count
         pos = k - 1
     else:
         pos = count
         count += 1
-    while pos > 0 and best_d[pos - 1] > d:
-        best_d[pos] = best_d[pos - 1]
-        best_j[pos] = best_j[pos - 1]
+    while pos > 0 and best[pos - 1, 0] > d:
+        best[pos, 0], best[pos, 1] = best[pos - 1, 0], best[pos - 1, 1]
         pos -= 1
-    best_d[pos] = d
-    best_j[pos] = j
+    best[pos, 0], best[pos, 1] = d, j
     return count
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def _pad(obs: np.ndarray, i: int, col: int, count: int, slots: int, width: int) -> int:
     """Zero the ``slots - count`` unused slots of ``width`` entries from ``col``; the next column."""
     for _ in range((slots - count) * width):
@@ -132,7 +136,7 @@ def _pad(obs: np.ndarray, i: int, col: int, count: int, slots: int, width: int) 
     return col
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def _own(
     x: FloatArray,
     u: FloatArray,
@@ -152,7 +156,7 @@ def _own(
     return 5
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def _tasks(
     x: FloatArray,
     task_center: FloatArray,
@@ -179,111 +183,123 @@ def _tasks(
     return start + 6 * m_tasks
 
 
-@njit(cache=True, nogil=True)
-def _teammates(
-    x: FloatArray,
-    scale: float,
+_DIST = 3  # the column of the distance in the scratch rows of the slot entries
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _nearest(
+    rows: FloatArray,
+    entries: int,
+    width: int,
     slots: int,
     obs: np.ndarray,
+    i: int,
     start: int,
-    best_d: FloatArray,
-    best_j: IntArray,
+    best: FloatArray,
 ) -> int:
-    """The K nearest teammates at any distance (squared scaled distance, ties to lower index)."""
-    if slots == 0:
-        return start
-    for i in range(x.shape[0]):
-        count = 0
-        for j in range(x.shape[0]):
-            if j != i:
-                rx = (x[j, 0] - x[i, 0]) / scale
-                ry = (x[j, 1] - x[i, 1]) / scale
-                d = rx * rx + ry * ry
-                if math.isfinite(d):
-                    count = _keep(best_d, best_j, count, d, j)
-        col = start
-        for q in range(count):
-            j = best_j[q]
-            col = _put(obs, i, col, (x[j, 0] - x[i, 0]) / scale)
-            col = _put(obs, i, col, (x[j, 1] - x[i, 1]) / scale)
-            col = _put(obs, i, col, 1.0)
-        _pad(obs, i, col, count, slots, 3)
-    return start + 3 * slots
+    """Robot i's ``slots`` nearest entries: ``width`` features each and a present flag, padded.
+
+    ``rows[:entries]`` hold each entry's features and, in column ``_DIST``, its distance (inf
+    where the entry is not observable); ``best`` is scratch for ``slots`` (distance, index)
+    pairs. Returns the next column.
+    """
+    count = 0
+    if slots > 0:
+        for j in range(entries):
+            if math.isfinite(rows[j, _DIST]):
+                count = _keep(best, slots, count, rows[j, _DIST], j)
+    col = start
+    for q in range(count):
+        j = int(best[q, 1])
+        for f in range(width):
+            col = _put(obs, i, col, rows[j, f])
+        col = _put(obs, i, col, 1.0)
+    _pad(obs, i, col, count, slots, width + 1)
+    return start + (width + 1) * slots
 
 
-@njit(cache=True, nogil=True)
-def _obstacles(
+@njit(cache=True, nogil=True, inline="always")
+def _mate_rows(x: FloatArray, i: int, scale: float, rows: FloatArray) -> None:
+    """Teammates relative to robot i, over L, at their squared scaled distance (any distance)."""
+    for j in range(x.shape[0]):
+        rows[j, 0] = (x[j, 0] - x[i, 0]) / scale
+        rows[j, 1] = (x[j, 1] - x[i, 1]) / scale
+        rows[j, _DIST] = rows[j, 0] * rows[j, 0] + rows[j, 1] * rows[j, 1] if j != i else np.inf
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _obstacle_rows(
     centre: FloatArray,
     velocity: FloatArray,
     radius: FloatArray,
     t: float,
-    x: FloatArray,
+    x0: float,
+    x1: float,
     scale: float,
     sense: float,
-    slots: int,
-    obs: np.ndarray,
-    start: int,
-    best_d: FloatArray,
-    best_j: IntArray,
-) -> int:
-    """The nearest sensed obstacles by surface distance at o(t) = o_0 + v_o t (docs/model.md §9.3).
-
-    ``rel`` holds every obstacle's (o(t) - x) / L for one robot at a time.
-    """
-    if slots == 0:
-        return start
-    rel = np.empty((radius.shape[0], 2))
-    for i in range(x.shape[0]):
-        count = 0
-        for k in range(radius.shape[0]):
-            rel[k, 0] = (centre[k, 0] + velocity[k, 0] * t - x[i, 0]) / scale
-            rel[k, 1] = (centre[k, 1] + velocity[k, 1] * t - x[i, 1]) / scale
-            surface = math.sqrt(rel[k, 0] * rel[k, 0] + rel[k, 1] * rel[k, 1]) * scale - radius[k]
-            if surface <= sense and math.isfinite(surface):
-                count = _keep(best_d, best_j, count, surface, k)
-        col = start
-        for q in range(count):
-            k = best_j[q]
-            col = _put(obs, i, col, rel[k, 0])
-            col = _put(obs, i, col, rel[k, 1])
-            col = _put(obs, i, col, radius[k] / scale)
-            col = _put(obs, i, col, 1.0)
-        _pad(obs, i, col, count, slots, 4)
-    return start + 4 * slots
+    rows: FloatArray,
+) -> None:
+    """Obstacles at o(t) = o_0 + v_o t relative to (x0, x1) and their radii, over L, at their
+    surface distance where it is within the sensing range (docs/model.md §9.3)."""
+    for k in range(radius.shape[0]):
+        rows[k, 0] = (centre[k, 0] + velocity[k, 0] * t - x0) / scale
+        rows[k, 1] = (centre[k, 1] + velocity[k, 1] * t - x1) / scale
+        rows[k, 2] = radius[k] / scale
+        surface = math.sqrt(rows[k, 0] * rows[k, 0] + rows[k, 1] * rows[k, 1]) * scale - radius[k]
+        rows[k, _DIST] = surface if surface <= sense else np.inf
 
 
-@njit(cache=True, nogil=True)
-def _targets(
+@njit(cache=True, nogil=True, inline="always")
+def _target_rows(
     targets: FloatArray,
     detected: np.ndarray,
-    x: FloatArray,
+    x0: float,
+    x1: float,
     scale: float,
     sense: float,
-    slots: int,
+    rows: FloatArray,
+) -> None:
+    """Targets relative to (x0, x1), over L, at their distance where sensed and undetected."""
+    for p in range(targets.shape[0]):
+        rows[p, 0] = (targets[p, 0] - x0) / scale
+        rows[p, 1] = (targets[p, 1] - x1) / scale
+        dist = math.sqrt(rows[p, 0] * rows[p, 0] + rows[p, 1] * rows[p, 1]) * scale
+        rows[p, _DIST] = dist if dist <= sense and not detected[p] else np.inf
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _observe(
+    c: Consts,
+    x: FloatArray,
+    u: FloatArray,
+    t: float,
+    h: FloatArray,
+    alpha: FloatArray,
+    satisfied: np.ndarray,
+    warning: np.ndarray,
+    detected: np.ndarray,
     obs: np.ndarray,
-    start: int,
-    best_d: FloatArray,
-    best_j: IntArray,
-) -> int:
-    """The nearest sensed targets that nobody has detected."""
-    if slots == 0:
-        return start
-    for i in range(x.shape[0]):
-        count = 0
-        for p in range(targets.shape[0]):
-            rx = (targets[p, 0] - x[i, 0]) / scale
-            ry = (targets[p, 1] - x[i, 1]) / scale
-            dist = math.sqrt(rx * rx + ry * ry) * scale
-            if dist <= sense and not detected[p] and math.isfinite(dist):
-                count = _keep(best_d, best_j, count, dist, p)
-        col = start
-        for q in range(count):
-            p = best_j[q]
-            col = _put(obs, i, col, (targets[p, 0] - x[i, 0]) / scale)
-            col = _put(obs, i, col, (targets[p, 1] - x[i, 1]) / scale)
-            col = _put(obs, i, col, 1.0)
-        _pad(obs, i, col, count, slots, 3)
-    return start + 3 * slots
+) -> None:
+    """:func:`observe_copy` on one copy's arrays (``c``'s fields read once, not per robot)."""
+    scale, sense, targets = c.frame_scale, c.sense, c.targets
+    centre, velocity, radius = c.obstacle_center, c.obstacle_velocity, c.obstacle_radius
+    k_mates, k_obstacles, k_targets = c.teammates, c.obstacles, c.targets_slots
+    col = _own(x, u, c.v_max, c.frame_center, scale, (c.horizon - t) / c.horizon, obs)
+    start = _tasks(x, c.task_center, c.deadline, h, alpha, satisfied, warning, scale, obs, col)
+    n, k, p = x.shape[0], radius.shape[0], targets.shape[0]
+    rows = np.empty((max(n, k, p), 4))  # one kind's entries at a time
+    best = np.empty((max(k_mates, k_obstacles, k_targets), 2))  # the nearest so far
+    for i in range(n):
+        x0, x1 = x[i, 0], x[i, 1]
+        if k_mates:
+            _mate_rows(x, i, scale, rows)
+        col = _nearest(rows, n, 2, k_mates, obs, i, start, best)
+        if k_obstacles:
+            _obstacle_rows(centre, velocity, radius, t, x0, x1, scale, sense, rows)
+        col = _nearest(rows, k, 3, k_obstacles, obs, i, col, best)
+        if k_targets:
+            _target_rows(targets, detected, x0, x1, scale, sense, rows)
+        _nearest(rows, p, 2, k_targets, obs, i, col, best)
 
 
 @njit(cache=True, nogil=True)
@@ -294,52 +310,28 @@ def observe_copy(c: Consts, s: State, e: int, out: Step) -> None:
     and target slots, padding zeros), clipped to [-1, 1]; the caller zeroes ``out.u[e]`` at a
     reset.
     """
-    x, obs, scale = s.x[e], out.obs[e], c.frame_scale
-    left = (c.horizon - s.t[e]) / c.horizon
-    col = _own(x, out.u[e], c.v_max, c.frame_center, scale, left, obs)
-    col = _tasks(
-        x,
-        c.task_center,
-        c.deadline,
+    _observe(
+        c,
+        s.x[e],
+        out.u[e],
+        s.t[e],
         s.h[e],
         s.alpha[e],
         s.satisfied[e],
         s.warning[e],
-        scale,
-        obs,
-        col,
+        s.detected[e],
+        out.obs[e],
     )
-    k = c.teammates
-    best_d = np.empty(max(k, c.obstacles, c.targets_slots))  # the nearest found so far
-    best_j = np.empty(best_d.shape[0], dtype=np.int64)
-    col = _teammates(x, scale, k, obs, col, best_d[:k], best_j[:k])
-    k = c.obstacles
-    col = _obstacles(
-        c.obstacle_center,
-        c.obstacle_velocity,
-        c.obstacle_radius,
-        s.t[e],
-        x,
-        scale,
-        c.sense,
-        k,
-        obs,
-        col,
-        best_d[:k],
-        best_j[:k],
-    )
-    k = c.targets_slots
-    _targets(c.targets, s.detected[e], x, scale, c.sense, k, obs, col, best_d[:k], best_j[:k])
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def _energy(u: FloatArray, v_max: FloatArray, dt: float, out: FloatArray) -> None:
     """Every robot's energy term |u_i|^2 / v_i^2 * dt into ``out``."""
     for i in range(u.shape[0]):
         out[i] = (u[i, 0] * u[i, 0] + u[i, 1] * u[i, 1]) / (v_max[i] * v_max[i]) * dt
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def _count(flags: np.ndarray) -> int:
     """How many of ``flags`` are set."""
     total = 0
@@ -349,28 +341,80 @@ def _count(flags: np.ndarray) -> int:
 
 
 @njit(cache=True, nogil=True)
-def _own_events(
+def _team_rewards(
+    energy: FloatArray,
+    detected: np.ndarray,
+    satisfied: np.ndarray,
+    missed: np.ndarray,
+    weights: tuple[float, float, float, float],
+    reward: FloatArray,
+) -> None:
+    """The team's detections, tasks and misses less the mean energy, for every robot.
+
+    ``weights`` are (target, task bonus, energy, miss penalty); ``energy`` may be ``reward``.
+    """
+    n = reward.shape[0]
+    w_target, w_task, w_energy, w_miss = weights
+    gain = w_target * _count(detected) + w_task * _count(satisfied)
+    value = gain - w_miss * float(_count(missed)) - w_energy * (pairwise_sum(energy, 0, n) / n)
+    for i in range(n):
+        reward[i] = value
+
+
+@njit(cache=True, nogil=True)
+def _robot_rewards(
     x: FloatArray,
     targets: FloatArray,
-    detected: np.ndarray,
     reach: float,
+    detected: np.ndarray,
     satisfied: np.ndarray,
     satisfied_by: IntArray,
-    found: FloatArray,
-    solved: FloatArray,
+    missed: np.ndarray,
+    weights: tuple[float, float, float, float],
+    reward: FloatArray,
 ) -> None:
-    """Per robot, this step's detections within its detection radius and the tasks it satisfied."""
+    """Each robot's detections (within ``reach`` squared) and tasks, less its energy and every miss.
+
+    ``reward`` holds the energies on entry.
+    """
+    w_target, w_task, w_energy, w_miss = weights
+    misses = float(_count(missed))
     for i in range(x.shape[0]):
-        total = 0
+        found = 0
         for p in range(targets.shape[0]):
             if detected[p]:
                 dx, dy = x[i, 0] - targets[p, 0], x[i, 1] - targets[p, 1]
-                total += dx * dx + dy * dy <= reach
-        found[i] = total
-        total = 0
+                found += dx * dx + dy * dy <= reach
+        solved = 0
         for m in range(satisfied.shape[0]):
-            total += satisfied[m] and satisfied_by[m] == i
-        solved[i] = total
+            solved += satisfied[m] and satisfied_by[m] == i
+        reward[i] = w_target * found + w_task * solved - w_energy * reward[i] - w_miss * misses
+
+
+@njit(cache=True, nogil=True)
+def _rewards(
+    team: bool,
+    x: FloatArray,
+    u: FloatArray,
+    v_max: FloatArray,
+    dt: float,
+    targets: FloatArray,
+    reach: float,
+    detected: np.ndarray,
+    satisfied: np.ndarray,
+    satisfied_by: IntArray,
+    missed: np.ndarray,
+    weights: tuple[float, float, float, float],
+    reward: FloatArray,
+) -> None:
+    """:func:`reward_copy` on one copy's arrays: the energies first, the rewards replace them."""
+    _energy(u, v_max, dt, reward)
+    if team:
+        _team_rewards(reward, detected, satisfied, missed, weights, reward)
+    else:
+        _robot_rewards(
+            x, targets, reach, detected, satisfied, satisfied_by, missed, weights, reward
+        )
 
 
 @njit(cache=True, nogil=True)
@@ -381,35 +425,21 @@ def reward_copy(c: Consts, s: State, e: int, out: Step) -> None:
     detections, tasks and misses less the mean energy; otherwise each robot its own detections
     (within its detection radius) and tasks, less its energy and every miss.
     """
-    n = s.x.shape[1]
-    energy = np.empty((3, n))
-    _energy(out.u[e], c.v_max, c.dt, energy[0])
-    missed = float(_count(out.missed[e]))
-    reward = out.reward[e]
-    if c.r_team:
-        gain = c.r_target * _count(out.detected[e]) + c.r_task * _count(out.satisfied[e])
-        value = gain - c.r_miss * missed - c.r_energy * (pairwise_sum(energy[0], 0, n) / n)
-        reward[:] = value
-        return
-    found, solved = energy[1], energy[2]
-    reach = c.detect * c.detect
-    _own_events(
+    _rewards(
+        c.r_team,
         s.x[e],
+        out.u[e],
+        c.v_max,
+        c.dt,
         c.targets,
+        c.detect * c.detect,
         out.detected[e],
-        reach,
         out.satisfied[e],
         s.satisfied_by[e],
-        found,
-        solved,
+        out.missed[e],
+        (c.r_target, c.r_task, c.r_energy, c.r_miss),
+        out.reward[e],
     )
-    for i in range(n):
-        reward[i] = (
-            c.r_target * found[i]
-            + c.r_task * solved[i]
-            - c.r_energy * energy[0, i]
-            - c.r_miss * missed
-        )
 
 
 @njit(cache=True, nogil=True)

@@ -340,23 +340,23 @@ def _count(flags: np.ndarray) -> int:
     return total
 
 
+_Events = tuple[np.ndarray, np.ndarray, np.ndarray]
+"""This step's (detected, satisfied, missed) flags of one copy."""
+_Weights = tuple[float, float, float, float]
+"""The reward weights (target, task bonus, energy, miss penalty)."""
+
+
 @njit(cache=True, nogil=True)
-def _team_rewards(
-    energy: FloatArray,
-    detected: np.ndarray,
-    satisfied: np.ndarray,
-    missed: np.ndarray,
-    weights: tuple[float, float, float, float],
-    reward: FloatArray,
-) -> None:
+def _team_rewards(events: _Events, weights: _Weights, reward: FloatArray) -> None:
     """The team's detections, tasks and misses less the mean energy, for every robot.
 
-    ``weights`` are (target, task bonus, energy, miss penalty); ``energy`` may be ``reward``.
+    ``reward`` holds the energies on entry.
     """
     n = reward.shape[0]
+    detected, satisfied, missed = events
     w_target, w_task, w_energy, w_miss = weights
     gain = w_target * _count(detected) + w_task * _count(satisfied)
-    value = gain - w_miss * float(_count(missed)) - w_energy * (pairwise_sum(energy, 0, n) / n)
+    value = gain - w_miss * float(_count(missed)) - w_energy * (pairwise_sum(reward, 0, n) / n)
     for i in range(n):
         reward[i] = value
 
@@ -366,17 +366,16 @@ def _robot_rewards(
     x: FloatArray,
     targets: FloatArray,
     reach: float,
-    detected: np.ndarray,
-    satisfied: np.ndarray,
     satisfied_by: IntArray,
-    missed: np.ndarray,
-    weights: tuple[float, float, float, float],
+    events: _Events,
+    weights: _Weights,
     reward: FloatArray,
 ) -> None:
     """Each robot's detections (within ``reach`` squared) and tasks, less its energy and every miss.
 
     ``reward`` holds the energies on entry.
     """
+    detected, satisfied, missed = events
     w_target, w_task, w_energy, w_miss = weights
     misses = float(_count(missed))
     for i in range(x.shape[0]):
@@ -394,27 +393,24 @@ def _robot_rewards(
 @njit(cache=True, nogil=True)
 def _rewards(
     team: bool,
-    x: FloatArray,
     u: FloatArray,
     v_max: FloatArray,
     dt: float,
-    targets: FloatArray,
-    reach: float,
-    detected: np.ndarray,
-    satisfied: np.ndarray,
-    satisfied_by: IntArray,
-    missed: np.ndarray,
-    weights: tuple[float, float, float, float],
+    robot: tuple[FloatArray, FloatArray, float, IntArray],
+    events: _Events,
+    weights: _Weights,
     reward: FloatArray,
 ) -> None:
-    """:func:`reward_copy` on one copy's arrays: the energies first, the rewards replace them."""
+    """:func:`reward_copy` on one copy's arrays: the energies first, the rewards replace them.
+
+    ``robot`` is what the per-robot mode needs: (x, targets, reach squared, satisfied_by).
+    """
     _energy(u, v_max, dt, reward)
     if team:
-        _team_rewards(reward, detected, satisfied, missed, weights, reward)
+        _team_rewards(events, weights, reward)
     else:
-        _robot_rewards(
-            x, targets, reach, detected, satisfied, satisfied_by, missed, weights, reward
-        )
+        x, targets, reach, satisfied_by = robot
+        _robot_rewards(x, targets, reach, satisfied_by, events, weights, reward)
 
 
 @njit(cache=True, nogil=True)
@@ -425,21 +421,10 @@ def reward_copy(c: Consts, s: State, e: int, out: Step) -> None:
     detections, tasks and misses less the mean energy; otherwise each robot its own detections
     (within its detection radius) and tasks, less its energy and every miss.
     """
-    _rewards(
-        c.r_team,
-        s.x[e],
-        out.u[e],
-        c.v_max,
-        c.dt,
-        c.targets,
-        c.detect * c.detect,
-        out.detected[e],
-        out.satisfied[e],
-        s.satisfied_by[e],
-        out.missed[e],
-        (c.r_target, c.r_task, c.r_energy, c.r_miss),
-        out.reward[e],
-    )
+    robot = (s.x[e], c.targets, c.detect * c.detect, s.satisfied_by[e])
+    events = (out.detected[e], out.satisfied[e], out.missed[e])
+    weights = (c.r_target, c.r_task, c.r_energy, c.r_miss)
+    _rewards(c.r_team, out.u[e], c.v_max, c.dt, robot, events, weights, out.reward[e])
 
 
 @njit(cache=True, nogil=True)

@@ -83,7 +83,12 @@ def _sweep(scenario, *, seed, mode, steps=None, failure_rate=0.0, randomize=15.0
     Returns how many task satisfactions, misses, failures and collisions the rollout saw.
     """
     env = BatchedEnv(
-        scenario, batch, action_mode=mode, randomize=randomize, failure_rate=failure_rate
+        scenario,
+        batch,
+        action_mode=mode,
+        randomize=randomize,
+        failure_rate=failure_rate,
+        engine="reference",
     )
     consts = pack(
         env.world,

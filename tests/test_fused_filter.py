@@ -95,7 +95,12 @@ def _sweep(scenario, steps=30, *, failure_rate=0.0, batch=4, randomize=15.0, ato
     statuses = []
     for mode in ("coverage", "velocity"):
         env = BatchedEnv(
-            scenario, batch, action_mode=mode, randomize=randomize, failure_rate=failure_rate
+            scenario,
+            batch,
+            action_mode=mode,
+            randomize=randomize,
+            failure_rate=failure_rate,
+            engine="reference",
         )
         tr = env.reset(seed=1)
         rng = np.random.default_rng(2)
@@ -171,7 +176,7 @@ def test_large_team_against_the_grid_path():
 
 
 def test_nan_position_is_invalid_input_for_that_robot_only():
-    env = BatchedEnv("multi_task", 2)
+    env = BatchedEnv("multi_task", 2, engine="reference")
     tr = env.reset(seed=0)
     for _ in range(5):
         tr = env.step(np.zeros((2, env.n_robots, 2)))
@@ -202,7 +207,7 @@ def test_deadline_ranks_are_numpys_stable_double_argsort():
 def test_crowded_states_relax_every_level(name):
     """Overlapping robots (two at one spot, one at a task centre), some far outside: the
     obstacle, robot and connectivity rows relax too, and zero-normal rows count as slack."""
-    env = BatchedEnv(name, 8)
+    env = BatchedEnv(name, 8, engine="reference")
     tr = env.reset(seed=0)
     rng = np.random.default_rng(4)
     b, n = 8, env.n_robots

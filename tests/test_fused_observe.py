@@ -186,6 +186,7 @@ def test_kernels_match_the_numpy_path_on_rollouts(k, case):
         failure_rate=(0.0, 0.05)[(k // 2) % 2],
         observation=(ObservationConfig(), NONE, MANY)[k % 3],
         reward=RewardConfig(team=k % 4 != 3),
+        engine="reference",
     )
     _rollout(env, 40, seed=k)
 
@@ -197,7 +198,9 @@ def test_kernels_match_the_numpy_path_on_rollouts(k, case):
 def test_rewards_match_over_whole_episodes(scenario, team, failure_rate):
     """Whole episodes, so the rollout's own detections, satisfactions and misses occur."""
     reward = RewardConfig(team=team)
-    env = BatchedEnv(scenario, 4, randomize=5.0, failure_rate=failure_rate, reward=reward)
+    env = BatchedEnv(
+        scenario, 4, randomize=5.0, failure_rate=failure_rate, reward=reward, engine="reference"
+    )
     counts = _rollout(env, env.max_cycles, seed=11, redraw_every=50, seek=True)
     assert counts[0] > 0 and (counts[1] > 0 or counts[2] > 0)
 
@@ -224,7 +227,9 @@ def _lattice_team(rows=7, cols=10, spacing=25.0):
 @pytest.mark.parametrize("observation", [ObservationConfig(), ObservationConfig(teammates=9)])
 def test_a_large_team_matches_the_grid_path(observation):
     """N = 70: the dense kernel against numpy's grid path for the teammate slots."""
-    env = BatchedEnv(_lattice_team(), 2, action_mode="velocity", observation=observation)
+    env = BatchedEnv(
+        _lattice_team(), 2, action_mode="velocity", observation=observation, engine="reference"
+    )
     tr = env.reset(seed=0)
     assert use_grid(tr.state.x)
     _check(env, tr, np.zeros((2, env.n_robots, 2)))

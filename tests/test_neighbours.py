@@ -103,7 +103,7 @@ def _ring(n, seed, **extra):
 
 def _rollout(scenario, grid, monkeypatch, steps=12, batch=2, mode="velocity"):
     monkeypatch.setattr(nb, "GRID_MIN_ROBOTS", 2 if grid else 10**9)
-    env = BatchedEnv(scenario, batch, action_mode=mode, randomize=20.0)
+    env = BatchedEnv(scenario, batch, action_mode=mode, randomize=20.0, engine="reference")
     first = env.reset(seed=3)
     rng = np.random.default_rng(7)
     out = [first.obs]

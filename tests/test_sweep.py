@@ -43,7 +43,7 @@ def test_clopper_pearson_against_known_values():
 
 def _recount(seed):
     """Serial recount of one blocked-family episode from the per-robot infos alone."""
-    env = BatchedEnv(families.blocked(seed), 1)
+    env = BatchedEnv(families.blocked(seed), 1, engine="reference")
     steps = rollout(env, CBFBaseline(env), seed)[1:]
     info = {k: np.stack([tr.info[k][0] for tr in steps]) for k in steps[0].info}
     status = info["filter_status"]
@@ -85,7 +85,7 @@ def test_sweep_counts_equal_a_serial_recount(tmp_path):
 
 
 def test_invariant_breaks_are_counted():
-    env = BatchedEnv("paper_s1", 1)
+    env = BatchedEnv("paper_s1", 1, engine="reference")
     steps = rollout(env, CBFBaseline(env), 0)
     assert episode_events(steps, env.world.v_max, "exact")["invariant_break"] == 0
     tr = steps[5]
@@ -99,7 +99,7 @@ def test_shares_held_under_limited_communication_are_no_invariant_break():
     from splitcbf_env.config import Communication
 
     scenario = dataclasses.replace(families.failure(0), communication=Communication(range=100.0))
-    env = BatchedEnv(scenario, 1)
+    env = BatchedEnv(scenario, 1, engine="reference")
     steps = rollout(env, CBFBaseline(env), 0)
     assert max(float(tr.state.held.max()) for tr in steps) > 0.1  # shares were held
     assert episode_events(steps, env.world.v_max, "exact")["invariant_break"] == 0
@@ -150,3 +150,11 @@ def test_an_invalid_family_scenario_is_left_out_and_listed(tmp_path, monkeypatch
 def test_failure_family_sweep(tmp_path):
     out = sweep(family="failure", episodes=3, out=tmp_path, quiet=True)
     assert out["episodes"] == 3 and out["summary"]["collision"]["episodes"] == 0
+
+
+def test_episode_events_refuses_fused_transitions():
+    env = BatchedEnv("paper_s1", 1)
+    assert env.engine == "fused"
+    steps = rollout(env, CBFBaseline(env), 0)[:5]
+    with pytest.raises(ValueError, match="engine='reference'"):
+        episode_events(steps, env.world.v_max, "exact")

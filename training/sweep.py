@@ -90,7 +90,13 @@ def _speed_tolerance(backend: str) -> float:
 
 
 def episode_events(steps: list[Transition], v_max: np.ndarray, backend: str) -> dict[str, int]:
-    """Counts of every event of :data:`EVENTS` in copy 0's episode (a rollout, reset first)."""
+    """Counts of every event of :data:`EVENTS` in copy 0's episode (a rollout, reset first).
+
+    The transitions must come from the reference engine (they carry the filter result and the
+    events, ``Transition.output``).
+    """
+    if any(tr.output is None for tr in steps[1:]):
+        raise ValueError("episode_events needs transitions of an env with engine='reference'")
     moves = [(tr, tr.output) for tr in steps[1:] if tr.output is not None]
     status = np.stack([out.result.status.reshape(tr.reward.shape)[0] for tr, out in moves])
     robot = sum(int(np.sum(out.events.robot_collision[0])) for _, out in moves)

@@ -128,11 +128,14 @@ def test_large_team_agrees_with_the_grid_path() -> None:
     _episodes(big, copies=2, steps=40, action_mode="velocity")
 
 
-def test_parallel_batches_agree() -> None:
-    """Enough copies for the thread pool (PARALLEL_MIN_COPIES)."""
-    from splitcbf_env.fused.step import PARALLEL_MIN_COPIES
+def test_threaded_batches_agree(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Copies split over worker threads (three chunks of 2-3 copies) step as one thread does."""
+    from splitcbf_env.fused import step
 
-    _episodes("multi_task", copies=PARALLEL_MIN_COPIES + 3, steps=60, randomize=10.0)
+    monkeypatch.setattr(step, "THREADS", 3)
+    monkeypatch.setattr(step, "PARALLEL_MIN_COPIES", 2)
+    monkeypatch.setattr(step, "_POOL", None)
+    _episodes("multi_task", copies=7, steps=60, randomize=10.0)
 
 
 def test_engine_option_is_validated() -> None:

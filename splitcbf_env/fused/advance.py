@@ -25,7 +25,7 @@ _EPS = float(np.finfo(np.float64).eps)  # np.sinc's stand-in for 0
 _BLOCK = 128  # numpy's pairwise block size
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def _block(a: FloatArray, lo: int, n: int) -> float:
     """numpy's sum of ``a[lo:lo + n]``, n <= 128: sequential below 8 entries, else 8 accumulators."""
     if n < 8:
@@ -49,7 +49,7 @@ def _block(a: FloatArray, lo: int, n: int) -> float:
     return res
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def _pairwise(a: FloatArray, n: int) -> float:
     """numpy's pairwise sum of ``a[:n]``: blocks of up to 128, halves (multiples of 8) above.
 
@@ -83,37 +83,37 @@ def _pairwise(a: FloatArray, n: int) -> float:
         top += 1
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def np_sum(a: FloatArray) -> float:
     """``np.sum`` of a contiguous 1-D float array, in numpy's order (pairwise from 8 entries)."""
     return 0.0 + _pairwise(a, a.shape[0])
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def _maximum(a: float, b: float) -> float:
     """``np.maximum`` of two floats (NaN propagates)."""
     return a if a >= b or np.isnan(a) else b
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def _minimum(a: float, b: float) -> float:
     """``np.minimum`` of two floats (NaN propagates)."""
     return a if a <= b or np.isnan(a) else b
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def _clip(a: float, lo: float, hi: float) -> float:
     """``np.clip`` of a float."""
     return _minimum(_maximum(a, lo), hi)
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def _x_over_tan(z: float) -> float:
     """z / tan(z), 1 at z = 0."""
     return 1.0 if z == 0.0 else z / np.tan(z)
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def _sinc(z: float) -> float:
     """``np.sinc``: sin(pi z) / (pi z), with numpy's eps stand-in at 0."""
     y = np.pi * z
@@ -122,7 +122,7 @@ def _sinc(z: float) -> float:
     return np.sin(y) / y
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def _move(c: Consts, s: State, e: int, out: Step, new: State) -> None:
     """One step of motion (docs/model.md §1, §9.4): new centres, headings and applied velocities.
 
@@ -160,7 +160,7 @@ def _move(c: Consts, s: State, e: int, out: Step, new: State) -> None:
         inputs[i, 0], inputs[i, 1] = v, omega
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def _events(c: Consts, s: State, e: int, t: float, out: Step, new: State) -> None:
     """The outcome rules at the new centres and time t (docs/model.md §8, §9.1, §9.3).
 
@@ -242,7 +242,7 @@ def _events(c: Consts, s: State, e: int, t: float, out: Step, new: State) -> Non
         collision[i] = hit
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def _top_two(h: FloatArray, active: BoolArray, lower: FloatArray, floor_share: float) -> None:
     """The hand-over floor (docs/model.md §3): ``floor_share`` for the two active robots with
     the largest h (ties to the lower index), 0 elsewhere, written into ``lower``."""
@@ -267,7 +267,7 @@ def _top_two(h: FloatArray, active: BoolArray, lower: FloatArray, floor_share: f
             lower[i] = floor_share
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def _project_simplex(
     v: FloatArray,
     mask: BoolArray,
@@ -306,7 +306,7 @@ def _project_simplex(
         out[i] = _maximum(y[i] - theta, 0.0) + lower[i] if mask[i] and anyone else 0.0
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def _split_global(
     alpha_old: FloatArray,
     held_old: FloatArray,
@@ -351,7 +351,7 @@ def _split_global(
             held[mm, i] = held_old[mm, i]
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def _splitmix(z: np.uint64) -> np.uint64:
     """The splitmix64 finaliser of ``z + golden`` (wrapping uint64 arithmetic)."""
     z = z + _GOLDEN
@@ -360,7 +360,7 @@ def _splitmix(z: np.uint64) -> np.uint64:
     return z ^ (z >> np.uint64(31))
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def _links(
     x: FloatArray, seed: int, k: int, comm_range: float, dropout: float, link: BoolArray
 ) -> None:
@@ -382,7 +382,7 @@ def _links(
             link[i, j] = link[j, i] = up
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def _column_sums(a: FloatArray, out: FloatArray) -> None:
     """``np.sum(a, axis=-2)`` of a square ``a``: sequential over the rows, as numpy sums it."""
     out.fill(0.0)
@@ -391,7 +391,7 @@ def _column_sums(a: FloatArray, out: FloatArray) -> None:
             out[j] += a[i, j]
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def _split_local(
     alpha_old: FloatArray,
     held_old: FloatArray,
@@ -488,7 +488,7 @@ def _split_local(
                 held[mm, i] = 0.0
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def advance_copy(c: Consts, s: State, e: int, out: Step, new: State) -> None:
     """Copy e's motion, events and coefficient update: ``move`` then ``engine.advance``.
 

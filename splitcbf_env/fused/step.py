@@ -1,4 +1,4 @@
-"""The fused step: every copy's whole step in one compiled call (parallel over large batches).
+"""The fused step: every copy's whole step in one compiled call (threads over large batches).
 
 Per copy e, in Algorithm 1's order: reference and filter (:func:`.filter.filter_copy`), motion,
 events and coefficients (:func:`.advance.advance_copy`), then observations, rewards and the
@@ -9,8 +9,13 @@ over whole episodes (tests/test_fused.py).
 
 from __future__ import annotations
 
+import itertools
+import os
+from concurrent.futures import ThreadPoolExecutor
+
+import numba
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 from ..core.observations import ObservationConfig
 from ..core.rewards import RewardConfig
@@ -24,29 +29,32 @@ from .observe import coverage_copy, observe_copy, reward_copy
 
 __all__ = ["PARALLEL_MIN_COPIES", "FusedStep"]
 
-PARALLEL_MIN_COPIES = 16
-"""From this many copies on, the copies are stepped on numba's thread pool."""
+PARALLEL_MIN_COPIES = 64
+"""Each thread steps at least this many copies: batches from twice this size run in threads."""
+
+THREADS = int(numba.config.NUMBA_NUM_THREADS)
+"""Threads for large batches: numba's thread count (the CPUs, or ``NUMBA_NUM_THREADS``)."""
+
+_POOL: tuple[int, ThreadPoolExecutor] | None = None
 
 
-@njit(cache=True, nogil=True)
-def _step_copy(c: Consts, s: State, e: int, out: Step, new: State) -> None:
-    filter_copy(c, s, e, out)
-    advance_copy(c, s, e, out, new)
-    observe_copy(c, new, e, out)
-    reward_copy(c, new, e, out)
-    coverage_copy(c, new, e, out)
+def _pool() -> ThreadPoolExecutor:
+    """The process's worker threads (a forked child builds its own: it inherits no threads)."""
+    global _POOL
+    if _POOL is None or _POOL[0] != os.getpid():
+        _POOL = (os.getpid(), ThreadPoolExecutor(THREADS - 1, thread_name_prefix="splitcbf"))
+    return _POOL[1]
 
 
-@njit(cache=True, nogil=True)
-def _serial(c: Consts, s: State, out: Step, new: State) -> None:
-    for e in range(s.k.shape[0]):
-        _step_copy(c, s, e, out, new)
-
-
-@njit(cache=True, nogil=True, parallel=True)
-def _parallel(c: Consts, s: State, out: Step, new: State) -> None:
-    for e in prange(s.k.shape[0]):
-        _step_copy(c, s, e, out, new)
+@njit(cache=True, nogil=True, error_model="numpy")
+def _run(c: Consts, s: State, out: Step, new: State, start: int, stop: int) -> None:
+    """Step copies ``start .. stop - 1`` (the GIL is released: threads run chunks at once)."""
+    for e in range(start, stop):
+        filter_copy(c, s, e, out)
+        advance_copy(c, s, e, out, new)
+        observe_copy(c, new, e, out)
+        reward_copy(c, new, e, out)
+        coverage_copy(c, new, e, out)
 
 
 class FusedStep:
@@ -76,8 +84,14 @@ class FusedStep:
         batch = state.x.shape[0]
         new, out = allocate(self.consts, batch)
         out.action[...] = action
-        run = _parallel if batch >= PARALLEL_MIN_COPIES else _serial
-        run(self.consts, to_state(state), out, new)
+        args = (self.consts, to_state(state), out, new)
+        chunks = max(1, min(THREADS, batch // PARALLEL_MIN_COPIES))
+        bounds = [batch * i // chunks for i in range(chunks + 1)]
+        later = itertools.pairwise(bounds[1:])
+        jobs = [_pool().submit(_run, *args, lo, hi) for lo, hi in later]
+        _run(*args, 0, bounds[1])  # the first chunk in this thread
+        for job in jobs:
+            job.result()
         u_ref = np.where(state.failed[..., None], 0.0, out.u_ref)
         check_input(out.status, u_ref, state)
         return to_world_state(new), out

@@ -14,7 +14,6 @@ import os
 from concurrent.futures import ThreadPoolExecutor
 
 import numba
-import numpy as np
 from numba import njit
 
 from ..core.observations import ObservationConfig
@@ -85,13 +84,15 @@ class FusedStep:
         new, out = allocate(self.consts, batch)
         out.action[...] = action
         args = (self.consts, to_state(state), out, new)
-        chunks = max(1, min(THREADS, batch // PARALLEL_MIN_COPIES))
-        bounds = [batch * i // chunks for i in range(chunks + 1)]
-        later = itertools.pairwise(bounds[1:])
-        jobs = [_pool().submit(_run, *args, lo, hi) for lo, hi in later]
-        _run(*args, 0, bounds[1])  # the first chunk in this thread
-        for job in jobs:
-            job.result()
-        u_ref = np.where(state.failed[..., None], 0.0, out.u_ref)
-        check_input(out.status, u_ref, state)
+        chunks = min(THREADS, batch // PARALLEL_MIN_COPIES)
+        if chunks < 2:
+            _run(*args, 0, batch)
+        else:
+            bounds = [batch * i // chunks for i in range(chunks + 1)]
+            later = itertools.pairwise(bounds[1:])
+            jobs = [_pool().submit(_run, *args, lo, hi) for lo, hi in later]
+            _run(*args, 0, bounds[1])  # the first chunk in this thread
+            for job in jobs:
+                job.result()
+        check_input(out.status, out.u_ref, state)  # a failed robot is never invalid input
         return to_world_state(new), out

@@ -83,7 +83,8 @@ def main() -> None:
     parser.add_argument("steps", type=int)
     parser.add_argument("--torch-threads", type=int, default=1)
     args = parser.parse_args()
-    set_torch_threads(args.torch_threads)
+    if args.which != "core":  # the batched env alone imports no torch: keep it out
+        set_torch_threads(args.torch_threads)
     try:
         out = _measure(args.which, args.envs, args.steps)
     except Unavailable as exc:

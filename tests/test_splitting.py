@@ -126,3 +126,12 @@ def test_permuting_robots_permutes_coefficients():
     a = update_alpha(alpha, h, act, 0.3, 0.1, 0.05)
     b = update_alpha(alpha[..., perm], h[..., perm], act, 0.3, 0.1, 0.05)
     np.testing.assert_allclose(a[..., perm], b, atol=1e-15)
+
+
+def test_handover_floor_ties_go_to_the_lower_index():
+    h = np.array([[[3.0, 5.0, 5.0, 5.0, 1.0]]])
+    active = np.array([[[True, True, True, True, True]]])
+    lower = handover_floor(h, active, 0.05)
+    np.testing.assert_array_equal(lower, [[[0.0, 0.05, 0.05, 0.0, 0.0]]])
+    active[..., 1] = False
+    np.testing.assert_array_equal(handover_floor(h, active, 0.05), [[[0.0, 0.0, 0.05, 0.05, 0.0]]])

@@ -61,11 +61,14 @@ def project_simplex(v: FloatArray, mask: BoolArray, lower: FloatArray) -> FloatA
 
 
 def handover_floor(h: FloatArray, active: BoolArray, floor_share: float) -> FloatArray:
-    """Lower bounds: ``floor_share`` for the two active robots with the largest h, else 0."""
+    """Lower bounds: ``floor_share`` for the two active robots with the largest h, else 0.
+
+    Ties go to the lower index (as :func:`local_floor` and the fused engine rank them).
+    """
     ranked = np.where(active, h, -np.inf)
     if ranked.shape[-1] < 2:
         return np.where(active, floor_share, 0.0)
-    top2 = np.argpartition(-ranked, 1, axis=-1)[..., :2]
+    top2 = np.argsort(-ranked, axis=-1, kind="stable")[..., :2]
     lower = np.zeros_like(h)
     np.put_along_axis(lower, top2, floor_share, axis=-1)
     return np.where(active, lower, 0.0)

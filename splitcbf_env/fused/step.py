@@ -31,7 +31,7 @@ __all__ = ["PARALLEL_MIN_COPIES", "FusedStep"]
 PARALLEL_MIN_COPIES = 64
 """Each thread steps at least this many copies: batches from twice this size run in threads."""
 
-THREADS = int(numba.config.NUMBA_NUM_THREADS)
+THREADS = int(numba.config.NUMBA_NUM_THREADS)  # type: ignore[attr-defined]
 """Threads for large batches: numba's thread count (the CPUs, or ``NUMBA_NUM_THREADS``)."""
 
 _POOL: tuple[int, ThreadPoolExecutor] | None = None

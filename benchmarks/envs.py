@@ -13,8 +13,6 @@ from typing import Any
 
 import numpy as np
 
-import splitcbf_env
-
 from .common import Unavailable, rate
 
 __all__ = [
@@ -43,6 +41,8 @@ def _parallel_rate(env: Any, actions: dict[str, np.ndarray], seconds: float) -> 
 
 def ours_single(seconds: float) -> dict[str, Any]:
     """``splitcbf_env.parallel_env("paper_s1")``: filter on, coverage mode, zero actions."""
+    import splitcbf_env  # imported where used: the baselines' processes must not load it
+
     env = splitcbf_env.parallel_env(SCENARIO)
     out = _parallel_rate(env, {a: np.zeros(2) for a in env.possible_agents}, seconds)
     return {**out, "max_cycles": env.max_cycles}
@@ -62,6 +62,8 @@ def mpe2_single(seconds: float, max_cycles: int) -> dict[str, Any]:
 
 def ours_batch(envs: int) -> tuple[Any, np.ndarray]:
     """``make_vec_env("paper_s1", envs)`` after reset, and zero actions ``(envs * 5, 2)``."""
+    import splitcbf_env
+
     make = getattr(splitcbf_env, "make_vec_env", None)
     if make is None:
         raise Unavailable("splitcbf_env.make_vec_env is not importable")

@@ -28,10 +28,7 @@ p can move in every direction).
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
-from numba import vectorize
 
 from ..types import FloatArray
 
@@ -47,19 +44,21 @@ __all__ = [
     "turn_bound",
 ]
 
-# tan and atan2 of the C library, as the compiled step (splitcbf_env.fused) calls them: numpy's
-# SIMD float64 versions differ from them in the last bit on some CPUs, and the two step paths
-# must agree bit for bit (a last-bit difference can flip the splitting update's switch, §3).
+
+def _tan(z: Scalars) -> FloatArray:
+    """tan of the C library (:mod:`.libm`), elementwise."""
+    from .libm import tan_flat  # numba loads on first use, not when the config is imported
+
+    a = np.asarray(z, dtype=np.float64)
+    return tan_flat(a.ravel()).reshape(a.shape)[()]
 
 
-@vectorize(["float64(float64)"], cache=True)
-def _tan(z: float) -> float:
-    return math.tan(z)
+def _atan2(y: FloatArray, x: FloatArray) -> FloatArray:
+    """atan2 of the C library (:mod:`.libm`), elementwise with broadcasting."""
+    from .libm import atan2_flat
 
-
-@vectorize(["float64(float64, float64)"], cache=True)
-def _atan2(y: float, x: float) -> float:
-    return math.atan2(y, x)
+    yy, xx = np.broadcast_arrays(np.asarray(y, dtype=np.float64), np.asarray(x, dtype=np.float64))
+    return atan2_flat(yy.ravel(), xx.ravel()).reshape(yy.shape)
 
 
 def heading_vector(heading: FloatArray) -> FloatArray:

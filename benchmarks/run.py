@@ -57,15 +57,17 @@ NOTES = {
     "distance divided by v_max.",
     "single_env": "zero actions, reset when env.agents is empty; MPE2 gets max_cycles equal to "
     "ours so both reset equally often.",
-    "vec_env": "ours auto-resets ended copies; VMAS navigation (no max_steps) never ends. "
-    "env-steps/s = envs x steps / s.",
+    "vec_env": "ours (make_vec_env, the SB3 adapter) auto-resets ended copies; core is the "
+    "BatchedEnv itself (default engine: fused), reference the same with engine='reference'; "
+    "VMAS navigation (no max_steps) never ends. env-steps/s = envs x steps / s.",
     "scaling": "same positions and reference velocities for both at every step; ours is the "
     "full engine.step (assembly, filter, integration, events, alpha update), the baseline "
     "assembles and solves one QP over 2N velocities with all N(N-1)/2 pair rows, a box "
     "|u_k| <= v_max, d_s = 30, gamma = the scenario's class-K gain, solver defaults through "
     "qpsolvers (OSQP eps 1e-3, no polishing: looser than ours).",
-    "memory": "each side in a fresh process; RSS is VmHWM (Linux); ours imports torch through "
-    "stable-baselines3, so both RSS include torch.",
+    "memory": "each side in a fresh process that imports only what it measures; RSS is VmHWM "
+    "(Linux); ours (make_vec_env) imports torch through stable-baselines3, as VMAS does; core "
+    "(the BatchedEnv alone) imports no torch.",
     "targets": "velocity: parallel_env paper_s1 action_mode=velocity, zero actions; ppo: SB3 "
     "PPO n_steps=128 batch_size=2048 on make_vec_env('search', 32), share of learn() inside "
     "reset/step_wait; ring: BatchedEnv B=1 velocity mode, robots 30 apart on a ring around one "

@@ -24,8 +24,9 @@ from splitcbf_env.core.observations import ObservationConfig
 from splitcbf_env.core.rewards import RewardConfig
 from splitcbf_env.core.world import move
 from splitcbf_env.engine import advance
-from splitcbf_env.fused.advance import advance_copy, np_sum
+from splitcbf_env.fused.advance import advance_copy
 from splitcbf_env.fused.layout import allocate, pack, to_state
+from splitcbf_env.fused.sums import np_sum
 
 FLOAT_FIELDS = ("t", "x", "alpha", "satisfied_at", "h", "heading", "fail_at", "held")
 EXACT_FIELDS = ("k", "satisfied", "satisfied_by", "missed", "detected", "warning", "failed")

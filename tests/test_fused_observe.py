@@ -30,7 +30,8 @@ from splitcbf_env.core.observations import ObservationConfig, observe
 from splitcbf_env.core.rewards import RewardConfig, rewards
 from splitcbf_env.envs.batched import BatchedEnv
 from splitcbf_env.fused.layout import allocate, pack, to_state
-from splitcbf_env.fused.observe import coverage_copy, observe_copy, pairwise_sum, reward_copy
+from splitcbf_env.fused.observe import coverage_copy, observe_copy, reward_copy
+from splitcbf_env.fused.sums import pairwise_sum
 
 NONE = ObservationConfig(teammates=0, obstacles=0, targets=0)
 MANY = ObservationConfig(teammates=12, obstacles=5, targets=20)  # more slots than entries

@@ -4,9 +4,9 @@
 and :func:`~splitcbf_env.engine.advance` compute for the whole batch: the exact step of single
 integrators and unicycles (docs/model.md §1, §9.4), the outcome rules and events (§8, §9.1, §9.3)
 and one step of the splitting protocol, global (eq. 9-10, §3) or over the links of the step
-(§9.2). Every operation follows the numpy path's order, so the numbers agree bit for bit except
-where numpy's vectorised ``tan`` and ``arctan2`` (unicycles only) differ from libm by an ulp.
-Sums over robots replicate ``np.sum``'s pairwise summation (:func:`np_sum`), sums over the
+(§9.2). Every operation follows the numpy path's order, so the numbers agree bit for bit (both
+engines take the unicycles' ``tan`` and ``atan2`` from the C library, ``core/libm.py``).
+Sums over robots replicate ``np.sum``'s pairwise summation (:func:`.sums.np_sum`), sums over the
 second-to-last axis are sequential, as numpy's are.
 """
 
@@ -18,75 +18,11 @@ from numba import njit
 from ..core.communication import _GOLDEN, _MUL1, _MUL2  # the link draws' splitmix64 constants
 from ..types import BoolArray, FloatArray
 from .layout import Consts, State, Step
+from .sums import np_sum
 
-__all__ = ["advance_copy", "np_sum"]
+__all__ = ["advance_copy"]
 
 _EPS = float(np.finfo(np.float64).eps)  # np.sinc's stand-in for 0
-_BLOCK = 128  # numpy's pairwise block size
-
-
-@njit(cache=True, nogil=True, error_model="numpy")
-def _block(a: FloatArray, lo: int, n: int) -> float:
-    """numpy's sum of ``a[lo:lo + n]``, n <= 128: sequential below 8 entries, else 8 accumulators."""
-    if n < 8:
-        res = 0.0
-        for i in range(lo, lo + n):
-            res += a[i]
-        return res
-    r0, r1, r2, r3 = a[lo], a[lo + 1], a[lo + 2], a[lo + 3]
-    r4, r5, r6, r7 = a[lo + 4], a[lo + 5], a[lo + 6], a[lo + 7]
-    i = 8
-    stop = n - n % 8
-    while i < stop:
-        b = lo + i
-        r0, r1, r2, r3 = r0 + a[b], r1 + a[b + 1], r2 + a[b + 2], r3 + a[b + 3]
-        r4, r5, r6, r7 = r4 + a[b + 4], r5 + a[b + 5], r6 + a[b + 6], r7 + a[b + 7]
-        i += 8
-    res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
-    while i < n:
-        res += a[lo + i]
-        i += 1
-    return res
-
-
-@njit(cache=True, nogil=True, error_model="numpy")
-def _pairwise(a: FloatArray, n: int) -> float:
-    """numpy's pairwise sum of ``a[:n]``: blocks of up to 128, halves (multiples of 8) above.
-
-    The recursion of numpy's ``pairwise_sum`` as a loop over an explicit stack (numba's cache
-    does not reload self-recursive functions).
-    """
-    if n <= _BLOCK:
-        return _block(a, 0, n)
-    depth = 64
-    los, ns = np.zeros(depth, np.int64), np.zeros(depth, np.int64)
-    left, done = np.zeros(depth), np.zeros(depth, np.bool_)
-    top = 0
-    ns[0] = n
-    while True:
-        size = ns[top]
-        if size > _BLOCK:  # a fresh node: descend into its left half
-            half = size // 2 - (size // 2) % 8
-            los[top + 1], ns[top + 1], done[top + 1] = los[top], half, False
-            top += 1
-            continue
-        v = _block(a, los[top], size)
-        top -= 1
-        while top >= 0 and done[top]:  # both halves summed: left + right
-            v = left[top] + v
-            top -= 1
-        if top < 0:
-            return v
-        left[top], done[top] = v, True
-        half = ns[top] // 2 - (ns[top] // 2) % 8
-        los[top + 1], ns[top + 1], done[top + 1] = los[top] + half, ns[top] - half, False
-        top += 1
-
-
-@njit(cache=True, nogil=True, error_model="numpy")
-def np_sum(a: FloatArray) -> float:
-    """``np.sum`` of a contiguous 1-D float array, in numpy's order (pairwise from 8 entries)."""
-    return 0.0 + _pairwise(a, a.shape[0])
 
 
 @njit(cache=True, nogil=True, error_model="numpy")

@@ -174,3 +174,30 @@ def test_a_pickled_fused_env_continues_identically() -> None:
     twin = pickle.loads(pickle.dumps(env))
     for a in act[10:]:
         _agree(env.step(a), twin.step(a), "pickled copy")
+
+
+def _threaded_step_sum(queue: object) -> None:
+    env = BatchedEnv("paper_s1", 130)
+    env.reset(seed=0)
+    queue.put(float(np.sum(env.step(np.zeros((130, env.n_robots, 2))).state.x)))  # type: ignore[attr-defined]
+
+
+def test_a_forked_child_steps_threaded_batches(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The worker threads do not survive a fork: the child must start its own, not wait forever."""
+    import multiprocessing
+
+    from splitcbf_env.fused import step
+
+    monkeypatch.setattr(step, "THREADS", 2)
+    ctx = multiprocessing.get_context("fork")
+    parent = ctx.Queue()
+    _threaded_step_sum(parent)  # the parent's pool now exists
+    assert step._POOL is not None
+    child_queue = ctx.Queue()
+    child = ctx.Process(target=_threaded_step_sum, args=(child_queue,))
+    child.start()
+    child.join(timeout=60)
+    if child.is_alive():
+        child.kill()
+    assert child.exitcode == 0
+    assert child_queue.get(timeout=5) == parent.get(timeout=5)

@@ -52,7 +52,7 @@ class SplitCBFMultiAgentEnv(MultiAgentEnv):
         config: RLlib's ``env_config``: ``scenario`` (name, TOML path or Scenario), ``num_envs``
             (copies E, default 1), ``full_infos`` (default False) and any
             :class:`~splitcbf_env.envs.batched.BatchedEnv` keyword (action_mode, backend,
-            max_cycles, randomize, observation, reward).
+            max_cycles, randomize, failure_rate, observation, reward, engine).
     """
 
     def __init__(self, config: Mapping[str, Any] | None = None) -> None:

@@ -39,7 +39,7 @@ class SplitCBFVecEnv(VecEnv):
         full_infos: give every sub-env the PettingZoo env's info dict every step (slower);
             otherwise infos are empty except for SB3's keys at episode ends.
         options: :class:`~splitcbf_env.envs.batched.BatchedEnv` keywords (action_mode, backend,
-            max_cycles, randomize, observation, reward).
+            max_cycles, randomize, failure_rate, observation, reward, engine).
     """
 
     def __init__(

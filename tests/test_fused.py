@@ -201,3 +201,17 @@ def test_a_forked_child_steps_threaded_batches(monkeypatch: pytest.MonkeyPatch) 
         child.kill()
     assert child.exitcode == 0
     assert child_queue.get(timeout=5) == parent.get(timeout=5)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("case", sorted(FAMILY_CASES))
+def test_seeded_family_sweep_agrees(case: str) -> None:
+    """Five more seeds per family, alternating action modes, some with random failures."""
+    for seed in range(3, 8):
+        _episodes(
+            FAMILY_CASES[case](seed),
+            seed=seed,
+            randomize=3.0,
+            action_mode=("velocity", "coverage")[seed % 2],
+            failure_rate=0.1 if seed % 3 == 0 else 0.0,
+        )

@@ -145,6 +145,13 @@ def test_engine_option_is_validated() -> None:
         BatchedEnv("paper_s1", engine="fused", backend="off")
     assert BatchedEnv("paper_s1", backend="off").engine == "reference"
     assert BatchedEnv("paper_s1").engine == "fused"
+    import splitcbf_env
+
+    with pytest.raises(ValueError, match="engine must be one of"):
+        splitcbf_env.parallel_env("paper_s1", engine="numba")
+    with pytest.raises(ValueError, match="engine must be one of"):
+        splitcbf_env.make_vec_env("paper_s1", 2, engine="numba")
+    assert splitcbf_env.parallel_env("paper_s1", engine="reference").core.engine == "reference"
 
 
 def test_non_finite_state_raises_the_same_error_in_both_engines() -> None:

@@ -11,7 +11,7 @@ PACKAGE = Path(__file__).resolve().parents[1] / "splitcbf_env"
 FORBIDDEN = {"gymnasium", "pettingzoo", "supersuit", "stable_baselines3", "torch", "ray"}
 
 
-@pytest.mark.parametrize("sub", ["core", "safety"])
+@pytest.mark.parametrize("sub", ["core", "safety", "fused"])
 def test_math_modules_import_no_rl_stack(sub):
     for path in (PACKAGE / sub).glob("*.py"):
         tree = ast.parse(path.read_text())

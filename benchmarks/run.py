@@ -378,16 +378,16 @@ def table(out: dict[str, Any]) -> list[Row]:
                 "lower",
             )
         )
+    core_mb, vmas_mb = (_value(mem[k], "max_rss_mb") for k in ("core", "vmas"))
+    measured = isinstance(core_mb, float) and isinstance(vmas_mb, float)
     rows.append(
         _row(
             f"MB max RSS: BatchedEnv B={b} (no torch) vs VMAS",
-            _value(mem["core"], "max_rss_mb"),
-            _value(mem["vmas"], "max_rss_mb"),
+            core_mb,
+            vmas_mb,
             "lower",
             "<= VMAS",
-            _value(mem["core"], "max_rss_mb") <= _value(mem["vmas"], "max_rss_mb")
-            if all(isinstance(_value(mem[k], "max_rss_mb"), float) for k in ("core", "vmas"))
-            else None,
+            core_mb <= vmas_mb if measured else None,
         )
     )
     rows.append(

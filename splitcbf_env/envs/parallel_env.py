@@ -249,8 +249,8 @@ class SplitCBFParallelEnv(ParallelEnv):
         if self._renderer is None:
             self._renderer = Renderer(self.core.scenario, window=self.render_mode == "human")
         st = self.world_state
-        moved = self._last is not None and st.k[0] > 0  # a reset has no velocities to draw
-        info = self._last.info if moved and self._last is not None else None
+        last = self._last  # a reset (k = 0) has no velocities to draw
+        info = last.info if last is not None and st.k[0] > 0 else None
         rgb = self._renderer.frame(
             float(st.t[0]),
             st.x[0],

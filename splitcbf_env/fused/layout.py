@@ -56,7 +56,6 @@ class Consts(NamedTuple):
     floor_share: float  # 0 under the paper protocol
     p1: float
     p2: float
-    p3: float
     has_conn: bool
     conn_center: np.ndarray  # (2,) (zeros without connectivity)
     conn_radius: float
@@ -164,7 +163,6 @@ def pack(
         floor_share=float(ctrl.floor_share) if ctrl.protocol == "handover" else 0.0,
         p1=float(ctrl.p1),
         p2=float(ctrl.p2),
-        p3=float(ctrl.p3),
         has_conn=conn is not None,
         conn_center=np.asarray(conn.center if conn is not None else (0.0, 0.0), dtype=np.float64),
         conn_radius=float(conn.radius) if conn is not None else 0.0,

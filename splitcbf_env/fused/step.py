@@ -89,8 +89,8 @@ class FusedStep:
             _run(*args, 0, batch)
         else:
             bounds = [batch * i // chunks for i in range(chunks + 1)]
-            later = itertools.pairwise(bounds[1:])
-            jobs = [_pool().submit(_run, *args, lo, hi) for lo, hi in later]
+            pool = _pool()
+            jobs = [pool.submit(_run, *args, lo, hi) for lo, hi in itertools.pairwise(bounds[1:])]
             _run(*args, 0, bounds[1])  # the first chunk in this thread
             for job in jobs:
                 job.result()

@@ -1,15 +1,16 @@
 """The safety filter as an object, for a user's own simulator or robot loop (no env needed).
 
     f = SafetyFilter("paper_s2")              # built-in name, TOML path or Scenario
-    f.reset(positions)                        # (N, 2) or (B, N, 2); None: the scenario's starts
+    f.reset(positions, t)                     # (N, 2) or (B, N, 2); None: the scenario's starts
     out = f(positions, u_nominal, t)          # out.u, out.status, out.slack, out.alpha, out.h
 
-Each call takes the positions the robots are actually at (your dynamics, with disturbances) and
-the time, updates the task outcomes and the splitting coefficients from them (eq. 9-10 with the
-elapsed time as the Euler step; exactly the scenario's dt when the call comes one dt, to
-rounding, after the previous one), then solves every robot's QP (eq. 19) for ``u_nominal``. The
-batched environment runs the same functions (:mod:`splitcbf_env.engine`) through
-:meth:`SafetyFilter.step`: one filter implementation.
+:meth:`~SafetyFilter.reset` comes first: it refuses overlapping starts, and a call before it is
+refused. Each call takes the positions the robots are actually at (your dynamics, with
+disturbances) and the time, updates the task outcomes and the splitting coefficients from them
+(eq. 9-10 with the elapsed time as the Euler step, exactly the scenario's dt when the call comes
+one dt, to rounding, after the previous one; or the call's ``dt``), then solves every robot's QP
+(eq. 19) for ``u_nominal``. The batched environment runs the same functions
+(:mod:`splitcbf_env.engine`) through :meth:`SafetyFilter.step`: one filter implementation.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ import numpy as np
 from .config import Scenario, load_scenario
 from .core.world import World, WorldState, initial_state, move
 from .engine import StepOutput, advance, filter_velocities, step
+from .errors import UsageError
 from .safety.backend import FilterBackend
 from .safety.problem import FilterResult
 from .types import FloatArray, IntArray
@@ -54,19 +56,63 @@ class FilterOutput:
     state: WorldState
 
 
+def _real(name: str, value: object) -> FloatArray:
+    """``value`` as a float64 array, refusing what is not real numbers (bools, complex, text)."""
+    arr = np.asarray(value)
+    if arr.dtype.kind not in "iuf":
+        got = repr(value) if arr.ndim == 0 else f"an array of dtype {arr.dtype}"
+        raise UsageError(f"{name} must be real numbers, got {got}")
+    return arr.astype(np.float64)
+
+
 def _batched(name: str, value: object, n: int) -> tuple[FloatArray, bool]:
     """``value`` as ``(B, n, 2)`` float64 and whether it came without the batch axis."""
-    arr = np.asarray(value, dtype=np.float64)
+    arr = _real(name, value)
     single = arr.ndim == 2
     if single:
         arr = arr[None]
     if arr.ndim != 3 or arr.shape[1:] != (n, 2):
-        raise ValueError(f"{name} must have shape ({n}, 2) or (B, {n}, 2), got {arr.shape}")
+        raise UsageError(f"{name} must have shape ({n}, 2) or (B, {n}, 2), got {arr.shape}")
     bad = ~np.all(np.isfinite(arr), axis=-1)
     if np.any(bad):
         env, robot = np.argwhere(bad)[0]
-        raise ValueError(f"{name} of robot {robot} (batch {env}) is not finite: {arr[env, robot]}")
+        raise UsageError(f"{name} of robot {robot} (batch {env}) is not finite: {arr[env, robot]}")
     return arr, single
+
+
+def _per_copy(name: str, value: object, batch: int) -> FloatArray:
+    """``value`` as ``(batch,)`` finite float64: one number for every copy or one per copy."""
+    arr = _real(name, value)
+    if arr.shape not in ((), (batch,)):
+        raise UsageError(f"{name} must be a number or have shape ({batch},), got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise UsageError(f"{name} must be finite, got {arr.tolist()}")
+    return np.broadcast_to(arr, (batch,)).copy()
+
+
+def _check_no_overlap(world: World, state: WorldState) -> None:
+    """Refuse starts where two robots overlap or a robot is inside an obstacle at o(t).
+
+    Bodies, and for unicycles also the filtered discs (radius + look-ahead about the look-ahead
+    point, docs/dynamics.md), as the scenario's own starts are checked.
+    """
+    views = [(None, "")]
+    if np.any(world.unicycle):
+        views.append((state.heading, " (look-ahead discs)"))
+    for heading, where in views:
+        gap_rr, gap_ro = world.clearances(state.x, state.t, heading)
+        if np.any(gap_rr < 0.0):
+            env, i, j = np.argwhere(gap_rr < 0.0)[0]
+            raise UsageError(
+                f"positions: robots {i} and {j} overlap{where} (batch {env}): surface gap "
+                f"{gap_rr[env, i, j]:.6g}"
+            )
+        if np.any(gap_ro < 0.0):
+            env, i, k = np.argwhere(gap_ro < 0.0)[0]
+            raise UsageError(
+                f"positions: robot {i} is inside obstacle {k}{where} at t = {state.t[env]:.6g} "
+                f"(batch {env}): surface gap {gap_ro[env, i, k]:.6g}"
+            )
 
 
 class SafetyFilter:
@@ -98,21 +144,28 @@ class SafetyFilter:
     ) -> None:
         """Start tracking robots at ``positions`` (the scenario's starts if None) at time ``t``.
 
-        ``heading`` ``(N,)`` or ``(B, N)``: unicycle headings (the scenario's if None).
+        ``t``: one time or one per copy ``(B,)``; ``heading`` ``(N,)`` or ``(B, N)``: unicycle
+        headings (the scenario's if None). Raises :class:`~splitcbf_env.errors.UsageError`
+        naming the robots when two overlap or one is inside an obstacle at o(t).
         """
         x, _ = _batched(
             "positions", self.world.x0 if positions is None else positions, self.world.n_robots
         )
-        times = np.broadcast_to(np.asarray(t, float), x.shape[:1])
-        self.state = initial_state(self.world, x, times, self._heading(heading, x))
+        times = _per_copy("t", t, x.shape[0])
+        theta = self.world.heading0 if heading is None else self._heading(heading, x)
+        state = initial_state(self.world, x, times, theta)
+        _check_no_overlap(self.world, state)
+        self.state = state
 
-    def _heading(self, heading: FloatArray | None, x: FloatArray) -> FloatArray | None:
-        if heading is None:
-            return None if self.state is None else self.state.heading
-        theta = np.broadcast_to(np.asarray(heading, dtype=np.float64), x.shape[:2])
+    def _heading(self, heading: object, x: FloatArray) -> FloatArray:
+        """``heading`` as ``(B, N)`` finite float64 for positions ``x`` ``(B, N, 2)``."""
+        theta = _real("heading", heading)
+        n = self.world.n_robots
+        if theta.shape not in ((n,), x.shape[:2]):
+            raise UsageError(f"heading must have shape ({n},) or {x.shape[:2]}, got {theta.shape}")
         if not np.all(np.isfinite(theta)):
-            raise ValueError(f"heading is not finite: {theta}")
-        return theta
+            raise UsageError(f"heading is not finite: {theta.tolist()}")
+        return np.broadcast_to(theta, x.shape[:2])
 
     def __call__(
         self,
@@ -120,32 +173,42 @@ class SafetyFilter:
         u_nominal: FloatArray,
         t: float | FloatArray,
         heading: FloatArray | None = None,
+        dt: float | FloatArray | None = None,
     ) -> FilterOutput:
         """Safe velocities for ``u_nominal`` at ``positions`` and time ``t`` (see module doc).
 
-        For unicycle robots pass their ``heading`` ``(N,)`` or ``(B, N)`` (kept from the last
-        call if None); ``u`` is then the look-ahead point's velocity and ``u_unicycle`` the
-        (v, omega) that realise it.
+        ``t``: one time or one per copy ``(B,)``, never before the previous call's. For unicycle
+        robots pass their ``heading`` ``(N,)`` or ``(B, N)`` (kept from the last call if None);
+        ``u`` is then the look-ahead point's velocity and ``u_unicycle`` the (v, omega) that
+        realise it. ``dt`` (s, > 0; one or one per copy): the Euler step of eq. 9-10 for the
+        copies whose time advanced, instead of the elapsed time. Raises ``RuntimeError`` before
+        :meth:`reset` and :class:`~splitcbf_env.errors.UsageError` naming a bad argument.
         """
+        if self.state is None:
+            raise RuntimeError("SafetyFilter: call reset(positions, t) before the first call")
+        state = self.state
         n = self.world.n_robots
         x, single = _batched("positions", positions, n)
+        if x.shape != state.x.shape:
+            raise UsageError(f"positions have shape {x.shape}, but reset tracks {state.x.shape}")
         u_nom, _ = _batched("u_nominal", u_nominal, n)
         if u_nom.shape != x.shape:
-            raise ValueError(f"u_nominal has shape {u_nom.shape}, positions {x.shape}")
-        times = np.broadcast_to(np.asarray(t, dtype=np.float64), x.shape[:1]).copy()
-        if self.state is None or self.state.x.shape != x.shape:
-            self.reset(x, times, heading)
-        state = self.state
-        assert state is not None
+            raise UsageError(f"u_nominal has shape {u_nom.shape}, positions {x.shape}")
+        times = _per_copy("t", t, x.shape[0])
+        theta = state.heading if heading is None else self._heading(heading, x)
+        step_dt = None if dt is None else _per_copy("dt", dt, x.shape[0])
+        if step_dt is not None and np.any(step_dt <= 0.0):
+            raise UsageError(f"dt must be > 0, got {step_dt.tolist()}")
         elapsed = times - state.t
         if np.any(elapsed < 0.0):
-            raise ValueError(f"time went backwards: t={times.tolist()} after {state.t.tolist()}")
+            raise UsageError(f"time went backwards: t={times.tolist()} after {state.t.tolist()}")
         if np.any(elapsed > 0.0):
-            dt = self.world.dt
-            step = np.where(np.abs(elapsed - dt) <= 1e-9 * dt, dt, elapsed)
-            theta = self._heading(heading, x)
-            assert theta is not None
-            state, _ = advance(self.world, state, x, theta, times, step[:, None, None])
+            if step_dt is None:
+                one = self.world.dt
+                euler = np.where(np.abs(elapsed - one) <= 1e-9 * one, one, elapsed)
+            else:
+                euler = np.where(elapsed > 0.0, step_dt, 0.0)
+            state, _ = advance(self.world, state, x, theta, times, euler[:, None, None])
         u, result = filter_velocities(self.world, state, u_nom, self.backend)
         self.state = state
         shape = x.shape[:2]

@@ -70,7 +70,7 @@ def test_installed_layout_exposes_only_the_package(tmp_path):
 def test_envs_and_filter_need_no_torch_or_sb3():
     code = (
         "import sys, numpy as np, splitcbf_env\n"
-        "f = splitcbf_env.SafetyFilter('paper_s1'); f(f.world.x0, np.zeros((5, 2)), 0.0)\n"
+        "f = splitcbf_env.SafetyFilter('paper_s1'); f.reset(); f(f.world.x0, np.zeros((5, 2)), 0.0)\n"
         "e = splitcbf_env.BatchedEnv('paper_s1', 2); e.reset(seed=0)\n"
         "e.step(np.zeros((2, 5, 2)))\n"
         "bad = {'torch', 'stable_baselines3', 'ray', 'torchrl'} & set(sys.modules)\n"

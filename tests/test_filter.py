@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from splitcbf_env import FilterBackend, FilterStatus, SafetyFilter, load_scenario
+from splitcbf_env.engine import advance
 from splitcbf_env.simulate import baseline_reference, simulate
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -43,7 +44,8 @@ def test_batched_calls_and_shapes():
     assert out.u.shape == (2, 5, 2) and out.status.shape == (2, 5) and out.alpha.shape == (2, 1, 5)
     np.testing.assert_allclose(out.alpha.sum(axis=-1), 1.0, atol=1e-12)
     single = SafetyFilter("paper_s1")
-    one = single(x0, np.zeros((5, 2)), 0.0)  # no reset: the first call starts tracking
+    single.reset(x0)
+    one = single(x0, np.zeros((5, 2)), 0.0)
     assert one.u.shape == (5, 2) and one.alpha.shape == (1, 5)
     np.testing.assert_array_equal(one.u, out.u[0])
 
@@ -53,7 +55,7 @@ def test_alpha_update_uses_the_elapsed_time():
     f, g = SafetyFilter("paper_s1"), SafetyFilter("paper_s1")
     x0 = f.world.x0
     for filt in (f, g):
-        filt(x0, np.zeros((5, 2)), 0.0)
+        filt.reset(x0)
     a = f(x0, np.zeros((5, 2)), 0.05).alpha
     b = g(x0, np.zeros((5, 2)), 0.5).alpha
     assert np.all(np.abs(b - a) >= 0.0) and not np.allclose(a, b)
@@ -66,6 +68,7 @@ def test_noisy_loop_keeps_speed_and_alpha_invariants():
     rng = np.random.default_rng(1)
     x = f.world.x0.copy()
     v = f.world.v_max
+    f.reset(x)
     for k in range(300):
         u_nom = rng.uniform(-2, 2, x.shape) * v[:, None]
         out = f(x, u_nom, 0.05 * k)
@@ -81,6 +84,7 @@ def test_noisy_loop_keeps_speed_and_alpha_invariants():
 def test_backend_is_one_object():
     assert SafetyFilter("paper_s1", FilterBackend("qpsolvers", "osqp")).backend.solver == "osqp"
     off = SafetyFilter("paper_s1", "off")
+    off.reset()
     out = off(off.world.x0, np.full((5, 2), 100.0), 0.0)
     assert np.all(out.status == FilterStatus.OFF)
     np.testing.assert_allclose(np.linalg.norm(out.u, axis=-1), 15.0)
@@ -97,6 +101,7 @@ def test_backend_is_one_object():
 )
 def test_bad_input_is_named(call, message):
     f = SafetyFilter("paper_s1")
+    f.reset()
     with pytest.raises(ValueError, match=message):
         call(f, f.world.x0)
 
@@ -104,9 +109,115 @@ def test_bad_input_is_named(call, message):
 def test_time_must_not_go_backwards():
     f = SafetyFilter("paper_s1")
     x0 = f.world.x0
-    f(x0, np.zeros((5, 2)), 1.0)
+    f.reset(x0, 1.0)
     with pytest.raises(ValueError, match="backwards"):
         f(x0, np.zeros((5, 2)), 0.5)
+
+
+def _near_obstacle():
+    """paper_s2 with robot 1 0.5 from the obstacle's surface, driven at it at full speed."""
+    f = SafetyFilter("paper_s2")
+    x = f.world.x0.copy()
+    x[1] = (215.0, 340.5)  # obstacle (215, 300), radius 25; robot radius 15
+    u = np.zeros((5, 2))
+    u[1] = (0.0, -15.0)
+    f.reset(x, 0.0)
+    return f, x, u
+
+
+def test_a_valid_call_next_to_an_obstacle_is_filtered():
+    f, x, u = _near_obstacle()
+    out = f(x, u, 0.05)
+    np.testing.assert_allclose(out.u[1], (0.0, -40.25 / 81.0), atol=1e-9)  # kappa(h) / 2|x - o|
+    assert np.all(out.status == FilterStatus.OK)
+
+
+@pytest.mark.parametrize(
+    ("t", "message"),
+    [
+        (np.nan, "t must be finite"),
+        (np.inf, "t must be finite"),
+        (-np.inf, "t must be finite"),
+        (1j, "t must be real numbers"),
+        ("0.05", "t must be real numbers"),
+        (True, "t must be real numbers"),
+        (None, "t must be real numbers"),
+        ([0.05, 0.1], r"t must be a number or have shape \(1,\)"),
+        (np.zeros((1, 1)), r"t must be a number or have shape \(1,\)"),
+    ],
+)
+def test_bad_time_is_refused(t, message):
+    """A NaN time used to return the nominal velocity with status OK (0.25 into the obstacle)."""
+    f, x, u = _near_obstacle()
+    with pytest.raises(ValueError, match=message):
+        f(x, u, t)
+    with pytest.raises(ValueError, match=message):
+        f.reset(x, t)
+    assert f(x, u, 0.05).u[1, 1] > -0.5  # the refused calls left the state as it was
+
+
+def test_a_call_before_reset_is_refused():
+    f = SafetyFilter("paper_s1")
+    with pytest.raises(RuntimeError, match=r"call reset\(positions, t\) before"):
+        f(f.world.x0, np.zeros((5, 2)), 0.0)
+    f.reset()
+    with pytest.raises(ValueError, match=r"positions have shape \(2, 5, 2\), but reset tracks"):
+        f(np.stack([f.world.x0] * 2), np.zeros((2, 5, 2)), 0.0)
+
+
+@pytest.mark.parametrize(
+    ("move", "message"),
+    [
+        ({2: (40.0, 350.0)}, r"robots 0 and 2 overlap \(batch 0\): surface gap -20"),
+        (
+            {1: (215.0, 330.0)},
+            r"robot 1 is inside obstacle 0 at t = 0 \(batch 0\): surface gap -10",
+        ),
+    ],
+)
+def test_overlapping_starts_are_refused(move, message):
+    f = SafetyFilter("paper_s2")
+    x = f.world.x0.copy()
+    for robot, position in move.items():
+        x[robot] = position
+    with pytest.raises(ValueError, match=message):
+        f.reset(x)
+    with pytest.raises(RuntimeError, match="call reset"):  # nothing is tracked
+        f(x, np.zeros((5, 2)), 0.0)
+
+
+def test_unicycle_headings_are_checked():
+    f = SafetyFilter("paper_s1_unicycle")
+    x = f.world.x0
+    with pytest.raises(ValueError, match="heading is not finite"):
+        f.reset(x, 0.0, np.full(5, np.nan))
+    with pytest.raises(ValueError, match=r"heading must have shape \(5,\) or \(1, 5\)"):
+        f.reset(x, 0.0, np.zeros(3))
+    f.reset(x, 0.0, f.world.heading0)
+    with pytest.raises(ValueError, match="heading must be real numbers"):
+        f(x, np.zeros((5, 2)), 0.05, heading=np.full(5, "a"))
+
+
+def test_explicit_step_length():
+    """``dt`` is eq. 10's Euler step when time advanced; the elapsed time otherwise."""
+    f, g, h = (SafetyFilter("paper_s1") for _ in range(3))
+    for filt in (f, g, h):
+        filt.reset()
+    u = np.zeros((5, 2))
+    x = f.world.x0
+    same = f(x, u, 0.05, dt=0.05).alpha
+    np.testing.assert_array_equal(same, g(x, u, 0.05).alpha)
+    short = h(x, u, 0.5, dt=0.05).alpha
+    start = SafetyFilter("paper_s1")
+    start.reset(x)
+    state = start.state
+    expected, _ = advance(start.world, state, x[None], state.heading, np.array([0.5]), 0.05)
+    np.testing.assert_array_equal(short, expected.alpha[0])
+    assert not np.allclose(short, g(x, u, 0.5).alpha)
+    np.testing.assert_array_equal(h(x, u, 0.5, dt=1.0).alpha, short)  # same t: no update
+    for bad, message in ((0.0, "dt must be > 0"), (-0.05, "dt must be > 0"), (np.nan, "finite")):
+        with pytest.raises(ValueError, match=message):
+            h(x, u, 0.6, dt=bad)
 
 
 @pytest.mark.parametrize(

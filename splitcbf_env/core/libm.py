@@ -11,14 +11,14 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
 from ..types import FloatArray
+from .compiled import kernel
 
 __all__ = ["atan2_flat", "tan_flat"]
 
 
-@njit(cache=True, nogil=True)
+@kernel()
 def tan_flat(z: FloatArray) -> FloatArray:
     """``math.tan`` of every entry of a 1-D array."""
     out = np.empty_like(z)
@@ -27,7 +27,7 @@ def tan_flat(z: FloatArray) -> FloatArray:
     return out
 
 
-@njit(cache=True, nogil=True)
+@kernel()
 def atan2_flat(y: FloatArray, x: FloatArray) -> FloatArray:
     """``math.atan2`` of every pair of entries of two 1-D arrays of one length."""
     out = np.empty_like(y)

@@ -12,9 +12,9 @@ dense formulas, so the grid path gives the same numbers as the dense one. It is 
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
 from ..types import FloatArray, IntArray
+from .compiled import kernel
 
 __all__ = ["GRID_MIN_ROBOTS", "near_pairs", "use_grid"]
 
@@ -33,7 +33,7 @@ def use_grid(x: FloatArray) -> bool:
     return x.shape[1] >= GRID_MIN_ROBOTS and bool(np.all(np.isfinite(x)))
 
 
-@njit(cache=True, nogil=True)
+@kernel()
 def _first_at_least(a: IntArray, v: int) -> int:
     """Index of the first entry of the sorted ``a`` that is >= ``v`` (binary search)."""
     lo, hi = 0, a.shape[0]
@@ -46,7 +46,7 @@ def _first_at_least(a: IntArray, v: int) -> int:
     return lo
 
 
-@njit(cache=True, nogil=True)
+@kernel()
 def _visit(
     x: FloatArray, order: IntArray, keys: IntArray, ny: int, reach2: float, env: int, out: IntArray
 ) -> int:
@@ -72,7 +72,7 @@ def _visit(
     return count
 
 
-@njit(cache=True, nogil=True)
+@kernel()
 def _cells(x: FloatArray, cell: float) -> tuple[IntArray, np.ndarray, int]:
     """Cell keys of one environment's robots, their sorting order and the cells per column."""
     cx = np.floor((x[:, 0] - np.min(x[:, 0])) / cell).astype(np.int64)
@@ -82,7 +82,7 @@ def _cells(x: FloatArray, cell: float) -> tuple[IntArray, np.ndarray, int]:
     return keys, np.argsort(keys, kind="mergesort"), ny
 
 
-@njit(cache=True, nogil=True)
+@kernel()
 def _pairs(x: FloatArray, cutoff: float) -> IntArray:
     """Rows (env, i, j), i != j, of the pairs within ``cutoff`` (plus the margin), unsorted."""
     reach = cutoff * (1.0 + _MARGIN)

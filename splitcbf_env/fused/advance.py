@@ -13,9 +13,9 @@ second-to-last axis are sequential, as numpy's are.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
 from ..core.communication import _GOLDEN, _MUL1, _MUL2  # the link draws' splitmix64 constants
+from ..core.compiled import kernel
 from ..types import BoolArray, FloatArray
 from .layout import Consts, State, Step
 from .sums import np_sum
@@ -25,31 +25,31 @@ __all__ = ["advance_copy"]
 _EPS = float(np.finfo(np.float64).eps)  # np.sinc's stand-in for 0
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@kernel(error_model="numpy")
 def _maximum(a: float, b: float) -> float:
     """``np.maximum`` of two floats (NaN propagates)."""
     return a if a >= b or np.isnan(a) else b
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@kernel(error_model="numpy")
 def _minimum(a: float, b: float) -> float:
     """``np.minimum`` of two floats (NaN propagates)."""
     return a if a <= b or np.isnan(a) else b
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@kernel(error_model="numpy")
 def _clip(a: float, lo: float, hi: float) -> float:
     """``np.clip`` of a float."""
     return _minimum(_maximum(a, lo), hi)
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@kernel(error_model="numpy")
 def _x_over_tan(z: float) -> float:
     """z / tan(z), 1 at z = 0."""
     return 1.0 if z == 0.0 else z / np.tan(z)
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@kernel(error_model="numpy")
 def _sinc(z: float) -> float:
     """``np.sinc``: sin(pi z) / (pi z), with numpy's eps stand-in at 0."""
     y = np.pi * z
@@ -58,7 +58,7 @@ def _sinc(z: float) -> float:
     return np.sin(y) / y
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@kernel(error_model="numpy")
 def _move(c: Consts, s: State, e: int, out: Step, new: State) -> None:
     """One step of motion (docs/model.md §1, §9.4): new centres, headings and applied velocities.
 
@@ -96,7 +96,7 @@ def _move(c: Consts, s: State, e: int, out: Step, new: State) -> None:
         inputs[i, 0], inputs[i, 1] = v, omega
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@kernel(error_model="numpy")
 def _events(c: Consts, s: State, e: int, t: float, out: Step, new: State) -> None:
     """The outcome rules at the new centres and time t (docs/model.md §8, §9.1, §9.3).
 
@@ -178,7 +178,7 @@ def _events(c: Consts, s: State, e: int, t: float, out: Step, new: State) -> Non
         collision[i] = hit
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@kernel(error_model="numpy")
 def _top_two(h: FloatArray, active: BoolArray, lower: FloatArray, floor_share: float) -> None:
     """The hand-over floor (docs/model.md §3): ``floor_share`` for the two active robots with
     the largest h (ties to the lower index), 0 elsewhere, written into ``lower``."""
@@ -203,7 +203,7 @@ def _top_two(h: FloatArray, active: BoolArray, lower: FloatArray, floor_share: f
             lower[i] = floor_share
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@kernel(error_model="numpy")
 def _project_simplex(
     v: FloatArray,
     mask: BoolArray,
@@ -242,7 +242,7 @@ def _project_simplex(
         out[i] = _maximum(y[i] - theta, 0.0) + lower[i] if mask[i] and anyone else 0.0
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@kernel(error_model="numpy")
 def _split_global(
     alpha_old: FloatArray,
     held_old: FloatArray,
@@ -287,7 +287,7 @@ def _split_global(
             held[mm, i] = held_old[mm, i]
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@kernel(error_model="numpy")
 def _splitmix(z: np.uint64) -> np.uint64:
     """The splitmix64 finaliser of ``z + golden`` (wrapping uint64 arithmetic)."""
     z = z + _GOLDEN
@@ -296,7 +296,7 @@ def _splitmix(z: np.uint64) -> np.uint64:
     return z ^ (z >> np.uint64(31))
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@kernel(error_model="numpy")
 def _links(
     x: FloatArray, seed: int, k: int, comm_range: float, dropout: float, link: BoolArray
 ) -> None:
@@ -318,7 +318,7 @@ def _links(
             link[i, j] = link[j, i] = up
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@kernel(error_model="numpy")
 def _column_sums(a: FloatArray, out: FloatArray) -> None:
     """``np.sum(a, axis=-2)`` of a square ``a``: sequential over the rows, as numpy sums it."""
     out.fill(0.0)
@@ -327,7 +327,7 @@ def _column_sums(a: FloatArray, out: FloatArray) -> None:
             out[j] += a[i, j]
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@kernel(error_model="numpy")
 def _split_local(
     alpha_old: FloatArray,
     held_old: FloatArray,
@@ -424,7 +424,7 @@ def _split_local(
                 held[mm, i] = 0.0
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@kernel(error_model="numpy")
 def advance_copy(c: Consts, s: State, e: int, out: Step, new: State) -> None:
     """Copy e's motion, events and coefficient update: ``move`` then ``engine.advance``.
 

@@ -14,8 +14,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
+from ..core.compiled import kernel
 from ..safety.exact import _BISECTIONS, FEAS_TOL, _project_one
 from ..safety.problem import FilterStatus, RowKind
 from ..types import BoolArray, FloatArray, IntArray
@@ -36,7 +36,7 @@ _OK, _RELAXED = int(FilterStatus.OK), int(FilterStatus.RELAXED)
 _FALLBACK, _INVALID = int(FilterStatus.FALLBACK), int(FilterStatus.INVALID_INPUT)
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@kernel(error_model="numpy")
 def _kappa(code: int, gain: float, r: float) -> float:
     """Extended class-K function (docs/model.md §3): g r, g r|r| or g r^3 (``layout.CLASS_K``)."""
     if code == 0:
@@ -46,13 +46,13 @@ def _kappa(code: int, gain: float, r: float) -> float:
     return gain * math.pow(r, 3.0)
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@kernel(error_model="numpy")
 def _before(a: float, b: float) -> bool:
     """numpy's sort order of floats: a < b, NaN last."""
     return a < b or (math.isnan(b) and not math.isnan(a))
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@kernel(error_model="numpy")
 def _ranks(key: FloatArray, order: IntArray, rank: IntArray) -> None:
     """``rank`` of each entry of ``key`` in its stable ascending order (ties by index)."""
     for m in range(key.shape[0]):
@@ -65,7 +65,7 @@ def _ranks(key: FloatArray, order: IntArray, rank: IntArray) -> None:
         rank[order[q]] = q
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@kernel(error_model="numpy")
 def _control_points(
     x: FloatArray, heading: FloatArray, lookahead: FloatArray, unicycles: bool, p: FloatArray
 ) -> None:
@@ -78,7 +78,7 @@ def _control_points(
             p[i, 0], p[i, 1] = x[i, 0], x[i, 1]
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@kernel(error_model="numpy")
 def _deadline(
     center: FloatArray,
     radius: FloatArray,
@@ -103,7 +103,7 @@ def _deadline(
             h[m, i] = (deadline[m] - t) - (dist - (radius[m] - lookahead[i])) / speed[i]
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@kernel(error_model="numpy")
 def _reference(
     v_max: FloatArray,
     speed: FloatArray,
@@ -132,7 +132,7 @@ def _reference(
             u_ref[i, d] = scaled + -p2 * pull / (2.0 * p1)
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@kernel(error_model="numpy")
 def _min_level_slack(
     g: FloatArray, b: FloatArray, shift: FloatArray, v: float, hi: float, cands: FloatArray
 ) -> float:
@@ -152,7 +152,7 @@ def _min_level_slack(
     return hi
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@kernel(error_model="numpy")
 def _relax(
     g: FloatArray, b: FloatArray, level: IntArray, weight: FloatArray, v: float, cands: FloatArray
 ) -> FloatArray:
@@ -184,7 +184,7 @@ def _relax(
     return relaxed
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@kernel(error_model="numpy")
 def _solve_robot(
     ux: float,
     uy: float,
@@ -234,7 +234,7 @@ def _solve_robot(
     return u0, u1, status
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@kernel(error_model="numpy")
 def filter_copy(c: Consts, s: State, e: int, out: Step) -> None:
     """Reference (eq. 13) and filtered (eq. 19) velocities of copy ``e`` at the old state ``s``.
 

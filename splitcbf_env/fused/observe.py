@@ -27,8 +27,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
+from ..core.compiled import kernel
 from ..types import FloatArray, IntArray
 from .layout import Consts, State, Step
 from .sums import pairwise_sum
@@ -36,7 +36,7 @@ from .sums import pairwise_sum
 __all__ = ["coverage_copy", "observe_copy", "reward_copy"]
 
 
-@njit(cache=True, nogil=True, inline="always", error_model="numpy")
+@kernel(inline="always", error_model="numpy")
 def _put(obs: np.ndarray, i: int, col: int, value: float) -> int:
     """Write ``value`` clipped to [-1, 1] (NaN stays NaN) as float32 at ``obs[i, col]``.
 
@@ -50,7 +50,7 @@ def _put(obs: np.ndarray, i: int, col: int, value: float) -> int:
     return col + 1
 
 
-@njit(cache=True, nogil=True, inline="always", error_model="numpy")
+@kernel(inline="always", error_model="numpy")
 def _keep(best: FloatArray, k: int, count: int, d: float, j: int) -> int:
     """Insert entry ``j`` at distance ``d`` into the ``count`` sorted nearest; the new count.
 
@@ -71,7 +71,7 @@ def _keep(best: FloatArray, k: int, count: int, d: float, j: int) -> int:
     return count
 
 
-@njit(cache=True, nogil=True, inline="always", error_model="numpy")
+@kernel(inline="always", error_model="numpy")
 def _pad(obs: np.ndarray, i: int, col: int, count: int, slots: int, width: int) -> int:
     """Zero the ``slots - count`` unused slots of ``width`` entries from ``col``; the next column."""
     for _ in range((slots - count) * width):
@@ -80,7 +80,7 @@ def _pad(obs: np.ndarray, i: int, col: int, count: int, slots: int, width: int) 
     return col
 
 
-@njit(cache=True, nogil=True, inline="always", error_model="numpy")
+@kernel(inline="always", error_model="numpy")
 def _own(
     x: FloatArray,
     u: FloatArray,
@@ -100,7 +100,7 @@ def _own(
     return 5
 
 
-@njit(cache=True, nogil=True, inline="always", error_model="numpy")
+@kernel(inline="always", error_model="numpy")
 def _tasks(
     x: FloatArray,
     task_center: FloatArray,
@@ -130,7 +130,7 @@ def _tasks(
 _DIST = 3  # the column of the distance in the scratch rows of the slot entries
 
 
-@njit(cache=True, nogil=True, inline="always", error_model="numpy")
+@kernel(inline="always", error_model="numpy")
 def _nearest(
     rows: FloatArray,
     entries: int,
@@ -162,7 +162,7 @@ def _nearest(
     return start + (width + 1) * slots
 
 
-@njit(cache=True, nogil=True, inline="always", error_model="numpy")
+@kernel(inline="always", error_model="numpy")
 def _mate_rows(x: FloatArray, i: int, scale: float, rows: FloatArray) -> None:
     """Teammates relative to robot i, over L, at their squared scaled distance (any distance)."""
     for j in range(x.shape[0]):
@@ -171,7 +171,7 @@ def _mate_rows(x: FloatArray, i: int, scale: float, rows: FloatArray) -> None:
         rows[j, _DIST] = rows[j, 0] * rows[j, 0] + rows[j, 1] * rows[j, 1] if j != i else np.inf
 
 
-@njit(cache=True, nogil=True, inline="always", error_model="numpy")
+@kernel(inline="always", error_model="numpy")
 def _obstacle_rows(
     centre: FloatArray,
     velocity: FloatArray,
@@ -193,7 +193,7 @@ def _obstacle_rows(
         rows[k, _DIST] = surface if surface <= sense else np.inf
 
 
-@njit(cache=True, nogil=True, inline="always", error_model="numpy")
+@kernel(inline="always", error_model="numpy")
 def _target_rows(
     targets: FloatArray,
     detected: np.ndarray,
@@ -211,7 +211,7 @@ def _target_rows(
         rows[p, _DIST] = dist if dist <= sense and not detected[p] else np.inf
 
 
-@njit(cache=True, nogil=True, inline="always", error_model="numpy")
+@kernel(inline="always", error_model="numpy")
 def _observe(
     c: Consts,
     x: FloatArray,
@@ -246,7 +246,7 @@ def _observe(
         _nearest(rows, p, 2, k_targets, obs, i, col, best)
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@kernel(error_model="numpy")
 def observe_copy(c: Consts, s: State, e: int, out: Step) -> None:
     """``out.obs[e]`` ``(N, D)`` float32 at state ``s`` with ``out.u[e]`` as the last velocities.
 
@@ -268,14 +268,14 @@ def observe_copy(c: Consts, s: State, e: int, out: Step) -> None:
     )
 
 
-@njit(cache=True, nogil=True, inline="always", error_model="numpy")
+@kernel(inline="always", error_model="numpy")
 def _energy(u: FloatArray, v_max: FloatArray, dt: float, out: FloatArray) -> None:
     """Every robot's energy term |u_i|^2 / v_i^2 * dt into ``out``."""
     for i in range(u.shape[0]):
         out[i] = (u[i, 0] * u[i, 0] + u[i, 1] * u[i, 1]) / (v_max[i] * v_max[i]) * dt
 
 
-@njit(cache=True, nogil=True, inline="always", error_model="numpy")
+@kernel(inline="always", error_model="numpy")
 def _count(flags: np.ndarray) -> int:
     """How many of ``flags`` are set."""
     total = 0
@@ -290,7 +290,7 @@ _Weights = tuple[float, float, float, float]
 """The reward weights (target, task bonus, energy, miss penalty)."""
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@kernel(error_model="numpy")
 def _team_rewards(events: _Events, weights: _Weights, reward: FloatArray) -> None:
     """The team's detections, tasks and misses less the mean energy, for every robot.
 
@@ -305,7 +305,7 @@ def _team_rewards(events: _Events, weights: _Weights, reward: FloatArray) -> Non
         reward[i] = value
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@kernel(error_model="numpy")
 def _robot_rewards(
     x: FloatArray,
     targets: FloatArray,
@@ -334,7 +334,7 @@ def _robot_rewards(
         reward[i] = w_target * found + w_task * solved - w_energy * reward[i] - w_miss * misses
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@kernel(error_model="numpy")
 def _rewards(
     team: bool,
     u: FloatArray,
@@ -357,7 +357,7 @@ def _rewards(
         _robot_rewards(x, targets, reach, satisfied_by, events, weights, reward)
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@kernel(error_model="numpy")
 def reward_copy(c: Consts, s: State, e: int, out: Step) -> None:
     """``out.reward[e]`` ``(N,)`` for the step that applied ``out.u[e]`` with its events.
 
@@ -371,7 +371,7 @@ def reward_copy(c: Consts, s: State, e: int, out: Step) -> None:
     _rewards(c.r_team, out.u[e], c.v_max, c.dt, robot, events, weights, out.reward[e])
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@kernel(error_model="numpy")
 def coverage_copy(c: Consts, s: State, e: int, out: Step) -> None:
     """``out.coverage_grad[e]`` ``(N, 2)``: dH/dx over the sensed, undetected targets (eq. 13).
 

@@ -14,8 +14,8 @@ import os
 from concurrent.futures import ThreadPoolExecutor
 
 import numba
-from numba import njit
 
+from ..core.compiled import kernel, notify_first_compile
 from ..core.observations import ObservationConfig
 from ..core.rewards import RewardConfig
 from ..core.world import World, WorldState
@@ -34,6 +34,9 @@ PARALLEL_MIN_COPIES = 64
 THREADS = int(numba.config.NUMBA_NUM_THREADS)  # type: ignore[attr-defined]
 """Threads for large batches: numba's thread count (the CPUs, or ``NUMBA_NUM_THREADS``)."""
 
+COMPILING = "the fused env step (numba; about 25 s of CPU)"
+"""What the first step compiles, for the notice on stderr before a cold compile."""
+
 _POOL: tuple[int, ThreadPoolExecutor] | None = None
 
 
@@ -45,7 +48,7 @@ def _pool() -> ThreadPoolExecutor:
     return _POOL[1]
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@kernel(error_model="numpy")
 def _run(c: Consts, s: State, out: Step, new: State, start: int, stop: int) -> None:
     """Step copies ``start .. stop - 1`` (the GIL is released: threads run chunks at once)."""
     for e in range(start, stop):
@@ -84,6 +87,7 @@ class FusedStep:
         new, out = allocate(self.consts, batch)
         out.action[...] = action
         args = (self.consts, to_state(state), out, new)
+        notify_first_compile(_run, COMPILING)
         chunks = min(THREADS, batch // PARALLEL_MIN_COPIES)
         if chunks < 2:
             _run(*args, 0, batch)

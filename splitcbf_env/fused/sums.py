@@ -8,8 +8,8 @@ bit matter, so the kernels sum in exactly that order.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
+from ..core.compiled import kernel
 from ..types import FloatArray
 
 __all__ = ["np_sum", "pairwise_sum"]
@@ -17,7 +17,7 @@ __all__ = ["np_sum", "pairwise_sum"]
 _BLOCK = 128  # numpy's PW_BLOCKSIZE
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@kernel(error_model="numpy")
 def _block_sum(a: FloatArray, start: int, n: int) -> float:
     """numpy's sum of one run of at most 128 float64: in order below 8, else in 8 lanes."""
     if n < 8:
@@ -40,7 +40,7 @@ def _block_sum(a: FloatArray, start: int, n: int) -> float:
     return res
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@kernel(error_model="numpy")
 def pairwise_sum(a: FloatArray, start: int, n: int) -> float:
     """``np.sum(a[start:start + n])`` as numpy adds a contiguous float64 run, bit for bit.
 
@@ -72,7 +72,7 @@ def pairwise_sum(a: FloatArray, start: int, n: int) -> float:
     return sums[0]
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@kernel(error_model="numpy")
 def np_sum(a: FloatArray) -> float:
     """``np.sum`` of a contiguous 1-D float64 array, bit for bit."""
     return pairwise_sum(a, 0, a.shape[0])

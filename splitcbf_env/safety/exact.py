@@ -16,9 +16,9 @@ feasibility test; then u_ref is projected onto the relaxed set.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
 from ..core.barriers import sq_norm
+from ..core.compiled import kernel
 from ..types import BoolArray, FloatArray
 from .problem import FilterProblem, FilterResult, FilterStatus
 
@@ -40,7 +40,7 @@ def normalise_rows(problem: FilterProblem) -> tuple[FloatArray, FloatArray, Bool
     return g, b, live, zero_slack
 
 
-@njit(cache=True, nogil=True)
+@kernel()
 def _feasible(cx: float, cy: float, g: FloatArray, b: FloatArray, v: float, tol: float) -> bool:
     """Is (cx, cy) in the disc and every finite row, to ``tol``?"""
     if not cx * cx + cy * cy <= (v + tol) * (v + tol):  # written so NaN is infeasible
@@ -51,7 +51,7 @@ def _feasible(cx: float, cy: float, g: FloatArray, b: FloatArray, v: float, tol:
     return True
 
 
-@njit(cache=True, nogil=True)
+@kernel()
 def _project_one(
     ux: float, uy: float, g: FloatArray, b: FloatArray, v: float, cands: FloatArray
 ) -> tuple[float, float, bool]:
@@ -94,7 +94,7 @@ def _project_one(
     return bx, by, np.isfinite(best)
 
 
-@njit(cache=True, nogil=True)
+@kernel()
 def _project_batch(
     u_ref: FloatArray, g: FloatArray, b: FloatArray, v: FloatArray
 ) -> tuple[FloatArray, BoolArray]:

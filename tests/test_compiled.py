@@ -1,0 +1,110 @@
+"""The kernels' decorator: a disk cache where one is writable, memory otherwise; the cold notice.
+
+Tests run as root, which ignores permission bits, so unwritable locations are made by putting a
+regular file where numba needs a folder (a folder cannot be made under a file, not even by root).
+"""
+
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from splitcbf_env.core import compiled
+from splitcbf_env.fused.step import COMPILING
+
+ROOT = Path(__file__).resolve().parents[1]
+NO_CACHE = "no writable numba cache"
+
+
+def _run(code: str, cwd: Path, **env: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-c", code],
+        env={**os.environ, "PYTHONDONTWRITEBYTECODE": "1", **env},
+        cwd=cwd,
+        capture_output=True,
+        text=True,
+        timeout=600,
+        check=False,
+    )
+
+
+def test_no_writable_cache_compiles_in_memory_with_a_notice(tmp_path):
+    """A copy of the package with no writable __pycache__, NUMBA_CACHE_DIR, HOME or XDG cache
+    imports and steps an env (numba alone fails: "cannot cache function ...: no locator")."""
+    site = tmp_path / "site"
+    shutil.copytree(
+        ROOT / "splitcbf_env", site / "splitcbf_env", ignore=shutil.ignore_patterns("__pycache__")
+    )
+    for folder in [site / "splitcbf_env", *(site / "splitcbf_env").rglob("*")]:
+        if folder.is_dir():
+            (folder / "__pycache__").write_text("")
+    blocked = tmp_path / "blocked"
+    blocked.write_text("")
+    code = (
+        "import numpy as np, splitcbf_env\n"
+        "from splitcbf_env.core import compiled\n"
+        "env = splitcbf_env.BatchedEnv('paper_s1', 1, engine='reference'); env.reset(seed=0)\n"
+        "env.step(np.zeros((1, 5, 2)))\n"
+        "print(splitcbf_env.__file__, compiled.CACHE)\n"
+    )
+    proc = _run(
+        code,
+        tmp_path,
+        PYTHONPATH=str(site),
+        NUMBA_CACHE_DIR=str(blocked / "numba"),
+        HOME=str(blocked / "home"),
+        XDG_CACHE_HOME=str(blocked / "cache"),
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert proc.stdout.split() == [str(site / "splitcbf_env" / "__init__.py"), "False"]
+    assert [line for line in proc.stderr.splitlines() if NO_CACHE in line] == [proc.stderr.strip()]
+
+
+def test_a_writable_cache_is_used():
+    assert compiled.CACHE
+    assert compiled.cache_writable()
+
+
+_TINY = """
+from splitcbf_env.core.compiled import kernel, notify_first_compile
+
+@kernel(error_model="numpy")
+def twice(x: float) -> float:
+    return 2.0 * x
+"""
+
+
+def test_the_first_compile_is_announced_once_per_cache(tmp_path):
+    """A fresh cache: one line before the compile; the next process (cache warm) is silent."""
+    (tmp_path / "tiny.py").write_text(_TINY)
+    code = (
+        "from tiny import notify_first_compile, twice\n"
+        "for _ in range(2):\n"
+        "    notify_first_compile(twice, 'the tiny kernel')\n"
+        "    assert twice(1.5) == 3.0\n"
+    )
+    cache = str(tmp_path / "cache")
+    cold, warm = (_run(code, tmp_path, NUMBA_CACHE_DIR=cache) for _ in range(2))
+    assert cold.returncode == 0 and warm.returncode == 0, cold.stderr + warm.stderr
+    assert cold.stderr == "splitcbf-env: compiling the tiny kernel (once per install)\n"
+    assert warm.stderr == ""
+    (tmp_path / "tiny.py").write_text(_TINY + "\n# edited: the cached code is stale\n")
+    assert "compiling the tiny kernel" in _run(code, tmp_path, NUMBA_CACHE_DIR=cache).stderr
+
+
+@pytest.mark.slow
+def test_the_fused_step_announces_its_cold_compile(tmp_path):
+    """The env's first fused step with an empty cache prints the notice; a warm run does not."""
+    code = (
+        "import numpy as np, splitcbf_env\n"
+        "env = splitcbf_env.BatchedEnv('paper_s1', 1, engine='fused'); env.reset(seed=0)\n"
+        "env.step(np.zeros((1, 5, 2))); env.step(np.zeros((1, 5, 2)))\n"
+    )
+    cache = str(tmp_path / "cache")
+    cold, warm = (_run(code, tmp_path, NUMBA_CACHE_DIR=cache) for _ in range(2))
+    assert cold.returncode == 0 and warm.returncode == 0, cold.stderr + warm.stderr
+    assert cold.stderr == f"splitcbf-env: compiling {COMPILING} (once per install)\n"
+    assert warm.stderr == ""

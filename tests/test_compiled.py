@@ -31,6 +31,14 @@ def _run(code: str, cwd: Path, **env: str) -> subprocess.CompletedProcess[str]:
     )
 
 
+def _cold_then_warm(code: str, tmp_path: Path) -> tuple[str, str]:
+    """stderr of ``code`` run twice with one fresh numba cache folder."""
+    cache = str(tmp_path / "cache")
+    cold, warm = (_run(code, tmp_path, NUMBA_CACHE_DIR=cache) for _ in range(2))
+    assert cold.returncode == 0 and warm.returncode == 0, cold.stderr + warm.stderr
+    return cold.stderr, warm.stderr
+
+
 def test_no_writable_cache_compiles_in_memory_with_a_notice(tmp_path):
     """A copy of the package with no writable __pycache__, NUMBA_CACHE_DIR, HOME or XDG cache
     imports and steps an env (numba alone fails: "cannot cache function ...: no locator")."""
@@ -86,13 +94,13 @@ def test_the_first_compile_is_announced_once_per_cache(tmp_path):
         "    notify_first_compile(twice, 'the tiny kernel')\n"
         "    assert twice(1.5) == 3.0\n"
     )
-    cache = str(tmp_path / "cache")
-    cold, warm = (_run(code, tmp_path, NUMBA_CACHE_DIR=cache) for _ in range(2))
-    assert cold.returncode == 0 and warm.returncode == 0, cold.stderr + warm.stderr
-    assert cold.stderr == "splitcbf-env: compiling the tiny kernel (once per install)\n"
-    assert warm.stderr == ""
+    assert _cold_then_warm(code, tmp_path) == (
+        "splitcbf-env: compiling the tiny kernel (once per install)\n",
+        "",
+    )
     (tmp_path / "tiny.py").write_text(_TINY + "\n# edited: the cached code is stale\n")
-    assert "compiling the tiny kernel" in _run(code, tmp_path, NUMBA_CACHE_DIR=cache).stderr
+    stale = _run(code, tmp_path, NUMBA_CACHE_DIR=str(tmp_path / "cache"))
+    assert "compiling the tiny kernel" in stale.stderr
 
 
 @pytest.mark.slow
@@ -103,8 +111,5 @@ def test_the_fused_step_announces_its_cold_compile(tmp_path):
         "env = splitcbf_env.BatchedEnv('paper_s1', 1, engine='fused'); env.reset(seed=0)\n"
         "env.step(np.zeros((1, 5, 2))); env.step(np.zeros((1, 5, 2)))\n"
     )
-    cache = str(tmp_path / "cache")
-    cold, warm = (_run(code, tmp_path, NUMBA_CACHE_DIR=cache) for _ in range(2))
-    assert cold.returncode == 0 and warm.returncode == 0, cold.stderr + warm.stderr
-    assert cold.stderr == f"splitcbf-env: compiling {COMPILING} (once per install)\n"
-    assert warm.stderr == ""
+    notice = f"splitcbf-env: compiling {COMPILING} (once per install)\n"
+    assert _cold_then_warm(code, tmp_path) == (notice, "")

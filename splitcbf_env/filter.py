@@ -96,7 +96,7 @@ def _check_no_overlap(world: World, state: WorldState) -> None:
     Bodies, and for unicycles also the filtered discs (radius + look-ahead about the look-ahead
     point, docs/dynamics.md), as the scenario's own starts are checked.
     """
-    views = [(None, "")]
+    views: list[tuple[FloatArray | None, str]] = [(None, "")]
     if np.any(world.unicycle):
         views.append((state.heading, " (look-ahead discs)"))
     for heading, where in views:

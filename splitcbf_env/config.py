@@ -7,7 +7,9 @@ validates itself at construction and raises :class:`ScenarioError` naming the of
 
 from __future__ import annotations
 
+import dataclasses
 import math
+import sys
 import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import MISSING, dataclass, field, fields
@@ -21,20 +23,27 @@ from .core.unicycle import point_speed
 
 __all__ = [
     "BUILTIN_SCENARIOS",
+    "MAX_NAME",
+    "MAX_SPLIT_STEP",
+    "MAX_STEPS",
+    "RANGES",
     "Communication",
     "Connectivity",
     "ControllerConfig",
     "Failure",
     "FastObstacleWarning",
     "Obstacle",
+    "Range",
     "Robot",
     "Scenario",
     "ScenarioError",
+    "ScenarioWarning",
     "Sensing",
     "Target",
     "Task",
     "UnreachableTaskWarning",
     "builtin_toml",
+    "check_randomize",
     "load_scenario",
     "scenario_from_dict",
     "scenario_to_toml",
@@ -58,52 +67,131 @@ class ScenarioError(ValueError):
     """A scenario field is missing, malformed or physically impossible."""
 
 
-class UnreachableTaskWarning(UserWarning):
+class ScenarioWarning(UserWarning):
+    """A scenario is accepted, but some guarantee of the controller cannot hold for it."""
+
+
+class UnreachableTaskWarning(ScenarioWarning):
     """No robot can reach a task before its deadline even at full speed from the start."""
 
 
-class FastObstacleWarning(UserWarning):
+class FastObstacleWarning(ScenarioWarning):
     """An obstacle moves at least as fast as some robot can move away from it (docs/dynamics.md)."""
 
 
-def _finite(name: str, value: object) -> float:
+def _num(x: float) -> str:
+    """``x`` as the README writes it: 1e6, 1e-6, 1e3, 10, 0.5."""
+    mantissa, exponent = f"{x:.15e}".split("e")
+    if abs(int(exponent)) < 3:
+        return f"{x:g}"
+    return f"{mantissa.rstrip('0').rstrip('.')}e{int(exponent)}"
+
+
+@dataclass(frozen=True, slots=True)
+class Range:
+    """The closed interval [low, high] (``[low, high)`` when ``open_high``) of a scenario number.
+
+    ``fields`` names the fields it bounds, as the README's "Scenario files" table lists them.
+    """
+
+    low: float
+    high: float
+    fields: str
+    open_high: bool = False
+
+    def __str__(self) -> str:
+        return f"[{_num(self.low)}, {_num(self.high)}{')' if self.open_high else ']'}"
+
+    def __contains__(self, value: float) -> bool:
+        return self.low <= value and (value < self.high if self.open_high else value <= self.high)
+
+    def rule(self, value: float) -> str:
+        """What ``value`` (outside the range) breaks, e.g. ``> 0`` or ``in [1e-6, 1e6]``."""
+        if value <= 0.0 < self.low:
+            return "> 0"
+        if value < 0.0 == self.low:
+            return ">= 0"
+        if self.open_high and value >= self.high:
+            return f"< {_num(self.high)}"
+        return f"in {self}"
+
+
+RANGES: dict[str, Range] = {
+    "dt": Range(1e-6, 10.0, "`dt` (s)"),
+    "duration": Range(1e-6, 1e6, "`horizon`, `tasks.deadline` (s)"),
+    "time": Range(0.0, 1e6, "`deadline_margin`, `failures.at` (s)"),
+    "coordinate": Range(-1e6, 1e6, "each coordinate of a `position` or `center`"),
+    "length": Range(1e-6, 1e6, "every `radius`, `lookahead`, `sensing.*`, `communication.range`"),
+    "randomize": Range(0.0, 1e6, "the start perturbation radius `randomize` (`--randomize`)"),
+    "speed": Range(1e-6, 1e6, "`v_max`"),
+    "velocity": Range(-1e6, 1e6, "each component of `obstacles.velocity`"),
+    "heading": Range(-1e3, 1e3, "`heading` (rad)"),
+    "turn_rate": Range(1e-6, 1e6, "`omega_max` (rad/s)"),
+    "gain": Range(1e-6, 1e6, "`controller.p1`, `controller.gain`"),
+    "weight": Range(0.0, 1e6, "`controller.p2`, `controller.p3`"),
+    "beta": Range(0.0, 1e3, "`controller.beta`"),
+    "floor_share": Range(0.0, 0.5, "`controller.floor_share`", open_high=True),
+    "dropout": Range(0.0, 1.0, "`communication.dropout`", open_high=True),
+}
+"""Every scenario number lies in one of these ranges; the README's "Scenario files" table lists
+them. Lengths are in the scenario's map units, times in seconds."""
+
+MAX_STEPS = 10_000_000
+"""The most integration steps ``horizon / dt`` a scenario may take."""
+
+MAX_SPLIT_STEP = 1e5
+"""The largest ``controller.beta * dt * (latest deadline)``: eq. 10's step, which keeps
+sum(alpha) = 1 to 1e-11."""
+
+MAX_NAME = 200
+"""The longest scenario name, in characters (it names output folders)."""
+
+
+def _show(value: object) -> str:
+    """A one-line, bounded repr of ``value`` for an error message."""
+    if isinstance(value, int) and not isinstance(value, bool) and abs(value) > 10**20:
+        return f"an integer of {len(str(abs(value)))} digits"
+    text = repr(value)
+    return text if len(text) <= 60 else f"{text[:57]}..."
+
+
+def _number(name: str, value: object, kind: str) -> float:
+    """``value`` as a float inside ``RANGES[kind]``, or a ScenarioError naming ``name``."""
     if isinstance(value, bool) or not isinstance(value, int | float):
-        raise ScenarioError(f"{name} must be a number, got {value!r}")
-    if not math.isfinite(value):
+        raise ScenarioError(f"{name} must be a number, got {_show(value)}")
+    if isinstance(value, float) and not math.isfinite(value):
         raise ScenarioError(f"{name} must be finite, got {value!r}")
+    bound = RANGES[kind]
+    if value not in bound:
+        raise ScenarioError(f"{name} must be {bound.rule(value)}, got {_show(value)}")
     return float(value)
 
 
-def _positive(name: str, value: object) -> float:
-    out = _finite(name, value)
-    if out <= 0.0:
-        raise ScenarioError(f"{name} must be > 0, got {value!r}")
-    return out
+def check_randomize(value: object) -> float:
+    """The start perturbation radius ``randomize`` as a float in ``RANGES["randomize"]``."""
+    return _number("randomize", value, "randomize")
 
 
-def _non_negative(name: str, value: object) -> float:
-    out = _finite(name, value)
-    if out < 0.0:
-        raise ScenarioError(f"{name} must be >= 0, got {value!r}")
-    return out
-
-
-def _fraction(name: str, value: object, below: float) -> float:
-    """``value`` in [0, below), or a ScenarioError naming ``name``."""
-    out = _non_negative(name, value)
-    if out >= below:
-        raise ScenarioError(f"{name} must be < {below:g}, got {value!r}")
-    return out
-
-
-def _point(name: str, value: object) -> tuple[float, float]:
+def _point(name: str, value: object, kind: str = "coordinate") -> tuple[float, float]:
     if isinstance(value, str) or not isinstance(value, Sequence) or len(value) != 2:
-        raise ScenarioError(f"{name} must be a pair [x, y], got {value!r}")
-    return (_finite(f"{name}[0]", value[0]), _finite(f"{name}[1]", value[1]))
+        raise ScenarioError(f"{name} must be a pair [x, y], got {_show(value)}")
+    return (_number(f"{name}[0]", value[0], kind), _number(f"{name}[1]", value[1], kind))
 
 
 def _set(obj: object, name: str, value: object) -> None:
     object.__setattr__(obj, name, value)
+
+
+_INTERNAL = frozenset({__file__, dataclasses.__file__, "<string>"})  # "<string>": dataclass code
+
+
+def _warn(message: str, category: type[ScenarioWarning]) -> None:
+    """Issue the warning attributed to the first caller outside this module (and the dataclass
+    machinery it goes through), so it names the user's line."""
+    frame, level = sys._getframe(), 1
+    while frame.f_back is not None and frame.f_code.co_filename in _INTERNAL:
+        frame, level = frame.f_back, level + 1
+    warnings.warn(message, category, stacklevel=level)
 
 
 @dataclass(frozen=True, slots=True)
@@ -130,8 +218,8 @@ class Robot:
 
     def __post_init__(self) -> None:
         _set(self, "position", _point("position", self.position))
-        _set(self, "radius", _positive("radius", self.radius))
-        _set(self, "v_max", _positive("v_max", self.v_max))
+        _set(self, "radius", _number("radius", self.radius, "length"))
+        _set(self, "v_max", _number("v_max", self.v_max, "speed"))
         if self.dynamics not in DYNAMICS:
             raise ScenarioError(f"dynamics must be one of {DYNAMICS}, got {self.dynamics!r}")
         if not self.is_unicycle:
@@ -142,12 +230,16 @@ class Robot:
                         f"{getattr(self, name)!r} for a single integrator"
                     )
             return
-        _set(self, "heading", _finite("heading", 0.0 if self.heading is None else self.heading))
+        _set(
+            self,
+            "heading",
+            _number("heading", 0.0 if self.heading is None else self.heading, "heading"),
+        )
         if self.omega_max is None:
             raise ScenarioError("omega_max is required for a unicycle")
-        _set(self, "omega_max", _positive("omega_max", self.omega_max))
+        _set(self, "omega_max", _number("omega_max", self.omega_max, "turn_rate"))
         look = 0.5 * self.radius if self.lookahead is None else self.lookahead
-        _set(self, "lookahead", _positive("lookahead", look))
+        _set(self, "lookahead", _number("lookahead", look, "length"))
 
     @property
     def is_unicycle(self) -> bool:
@@ -183,7 +275,7 @@ class _Disc:
 
     def __post_init__(self) -> None:
         _set(self, "center", _point("center", self.center))
-        _set(self, "radius", _positive("radius", self.radius))
+        _set(self, "radius", _number("radius", self.radius, "length"))
 
 
 @dataclass(frozen=True, slots=True)
@@ -194,7 +286,7 @@ class Task(_Disc):
 
     def __post_init__(self) -> None:
         _Disc.__post_init__(self)
-        _set(self, "deadline", _positive("deadline", self.deadline))
+        _set(self, "deadline", _number("deadline", self.deadline, "duration"))
 
 
 @dataclass(frozen=True, slots=True)
@@ -209,7 +301,7 @@ class Obstacle(_Disc):
 
     def __post_init__(self) -> None:
         _Disc.__post_init__(self)
-        _set(self, "velocity", _point("velocity", self.velocity))
+        _set(self, "velocity", _point("velocity", self.velocity, "velocity"))
 
     @property
     def speed(self) -> float:
@@ -250,10 +342,10 @@ class Sensing:
     footprint: float | None = None
 
     def __post_init__(self) -> None:
-        _set(self, "range", _positive("range", self.range))
-        _set(self, "detection_radius", _positive("detection_radius", self.detection_radius))
+        _set(self, "range", _number("range", self.range, "length"))
+        _set(self, "detection_radius", _number("detection_radius", self.detection_radius, "length"))
         if self.footprint is not None:
-            _set(self, "footprint", _positive("footprint", self.footprint))
+            _set(self, "footprint", _number("footprint", self.footprint, "length"))
 
     @property
     def sigma(self) -> float:
@@ -274,8 +366,8 @@ class Failure:
 
     def __post_init__(self) -> None:
         if isinstance(self.robot, bool) or not isinstance(self.robot, int) or self.robot < 0:
-            raise ScenarioError(f"robot must be a robot index (int >= 0), got {self.robot!r}")
-        _set(self, "at", _non_negative("at", self.at))
+            raise ScenarioError(f"robot must be a robot index (int >= 0), got {_show(self.robot)}")
+        _set(self, "at", _number("at", self.at, "time"))
 
 
 @dataclass(frozen=True, slots=True)
@@ -294,8 +386,8 @@ class Communication:
 
     def __post_init__(self) -> None:
         if self.range is not None:
-            _set(self, "range", _positive("range", self.range))
-        _set(self, "dropout", _fraction("dropout", self.dropout, 1.0))
+            _set(self, "range", _number("range", self.range, "length"))
+        _set(self, "dropout", _number("dropout", self.dropout, "dropout"))
 
 
 @dataclass(frozen=True, slots=True)
@@ -322,16 +414,16 @@ class ControllerConfig:
     floor_share: float = 0.05
 
     def __post_init__(self) -> None:
-        _set(self, "p1", _positive("p1", self.p1))
-        _set(self, "p2", _non_negative("p2", self.p2))
-        _set(self, "p3", _non_negative("p3", self.p3))
-        _set(self, "beta", _non_negative("beta", self.beta))
-        _set(self, "gain", _positive("gain", self.gain))
+        _set(self, "p1", _number("p1", self.p1, "gain"))
+        _set(self, "p2", _number("p2", self.p2, "weight"))
+        _set(self, "p3", _number("p3", self.p3, "weight"))
+        _set(self, "beta", _number("beta", self.beta, "beta"))
+        _set(self, "gain", _number("gain", self.gain, "gain"))
         if self.class_k not in CLASS_K_NAMES:
             raise ScenarioError(f"class_k must be one of {CLASS_K_NAMES}, got {self.class_k!r}")
         if self.protocol not in PROTOCOLS:
             raise ScenarioError(f"protocol must be one of {PROTOCOLS}, got {self.protocol!r}")
-        _set(self, "floor_share", _fraction("floor_share", self.floor_share, 0.5))
+        _set(self, "floor_share", _number("floor_share", self.floor_share, "floor_share"))
 
 
 @dataclass(frozen=True, slots=True)
@@ -364,13 +456,24 @@ class Scenario:
     communication: Communication | None = None
 
     def __post_init__(self) -> None:
-        if not isinstance(self.name, str) or not self.name:
-            raise ScenarioError(f"name must be a non-empty string, got {self.name!r}")
-        _set(self, "dt", _positive("dt", self.dt))
-        _set(self, "horizon", _positive("horizon", self.horizon))
-        _set(self, "deadline_margin", _non_negative("deadline_margin", self.deadline_margin))
+        if not isinstance(self.name, str) or not 0 < len(self.name) <= MAX_NAME:
+            raise ScenarioError(
+                f"name must be a string of 1 to {MAX_NAME} characters, got {_show(self.name)}"
+            )
+        try:
+            self.name.encode("utf-8")
+        except UnicodeEncodeError:
+            raise ScenarioError(f"name must be Unicode text, got {_show(self.name)}") from None
+        _set(self, "dt", _number("dt", self.dt, "dt"))
+        _set(self, "horizon", _number("horizon", self.horizon, "duration"))
+        _set(self, "deadline_margin", _number("deadline_margin", self.deadline_margin, "time"))
         if self.horizon < self.dt:
             raise ScenarioError(f"horizon ({self.horizon}) must be >= dt ({self.dt})")
+        if self.steps > MAX_STEPS:
+            raise ScenarioError(
+                f"horizon / dt must be at most {MAX_STEPS} steps, got {self.horizon:g} / "
+                f"{self.dt:g} = {self.horizon / self.dt:.3g}"
+            )
         for key, kind in (
             ("robots", Robot),
             ("tasks", Task),
@@ -386,9 +489,17 @@ class Scenario:
             raise ScenarioError("robots must list at least one robot")
         if not self.tasks:
             raise ScenarioError("tasks must list at least one task")
+        for key, kind, optional in (
+            ("controller", ControllerConfig, False),
+            ("sensing", Sensing, False),
+            ("connectivity", Connectivity, True),
+            ("communication", Communication, True),
+        ):
+            value = getattr(self, key)
+            if not isinstance(value, kind) and not (optional and value is None):
+                raise ScenarioError(f"{key} must be a {kind.__name__} object")
         self._check_unicycles()
-        if self.communication is not None and not isinstance(self.communication, Communication):
-            raise ScenarioError("communication must be a Communication object")
+        self._check_splitting()
         self._check_failures()
         self._check_geometry()
         self._warn_unreachable()
@@ -421,13 +532,24 @@ class Scenario:
                         "disc shrunk by it"
                     )
 
+    def _check_splitting(self) -> None:
+        """Eq. 10 moves alpha by up to dt beta alpha h per step with h <= the deadline; beyond
+        :data:`MAX_SPLIT_STEP` rounding makes sum(alpha) drift from 1 (by 3e-17 times the product)."""
+        latest = max(task.deadline for task in self.tasks)
+        step = self.controller.beta * self.dt * latest
+        if step > MAX_SPLIT_STEP:
+            raise ScenarioError(
+                f"controller.beta * dt * the latest deadline must be <= {_num(MAX_SPLIT_STEP)}, "
+                f"got {self.controller.beta:g} * {self.dt:g} * {latest:g} = {step:.3g}"
+            )
+
     def _check_failures(self) -> None:
         first: dict[int, int] = {}
         for f, failure in enumerate(self.failures):
             if failure.robot >= len(self.robots):
                 raise ScenarioError(
-                    f"failures[{f}].robot: unknown robot index {failure.robot}; the scenario has "
-                    f"{len(self.robots)} robots (0-{len(self.robots) - 1})"
+                    f"failures[{f}].robot: unknown robot index {_show(failure.robot)}; the "
+                    f"scenario has {len(self.robots)} robots (0-{len(self.robots) - 1})"
                 )
             if failure.robot in first:
                 raise ScenarioError(
@@ -468,11 +590,10 @@ class Scenario:
                 (math.dist(r.position, task.center) - task.radius) / r.v_max for r in self.robots
             )
             if best > task.deadline:
-                warnings.warn(
+                _warn(
                     f"tasks[{m}] cannot be reached before its deadline {task.deadline} s by any "
                     f"robot at full speed (fastest needs {best:.2f} s)",
                     UnreachableTaskWarning,
-                    stacklevel=3,
                 )
 
     def escape_speed(self, i: int) -> float:
@@ -491,12 +612,11 @@ class Scenario:
         slowest = int(min(range(len(speeds)), key=speeds.__getitem__))
         for k, obs in enumerate(self.obstacles):
             if obs.speed > 0.0 and obs.speed >= speeds[slowest]:
-                warnings.warn(
+                _warn(
                     f"obstacles[{k}] moves at {obs.speed:.3g}, not slower than robots[{slowest}] "
                     f"can move away ({speeds[slowest]:.3g}): the filter cannot guarantee "
                     "clearance from it",
                     FastObstacleWarning,
-                    stacklevel=3,
                 )
 
 
@@ -563,6 +683,24 @@ def builtin_toml(name: str) -> str:
     return resources.files("splitcbf_env.scenarios").joinpath(f"{name}.toml").read_text("utf-8")
 
 
+def _read(path: Path) -> str:
+    """The text of a scenario file, or a one-line ScenarioError."""
+    try:
+        data = path.read_bytes() if path.is_file() else None
+    except OSError as exc:
+        raise ScenarioError(f"{_show(str(path))}: cannot read: {exc.strerror}") from None
+    if data is None:
+        raise ScenarioError(
+            f"scenario {_show(str(path))} is neither a built-in {BUILTIN_SCENARIOS} nor a file"
+        )
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(
+            f"{_show(str(path))}: not a TOML text file (invalid UTF-8 at byte {exc.start})"
+        ) from None
+
+
 def load_scenario(source: str | Path | Scenario) -> Scenario:
     """Return a scenario from a :class:`Scenario`, a built-in name or a TOML file path."""
     if isinstance(source, Scenario):
@@ -570,12 +708,7 @@ def load_scenario(source: str | Path | Scenario) -> Scenario:
     if isinstance(source, str) and source in BUILTIN_SCENARIOS:
         text = builtin_toml(source)
     else:
-        path = Path(source)
-        if not path.is_file():
-            raise ScenarioError(
-                f"scenario {str(source)!r} is neither a built-in {BUILTIN_SCENARIOS} nor a file"
-            )
-        text = path.read_text("utf-8")
+        text = _read(Path(source))
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
@@ -583,9 +716,28 @@ def load_scenario(source: str | Path | Scenario) -> Scenario:
     return scenario_from_dict(data)
 
 
+_ESCAPES = {
+    '"': '\\"',
+    "\\": "\\\\",
+    "\b": "\\b",
+    "\t": "\\t",
+    "\n": "\\n",
+    "\f": "\\f",
+    "\r": "\\r",
+}
+
+
+def _toml_string(text: str) -> str:
+    """``text`` as a TOML basic string: quotes, backslashes and control characters escaped."""
+    chars = (
+        _ESCAPES.get(c, f"\\u{ord(c):04x}" if ord(c) < 0x20 or ord(c) == 0x7F else c) for c in text
+    )
+    return '"' + "".join(chars) + '"'
+
+
 def _toml_value(value: object) -> str:
     if isinstance(value, str):
-        return f'"{value}"'
+        return _toml_string(value)
     if isinstance(value, tuple):
         return "[" + ", ".join(_toml_value(v) for v in value) + "]"
     return repr(value)

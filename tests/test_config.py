@@ -1,26 +1,41 @@
-"""Scenario configuration: built-ins, TOML round trips, and every bad field's error."""
+"""Scenario configuration: built-ins, TOML round trips (hostile names included), every bad field's
+error, the documented ranges of every number and their edges."""
 
 import math
+import random
 import re
 import warnings
 from dataclasses import replace
+from pathlib import Path
 
+import numpy as np
 import pytest
+import tomllib
 
 from splitcbf_env.cli import main
 from splitcbf_env.config import (
     BUILTIN_SCENARIOS,
+    MAX_SPLIT_STEP,
+    MAX_STEPS,
+    RANGES,
     Communication,
     ControllerConfig,
     Failure,
+    FastObstacleWarning,
+    Range,
     Robot,
+    Scenario,
     ScenarioError,
+    ScenarioWarning,
+    Task,
     UnreachableTaskWarning,
     builtin_toml,
+    check_randomize,
     load_scenario,
     scenario_from_dict,
     scenario_to_toml,
 )
+from splitcbf_env.simulate import simulate
 
 BASE = """
 name = "t"
@@ -282,3 +297,221 @@ def test_failure_builtin_is_paper_s1_with_the_largest_share_failing():
     s, paper = load_scenario("failure"), load_scenario("paper_s1")
     assert s.robots == paper.robots and s.tasks == paper.tasks and s.controller == paper.controller
     assert s.failures == (Failure(1, 5.0),)  # robot 1 holds the largest share (0.274) at t = 0
+
+
+HOSTILE = [
+    ("dt = 0.05", "dt = 1e-320", "dt must be in [1e-6, 10], got 1e-320"),
+    (
+        "radius = 20.0",
+        "radius = 1" + "0" * 399,
+        "tasks[0].radius must be in [1e-6, 1e6], got an integer of 400 digits",
+    ),
+    ("p1 = 0.5", "p1 = 5e-324", "controller.p1 must be in [1e-6, 1e6], got 5e-324"),
+    ("range = 100.0", "range = 1e-300", "sensing.range must be in [1e-6, 1e6], got 1e-300"),
+    (
+        "dt = 0.05\nhorizon = 20.0",
+        "dt = 1e-9\nhorizon = 1e12",
+        "dt must be in [1e-6, 10], got 1e-09",
+    ),
+    (
+        "dt = 0.05",
+        "dt = 1e-6",
+        "horizon / dt must be at most 10000000 steps, got 20 / 1e-06 = 2e+07",
+    ),
+    ("deadline = 15.0", "deadline = 1e300", "tasks[0].deadline must be in [1e-6, 1e6], got 1e+300"),
+    (
+        "position = [100.0, 0.0]",
+        "position = [1e200, 1e200]",
+        "robots[1].position[0] must be in [-1e6, 1e6], got 1e+200",
+    ),
+    (
+        "p1 = 0.5",
+        "p1 = 0.5\nbeta = 1e12",
+        "controller.beta must be in [0, 1e3], got 1000000000000.0",
+    ),
+    (
+        "p1 = 0.5",
+        "p1 = 0.5\nbeta = 1000.0\n[[tasks]]\ncenter = [0.0, 300.0]\nradius = 9.0\ndeadline = 3e3",
+        "controller.beta * dt * the latest deadline must be <= 1e5, got 1000 * 0.05 * 3000 = 1.5e+05",
+    ),
+    (
+        "radius = 10.0",
+        "radius = 10.0\nvelocity = [0.0, -2e6]",
+        "obstacles[0].velocity[1] must be in",
+    ),
+    ("center = [50.0, 80.0]", "center = [50.0, -1e7]", "obstacles[0].center[1] must be in"),
+    (
+        "range = 100.0",
+        "range = 100.0\nfootprint = 1e-7",
+        "sensing.footprint must be in [1e-6, 1e6]",
+    ),
+    ("p1 = 0.5", "p1 = 0.5\np3 = 1e7", "controller.p3 must be in [0, 1e6], got 10000000.0"),
+    (
+        'name = "t"',
+        f'name = "{"n" * 201}"',
+        "name must be a string of 1 to 200 characters, got 'nnn",
+    ),
+    (
+        "deadline = 15.0",
+        "deadline = 15.0\n[[failures]]\nrobot = " + "7" * 400 + "\nat = 1.0",
+        "integer of 400 digits",
+    ),
+]
+
+
+@pytest.mark.parametrize(("old", "new", "message"), HOSTILE)
+def test_hostile_number_is_refused_naming_the_field(tmp_path, old, new, message):
+    assert old in BASE
+    with pytest.raises(ScenarioError, match=re.escape(message)) as err:
+        load_text(tmp_path, BASE.replace(old, new, 1))
+    assert "\n" not in str(err.value) and len(str(err.value)) < 200
+
+
+def test_unicycle_heading_is_bounded():
+    with pytest.raises(
+        ScenarioError, match=re.escape("heading must be in [-1e3, 1e3], got 10000.0")
+    ):
+        Robot((0.0, 0.0), dynamics="unicycle", heading=1e4, omega_max=1.0)
+
+
+def test_name_that_cannot_be_written_is_refused():
+    data = tomllib.loads(BASE)
+    with pytest.raises(ScenarioError, match="name must be Unicode text"):
+        scenario_from_dict({**data, "name": "lone \ud800 surrogate"})
+
+
+@pytest.mark.parametrize("value", [1e308, -1.0, math.nan, math.inf, "1", True, 10**400])
+def test_randomize_radius_is_bounded(value):
+    with pytest.raises(ScenarioError, match=r"^randomize must be"):
+        check_randomize(value)
+
+
+def test_randomize_edges_are_accepted():
+    assert check_randomize(0) == 0.0 and check_randomize(1e6) == 1e6
+
+
+@pytest.mark.parametrize("data", [bytes(range(128, 256)), random.Random(0).randbytes(4096)])
+def test_binary_scenario_file_is_one_clean_line(tmp_path, capsys, data):
+    path = tmp_path / "noise.toml"
+    path.write_bytes(data)
+    with pytest.raises(ScenarioError, match=r"not a TOML text file \(invalid UTF-8 at byte \d+\)"):
+        load_scenario(path)
+    assert main(["simulate", "--scenario", str(path), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "not a TOML text file" in err and "Traceback" not in err
+
+
+def test_unreadable_source_is_a_scenario_error():
+    with pytest.raises(ScenarioError, match=r"^.x+\.\.\.: cannot read: "):
+        load_scenario("x" * 5000)
+
+
+@pytest.mark.parametrize("kind", sorted(RANGES))
+def test_range_edges(kind):
+    r = RANGES[kind]
+    below, above = math.nextafter(r.low, -math.inf), math.nextafter(r.high, math.inf)
+    assert r.low in r and below not in r and above not in r
+    assert (r.high in r) is not r.open_high
+    assert math.nextafter(r.high, -math.inf) in r
+
+
+def test_edge_values_inside_the_ranges_load(tmp_path):
+    """Values on the closed ends of the ranges (and exactly MAX_STEPS steps) are accepted."""
+    text = (
+        BASE.replace("dt = 0.05", "dt = 1e-6")
+        .replace("horizon = 20.0", "horizon = 10.0")
+        .replace("deadline = 15.0", "deadline = 1e6")
+        .replace("position = [0.0, 0.0]", "position = [-1e6, 1e6]\nv_max = 1e6\nradius = 1e-6")
+        .replace("p1 = 0.5", "p1 = 1e-6\np2 = 1e6\np3 = 1e6\nbeta = 1000.0\ngain = 1e6")
+        .replace("range = 100.0", "range = 1e-6\ndetection_radius = 1e6\nfootprint = 1e-6")
+        .replace("radius = 10.0", "radius = 1e6\nvelocity = [-1e6, 1e6]")
+        .replace("center = [50.0, 80.0]", "center = [1e6, -1e6]")
+    )
+    with pytest.warns(FastObstacleWarning, match=r"obstacles\[0\] moves at 1.41e\+06"):
+        s = load_text(tmp_path, text)
+    assert s.steps == MAX_STEPS and s.robots[0].position == (-1e6, 1e6)
+    assert s.controller.beta * s.dt * s.tasks[0].deadline == 1e3
+    coarse = load_text(tmp_path, BASE.replace("dt = 0.05", "dt = 10.0"))
+    assert coarse.steps == 2
+    with pytest.raises(ScenarioError, match="horizon / dt"):
+        replace(s, horizon=10.000001)
+
+
+def test_largest_split_step_keeps_alpha_summing_to_one(tmp_path):
+    """At beta dt deadline = MAX_SPLIT_STEP the coefficients of eq. 10 still sum to 1 (1e-9)."""
+    text = (
+        BASE.replace("dt = 0.05", "dt = 1.0")
+        .replace("horizon = 20.0", "horizon = 30.0")
+        .replace("deadline = 15.0", f"deadline = {MAX_SPLIT_STEP}")
+        .replace("p1 = 0.5", "p1 = 0.5\nbeta = 1.0")
+    )
+    s = load_text(tmp_path, text)
+    total = simulate(s)[0].alpha.sum(axis=-1)
+    assert np.abs(total - 1.0).max() < 1e-9
+    with pytest.raises(ScenarioError, match="latest deadline"):
+        replace(s, controller=replace(s.controller, beta=1.0 + 1e-9))
+
+
+def test_readme_lists_every_range():
+    readme = (Path(__file__).parents[1] / "README.md").read_text("utf-8")
+    section = readme.split("## Scenario files")[1].split("\n## ")[0]
+    for r in RANGES.values():
+        assert f"| {r.fields} | {r} |" in section
+    assert "at most 1e7 steps" in section and MAX_STEPS == 10**7
+    assert "at most 1e5" in section and MAX_SPLIT_STEP == 1e5
+    assert str(Range(0.0, 0.5, "", open_high=True)) == "[0, 0.5)"
+
+
+HOSTILE_NAMES = [
+    'say "hi"',
+    "back\\slash\\",
+    "new\nline\r\n",
+    "ünïcødé ✓ 日本語 🤖",
+    "a]b = c",
+    '"\nname = "injected"\ndt = 1.0\n#',
+    '[controller]\nbeta = 9\n"',
+    "\x00\x01\x08\t\x0b\x0c\x1b\x1f\x7f ctrl",
+    "'single' \"\"\" '''",
+    "\\u0041 \\n literal",
+    "\u2028\u2029\ufeff",
+]
+
+
+@pytest.mark.parametrize("name", HOSTILE_NAMES)
+def test_hostile_name_round_trips_through_toml(tmp_path, name):
+    s = replace(load_text(tmp_path, BASE), name=name)
+    text = scenario_to_toml(s)
+    assert set(tomllib.loads(text)) == {
+        "name",
+        "dt",
+        "horizon",
+        "deadline_margin",
+        "controller",
+        "sensing",
+        "robots",
+        "tasks",
+        "obstacles",
+    }
+    again = load_text(tmp_path, text)
+    assert again == s and again.name == name
+
+
+def _unreachable() -> Scenario:
+    return Scenario("u", (Robot((0.0, 0.0)),), (Task((1000.0, 0.0), 10.0, 1.0),))
+
+
+def test_scenario_warnings_share_a_class_and_name_the_callers_line(tmp_path):
+    assert issubclass(UnreachableTaskWarning, ScenarioWarning)
+    assert issubclass(ScenarioWarning, UserWarning)
+    path = tmp_path / "far.toml"
+    path.write_text(BASE.replace("deadline = 15.0", "deadline = 1.0"))
+    for make in (
+        _unreachable,
+        lambda: load_scenario(path),
+        lambda: replace(_unreachable(), dt=0.1),
+    ):
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            make()
+        assert [w.category for w in caught] == [UnreachableTaskWarning] * len(caught) and caught
+        assert all(w.filename == __file__ for w in caught)

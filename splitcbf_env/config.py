@@ -2,7 +2,9 @@
 
 A scenario is everything docs/model.md §1 calls the world (robots, tasks, obstacles, targets,
 connectivity region, sensing) plus the controller constants of eq. 10 and eq. 13. Every class
-validates itself at construction and raises :class:`ScenarioError` naming the offending field.
+validates itself at construction and raises :class:`ScenarioError` naming the offending field;
+every number must be finite and inside its range in :data:`RANGES` (the README's "Scenario files"
+table). What is accepted but voids a guarantee gives a :class:`ScenarioWarning`.
 """
 
 from __future__ import annotations
@@ -432,7 +434,8 @@ class Scenario:
 
     Attributes:
         name: identifier used for output folders.
-        dt: integration step; horizon: episode length (both > 0, horizon >= dt).
+        dt: integration step; horizon: episode length (horizon >= dt, at most
+            :data:`MAX_STEPS` steps).
         deadline_margin: the barrier is enforced on h - (margin + dt) (docs/model.md §2), so
             while no deadline row is relaxed tasks finish at least this long before their
             deadlines.
@@ -533,8 +536,9 @@ class Scenario:
                     )
 
     def _check_splitting(self) -> None:
-        """Eq. 10 moves alpha by up to dt beta alpha h per step with h <= the deadline; beyond
-        :data:`MAX_SPLIT_STEP` rounding makes sum(alpha) drift from 1 (by 3e-17 times the product)."""
+        """Eq. 10 moves alpha by up to dt beta alpha h per step, h <= the latest deadline; rounding
+        moves sum(alpha) from 1 by about 6e-17 times that product (measured), 6e-12 at
+        :data:`MAX_SPLIT_STEP`."""
         latest = max(task.deadline for task in self.tasks)
         step = self.controller.beta * self.dt * latest
         if step > MAX_SPLIT_STEP:

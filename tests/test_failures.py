@@ -294,8 +294,40 @@ def test_pettingzoo_agent_of_a_failed_robot_terminates_once_then_leaves():
     assert env.world_state.t[0] == pytest.approx(5.0)  # the first step with t >= 5
     obs, _, term, _, infos = env.step({a: np.zeros(2) for a in env.agents})
     assert "robot_1" not in obs and "robot_1" not in term and "robot_1" not in infos
-    with pytest.raises(ValueError, match="robot_1"):
-        env.step({a: np.zeros(2) for a in [*env.agents, "robot_1"]})
+    with pytest.raises(ValueError, match="unknown agent 'robot_9'"):
+        env.step({**dict.fromkeys(env.agents, np.zeros(2)), "robot_9": np.zeros(2)})
+
+
+def test_actions_for_agents_that_left_are_ignored():
+    """TorchRL and BenchMARL send an action for every agent of a group, failed ones included."""
+    import splitcbf_env
+
+    envs = [splitcbf_env.parallel_env("failure", failure_rate=0.05) for _ in range(2)]
+    for env in envs:
+        env.reset(seed=1)
+    while envs[0].agents:
+        live = {a: np.full(2, 0.5) for a in envs[0].agents}
+        every = {a: np.full(2, -1.0) for a in envs[1].possible_agents} | live
+        a, b = envs[0].step(live), envs[1].step(every)
+        for x, y in zip(a[:4], b[:4], strict=True):
+            np.testing.assert_equal(x, y)
+        assert envs[0].agents == envs[1].agents
+    assert envs[0].world_state.failed[0].sum() >= 2  # robot_1 and a random one
+
+
+def test_aec_env_runs_through_failures():
+    import splitcbf_env
+
+    env = splitcbf_env.env("failure", failure_rate=0.05, max_cycles=150)
+    env.reset(seed=1)
+    ended = set()
+    for agent in env.agent_iter():
+        _, _, term, trunc, _ = env.last()
+        if term or trunc:
+            ended.add(agent)
+        env.step(None if term or trunc else np.full(2, 0.5, np.float32))
+    assert ended == set(env.possible_agents)
+    assert env.unwrapped.world_state.failed[0].sum() >= 2
 
 
 @pytest.mark.parametrize("mode", ["coverage", "velocity"])

@@ -58,8 +58,28 @@ def test_adapter_agents_leave_once_and_match_the_batched_env():
         assert terms["__all__"] or truncs["__all__"] or live.any()
     assert terms["__all__"] and not truncs["__all__"]  # every copy met its task: terminated
     assert len(set(ended_at.values())) > 1  # the copies ended at different steps
-    with pytest.raises(ValueError, match="unknown or finished agent"):
+    with pytest.raises(RuntimeError, match="episode is over"):
         env.step({agent_id(0, 0): np.zeros(2)})
+
+
+@pytest.mark.parametrize("kwargs", [{"scenario": "failure"}, {"failure_rate": 0.05}])
+def test_adapter_ignores_actions_of_agents_that_left(kwargs):
+    envs = [SplitCBFMultiAgentEnv({"num_envs": 2, "max_cycles": 150, **kwargs}) for _ in "ab"]
+    for env in envs:
+        env.reset(seed=1)
+    left = set()
+    while envs[0].agents:
+        live = {a: np.full(2, 0.5) for a in envs[0].agents}
+        every = dict.fromkeys(envs[1].possible_agents, np.full(2, -1.0)) | live
+        a, b = envs[0].step(live), envs[1].step(every)
+        for x, y in zip(a[:4], b[:4], strict=True):
+            np.testing.assert_equal(x, y)
+        assert not left & set(a[0])
+        left |= {k for k, v in a[2].items() if v and k != "__all__"}
+    assert envs[0].last.state.failed.any() and left
+    envs[0].reset(seed=1)
+    with pytest.raises(ValueError, match="unknown agent 'copy2_robot0'"):
+        envs[0].step({agent_id(2, 0): np.zeros(2)})
 
 
 @pytest.fixture(scope="module")

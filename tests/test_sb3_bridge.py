@@ -46,3 +46,20 @@ def test_seed_reaches_sub_envs_and_truncation_is_marked():
     for _ in range(40):
         _, _, dones, infos = venv.step(np.zeros((10, 2), np.float32))
     assert dones.all() and all(info["TimeLimit.truncated"] for info in infos)
+
+
+@pytest.mark.parametrize("kwargs", [{"scenario": "failure"}, {"failure_rate": 0.05}])
+def test_black_death_runs_through_failures(kwargs):
+    """SuperSuit's black death feeds zeros for a failed robot; its actions never reach the env.
+
+    (SuperSuit 3.11's ``black_death_v3`` never ends an episode: it tests ``term & trunc``.)
+    """
+    import supersuit as ss
+
+    venv = supersuit_vec_env(lambda: ss.black_death_v3(splitcbf_env.parallel_env(**kwargs)), 2)
+    venv.seed(0)
+    venv.reset()
+    for _ in range(120):
+        obs, rewards, _, _ = venv.step(np.full((venv.num_envs, 2), 0.5, np.float32))
+    dead = ~obs.any(axis=1)
+    assert dead.any() and not dead.all() and np.all(rewards[dead] == 0.0)

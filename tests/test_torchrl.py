@@ -26,3 +26,32 @@ def test_torchrl_pettingzoo_wrapper_checks_and_rolls_out_an_episode():
     td = env.rollout(max_steps=1000)
     assert td["next", "done"][-1].all() and not td["next", "done"][:-1].any()
     assert td["next", "robot", "info", "filter_status"].shape[-1:] == (5,)
+
+
+@pytest.mark.parametrize("kwargs", [{"scenario": "failure"}, {"failure_rate": 0.5}])
+def test_torchrl_runs_through_failures_with_a_mask(kwargs):
+    """TorchRL sends an action for every agent, failed ones too: the env ignores those."""
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="PettingZoo in TorchRL is tested")
+        env = torchrl_pettingzoo.PettingZooWrapper(
+            env=splitcbf_env.parallel_env(max_cycles=150, **kwargs),
+            group_map=None,
+            use_mask=True,
+            done_on_any=False,
+            categorical_actions=False,
+            seed=0,
+        )
+    td = env.rollout(max_steps=1000)
+    assert td.batch_size == (150,) and td["next", "done"][-1].all()
+    mask = td["next", "robot", "mask"][:-1]
+    assert mask[0].all() and not mask[-1].all()  # a robot failed and left mid-episode
+
+
+def test_without_a_mask_an_episode_ends_when_a_robot_fails():
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="PettingZoo in TorchRL is tested")
+        env = torchrl_pettingzoo.PettingZooWrapper(
+            env=splitcbf_env.parallel_env("failure"), use_mask=False, seed=0
+        )
+    td = env.rollout(max_steps=1000)  # TorchRL's default done_on_any: robot_1 fails at t = 5
+    assert td.batch_size == (100,) and td["next", "done"][-1].all()

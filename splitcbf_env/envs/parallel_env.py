@@ -14,8 +14,9 @@
 deadline stays enforced whatever the policy proposes. ``action_mode="velocity"``: the action is a
 nominal velocity in units of v_max, and the filter returns the closest safe velocity. Actions
 are float64-accepted; finite out-of-range actions are clipped to [-1, 1] and flagged
-(``info["action_clipped"]``); NaN/inf, wrong shapes, unknown or missing agents raise ``ValueError``
-naming the agent.
+(``info["action_clipped"]``); NaN/inf, wrong shapes, unknown or missing live agents raise
+``ValueError`` naming the agent. Actions for agents that already left (a failed robot) are ignored,
+since TorchRL and BenchMARL send one for every agent of a group.
 
 **Observations** (see :mod:`splitcbf_env.core.observations` for the field-by-field layout): own
 position and velocity, time left, per task (relative position, h, own alpha, satisfied,
@@ -180,16 +181,15 @@ class SplitCBFParallelEnv(ParallelEnv):
             raise TypeError(
                 f"actions must be a dict of agent -> action, got {type(actions).__name__}"
             )
-        unknown = sorted(set(actions) - set(self.agents))
+        unknown = sorted(map(str, set(actions) - set(self.possible_agents)))
         if unknown:
             raise ValueError(
-                f"action given for unknown or finished agent {unknown[0]!r}; "
-                f"live agents are {self.agents}"
+                f"action given for unknown agent {unknown[0]!r}; agents are {self.possible_agents}"
             )
         out = np.zeros((1, len(self.possible_agents), 2))
         for i, agent in enumerate(self.possible_agents):
             if agent not in self.agents:
-                continue  # a failed robot: its action is ignored (it stands still)
+                continue  # a finished agent (e.g. a failed robot): its action is ignored
             if agent not in actions:
                 raise ValueError(f"no action given for live agent {agent!r}")
             try:

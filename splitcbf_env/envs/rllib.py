@@ -99,10 +99,12 @@ class SplitCBFMultiAgentEnv(MultiAgentEnv):
         return dict(zip(self._ids[mask], dicts[mask], strict=True))
 
     def _actions(self, action_dict: MultiAgentDict) -> np.ndarray:
-        """The actions ``(E, N, 2)``; agents that left act zero (their copy idles)."""
-        unknown = sorted(map(str, set(action_dict) - set(self.agents)))
+        """The actions ``(E, N, 2)``; agents that left act zero (their actions are ignored)."""
+        if not self._live.any():
+            raise RuntimeError("the episode is over: call reset() before step()")
+        unknown = sorted(map(str, set(action_dict) - set(self.possible_agents)))
         if unknown:
-            raise ValueError(f"action given for unknown or finished agent {unknown[0]!r}")
+            raise ValueError(f"action given for unknown agent {unknown[0]!r}")
         out = np.zeros((self.copies, self.n, 2))
         for e, i in np.argwhere(self._live):
             aid = self._ids[e, i]

@@ -9,6 +9,7 @@ import splitcbf_env
 from splitcbf_env import BatchedEnv, FilterStatus, RowKind
 from splitcbf_env.agents import RandomPolicy, rollout
 from splitcbf_env.envs.infos import INFO_KEYS
+from splitcbf_env.envs.inputs import EnvInputError
 
 
 @pytest.mark.parametrize("engine", ["reference", "fused"])
@@ -103,6 +104,8 @@ def test_truncation_per_copy():
         (np.zeros((2, 5, 3)), r"shape \(2, 5, 2\)"),
         (np.zeros((5, 2)), r"shape \(2, 5, 2\)"),
         ("fast", "numeric"),
+        (np.full((2, 5, 2), "1"), "numeric"),
+        (np.zeros((2, 5, 2), complex), "numeric"),
         (np.where(np.arange(20).reshape(2, 5, 2) == 13, np.nan, 0.0), "robot_1 in copy 1"),
     ],
 )
@@ -137,3 +140,41 @@ def test_masks_of_the_wrong_shape_are_errors():
     env = BatchedEnv("paper_s1", 2)
     with pytest.raises(ValueError, match="mask"):
         env.reset(mask=np.ones(3, bool))
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"seed": 1.9}, "seed"),  # the other bad seeds: tests/test_env.py
+        ({"mask": np.array([0, 3])}, "mask must be a bool array"),
+        ({"mask": np.array([np.nan, 1.0])}, "mask must be a bool array"),
+    ],
+)
+def test_bad_reset_arguments_are_named(kwargs, message):
+    env = BatchedEnv("paper_s1", 2, randomize=10.0)
+    with pytest.raises(EnvInputError, match=message):
+        env.reset(**kwargs)
+    assert isinstance(EnvInputError(), ValueError) and isinstance(EnvInputError(), TypeError)
+    np.testing.assert_array_equal(env.reset(seed=np.int64(3)).obs, env.reset(seed=3).obs)
+
+
+def test_transitions_are_read_only():
+    env = BatchedEnv("paper_s1", 2)
+    env.reset(seed=0)
+    tr = env.step(np.zeros((2, 5, 2)))
+    x = env.state.x.copy()
+    for array in (
+        tr.obs,
+        tr.reward,
+        tr.terminated,
+        tr.state.x,
+        tr.state.alpha,
+        tr.info["u_safe"],
+        env.state.x,
+    ):
+        with pytest.raises(ValueError, match="read-only"):
+            array[...] = 7
+    tr.info["u_safe"] = None  # the dict is the caller's own
+    np.testing.assert_array_equal(env.state.x, x)
+    assert env.reset(mask=np.array([True, False])).info["u_safe"] is not None
+    env.step(np.zeros((2, 5, 2)))  # the env's own arrays stay writable for it

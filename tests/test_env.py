@@ -224,6 +224,8 @@ def test_bad_actions_are_named():
         ({**good, "robot_9": np.zeros(2)}, "unknown.*robot_9"),
         ({k: v for k, v in good.items() if k != "robot_3"}, "robot_3"),
         ({**good, "robot_4": "fast"}, "robot_4.*not numeric"),
+        ({**good, "robot_4": ["1", "0"]}, "robot_4.*not numeric"),
+        ({**good, "robot_4": np.array([1 + 1j, 0])}, "robot_4.*not numeric"),
     ]
     for actions, message in cases:
         with pytest.raises(ValueError, match=message):
@@ -272,14 +274,87 @@ def test_bad_options_are_named(kwargs, message):
         splitcbf_env.parallel_env("paper_s1", **kwargs)
 
 
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"seed": 1.9}, "seed"),
+        ({"seed": "3"}, "seed"),
+        ({"seed": True}, "seed"),
+        ({"seed": -1}, "seed"),
+        ({"options": "junk"}, "options"),
+    ],
+)
+@pytest.mark.parametrize("factory", [splitcbf_env.parallel_env, splitcbf_env.env])
+def test_bad_reset_arguments_are_named(factory, kwargs, message):
+    env = factory("paper_s1")
+    with pytest.raises(ValueError, match=message):
+        env.reset(**kwargs)
+    env.reset(seed=np.int64(3), options={"unused": 1})
+
+
 def test_spaces_and_state():
     env = splitcbf_env.parallel_env("multi_task")
     env.reset(seed=0)
     spaces_ = [env.observation_space(a) for a in env.agents]
     assert all(s == spaces_[0] for s in spaces_)
+    assert all(env.observation_space(a) is env.observation_space(a) for a in env.agents)
     assert all(env.action_space(a) == env.action_space("robot_0") for a in env.agents)
     assert env.state().shape == (len(env.agents) * env.observation_space("robot_0").shape[0],)
     assert env.state().dtype == np.float32
+    box = env.state_space
+    assert (box.shape, box.dtype, box.low.min(), box.high.max()) == (
+        env.state().shape,
+        np.float32,
+        -1.0,
+        1.0,
+    )
+    for space in (env.observation_space, env.action_space):
+        with pytest.raises(ValueError, match="no_such_agent"):
+            space("no_such_agent")
+
+
+@pytest.mark.parametrize("scenario", ["paper_s2", "failure"])
+def test_state_checker_parallel_and_aec(scenario):
+    from pettingzoo.test import state_test
+
+    aec = splitcbf_env.env(scenario)
+    aec.reset(seed=0)
+    assert aec.state_space == splitcbf_env.parallel_env(scenario).state_space
+    assert aec.state_space.contains(aec.state())
+    state_test(splitcbf_env.env(scenario), splitcbf_env.parallel_env(scenario), num_cycles=50)
+
+
+def test_returned_arrays_are_fresh():
+    env = splitcbf_env.parallel_env("paper_s1")
+    obs, infos = env.reset(seed=0)
+    state = env.state()
+    obs["robot_0"][:] = 7
+    infos["robot_0"]["u_safe"][:] = 7
+    env.state()[:] = 7
+    np.testing.assert_array_equal(env.state(), state)
+    obs, *_, infos = env.step({a: np.zeros(2) for a in env.agents})
+    state = env.state()
+    obs["robot_1"][:] = 7
+    assert not np.shares_memory(obs["robot_0"], obs["robot_2"])
+    np.testing.assert_array_equal(env.state(), state)
+    np.testing.assert_array_equal(env.world_state.x, env.core.state.x)
+
+
+@pytest.mark.parametrize("close", [True, False])
+def test_a_dropped_env_is_freed(close):
+    import gc
+    import weakref
+
+    env = splitcbf_env.parallel_env("paper_s1", render_mode="rgb_array")
+    env.reset(seed=0)
+    env.observation_space("robot_0")
+    env.render()
+    ref, figure = weakref.ref(env), weakref.ref(env._renderer.fig)
+    if close:
+        env.close()
+    del env
+    gc.collect()
+    assert ref() is None and figure() is None
 
 
 def test_rgb_frames_reuse_one_figure():

@@ -82,6 +82,19 @@ def test_adapter_ignores_actions_of_agents_that_left(kwargs):
         envs[0].step({agent_id(2, 0): np.zeros(2)})
 
 
+def test_adapter_refuses_bad_reset_arguments_and_actions():
+    env = SplitCBFMultiAgentEnv({"num_envs": 2})
+    with pytest.raises(ValueError, match="options"):
+        env.reset(options="junk")
+    with pytest.raises(ValueError, match="seed"):
+        env.reset(seed=1.9)
+    env.reset(seed=0, options={"unused": 1})
+    actions = dict.fromkeys(env.agents, np.zeros(2))
+    for bad in (np.array([1j, 0.0]), ["1", "0"], np.zeros(3)):
+        with pytest.raises(ValueError, match="copy1_robot2"):
+            env.step({**actions, agent_id(1, 2): bad})
+
+
 @pytest.fixture(scope="module")
 def trained(local_ray, tmp_path_factory):
     """One PPO iteration (2400 robot-steps: one episode of 2 copies x 4 robots) on search."""

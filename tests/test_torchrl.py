@@ -1,4 +1,5 @@
-"""TorchRL wraps the PettingZoo env (numeric infos) and rolls out a whole episode."""
+"""TorchRL wraps the PettingZoo env (numeric infos, bounded state) and rolls out whole episodes,
+also through robot failures."""
 
 import warnings
 
@@ -6,6 +7,7 @@ import pytest
 
 torchrl_pettingzoo = pytest.importorskip("torchrl.envs.libs.pettingzoo")
 
+from torchrl.data import Bounded
 from torchrl.envs.utils import check_env_specs
 
 import splitcbf_env
@@ -21,8 +23,14 @@ def test_torchrl_pettingzoo_wrapper_checks_and_rolls_out_an_episode():
             done_on_any=False,
             categorical_actions=False,
             seed=0,
+            return_state=True,
         )
     check_env_specs(env)
+    state = env.observation_spec["state"]  # from the env's state_space: bounded, not unbounded
+    assert isinstance(state, Bounded) and state.shape == (
+        5 * env.observation_spec["robot", "observation"].shape[-1],
+    )
+    assert state.space.low.min() == -1.0 and state.space.high.max() == 1.0
     td = env.rollout(max_steps=1000)
     assert td["next", "done"][-1].all() and not td["next", "done"][:-1].any()
     assert td["next", "robot", "info", "filter_status"].shape[-1:] == (5,)

@@ -111,3 +111,38 @@ def test_random_policy_keeps_running(tmp_path):
         acts = policy(np.zeros((8, 6, 1)), {}).reshape(-1, 2)
         obs, rew, _dones, _ = vec.step(acts)
         assert obs.dtype == np.float32 and np.all(np.abs(obs) <= 1) and rew.shape == (48,)
+
+
+def test_bad_seeds_and_actions_are_named():
+    vec = splitcbf_env.make_vec_env("paper_s1", 2)
+    for seed in (1.9, "3", True, -1):
+        with pytest.raises(ValueError, match="seed"):
+            vec.seed(seed)
+    vec.reset()
+    with pytest.raises(ValueError, match="not numeric"):
+        vec.step(np.zeros((10, 2), complex))
+    obs, *_ = vec.step(np.zeros((10, 2)))
+    obs[:] = 7  # the caller's own array
+    assert not np.any(vec.last.obs == 7)
+
+
+def test_rgb_frames_for_sb3s_video_recorder(tmp_path):
+    vec = splitcbf_env.make_vec_env("paper_s1", 2, render_mode="rgb_array")
+    assert vec.render_mode == "rgb_array" and vec.metadata["render_fps"] == 20
+    vec.reset()
+    vec.step(np.full((10, 2), 0.5))
+    images = vec.get_images()
+    assert len(images) == 10 and images[0] is images[4] and images[0] is not images[5]
+    assert images[0].dtype == np.uint8 and images[0].ndim == 3
+    tiled = vec.render()
+    assert tiled.shape[0] == 2 * images[0].shape[0]  # one frame per copy, not per robot
+    with pytest.raises(ValueError, match="render_mode"):
+        splitcbf_env.make_vec_env("paper_s1", render_mode="human")
+    pytest.importorskip("moviepy")
+    from stable_baselines3.common.vec_env import VecVideoRecorder
+
+    recorder = VecVideoRecorder(vec, str(tmp_path), lambda step: step == 0, video_length=100)
+    recorder.reset()
+    recorder.step(np.zeros((10, 2), np.float32))
+    assert recorder.recorded_frames[-1].shape == tiled.shape
+    vec.close()

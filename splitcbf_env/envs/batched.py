@@ -6,14 +6,15 @@ over :class:`BatchedEnv`: it converts types and forwards, with no world logic of
 ``reset(seed, mask)`` starts the copies selected by ``mask`` (all by default); with an int
 ``seed``, copy ``e`` draws its randomized start from ``np_random(seed + e)``, exactly as a
 PettingZoo env reset with ``seed + e``. ``step(actions)`` takes actions ``(B, N, 2)`` in [-1, 1]
-(finite values outside are clipped and flagged; NaN, inf or a wrong shape raise) and returns a
-frozen :class:`Transition`. A copy that ended keeps stepping until it is reset: adapters reset
+(finite values outside are clipped and flagged; NaN, inf, non-numbers or a wrong shape raise
+:class:`~splitcbf_env.envs.inputs.EnvInputError`) and returns a frozen :class:`Transition` of
+read-only arrays. A copy that ended keeps stepping until it is reset: adapters reset
 the copies whose ``terminated | truncated`` is set.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -32,6 +33,7 @@ from ..safety.backend import FilterBackend
 from ..types import BoolArray, FloatArray
 from .actions import clip_actions, reference
 from .infos import fused_infos, step_infos
+from .inputs import EnvInputError, as_actions, check_mask, check_seed
 from .options import EnvOptions, check_max_cycles
 
 if TYPE_CHECKING:
@@ -40,9 +42,17 @@ if TYPE_CHECKING:
 __all__ = ["BatchedEnv", "Transition"]
 
 
+def _read_only(array: np.ndarray) -> np.ndarray:
+    """A view of ``array`` that cannot be written through."""
+    view = array.view()
+    view.flags.writeable = False
+    return view
+
+
 @dataclass(frozen=True, slots=True, eq=False)
 class Transition:
-    """What a reset or a step returns, for the whole batch.
+    """What a reset or a step returns, for the whole batch: read-only views, so writing into one
+    raises instead of changing the env.
 
     Attributes:
         obs: observations ``(B, N, D)`` float32 (layout: :class:`ObservationLayout`).
@@ -62,6 +72,15 @@ class Transition:
     info: dict[str, np.ndarray]
     state: WorldState
     output: StepOutput | None
+
+    def __post_init__(self) -> None:
+        """Replace every array (state and infos included) by a read-only view."""
+        for name in ("obs", "reward", "terminated", "truncated"):
+            object.__setattr__(self, name, _read_only(getattr(self, name)))
+        object.__setattr__(self, "info", {k: _read_only(v) for k, v in self.info.items()})
+        st = self.state
+        frozen = {f.name: _read_only(getattr(st, f.name)) for f in fields(st)}
+        object.__setattr__(self, "state", WorldState(**frozen))
 
     @property
     def done(self) -> BoolArray:
@@ -124,7 +143,8 @@ class BatchedEnv:
         self.layout = ObservationLayout.of(self.world, self.options.observation)
         self.max_cycles = self.scenario.steps if max_cycles is None else max_cycles
         self._rngs = [seeding.np_random(None)[0] for _ in range(num_envs)]
-        self._state: WorldState | None = None
+        self._state: WorldState | None = None  # the env's own (writable) arrays
+        self._last: Transition | None = None
         self._u: FloatArray = np.zeros((num_envs, self.n_robots, 2))
         self._cycles: np.ndarray = np.zeros(num_envs, dtype=np.int64)
         self._info: dict[str, np.ndarray] = {}
@@ -159,22 +179,27 @@ class BatchedEnv:
         return self.layout.size
 
     @property
+    def last(self) -> Transition | None:
+        """The latest reset's or step's :class:`Transition` (None before ``reset``)."""
+        return self._last
+
+    @property
     def state(self) -> WorldState:
-        """The current world state; raises before ``reset``."""
-        if self._state is None:
+        """The current world state (read-only arrays, as in :attr:`last`); raises before reset."""
+        if self._last is None:
             raise RuntimeError("call reset() before using the environment")
-        return self._state
+        return self._last.state
 
     def reset(self, seed: int | None = None, mask: BoolArray | None = None) -> Transition:
-        """Start the copies in ``mask`` (all if None); an int ``seed`` seeds copy e with seed + e."""
+        """Start the copies in ``mask`` (a bool array ``(B,)``, all if None); an int ``seed`` >= 0
+        seeds copy e with seed + e."""
         b, n = self.num_envs, self.n_robots
-        mask = np.ones(b, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
-        if mask.shape != (b,):
-            raise ValueError(f"mask must have shape ({b},), got {mask.shape}")
+        seed = check_seed(seed)
+        mask = check_mask(mask, b)
         copies = np.flatnonzero(mask)
         if seed is not None:
             for e in copies:
-                self._rngs[e] = seeding.np_random(int(seed) + int(e))[0]
+                self._rngs[e] = seeding.np_random(seed + int(e))[0]
         x = np.broadcast_to(self.world.x0, (b, n, 2)).copy()
         fail_at = np.broadcast_to(self.world.fail_at, (b, n)).copy()
         link_seed = np.zeros(b, dtype=np.int64)
@@ -191,36 +216,32 @@ class BatchedEnv:
         self._state = fresh
         self._u = pick_envs(mask, np.zeros((b, n, 2)), self._u)
         self._cycles = pick_envs(mask, np.zeros(b, dtype=np.int64), self._cycles)
-        infos = step_infos(
-            self.world, self.state, np.zeros((b, n, 2)), np.zeros((b, n), bool), None
-        )
+        infos = step_infos(self.world, fresh, np.zeros((b, n, 2)), np.zeros((b, n), bool), None)
         if self._info:
             infos = {k: pick_envs(mask, v, self._info[k]) for k, v in infos.items()}
         self._info = infos
         none = np.zeros(b, dtype=bool)
-        return Transition(self._observe(), np.zeros((b, n)), none, none, infos, self.state, None)
+        obs = self._observe(fresh)
+        self._last = Transition(obs, np.zeros((b, n)), none, none, infos, fresh, None)
+        return self._last
 
-    def _observe(self) -> np.ndarray:
-        return observe(self.world, self.state, self._u, self.options.observation)
+    def _observe(self, state: WorldState) -> np.ndarray:
+        return observe(self.world, state, self._u, self.options.observation)
 
     def _decode(self, actions: object) -> tuple[FloatArray, BoolArray]:
         """Validate actions ``(B, N, 2)``: clipped actions and which were clipped ``(B, N)``."""
-        shape = (self.num_envs, self.n_robots, 2)
-        try:
-            act = np.asarray(actions, dtype=np.float64)
-        except (TypeError, ValueError):
-            raise ValueError(f"actions must be numeric with shape {shape}") from None
-        if act.shape != shape:
-            raise ValueError(f"actions must have shape {shape}, got {act.shape}")
+        act = as_actions(actions, (self.num_envs, self.n_robots, 2), "actions")
         bad = ~np.all(np.isfinite(act), axis=-1)
         if np.any(bad):
             e, i = np.argwhere(bad)[0]
-            raise ValueError(f"action of robot_{i} in copy {e} contains NaN or inf: {act[e, i]}")
+            raise EnvInputError(f"action of robot_{i} in copy {e} contains NaN or inf: {act[e, i]}")
         return clip_actions(act)
 
     def step(self, actions: object) -> Transition:
         """Reference -> filter -> integrate -> events -> coefficients -> rewards -> observe."""
-        state = self.state
+        if self._state is None:
+            raise RuntimeError("call reset() before using the environment")
+        state = self._state
         action, clipped = self._decode(actions)
         if self._fused is not None:
             new_state, fused = self._fused(state, action)
@@ -232,9 +253,10 @@ class BatchedEnv:
             new_state, out = self.filter.step(state, u_ref)
             self._state, self._u = new_state, out.u
             reward = rewards(self.world, new_state, out.u, out.events, self.options.reward)
-            obs = self._observe()
+            obs = self._observe(new_state)
             self._info = step_infos(self.world, new_state, u_ref, clipped, out)
         self._cycles = self._cycles + 1
         terminated = new_state.finished
         truncated = (self._cycles >= self.max_cycles) & ~terminated
-        return Transition(obs, reward, terminated, truncated, self._info, new_state, out)
+        self._last = Transition(obs, reward, terminated, truncated, self._info, new_state, out)
+        return self._last

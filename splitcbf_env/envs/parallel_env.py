@@ -6,7 +6,7 @@
 | agents | ``robot_0 ... robot_{N-1}``; a robot that fails terminates once, then leaves ``agents`` |
 | action space | ``Box(-1, 1, (2,), float32)`` for every robot |
 | observation space | ``Box(-1, 1, (D,), float32)``, D = 5 + 6 M + 3 K_team + 4 K_obs + 3 K_tgt |
-| state | ``Box(-1, 1, (N * D,), float32)``: all observations concatenated |
+| state | ``state_space = Box(-1, 1, (N * D,), float32)``: all observations concatenated |
 
 **Actions.** ``action_mode="coverage"`` (default): the action is the coverage velocity of eq. 13,
 ``p3 a / (2 p1)`` with a = the proposed coverage gradient, in units of v_max; the reference is
@@ -14,8 +14,9 @@
 deadline stays enforced whatever the policy proposes. ``action_mode="velocity"``: the action is a
 nominal velocity in units of v_max, and the filter returns the closest safe velocity. Actions
 are float64-accepted; finite out-of-range actions are clipped to [-1, 1] and flagged
-(``info["action_clipped"]``); NaN/inf, wrong shapes, unknown or missing live agents raise
-``ValueError`` naming the agent. Actions for agents that already left (a failed robot) are ignored,
+(``info["action_clipped"]``); NaN/inf, non-real numbers (strings, complex, bools), wrong shapes,
+unknown or missing live agents raise :class:`~splitcbf_env.envs.inputs.EnvInputError` (a
+``ValueError``) naming the agent. Actions for agents that already left (a failed robot) are ignored,
 since TorchRL and BenchMARL send one for every agent of a group.
 
 **Observations** (see :mod:`splitcbf_env.core.observations` for the field-by-field layout): own
@@ -28,6 +29,9 @@ a present flag).
 **Episode end**: terminated when every task is satisfied or missed and every target is
 detected; truncated after ``max_cycles`` steps (default horizon / dt).
 
+**Returns** are fresh arrays: writing into an observation, an info or ``state()`` never changes
+the env. ``reset(seed=...)`` takes an int >= 0 or None, ``options`` a dict or None.
+
 **Infos** (fresh objects every step, no wall-clock values, numbers only: bools, ints, floats
 and fixed-shape arrays, the same keys from ``reset`` on): see :mod:`splitcbf_env.envs.infos`.
 ``filter_status`` is a :class:`~splitcbf_env.safety.problem.FilterStatus` code and ``relaxed``
@@ -38,7 +42,6 @@ This env is a thin adapter over :class:`~splitcbf_env.envs.batched.BatchedEnv` w
 
 from __future__ import annotations
 
-import functools
 import warnings
 from pathlib import Path
 from typing import Any, ClassVar
@@ -57,6 +60,7 @@ from ..safety.backend import FilterBackend
 from .actions import ACTION_MODES
 from .batched import BatchedEnv, Transition
 from .infos import robot_dicts
+from .inputs import EnvInputError, as_actions, check_options
 
 __all__ = ["ACTION_MODES", "SplitCBFParallelEnv", "env", "parallel_env", "raw_env"]
 
@@ -122,6 +126,14 @@ class SplitCBFParallelEnv(ParallelEnv):
         )
         self.render_mode = render_mode
         self.possible_agents = [f"robot_{i}" for i in range(self.core.n_robots)]
+        dim = self.core.obs_dim
+        self.observation_spaces = {
+            a: spaces.Box(-1.0, 1.0, (dim,), np.float32) for a in self.possible_agents
+        }
+        self.action_spaces = {
+            a: spaces.Box(-1.0, 1.0, (2,), np.float32) for a in self.possible_agents
+        }
+        self.state_space = spaces.Box(-1.0, 1.0, (len(self.possible_agents) * dim,), np.float32)
         self.agents: list[str] = []
         self._last: Transition | None = None
         self._renderer: Any = None
@@ -145,27 +157,35 @@ class SplitCBFParallelEnv(ParallelEnv):
         """The current batched (B = 1) world state; raises before ``reset``."""
         return self.core.state
 
-    @functools.cache  # parallel_api_test checks the identity of returned spaces (B019 off)
-    def observation_space(self, agent: str) -> spaces.Box:
-        """``Box(-1, 1, (D,), float32)``, the same for every robot."""
-        return spaces.Box(-1.0, 1.0, (self.core.obs_dim,), np.float32)
+    def _space(self, table: dict[str, spaces.Box], agent: str) -> spaces.Box:
+        try:
+            return table[agent]
+        except (KeyError, TypeError):
+            raise EnvInputError(
+                f"unknown agent {agent!r}; agents are {self.possible_agents}"
+            ) from None
 
-    @functools.cache  # parallel_api_test checks the identity of returned spaces (B019 off)
+    def observation_space(self, agent: str) -> spaces.Box:
+        """``Box(-1, 1, (D,), float32)``, the same object for an agent every call."""
+        return self._space(self.observation_spaces, agent)
+
     def action_space(self, agent: str) -> spaces.Box:
-        """``Box(-1, 1, (2,), float32)``, the same for every robot."""
-        return spaces.Box(-1.0, 1.0, (2,), np.float32)
+        """``Box(-1, 1, (2,), float32)``, the same object for an agent every call."""
+        return self._space(self.action_spaces, agent)
 
     def reset(
         self, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[dict[str, np.ndarray], dict[str, dict[str, Any]]]:
-        """Start an episode; ``seed`` reseeds the env's RNG (used by ``randomize``)."""
+        """Start an episode; ``seed`` reseeds the env's RNG (``randomize``, ``failure_rate``)."""
+        check_options(options)
         self._last = self.core.reset(seed=seed)
         failed = self._last.state.failed[0]
         self.agents = [a for i, a in enumerate(self.possible_agents) if not failed[i]]
         return self._obs(self._last), self._infos(self._last)
 
     def _obs(self, tr: Transition) -> dict[str, np.ndarray]:
-        return {a: tr.obs[0, i] for i, a in enumerate(self.possible_agents) if a in self.agents}
+        obs = tr.obs[0]
+        return {a: obs[i].copy() for i, a in enumerate(self.possible_agents) if a in self.agents}
 
     def _infos(self, tr: Transition) -> dict[str, dict[str, Any]]:
         dicts = robot_dicts(tr.info)
@@ -183,7 +203,7 @@ class SplitCBFParallelEnv(ParallelEnv):
             )
         unknown = sorted(map(str, set(actions) - set(self.possible_agents)))
         if unknown:
-            raise ValueError(
+            raise EnvInputError(
                 f"action given for unknown agent {unknown[0]!r}; agents are {self.possible_agents}"
             )
         out = np.zeros((1, len(self.possible_agents), 2))
@@ -191,17 +211,10 @@ class SplitCBFParallelEnv(ParallelEnv):
             if agent not in self.agents:
                 continue  # a finished agent (e.g. a failed robot): its action is ignored
             if agent not in actions:
-                raise ValueError(f"no action given for live agent {agent!r}")
-            try:
-                act = np.asarray(actions[agent], dtype=np.float64)
-            except (TypeError, ValueError):
-                raise ValueError(
-                    f"action of {agent!r} is not numeric: {actions[agent]!r}"
-                ) from None
-            if act.shape != (2,):
-                raise ValueError(f"action of {agent!r} must have shape (2,), got {act.shape}")
+                raise EnvInputError(f"no action given for live agent {agent!r}")
+            act = as_actions(actions[agent], (2,), f"action of {agent!r}")
             if not np.all(np.isfinite(act)):
-                raise ValueError(f"action of {agent!r} contains NaN or inf: {act.tolist()}")
+                raise EnvInputError(f"action of {agent!r} contains NaN or inf: {act.tolist()}")
             out[0, i] = act
         return out
 
@@ -234,10 +247,11 @@ class SplitCBFParallelEnv(ParallelEnv):
         return result
 
     def state(self) -> np.ndarray:
-        """Global state: every robot's observation concatenated ``(N * D,)`` float32."""
+        """Global state: every robot's observation concatenated ``(N * D,)`` float32, a fresh
+        array in ``state_space``."""
         if self._last is None:
             raise RuntimeError("call reset() before using the environment")
-        return self._last.obs[0].reshape(-1)
+        return self._last.obs[0].reshape(-1).copy()
 
     def render(self) -> np.ndarray | None:
         """``rgb_array``: an ``(H, W, 3)`` uint8 frame; ``human``: draw and return None."""
@@ -245,25 +259,11 @@ class SplitCBFParallelEnv(ParallelEnv):
             warnings.warn("render() called with render_mode=None", UserWarning, stacklevel=2)
             return None
         from ..render import Renderer
+        from .frames import copy_frame
 
         if self._renderer is None:
             self._renderer = Renderer(self.core.scenario, window=self.render_mode == "human")
-        st = self.world_state
-        last = self._last  # a reset (k = 0) has no velocities to draw
-        info = last.info if last is not None and st.k[0] > 0 else None
-        rgb = self._renderer.frame(
-            float(st.t[0]),
-            st.x[0],
-            st.alpha[0],
-            st.satisfied[0],
-            st.detected[0],
-            np.zeros((self.core.n_robots, 2)) if info is None else info["u_safe"][0],
-            None if info is None else np.where(st.failed[0, :, None], 0.0, info["u_nominal"][0]),
-            missed=st.missed[0],
-            satisfied_at=st.satisfied_at[0],
-            heading=st.heading[0],
-            failed=st.failed[0],
-        )
+        rgb = copy_frame(self._renderer, self.core, 0)
         return rgb if self.render_mode == "rgb_array" else None
 
     def close(self) -> None:

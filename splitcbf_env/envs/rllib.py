@@ -36,6 +36,7 @@ from ray.rllib.utils.typing import AgentID, MultiAgentDict
 from ..types import BoolArray
 from .batched import BatchedEnv, Transition
 from .infos import robot_dicts
+from .inputs import EnvInputError, as_actions, check_options
 
 __all__ = ["SplitCBFMultiAgentEnv", "agent_id"]
 
@@ -80,7 +81,8 @@ class SplitCBFMultiAgentEnv(MultiAgentEnv):
     def reset(  # type: ignore[override]  # RLlib's multi-agent reset, not gymnasium's
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[MultiAgentDict, MultiAgentDict]:
-        """Start all E copies; an int ``seed`` seeds copy e with seed + e."""
+        """Start all E copies; an int ``seed`` >= 0 seeds copy e with seed + e."""
+        check_options(options)
         tr = self.core.reset(seed=seed)
         self.last = tr
         self._live[:] = True
@@ -104,13 +106,13 @@ class SplitCBFMultiAgentEnv(MultiAgentEnv):
             raise RuntimeError("the episode is over: call reset() before step()")
         unknown = sorted(map(str, set(action_dict) - set(self.possible_agents)))
         if unknown:
-            raise ValueError(f"action given for unknown agent {unknown[0]!r}")
+            raise EnvInputError(f"action given for unknown agent {unknown[0]!r}")
         out = np.zeros((self.copies, self.n, 2))
         for e, i in np.argwhere(self._live):
             aid = self._ids[e, i]
             if aid not in action_dict:
-                raise ValueError(f"no action given for live agent {aid!r}")
-            out[e, i] = action_dict[aid]
+                raise EnvInputError(f"no action given for live agent {aid!r}")
+            out[e, i] = as_actions(action_dict[aid], (2,), f"action of {aid!r}")
         return out
 
     def _leaving(self, tr: Transition) -> tuple[BoolArray, BoolArray]:

@@ -10,7 +10,9 @@ Seeding follows SB3: ``seed(s)`` applies at the next ``reset``, copy ``e`` drawi
 actions observations, rewards and (with ``full_infos=True``) infos equal the PettingZoo env's.
 Copies auto-reset when they terminate or reach ``max_cycles``; SB3's ``terminal_observation`` and
 ``TimeLimit.truncated`` are set then. ``last`` holds the latest step's
-:class:`~splitcbf_env.envs.batched.Transition`, before any auto-reset.
+:class:`~splitcbf_env.envs.batched.Transition`, before any auto-reset. Observations are fresh
+(writable) arrays. With ``render_mode="rgb_array"``, ``get_images()`` gives every sub-env its
+copy's frame and ``render()`` tiles one frame per copy, so SB3's ``VecVideoRecorder`` works.
 """
 
 from __future__ import annotations
@@ -21,11 +23,12 @@ from typing import Any
 
 import numpy as np
 from gymnasium import spaces
-from stable_baselines3.common.vec_env.base_vec_env import VecEnv
+from stable_baselines3.common.vec_env.base_vec_env import VecEnv, tile_images
 
 from ..config import Scenario
 from .batched import BatchedEnv, Transition
 from .infos import robot_dicts
+from .inputs import as_actions, check_seed
 
 __all__ = ["SplitCBFVecEnv", "make_vec_env"]
 
@@ -38,6 +41,7 @@ class SplitCBFVecEnv(VecEnv):
         num_envs: number of copies B.
         full_infos: give every sub-env the PettingZoo env's info dict every step (slower);
             otherwise infos are empty except for SB3's keys at episode ends.
+        render_mode: ``None`` or ``"rgb_array"``.
         options: :class:`~splitcbf_env.envs.batched.BatchedEnv` keywords (action_mode, backend,
             max_cycles, randomize, failure_rate, observation, reward, engine).
     """
@@ -47,18 +51,23 @@ class SplitCBFVecEnv(VecEnv):
         scenario: str | Path | Scenario = "paper_s1",
         num_envs: int = 1,
         full_infos: bool = False,
+        render_mode: str | None = None,
         **options: Any,
     ) -> None:
         """Validate and build the batch (see class docstring)."""
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         self.core = BatchedEnv(scenario, num_envs, **options)
         self.copies, self.n = num_envs, self.core.n_robots
         self.full_infos = full_infos
-        self.render_mode = None
+        self._renderers: list[Any] = []
+        self.render_mode = render_mode  # read by VecEnv.__init__
         super().__init__(
             num_envs * self.n,
             spaces.Box(-1.0, 1.0, (self.core.obs_dim,), np.float32),
             spaces.Box(-1.0, 1.0, (2,), np.float32),
         )
+        self.metadata["render_fps"] = 20  # as the PettingZoo env; read by VecVideoRecorder
         self._pending_seed: int | None = None
         self._actions: np.ndarray | None = None
         self.last: Transition | None = None
@@ -73,7 +82,7 @@ class SplitCBFVecEnv(VecEnv):
         seed, self._pending_seed = self._pending_seed, None
         tr = self.core.reset(seed=seed)
         self.reset_infos = self._infos(tr)
-        return tr.obs.reshape(self.num_envs, -1)
+        return tr.obs.reshape(self.num_envs, -1).copy()
 
     def step_async(self, actions: np.ndarray) -> None:
         """Store the actions ``(num_envs * N, 2)`` for :meth:`step_wait`."""
@@ -81,29 +90,51 @@ class SplitCBFVecEnv(VecEnv):
 
     def step_wait(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[dict[str, Any]]]:
         """Advance every copy; auto-reset the copies whose episode ended."""
-        act = np.asarray(self._actions, dtype=np.float64)
-        if act.shape != (self.num_envs, 2):
-            raise ValueError(f"actions must have shape ({self.num_envs}, 2), got {act.shape}")
+        act = as_actions(self._actions, (self.num_envs, 2), "actions")
         tr = self.core.step(act.reshape(self.copies, self.n, 2))
         self.last = tr
-        obs = tr.obs.reshape(self.num_envs, -1)
+        obs = tr.obs.reshape(self.num_envs, -1).copy()
         infos = self._infos(tr)
         ended = tr.done
         if np.any(ended):
             for k in np.flatnonzero(np.repeat(ended, self.n)):
                 infos[k]["terminal_observation"] = obs[k].copy()
                 infos[k]["TimeLimit.truncated"] = bool(tr.truncated[k // self.n])
-            obs = self.core.reset(mask=ended).obs.reshape(self.num_envs, -1)
+            obs = self.core.reset(mask=ended).obs.reshape(self.num_envs, -1).copy()
         dones = np.repeat(ended, self.n)
         return obs, tr.reward.reshape(-1).astype(np.float32), dones, infos
 
     def seed(self, seed: int | None = None) -> Sequence[int | None]:
-        """Seed copy ``e`` with ``seed + e`` at the next ``reset``."""
-        self._pending_seed = seed
+        """Seed copy ``e`` with ``seed + e`` at the next ``reset`` (an int >= 0 or None)."""
+        self._pending_seed = check_seed(seed)
         return [None if seed is None else seed + e for e in range(self.copies)]
 
+    def _frames(self) -> list[np.ndarray]:
+        """One frame per copy (``render_mode="rgb_array"``)."""
+        if self.render_mode != "rgb_array":
+            raise RuntimeError("frames need render_mode='rgb_array'")
+        from ..render import Renderer
+        from .frames import copy_frame
+
+        if not self._renderers:
+            self._renderers = [Renderer(self.core.scenario) for _ in range(self.copies)]
+        return [copy_frame(r, self.core, e) for e, r in enumerate(self._renderers)]
+
+    def get_images(self) -> Sequence[np.ndarray | None]:
+        """Every sub-env's frame: the frame of its copy (robots of a copy share it)."""
+        return [frame for frame in self._frames() for _ in range(self.n)]
+
+    def render(self, mode: str | None = None) -> np.ndarray | None:
+        """``rgb_array``: one frame per copy, tiled (SB3 would tile one per robot)."""
+        if self.render_mode != "rgb_array" or mode not in (None, "rgb_array"):
+            return super().render(mode)
+        return tile_images(self._frames())
+
     def close(self) -> None:
-        """Nothing to release."""
+        """Release the renderers."""
+        for renderer in self._renderers:
+            renderer.close()
+        self._renderers = []
 
     def get_attr(self, attr_name: str, indices: Any = None) -> list[Any]:
         """The attribute of the (shared) environment, once per selected sub-env."""

@@ -6,6 +6,7 @@ so the core and the ``splitcbf simulate`` job do not load PettingZoo or stable-b
 - ``SafetyFilter``: the filter as an object for a user's own loop (:mod:`splitcbf_env.filter`);
 - ``BatchedEnv``: B copies x N robots, the one place an env step is composed;
 - ``parallel_env``, ``env``, ``raw_env``: PettingZoo parallel / AEC (wrapped, unwrapped);
+- ``gym_env``: a Gymnasium ``Env`` with one joint action for every robot (single-agent RL);
 - ``make_vec_env``: the stable-baselines3 ``VecEnv`` (needs stable-baselines3).
 
 ``agents/`` and ``training/`` of the repository are installed as ``splitcbf_env.agents`` and
@@ -29,6 +30,7 @@ __all__ = [
     "Scenario",
     "ScenarioError",
     "env",
+    "gym_env",
     "load_scenario",
     "make_vec_env",
     "parallel_env",
@@ -43,6 +45,7 @@ _LAZY = {
     "parallel_env": "splitcbf_env.envs.parallel_env",
     "env": "splitcbf_env.envs.parallel_env",
     "raw_env": "splitcbf_env.envs.parallel_env",
+    "gym_env": "splitcbf_env.envs.gym_env",
     "make_vec_env": "splitcbf_env.envs.vec_env",
 }
 

@@ -1,4 +1,4 @@
-"""Train PPO through the safety filter in about half a minute, then evaluate the saved model.
+"""Train PPO through the safety filter on a tiny budget, then print how to evaluate the model.
 
 This calls ``splitcbf_env.training.train.train``, the function behind ``splitcbf train``, with the
 same defaults (PPO hyperparameters, ``coverage`` action mode, starts randomized within 30) but a
@@ -7,7 +7,8 @@ tiny budget: 4 copies of ``search`` x 4 robots = 16 sub-environments (parameter 
 finished 300-step episodes per copy for the learning curve. Nothing this short learns much; it
 shows the pipeline. The output folder holds ``model.zip`` with its ``config.json`` (what
 ``splitcbf evaluate --policy`` and ``splitcbf compare --model`` load), ``progress.csv`` and the
-TensorBoard logs in ``tb/``::
+TensorBoard logs in ``tb/``. ``--tiny`` trains one rollout (4,096 robot-steps; what the tests
+run). <!-- runtime --> ::
 
     python examples/train_sb3.py --out runs/examples/train_sb3
 
@@ -22,18 +23,19 @@ from pathlib import Path
 from splitcbf_env.training.train import train
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
     """Train, then print the command that evaluates the model."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=Path("runs/examples/train_sb3"))
     parser.add_argument("--timesteps", type=int, default=16_384, help="robot-steps")
+    parser.add_argument("--tiny", action="store_true", help="one rollout: 4,096 robot-steps")
     parser.add_argument("--seed", type=int, default=0)
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
 
     model = train(
         "search",
         "ppo",
-        timesteps=args.timesteps,
+        timesteps=4096 if args.tiny else args.timesteps,
         num_envs=4,
         seed=args.seed,
         out=args.out,

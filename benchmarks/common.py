@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib
 import os
 import platform
 import statistics
@@ -11,16 +12,19 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
+from types import ModuleType
 from typing import Any
 
 __all__ = [
     "FULL",
     "QUICK",
+    "SMOKE",
     "Sizes",
     "Unavailable",
     "machine",
     "max_rss_mb",
     "median_ms",
+    "optional_import",
     "rate",
     "repeat_times",
     "set_torch_threads",
@@ -29,6 +33,29 @@ __all__ = [
 
 class Unavailable(Exception):
     """A measurement cannot run here (an optional package or function is missing)."""
+
+
+def optional_import(*modules: str) -> ModuleType:
+    """The first of ``modules`` (one baseline module's names across versions) that exists.
+
+    Raises :class:`Unavailable` with the real reason: "not installed" only when the top-level
+    package is missing; any other failure of the import (a broken install, an incompatible
+    dependency) as the exception itself; and which names the installed version lacks.
+    """
+    for name in modules:
+        package = name.partition(".")[0]
+        try:
+            return importlib.import_module(name)
+        except ModuleNotFoundError as exc:
+            if exc.name == package:
+                raise Unavailable(f"{package} is not installed") from None
+            if exc.name != name:  # a module that the package itself imports is missing
+                raise Unavailable(f"importing {name} failed: {exc!r}") from None
+        except Exception as exc:  # noqa: BLE001 - a broken install can raise anything: say what
+            raise Unavailable(f"importing {name} failed: {exc!r}") from None
+    package = modules[0].partition(".")[0]
+    version = _version(package) or "of unknown version"
+    raise Unavailable(f"the installed {package} ({version}) has none of {', '.join(modules)}")
 
 
 @dataclass(frozen=True, slots=True)
@@ -65,6 +92,9 @@ class Sizes:
 
 FULL = Sizes(4000, 500, 100_000, 7, 3.0, (1, 64, 1024), (10, 50, 100), 50, 1024, 100)
 QUICK = Sizes(200, 50, 10_000, 2, 0.3, (1, 8), (10,), 10, 8, 20, (10, 40), 3, 128 * 128)
+# every measurement once on the least work (a rate is its 3 warm-up + 3 timed calls; PPO one
+# rollout): numbers are meaningless, the run checks that everything runs and is recorded
+SMOKE = Sizes(20, 5, 100, 1, 0.0, (1, 8), (10,), 1, 2, 2, (10, 40), 1, 1)
 
 
 def repeat_times(fn: Callable[[], object], repeats: int) -> list[float]:

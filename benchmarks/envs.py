@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from .common import Unavailable, rate
+from .common import optional_import, rate
 
 __all__ = [
     "ROBOTS",
@@ -48,29 +48,25 @@ def ours_single(seconds: float) -> dict[str, Any]:
     return {**out, "max_cycles": env.max_cycles}
 
 
+MPE2_SPREAD = ("mpe2.simple_spread_v4", "mpe2.simple_spread_v3")  # mpe2 1.2 renamed v3 to v4
+
+
 def mpe2_single(seconds: float, max_cycles: int) -> dict[str, Any]:
-    """MPE2 ``simple_spread_v3`` with N = 5 continuous agents, episodes as long as ours."""
-    try:
-        from mpe2 import simple_spread_v3
-    except ImportError as exc:
-        raise Unavailable(f"mpe2 is not installed ({exc})") from None
-    env = simple_spread_v3.parallel_env(N=ROBOTS, continuous_actions=True, max_cycles=max_cycles)
+    """MPE2 ``simple_spread`` (v4, or v3 before mpe2 1.2) with N = 5 continuous agents, episodes
+    as long as ours."""
+    spread = optional_import(*MPE2_SPREAD)
+    env = spread.parallel_env(N=ROBOTS, continuous_actions=True, max_cycles=max_cycles)
     actions = {a: np.zeros(env.action_space(a).shape, np.float32) for a in env.possible_agents}
     out = _parallel_rate(env, actions, seconds)
-    return {**out, "max_cycles": max_cycles}
+    return {**out, "max_cycles": max_cycles, "module": spread.__name__}
 
 
 def ours_batch(envs: int) -> tuple[Any, np.ndarray]:
     """``make_vec_env("paper_s1", envs)`` after reset, and zero actions ``(envs * 5, 2)``."""
     import splitcbf_env
 
-    make = getattr(splitcbf_env, "make_vec_env", None)
-    if make is None:
-        raise Unavailable("splitcbf_env.make_vec_env is not importable")
-    try:
-        env = make(SCENARIO, envs)
-    except ImportError as exc:  # stable-baselines3 is an optional dependency
-        raise Unavailable(f"make_vec_env needs stable-baselines3 ({exc})") from None
+    optional_import("stable_baselines3")  # make_vec_env's optional dependency
+    env = splitcbf_env.make_vec_env(SCENARIO, envs)
     env.reset()
     return env, np.zeros((envs * ROBOTS, 2), np.float32)
 
@@ -94,11 +90,7 @@ def reference_batch(envs: int) -> tuple[Any, np.ndarray]:
 
 def vmas_batch(envs: int) -> tuple[Any, list[Any]]:
     """VMAS ``navigation`` with 5 agents on the CPU after reset, and zero actions."""
-    try:
-        import torch
-        import vmas
-    except ImportError as exc:
-        raise Unavailable(f"vmas is not installed ({exc})") from None
+    torch, vmas = optional_import("torch"), optional_import("vmas")
     env = vmas.make_env(
         "navigation", num_envs=envs, device="cpu", continuous_actions=True, n_agents=ROBOTS
     )

@@ -27,7 +27,7 @@ from splitcbf_env.safety.problem import FilterProblem, FilterStatus
 from splitcbf_env.safety.qp_backend import POLYGON_BOUND, solve_qpsolvers
 from splitcbf_env.types import FloatArray, IntArray
 
-from .common import Sizes, repeat_times
+from .common import Sizes, Unavailable, optional_import, repeat_times
 
 __all__ = ["measure_qp", "realistic_problems", "tight_reference"]
 
@@ -144,6 +144,15 @@ def _max(values: FloatArray, mask: np.ndarray) -> float | None:
     return float(np.max(values[mask])) if np.any(mask) else None
 
 
+def _missing_solver(solver: str) -> str:
+    """Why qpsolvers lacks ``solver`` (its module is named like it): missing, or how it broke."""
+    try:
+        optional_import(solver)
+    except Unavailable as exc:
+        return str(exc)
+    return f"{solver} imports, but qpsolvers {qpsolvers.__version__} does not list it"
+
+
 def measure_qp(sizes: Sizes, rng: np.random.Generator) -> dict[str, Any]:
     """Time ``solve_exact``, the bare kernel and the qpsolvers backends; compare solutions."""
     problem = realistic_problems(sizes.problems, rng)
@@ -196,7 +205,7 @@ def measure_qp(sizes: Sizes, rng: np.random.Generator) -> dict[str, Any]:
     }
     for solver in QP_SOLVERS:
         if solver not in qpsolvers.available_solvers:
-            out["qpsolvers"][solver] = {"unavailable": f"{solver} is not installed"}
+            out["qpsolvers"][solver] = {"unavailable": _missing_solver(solver)}
             continue
         start = time.perf_counter()
         result = solve_qpsolvers(sub, solver)

@@ -1,6 +1,6 @@
 """Run every benchmark side by side with its baseline; print a table and write JSON.
 
-``python -m benchmarks.run [--quick] [--out PATH] [--seed S] [--torch-threads T]``
+``python -m benchmarks.run [--quick | --smoke] [--out PATH] [--seed S] [--torch-threads T]``
 
 Ratios are "times better than the baseline" (> 1: ours is faster or smaller). Speed is measured
 here and never asserted by the tests. A measurement whose optional package (mpe2, vmas, daqp,
@@ -23,7 +23,7 @@ from typing import Any
 import numba
 import numpy as np
 
-from .common import FULL, QUICK, Sizes, Unavailable, machine, set_torch_threads
+from .common import FULL, QUICK, SMOKE, Sizes, Unavailable, machine, set_torch_threads
 from .envs import (
     core_batch,
     mpe2_single,
@@ -426,7 +426,9 @@ def render(rows: list[Row]) -> str:
 def main(argv: list[str] | None = None) -> None:
     """Command-line entry point (see module docstring)."""
     parser = argparse.ArgumentParser(description="splitcbf-env benchmarks against baselines")
-    parser.add_argument("--quick", action="store_true", help="small sizes (smoke test)")
+    size = parser.add_mutually_exclusive_group()
+    size.add_argument("--quick", action="store_true", help="small sizes")
+    size.add_argument("--smoke", action="store_true", help="least work: checks that all runs")
     parser.add_argument("--out", type=Path, default=DEFAULT_OUT, help="JSON output path")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument(
@@ -436,7 +438,8 @@ def main(argv: list[str] | None = None) -> None:
         help="torch intra-op threads (VMAS; ours runs on one core)",
     )
     args = parser.parse_args(argv)
-    out = run(QUICK if args.quick else FULL, args.seed, args.torch_threads)
+    sizes = QUICK if args.quick else SMOKE if args.smoke else FULL
+    out = run(sizes, args.seed, args.torch_threads)
     print(render(table(out)))
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(out, indent=2) + "\n", encoding="utf-8")

@@ -2,7 +2,7 @@
 start-up.
 
 - ``velocity_single``: ``parallel_env("paper_s1", action_mode="velocity")`` with zero actions,
-  against MPE2 ``simple_spread_v3`` N = 5 (:func:`benchmarks.envs.mpe2_single`).
+  against MPE2 ``simple_spread`` N = 5 (:func:`benchmarks.envs.mpe2_single`).
 - ``ppo_share``: SB3 PPO (``n_steps`` 128, ``batch_size`` 2048, other SB3 defaults, one torch
   thread) on ``make_vec_env("search", 32)``; the share of the wall time of ``learn`` spent inside
   the VecEnv's ``reset`` and ``step_wait``.
@@ -29,7 +29,7 @@ import numpy as np
 import splitcbf_env
 from splitcbf_env.config import Robot, Scenario, Sensing, Task
 
-from .common import Unavailable, median_ms
+from .common import median_ms, optional_import
 from .envs import SCENARIO, _parallel_rate
 
 __all__ = ["ppo_share", "ring_scaling", "ring_scenario", "startup", "velocity_single"]
@@ -85,10 +85,7 @@ def ring_scaling(robots: tuple[int, ...], steps: int) -> dict[str, Any]:
 
 def ppo_share(timesteps: int, seed: int = 0) -> dict[str, Any]:
     """Wall time of ``PPO.learn`` and the part of it inside the VecEnv (reset and step_wait)."""
-    try:
-        from stable_baselines3 import PPO
-    except ImportError as exc:
-        raise Unavailable(f"stable-baselines3 is not installed ({exc})") from None
+    sb3 = optional_import("stable_baselines3")
     venv = splitcbf_env.make_vec_env(PPO_SCENARIO, PPO_ENVS)
     inside = [0.0]
 
@@ -104,7 +101,7 @@ def ppo_share(timesteps: int, seed: int = 0) -> dict[str, Any]:
 
     venv.step_wait = timed(venv.step_wait)  # type: ignore[method-assign]
     venv.reset = timed(venv.reset)  # type: ignore[method-assign]
-    model = PPO("MlpPolicy", venv, n_steps=128, batch_size=2048, seed=seed, device="cpu")
+    model = sb3.PPO("MlpPolicy", venv, n_steps=128, batch_size=2048, seed=seed, device="cpu")
     start = time.perf_counter()
     model.learn(total_timesteps=timesteps)
     wall = time.perf_counter() - start

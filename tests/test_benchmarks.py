@@ -1,16 +1,20 @@
-"""``python -m benchmarks.run --quick`` runs end to end and writes the expected JSON.
+"""``benchmarks.run --smoke`` runs end to end (in this process, on the least work) and writes the
+expected JSON; optional baselines that are missing or broken are reported as what they are.
 
-Speed is measured by the benchmark, never asserted here. Parts that need an optional package
-(mpe2, vmas) are checked when it is installed and must say ``unavailable`` otherwise.
+Speed is measured by the benchmark, never asserted here, and nothing here depends on it (no
+timeout). Parts that need an optional package (mpe2, vmas) are checked when it is installed and
+must say ``unavailable`` otherwise.
 """
 
 import importlib.util
 import json
-import subprocess
 import sys
-from pathlib import Path
+from dataclasses import asdict
 
-ROOT = Path(__file__).resolve().parent.parent
+import pytest
+
+from benchmarks import envs, run
+from benchmarks.common import SMOKE, Unavailable, optional_import
 
 
 def _has(module: str) -> bool:
@@ -24,23 +28,15 @@ def _check(section: dict, key: str, installed: bool) -> None:
         assert "unavailable" in section, section
 
 
-def test_quick_benchmark_writes_expected_json(tmp_path):
+def test_smoke_benchmark_writes_expected_json(tmp_path, capsys):
     out = tmp_path / "results.json"
-    proc = subprocess.run(
-        [sys.executable, "-m", "benchmarks.run", "--quick", "--out", str(out)],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=600,
-        check=False,
-    )
-    assert proc.returncode == 0, proc.stderr[-2000:]
-    assert "measurement" in proc.stdout
+    run.main(["--smoke", "--out", str(out)])
+    assert "measurement" in capsys.readouterr().out
     data = json.loads(out.read_text())
 
     assert {"command", "machine", "threads", "sizes", "table", "wall_seconds"} <= set(data)
     assert {"processor", "cpu_count", "python", "versions"} <= set(data["machine"])
-    assert "--quick" in data["command"]
+    assert data["sizes"] == json.loads(json.dumps(asdict(SMOKE)))
     assert "torch_num_threads" in data["threads"]
 
     qp = data["qp"]
@@ -74,3 +70,48 @@ def test_quick_benchmark_writes_expected_json(tmp_path):
 
     row_keys = {"measurement", "ours", "baseline", "ratio", "target", "met"}
     assert data["table"] and all(set(row) == row_keys for row in data["table"])
+
+
+class _Broken:
+    """A meta-path finder under which importing ``module`` (or a submodule) raises ``error``."""
+
+    def __init__(self, module, error):
+        self.module, self.error = module, error
+
+    def find_spec(self, name, path=None, target=None):
+        if name.split(".")[0] == self.module:
+            raise self.error
+
+
+def _break(monkeypatch, module, error):
+    monkeypatch.setattr(sys, "meta_path", [_Broken(module, error), *sys.meta_path])
+    for name in [m for m in sys.modules if m.split(".")[0] == module]:
+        monkeypatch.delitem(sys.modules, name)
+
+
+def test_a_broken_baseline_is_reported_as_broken(monkeypatch):
+    _break(monkeypatch, "mpe2", AttributeError("module 'numpy' has no attribute 'bool8'"))
+    with pytest.raises(Unavailable) as info:
+        envs.mpe2_single(0.0, 10)
+    assert str(info.value) == (
+        "importing mpe2.simple_spread_v4 failed: "
+        "AttributeError(\"module 'numpy' has no attribute 'bool8'\")"
+    )
+
+
+def test_a_missing_baseline_is_reported_as_missing(monkeypatch):
+    _break(monkeypatch, "vmas", ModuleNotFoundError("No module named 'vmas'", name="vmas"))
+    with pytest.raises(Unavailable, match=r"^vmas is not installed$"):
+        envs.vmas_batch(1)
+
+
+def test_a_missing_dependency_of_an_installed_baseline_is_named(monkeypatch):
+    _break(monkeypatch, "mpe2", ModuleNotFoundError("No module named 'pygame'", name="pygame"))
+    with pytest.raises(Unavailable, match=r"importing mpe2\.simple_spread_v4 failed: .*pygame"):
+        optional_import(*envs.MPE2_SPREAD)
+
+
+def test_an_older_module_name_is_the_fallback():
+    assert optional_import("json.no_such_v4", "json.decoder").__name__ == "json.decoder"
+    with pytest.raises(Unavailable, match=r"has none of json\.a, json\.b$"):
+        optional_import("json.a", "json.b")

@@ -1,17 +1,22 @@
 """Frame renderer for the env and for `splitcbf simulate --gif`.
 
 One matplotlib figure is built per renderer and its artists are updated in place for every frame
-(no figure per frame, no growth over long episodes). The figure's aspect ratio matches the drawn
-extent, so the axes fill the frame. Drawn: robots (one colour each, never grey), task discs in one
-colour per task with their state ("12.3 s left", "done at 14.45 s", or red "missed"), each task's
-shrinking safe-set circle (radius r_m + v (t_m - t), docs/model.md §2) in the task's colour and
-labelled, obstacles at their current centres (dark grey, hatched), targets (black crosses, light grey once detected), the
-connectivity circle, a unicycle's heading (a line from its centre to its rim), each robot's coefficients alpha, and u_nominal (wide grey arrow) under
-u_safe (black arrow).
+(no figure per frame, no growth over long episodes); off-screen, what never changes (the
+connectivity circle, still obstacles, the legend) is drawn once and reused. The figure's aspect
+ratio matches the drawn extent, so the axes fill the frame. Drawn: robots (one colour each, never
+grey), task discs in one colour per task with their state ("12.3 s left", "done at 14.45 s", or
+red "missed"), each task's shrinking safe-set circle (radius r_m + v (t_m - t), docs/model.md §2)
+in the task's colour and labelled, obstacles at their current centres (dark grey, hatched),
+targets (black crosses; grey diamonds once detected), the connectivity circle, a unicycle's
+heading (a line from its centre to its rim), u_nominal (wide grey arrow) under u_safe (black
+arrow), and a label per robot placed clear of the others: its index and its non-zero
+coefficients ("2: α₁ 0.95" is robot 2 holding 0.95 of task 1, eq. 8). A legend names all of these.
 """
 
 from __future__ import annotations
 
+import warnings
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -19,19 +24,44 @@ import matplotlib
 import numpy as np
 from matplotlib import colormaps
 from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.collections import EllipseCollection, LineCollection
 from matplotlib.colors import to_rgb
 from matplotlib.figure import Figure
-from matplotlib.patches import Circle
+from matplotlib.legend_handler import HandlerTuple
+from matplotlib.lines import Line2D
+from matplotlib.markers import MarkerStyle
+from matplotlib.patches import Circle, Patch
 
 from .config import Scenario
 from .core.world import World
 from .types import BoolArray, FloatArray
 
-__all__ = ["Renderer", "draw_recorded", "robot_colors", "task_colors", "write_gif"]
+__all__ = [
+    "CONNECTIVITY_STYLE",
+    "DETECTED_STYLE",
+    "MISSED_COLOR",
+    "OBSTACLE_STYLE",
+    "TARGET_STYLE",
+    "Renderer",
+    "draw_recorded",
+    "gif_frames",
+    "legend_marker",
+    "robot_colors",
+    "task_colors",
+    "write_gif",
+]
 
 MISSED_COLOR = "tab:red"
-DETECTED_COLOR = "0.75"
+DETECTED_COLOR = "0.6"
 OBSTACLE_STYLE: dict[str, Any] = {"facecolor": "0.3", "edgecolor": "k", "hatch": "///"}
+TARGET_STYLE: dict[str, Any] = {"marker": "x", "c": "k", "s": 30}  # scatter keywords
+DETECTED_STYLE: dict[str, Any] = {"marker": "D", "c": DETECTED_COLOR, "s": 20}
+CONNECTIVITY_STYLE: dict[str, Any] = {"color": "0.35", "ls": "-.", "lw": 0.8}  # not a robot hue
+MAX_LABELS = 40  # robots labelled in a frame; larger teams are drawn without labels
+MAX_GIF_FRAMES = 300  # frames in a GIF; longer recordings are sampled more sparsely
+_NON_INTERACTIVE = ("agg", "pdf", "svg", "ps", "cairo", "template", "pgf")
+_ALPHA = "\u03b1"  # the coefficients' letter (eq. 8)
+_SUBSCRIPTS = str.maketrans("0123456789", "₀₁₂₃₄₅₆₇₈₉")
 _TAB20_NO_GREY = [i for i in (*range(0, 20, 2), *range(1, 20, 2)) if i not in (14, 15)]
 
 
@@ -78,13 +108,34 @@ def _extent(scenario: Scenario, points: FloatArray | None) -> tuple[FloatArray, 
     return lo - margin, hi + margin
 
 
+def _marker_path(marker: str) -> Any:
+    """A scatter marker's path in points, as ``scatter`` builds it."""
+    style = MarkerStyle(marker)
+    return style.get_path().transformed(style.get_transform())
+
+
+def _shares(i: int, alpha: FloatArray) -> str:
+    """Robot ``i``'s label: its index and its non-zero coefficients ("2: α₀ 0.05 α₂ 0.95")."""
+    held = [
+        f"{_ALPHA}{str(m).translate(_SUBSCRIPTS)} {a:.2f}"
+        for m, a in enumerate(alpha)
+        if a >= 0.005
+    ]
+    return " ".join([f"{i}:", *held]) if held else str(i)
+
+
+def _overlaps(box: np.ndarray, taken: list[np.ndarray]) -> bool:
+    """Whether pixel box ``(x0, y0, x1, y1)`` meets any box in ``taken``."""
+    return any(box[0] < b[2] and b[0] < box[2] and box[1] < b[3] and b[1] < box[3] for b in taken)
+
+
 class Renderer:
     """Draws frames of one scenario into a fixed figure."""
 
     def __init__(
         self,
         scenario: Scenario,
-        size: int = 480,
+        size: int = 800,
         window: bool = False,
         points: FloatArray | None = None,
     ) -> None:
@@ -92,8 +143,9 @@ class Renderer:
 
         ``size`` is the frame's larger side in pixels; the other follows the drawn extent (the
         scenario's discs and targets, plus ``points`` ``(..., 2)`` such as a recorded path).
-        ``window=True`` (render mode ``human``) shows the figure in a matplotlib window when an
-        interactive backend is active; headless, frames are drawn off-screen only.
+        ``window=True`` (render mode ``human``) shows the figure in a matplotlib window; with a
+        non-interactive backend (no display) it warns once and draws frames off-screen only.
+        More than ``MAX_LABELS`` robots are drawn without labels (the legend says so).
         """
         self.scenario = scenario
         lo, hi = _extent(scenario, points)
@@ -103,7 +155,15 @@ class Renderer:
             (size / 100, size / 100 * ratio) if ratio <= 1 else (size / 100 / ratio, size / 100)
         )
         backend = matplotlib.get_backend().lower()
-        self.window = window and backend not in ("agg", "pdf", "svg", "ps", "cairo", "template")
+        self.window = window and backend not in _NON_INTERACTIVE
+        if window and not self.window:
+            warnings.warn(
+                f"render_mode='human' needs an interactive matplotlib backend and a display, but"
+                f" the backend is {backend!r}: nothing is shown (frames are drawn off-screen);"
+                " set MPLBACKEND (e.g. TkAgg) with a display, or use render_mode='rgb_array'",
+                UserWarning,
+                stacklevel=3,
+            )
         if self.window:
             import matplotlib.pyplot as plt
 
@@ -123,12 +183,16 @@ class Renderer:
         ax.set_xticks([])
         ax.set_yticks([])
         self._v = max(r.v_max for r in scenario.robots)
+        legend: dict[str, Any] = {}
         if scenario.connectivity is not None:
             c = scenario.connectivity
-            ax.add_patch(Circle(c.center, c.radius, fill=False, color="tab:blue", lw=0.6))
+            ax.add_patch(Circle(c.center, c.radius, fill=False, **CONNECTIVITY_STYLE))
+            legend["connectivity region"] = Line2D([], [], **CONNECTIVITY_STYLE)
         self.obstacles: list[Circle] = [
             _disc(ax, obs.center, obs.radius, **OBSTACLE_STYLE) for obs in scenario.obstacles
         ]
+        if scenario.obstacles:
+            legend["obstacle"] = Patch(**OBSTACLE_STYLE)
         self.task_colors = task_colors(len(scenario.tasks))
         self.tasks: list[Circle] = []
         self.safe: list[Circle] = []
@@ -137,41 +201,89 @@ class Renderer:
         for m, (t, color) in enumerate(zip(scenario.tasks, self.task_colors, strict=True)):
             self.tasks.append(_disc(ax, t.center, t.radius, color=color, alpha=0.3, lw=0))
             self.safe.append(_disc(ax, t.center, t.radius, fill=False, ls="--", color=color))
-            label = ax.text(*t.center, f"safe set {m}", color=color, fontsize=6, clip_on=True)
+            label = ax.text(*t.center, f"safe set {m}", color=color, fontsize=7, clip_on=True)
             self.safe_labels.append(label)
-            text = ax.text(*t.center, "", ha="center", va="center", fontsize=7, color="k")
+            text = ax.text(*t.center, "", ha="center", va="center", fontsize=8, color="k")
             self.countdown.append(text)
+        if scenario.tasks:
+            legend["task m (red: missed), its safe set"] = (
+                Patch(color=self.task_colors[0], alpha=0.3),
+                Line2D([], [], color=self.task_colors[0], ls="--"),
+            )
         tp = np.array([t.position for t in scenario.targets]).reshape(-1, 2)
-        self.targets = ax.scatter(tp[:, 0], tp[:, 1], marker="x", c="k", s=30)
-        colors = robot_colors(len(scenario.robots))
-        self.robots: list[Circle] = [
-            _disc(ax, r.position, r.radius, color=colors[i], alpha=0.85)
-            for i, r in enumerate(scenario.robots)
-        ]
-        self.labels = [
-            ax.text(*r.position, "", fontsize=7, ha="center", va="bottom") for r in scenario.robots
-        ]
-        self.headings = {
-            i: ax.plot([], [], color="k", lw=1.2)[0]
-            for i, r in enumerate(scenario.robots)
-            if r.is_unicycle
-        }
+        self.targets = ax.scatter(tp[:, 0], tp[:, 1], **TARGET_STYLE)
+        self._target_paths = (
+            _marker_path(TARGET_STYLE["marker"]),
+            _marker_path(DETECTED_STYLE["marker"]),
+        )
+        if scenario.targets:
+            legend["target"] = legend_marker(TARGET_STYLE)
+            legend["target, detected"] = legend_marker(DETECTED_STYLE)
+        n = len(scenario.robots)
+        self._colors = robot_colors(n)
         x0 = np.array([r.position for r in scenario.robots])
-        zeros = np.zeros(len(x0))
+        diameters = 2.0 * np.array([r.radius for r in scenario.robots])
+        self._radii = diameters / 2.0
+        self.robots = EllipseCollection(
+            diameters,
+            diameters,
+            np.zeros(n),
+            units="xy",
+            offsets=x0,
+            offset_transform=ax.transData,
+            facecolors=self._colors,
+            edgecolors=self._colors,
+            alpha=0.85,
+        )
+        ax.add_collection(self.robots)
+        labelled = n <= MAX_LABELS
+        self.labels = [
+            ax.text(*r.position, "", fontsize=8, ha="center", va="bottom", clip_on=True)
+            for r in (scenario.robots if labelled else [])
+        ]
+        self._unicycles = [i for i, r in enumerate(scenario.robots) if r.is_unicycle]
+        self.headings = LineCollection([], colors="k", lw=1.2)
+        ax.add_collection(self.headings)
+        zeros = np.zeros(n)
         arrow: dict[str, Any] = {"angles": "xy", "scale_units": "xy", "scale": 0.25, "zorder": 3}
         self.u_nom = ax.quiver(x0[:, 0], x0[:, 1], zeros, zeros, color="0.55", width=0.012, **arrow)
         self.u_safe = ax.quiver(x0[:, 0], x0[:, 1], zeros, zeros, color="k", width=0.004, **arrow)
-        self.clock = ax.text(0.01, 0.99, "", transform=ax.transAxes, va="top", fontsize=8)
-        ax.text(
-            0.99,
-            0.01,
-            "black: u_safe, grey: u_nominal",
-            transform=ax.transAxes,
-            ha="right",
-            va="bottom",
-            fontsize=6,
-            color="0.35",
+        legend["u_safe (applied)"] = Line2D([], [], color="k", lw=1)
+        legend["u_nominal (reference)"] = Line2D([], [], color="0.55", lw=4)
+        legend[f"robot label  i: {_ALPHA}\u2098 a"] = Line2D([], [], color="none")
+        legend[
+            "  (robot i holds share a of task m)" if labelled else f"  (labels omitted: {n} robots)"
+        ] = Line2D([], [], color="none")
+        if self._unicycles:
+            legend["heading (unicycle)"] = Line2D([], [], color="k", lw=1.2)
+        self.legend = ax.legend(
+            list(legend.values()),
+            list(legend),
+            handler_map={tuple: HandlerTuple(ndivide=None)},
+            loc="lower right",
+            fontsize=7,
+            framealpha=0.8,
         )
+        self.clock = ax.text(0.01, 0.99, "", transform=ax.transAxes, va="top", fontsize=9)
+        moving = [p for p, o in zip(self.obstacles, scenario.obstacles, strict=True) if o.speed]
+        changing: list[Any] = [
+            *moving,
+            *self.tasks,
+            *self.safe,
+            *self.safe_labels,
+            *self.countdown,
+            self.targets,
+            self.robots,
+            *self.labels,
+            self.headings,
+            self.u_nom,
+            self.u_safe,
+            self.clock,
+        ]
+        self._dynamic = [] if self.window else sorted(changing, key=lambda a: a.get_zorder())
+        for a in self._dynamic:
+            a.set_animated(True)
+        self._background: Any = None
 
     def _on_circle(self, center: tuple[float, float], radius: float) -> tuple[float, float]:
         """The point of a circle nearest the view's centre (where its label stays in view)."""
@@ -179,6 +291,57 @@ class Renderer:
         dist = float(np.hypot(*toward))
         x, y = np.asarray(center) + radius * (toward / dist if dist > 0 else np.array([0.0, 1.0]))
         return float(x), float(y)
+
+    def _place_labels(self, x: FloatArray, texts: list[str]) -> None:
+        """Put each robot's label above, below, right or left of it, clear of earlier labels.
+
+        Boxes are estimated from the text length in pixels (no layout pass); a label that fits
+        nowhere keeps the place above its robot.
+        """
+        to_px = self.ax.transData.transform
+        em = self.labels[0].get_fontsize() * self.fig.dpi / 72.0 if self.labels else 0.0
+        half = np.array([3.0 * em, em])  # a task's two-line countdown
+        taken = [
+            np.concatenate([p - half, p + half])
+            for p in to_px(np.array([t.center for t in self.scenario.tasks]).reshape(-1, 2))
+        ]
+        for i, text in enumerate(texts):
+            c = to_px(x[i])
+            r = float(to_px(x[i] + [self._radii[i], 0.0])[0] - c[0])
+            w, h = 0.6 * em * len(text), 1.3 * em
+            spots = {  # (box, anchor in px, ha, va)
+                "above": (
+                    np.r_[c[0] - w / 2, c[1] + r, c[0] + w / 2, c[1] + r + h],
+                    "center",
+                    "bottom",
+                ),
+                "below": (
+                    np.r_[c[0] - w / 2, c[1] - r - h, c[0] + w / 2, c[1] - r],
+                    "center",
+                    "top",
+                ),
+                "right": (
+                    np.r_[c[0] + r, c[1] - h / 2, c[0] + r + w, c[1] + h / 2],
+                    "left",
+                    "center",
+                ),
+                "left": (
+                    np.r_[c[0] - r - w, c[1] - h / 2, c[0] - r, c[1] + h / 2],
+                    "right",
+                    "center",
+                ),
+            }
+            box, ha, va = next(
+                (s for s in spots.values() if not _overlaps(s[0], taken)), spots["above"]
+            )
+            taken.append(box)
+            anchor = {"center": (box[0] + box[2]) / 2, "left": box[0], "right": box[2]}[ha]
+            level = {"bottom": box[1], "top": box[3], "center": (box[1] + box[3]) / 2}[va]
+            label = self.labels[i]
+            label.set_position(self.ax.transData.inverted().transform((anchor, level)))
+            label.set_ha(ha)
+            label.set_va(va)
+            label.set_text(text)
 
     def frame(
         self,
@@ -208,12 +371,14 @@ class Renderer:
         centres = self._world.obstacle_centers(np.array([t]))[0]
         for k, patch in enumerate(self.obstacles):
             patch.center = (float(centres[k, 0]), float(centres[k, 1]))
-        for i, line in self.headings.items():
-            line.set_visible(heading is not None)
-            if heading is not None:
-                reach = self.robots[i].radius
-                tip = x[i] + reach * np.array([np.cos(heading[i]), np.sin(heading[i])])
-                line.set_data([x[i, 0], tip[0]], [x[i, 1], tip[1]])
+        if heading is not None and self._unicycles:
+            u = np.array(self._unicycles)
+            tips = x[u] + self._radii[u, None] * np.stack(
+                [np.cos(heading[u]), np.sin(heading[u])], -1
+            )
+            self.headings.set_segments(np.stack([x[u], tips], axis=1))
+        else:
+            self.headings.set_segments([])
         for m, task in enumerate(self.scenario.tasks):
             left = task.deadline - t
             radius = task.radius + self._v * max(left, 0.0)
@@ -233,27 +398,41 @@ class Renderer:
                 state = f"{left:.1f} s left"
             self.countdown[m].set_text(f"task {m}\n{state}")
         if len(detected):
-            self.targets.set_color([DETECTED_COLOR if d else "k" for d in detected])
-        for i, patch in enumerate(self.robots):
-            patch.center = (float(x[i, 0]), float(x[i, 1]))
-            down = failed is not None and bool(failed[i])
-            patch.set_edgecolor("k" if down else patch.get_facecolor())
-            patch.set_linestyle("--" if down else "-")
-            patch.set_linewidth(2.0 if down else 1.0)
-            share = "failed" if down else ", ".join(f"{a:.2f}" for a in alpha[:, i])
-            self.labels[i].set_position((x[i, 0], x[i, 1] + patch.radius + 2))
-            self.labels[i].set_text(f"{i}: {share}")
+            found = np.asarray(detected, dtype=bool)
+            self.targets.set_color([DETECTED_COLOR if d else "k" for d in found])
+            self.targets.set_paths([self._target_paths[int(d)] for d in found])
+        down = np.zeros(len(x), dtype=bool) if failed is None else np.asarray(failed, dtype=bool)
+        self.robots.set_offsets(x)
+        self.robots.set_edgecolors(
+            [(0, 0, 0, 1) if d else c for d, c in zip(down, self._colors, strict=True)]
+        )
+        self.robots.set_linestyles(["--" if d else "-" for d in down])
+        self.robots.set_linewidths(np.where(down, 2.0, 1.0))
+        if self.labels:
+            self._place_labels(
+                x, [f"{i}: failed" if down[i] else _shares(i, alpha[:, i]) for i in range(len(x))]
+            )
         self.u_safe.set_offsets(x)
         self.u_safe.set_UVC(u_safe[:, 0], u_safe[:, 1])
         self.u_nom.set_offsets(x)
         nominal = u_safe if u_nominal is None else u_nominal
         self.u_nom.set_UVC(nominal[:, 0], nominal[:, 1])
         self.clock.set_text(f"t = {t:.2f} s")
-        self.canvas.draw()
+        self._draw()
         frame = np.asarray(self.canvas.buffer_rgba())[..., :3].copy()
         if self.window:
             self.canvas.flush_events()
         return frame
+
+    def _draw(self) -> None:
+        """Off-screen, draw the still background once, then only the changing artists over it."""
+        if self._background is None or self.window:
+            self.canvas.draw()
+            self._background = None if self.window else self.canvas.copy_from_bbox(self.fig.bbox)
+        else:
+            self.canvas.restore_region(self._background)
+        for artist in self._dynamic:
+            self.ax.draw_artist(artist)
 
     def close(self) -> None:
         """Release the figure (and close its window)."""
@@ -262,6 +441,11 @@ class Renderer:
 
             plt.close(self.fig)
         self.fig.clear()
+
+
+def legend_marker(style: dict[str, Any]) -> Line2D:
+    """A legend entry for a scatter style (``TARGET_STYLE``, ``DETECTED_STYLE``)."""
+    return Line2D([], [], ls="", marker=style["marker"], color=style["c"], ms=np.sqrt(style["s"]))
 
 
 def draw_recorded(renderer: Renderer, traj: Any, k: int) -> np.ndarray:
@@ -285,14 +469,41 @@ def draw_recorded(renderer: Renderer, traj: Any, k: int) -> np.ndarray:
     )
 
 
-def write_gif(scenario: Scenario, traj: Any, path: Path, every: int = 4) -> Path:
-    """Write an animation of a recorded trajectory (every ``every``-th state) as a GIF."""
+def write_gif(
+    scenario: Scenario,
+    traj: Any,
+    path: Path,
+    every: int = 4,
+    progress: Callable[[int], None] | None = None,
+) -> Path:
+    """Write an animation of a recorded trajectory (every ``every``-th state) as a GIF.
+
+    At most ``MAX_GIF_FRAMES`` frames: a longer recording is sampled more sparsely, with a
+    warning saying so. ``progress`` is called with 1 after each frame (a progress bar's
+    ``update``); :func:`gif_frames` gives their number.
+    """
     from PIL import Image
 
+    states = gif_frames(len(traj.t), every)
+    if len(states) < len(range(0, len(traj.t), every)):
+        warnings.warn(
+            f"{path.name}: {len(states)} frames, every {states[1] - states[0]}th state"
+            f" (at most {MAX_GIF_FRAMES} frames)",
+            UserWarning,
+            stacklevel=2,
+        )
     renderer = Renderer(scenario, points=traj.x)
-    frames = [
-        Image.fromarray(draw_recorded(renderer, traj, k)) for k in range(0, len(traj.t), every)
-    ]
+    frames = []
+    for k in states:
+        rgb = Image.fromarray(draw_recorded(renderer, traj, k))  # flat colours: no dithering
+        frames.append(rgb.quantize(256, Image.Quantize.FASTOCTREE, dither=Image.Dither.NONE))
+        if progress is not None:
+            progress(1)
     renderer.close()
     frames[0].save(path, save_all=True, append_images=frames[1:], duration=80, loop=0)
     return path
+
+
+def gif_frames(states: int, every: int = 4) -> range:
+    """The recorded states :func:`write_gif` draws: every ``every``-th, at most ``MAX_GIF_FRAMES``."""
+    return range(0, states, max(every, -(-states // MAX_GIF_FRAMES)))

@@ -105,6 +105,12 @@ def _visible(center: Sequence[float], radius: float, lo: np.ndarray, hi: np.ndar
     return near <= radius <= far
 
 
+def _listed(items: list[int], most: int = 8) -> str:
+    """``0, 1, 2`` or, for more than ``most`` items, ``0, 1, ... (12 in all)``."""
+    shown = ", ".join(map(str, items[:most]))
+    return shown if len(items) <= most else f"{shown}, ... ({len(items)} in all)"
+
+
 def _view(scenario: Scenario, traj: Trajectory) -> tuple[np.ndarray, np.ndarray]:
     """The plotted region: every finite path point and obstacle centre, padded, and [0, 500]²."""
     pts = np.concatenate([traj.x.reshape(-1, 2), traj.obstacles.reshape(-1, 2)])
@@ -249,7 +255,7 @@ def plot_trajectories(
     v = max(r.v_max for r in scenario.robots)
     outcome = _outcomes(traj)
     warned = _warnings(summary, len(scenario.tasks))
-    unseen: list[str] = []
+    unseen: dict[str, list[int]] = {"discs": [], "safe sets": []}
     for m, (task, color) in enumerate(
         zip(scenario.tasks, task_colors(len(scenario.tasks)), strict=True)
     ):
@@ -261,7 +267,7 @@ def plot_trajectories(
                 Circle(task.center, task.radius, fill=False, ec=edge, lw=2 if missed else 0)
             )
         if not _visible(task.center, task.radius, lo, hi):
-            unseen.append(f"task {m}'s disc")
+            unseen["discs"].append(m)
         rings = []
         for frac, style in SAFE_SET_RINGS.items():
             radius = task.radius + v * task.deadline * (1.0 - frac)
@@ -269,7 +275,7 @@ def plot_trajectories(
                 ax.add_patch(Circle(task.center, radius, fill=False, color=color, **style))
                 rings.append(frac)
         if not rings:
-            unseen.append(f"task {m}'s safe sets")
+            unseen["safe sets"].append(m)
         if m >= MAX_ANNOTATED:
             continue
         label = [f"task {m}", f"$t_m$={task.deadline:g} s"]
@@ -290,8 +296,11 @@ def plot_trajectories(
             Patch(fc=color, alpha=0.3, ec=edge, lw=2 if missed else 0),
             Line2D([], [], color=color, ls="--"),
         )
-    if unseen:
-        notes.append(f"not drawn (outside the view or enclosing it): {', '.join(unseen)}")
+    for what, tasks in unseen.items():
+        if tasks:
+            notes.append(
+                f"the {what} of tasks {_listed(tasks)} not drawn (outside or around the view)"
+            )
     if len(scenario.tasks) > MAX_ANNOTATED:
         notes.append(f"{MAX_ANNOTATED} of {len(scenario.tasks)} tasks labelled")
     if scenario.tasks:

@@ -129,3 +129,61 @@ def test_gif_has_one_frame_per_fourth_state(run, tmp_path):
     path = write_gif(scenario, traj, tmp_path / "a.gif")
     with Image.open(path) as gif:
         assert gif.n_frames == len(range(0, len(traj.t), 4))
+
+
+def test_render_before_reset_says_to_reset():
+    import splitcbf_env
+
+    env = splitcbf_env.parallel_env("paper_s1", render_mode="rgb_array")
+    with pytest.raises(RuntimeError, match=r"before reset\(\): call env.reset\(\) first"):
+        env.render()
+    env.reset(seed=0)
+    assert env.render().dtype == np.uint8
+
+
+def test_human_mode_without_a_display_warns_once(monkeypatch):
+    import matplotlib
+
+    import splitcbf_env
+
+    monkeypatch.setattr(matplotlib, "get_backend", lambda: "agg")
+    env = splitcbf_env.parallel_env("paper_s1", render_mode="human")
+    env.reset(seed=0)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")  # counts every call, not Python's once per place
+        assert env.render() is None
+        env.step({a: np.zeros(2) for a in env.agents})  # draws again: no second warning
+    said = [str(w.message) for w in caught if "interactive matplotlib backend" in str(w.message)]
+    assert len(said) == 1 and "render_mode='rgb_array'" in said[0]
+    env.close()
+
+
+def test_frames_are_large_and_labels_name_the_shares(run):
+    scenario, traj, _ = run
+    renderer = Renderer(scenario, points=traj.x)
+    frame = draw_recorded(renderer, traj, 0)
+    assert max(frame.shape[:2]) == 800
+    names = [t.get_text() for t in renderer.legend.get_texts()]
+    assert "u_safe (applied)" in names and "target, detected" in names
+    assert any("share a of task m" in n for n in names)
+    k, _, i = np.unravel_index(np.argmax(traj.alpha), traj.alpha.shape)  # robot i holds a share
+    draw_recorded(renderer, traj, k)
+    held = [
+        f"\u03b1{chr(0x2080 + m)} {a:.2f}" for m, a in enumerate(traj.alpha[k, :, i]) if a >= 0.005
+    ]
+    assert held and renderer.labels[i].get_text() == " ".join([f"{i}:", *held])
+    renderer.canvas.draw()
+    boxes = [t.get_window_extent() for t in (*renderer.labels, *renderer.countdown)]
+    assert not any(a.overlaps(b) for i, a in enumerate(boxes) for b in boxes[i + 1 :])
+    renderer.close()
+
+
+def test_gif_frames_are_bounded_and_reported(run, tmp_path):
+    from splitcbf_env.render import MAX_GIF_FRAMES, gif_frames
+
+    scenario, traj, _ = run
+    assert len(gif_frames(10 * MAX_GIF_FRAMES * 4)) == MAX_GIF_FRAMES
+    assert list(gif_frames(len(traj.t))) == list(range(0, len(traj.t), 4))
+    calls = []
+    write_gif(scenario, traj, tmp_path / "a.gif", progress=calls.append)
+    assert calls == [1] * len(gif_frames(len(traj.t)))

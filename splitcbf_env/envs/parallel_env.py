@@ -240,17 +240,24 @@ class SplitCBFParallelEnv(ParallelEnv):
         return self._last.obs[0].reshape(-1)
 
     def render(self) -> np.ndarray | None:
-        """``rgb_array``: an ``(H, W, 3)`` uint8 frame; ``human``: draw and return None."""
+        """``rgb_array``: an ``(H, W, 3)`` uint8 frame; ``human``: draw in a window, return None.
+
+        As in Gymnasium and PettingZoo, there is nothing to draw before :meth:`reset`: calling
+        it first raises ``RuntimeError``. ``render_mode=None`` warns and returns None; ``human``
+        without a display (a non-interactive matplotlib backend) warns once and shows nothing.
+        """
         if self.render_mode is None:
             warnings.warn("render() called with render_mode=None", UserWarning, stacklevel=2)
             return None
+        last = self._last
+        if last is None:
+            raise RuntimeError("render() called before reset(): call env.reset() first")
         from ..render import Renderer
 
         if self._renderer is None:
             self._renderer = Renderer(self.core.scenario, window=self.render_mode == "human")
         st = self.world_state
-        last = self._last  # a reset (k = 0) has no velocities to draw
-        info = last.info if last is not None and st.k[0] > 0 else None
+        info = last.info if st.k[0] > 0 else None  # a reset (k = 0) has no velocities to draw
         rgb = self._renderer.frame(
             float(st.t[0]),
             st.x[0],

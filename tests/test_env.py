@@ -61,11 +61,13 @@ def test_pettingzoo_checkers(scenario, mode):
 
 @pytest.mark.parametrize("scenario", SCENARIOS)
 def test_render_checker(scenario):
-    render_test(
-        lambda render_mode=None: parallel_to_aec(
-            splitcbf_env.parallel_env(scenario, render_mode=render_mode)
+    with warnings.catch_warnings():  # the checker's "human" mode: headless here, and says so
+        warnings.filterwarnings("ignore", "render_mode='human' needs an interactive", UserWarning)
+        render_test(
+            lambda render_mode=None: parallel_to_aec(
+                splitcbf_env.parallel_env(scenario, render_mode=render_mode)
+            )
         )
-    )
 
 
 def test_aec_factories():

@@ -35,6 +35,7 @@ from .render import (
     MISSED_COLOR,
     OBSTACLE_STYLE,
     TARGET_STYLE,
+    legend_marker,
     robot_colors,
     task_colors,
 )
@@ -314,8 +315,8 @@ def plot_trajectories(
         found = traj.detected[-1].astype(bool)
         ax.scatter(tp[~found, 0], tp[~found, 1], **TARGET_STYLE, zorder=3)
         ax.scatter(tp[found, 0], tp[found, 1], **DETECTED_STYLE, zorder=3)
-        handles["target, undetected"] = Line2D([], [], ls="", **_marker(TARGET_STYLE))
-        handles["target, detected"] = Line2D([], [], ls="", **_marker(DETECTED_STYLE))
+        handles["target, undetected"] = legend_marker(TARGET_STYLE)
+        handles["target, detected"] = legend_marker(DETECTED_STYLE)
     conn = scenario.connectivity
     if conn is not None:
         if _visible(conn.center, conn.radius, lo, hi):
@@ -337,11 +338,6 @@ def plot_trajectories(
     )
     _report(path, notes)
     fig.savefig(path, dpi=110)
-
-
-def _marker(style: dict[str, Any]) -> dict[str, Any]:
-    """A scatter style as the equivalent ``Line2D`` marker keywords (for a legend entry)."""
-    return {"marker": style["marker"], "color": style["c"], "ms": math.sqrt(style["s"])}
 
 
 def _failures(ax: Axes, traj: Trajectory, handles: dict[str, Any], notes: list[str]) -> None:
@@ -432,8 +428,9 @@ def _per_task(
         ax.set_xlim(t0, t1 if t1 > t0 else t0 + 1.0)
         low, high = np.nanmin(data[:, j], initial=np.inf), np.nanmax(data[:, j], initial=-np.inf)
         if np.isfinite(low) and np.isfinite(high):
-            pad = 0.05 * (high - low) if high > low else 1.0
-            ax.set_ylim(min(low - pad, 0.0 if values == "alpha" else low - pad), high + pad)
+            span = high - low  # inf for values near the float range: no padding then
+            pad = 1.0 if span == 0 else 0.05 * span if span < 1e300 else 0.0
+            ax.set_ylim(low - pad, high + pad)
         ax.legend(
             list(handles.values()),
             list(handles),

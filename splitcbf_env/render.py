@@ -296,7 +296,7 @@ class Renderer:
         """Put each robot's label above, below, right or left of it, clear of earlier labels.
 
         Boxes are estimated from the text length in pixels (no layout pass); a label that fits
-        nowhere keeps the place above its robot.
+        nowhere keeps the place above its robot; a robot far outside the frame has none.
         """
         to_px = self.ax.transData.transform
         em = self.labels[0].get_fontsize() * self.fig.dpi / 72.0 if self.labels else 0.0
@@ -305,8 +305,14 @@ class Renderer:
             np.concatenate([p - half, p + half])
             for p in to_px(np.array([t.center for t in self.scenario.tasks]).reshape(-1, 2))
         ]
+        size = self.fig.bbox.size
         for i, text in enumerate(texts):
             c = to_px(x[i])
+            label = self.labels[i]
+            shown = bool(np.all((c > -size) & (c < 2 * size)))  # near the frame (and finite)
+            label.set_visible(shown)
+            if not shown:
+                continue
             r = float(to_px(x[i] + [self._radii[i], 0.0])[0] - c[0])
             w, h = 0.6 * em * len(text), 1.3 * em
             spots = {  # (box, anchor in px, ha, va)
@@ -337,7 +343,6 @@ class Renderer:
             taken.append(box)
             anchor = {"center": (box[0] + box[2]) / 2, "left": box[0], "right": box[2]}[ha]
             level = {"bottom": box[1], "top": box[3], "center": (box[1] + box[3]) / 2}[va]
-            label = self.labels[i]
             label.set_position(self.ax.transData.inverted().transform((anchor, level)))
             label.set_ha(ha)
             label.set_va(va)

@@ -167,3 +167,17 @@ def test_progress_is_called_once_per_figure(tmp_path):
     calls = []
     plot_all(scenario, _trajectory(scenario), tmp_path, progress=calls.append)
     assert calls == [1, 1, 1]
+
+
+def test_a_frame_with_a_robot_far_away_leaves_its_label_out():
+    from splitcbf_env.render import Renderer, draw_recorded
+
+    scenario = _scenario(SMALL)
+    traj = _trajectory(scenario)
+    traj.x[10:, 1] = 1e200
+    renderer = Renderer(scenario, points=traj.x[:5])
+    assert draw_recorded(renderer, traj, 15).shape[-1] == 3
+    assert renderer.labels[0].get_visible() and not renderer.labels[1].get_visible()
+    draw_recorded(renderer, traj, 5)
+    assert renderer.labels[1].get_visible()
+    renderer.close()

@@ -184,7 +184,7 @@ def _discs(
             else "none",
             edgecolors=[c for c, keep in zip(colors, ok, strict=True) if keep],
             alpha=0.6 if filled else 1.0,
-            zorder=2,
+            zorder=1.5,  # under the paths
         )
     )
 
@@ -229,8 +229,8 @@ def plot_trajectories(
     """
     notes: list[str] = []
     handles: dict[str, Any] = {}
-    fig = _new_figure((9.6, 6.4))
-    ax = fig.add_axes((0.06, 0.07, 0.6, 0.86))
+    fig = _new_figure((9.2, 6.4))
+    ax = fig.add_axes((0.065, 0.07, 0.6, 0.86))
     lo, hi = _view(scenario, traj)
     n = len(scenario.robots)
     colors = robot_colors(n)
@@ -319,9 +319,11 @@ def plot_trajectories(
         handles["target, detected"] = legend_marker(DETECTED_STYLE)
     conn = scenario.connectivity
     if conn is not None:
-        if _visible(conn.center, conn.radius, lo, hi):
+        seen = _visible(conn.center, conn.radius, lo, hi)
+        if seen:
             ax.add_patch(Circle(conn.center, conn.radius, fill=False, **CONNECTIVITY_STYLE))
-        handles["connectivity region"] = Line2D([], [], **CONNECTIVITY_STYLE)
+        where = "" if seen else " (around the view)"
+        handles[f"connectivity region{where}"] = Line2D([], [], **CONNECTIVITY_STYLE)
     _failures(ax, traj, handles, notes)
     ax.set_aspect("equal")
     ax.set_xlim(lo[0], hi[0])

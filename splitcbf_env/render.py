@@ -292,19 +292,27 @@ class Renderer:
         x, y = np.asarray(center) + radius * (toward / dist if dist > 0 else np.array([0.0, 1.0]))
         return float(x), float(y)
 
-    def _place_labels(self, x: FloatArray, texts: list[str]) -> None:
-        """Put each robot's label above, below, right or left of it, clear of earlier labels.
+    def _place_labels(self, x: FloatArray, obstacles: FloatArray, texts: list[str]) -> None:
+        """Put each robot's label above, below, right or left of it, clear of earlier labels,
+        task countdowns, robots and obstacles (centres ``obstacles``).
 
         Boxes are estimated from the text length in pixels (no layout pass); a label that fits
         nowhere keeps the place above its robot; a robot far outside the frame has none.
         """
         to_px = self.ax.transData.transform
         em = self.labels[0].get_fontsize() * self.fig.dpi / 72.0 if self.labels else 0.0
-        half = np.array([3.0 * em, em])  # a task's two-line countdown
-        taken = [
-            np.concatenate([p - half, p + half])
-            for p in to_px(np.array([t.center for t in self.scenario.tasks]).reshape(-1, 2))
-        ]
+        s = self.scenario
+        scale = float(to_px([1.0, 0.0])[0] - to_px([0.0, 0.0])[0])  # px per length unit
+        centers = np.concatenate([np.reshape([t.center for t in s.tasks], (-1, 2)), obstacles, x])
+        halves = np.concatenate(
+            [
+                np.tile([3.0 * em, em], (len(s.tasks), 1)),  # a task's two-line countdown
+                np.reshape([(o.radius, o.radius) for o in s.obstacles], (-1, 2)) * scale,
+                np.repeat(self._radii[:, None], 2, axis=1) * scale,
+            ]
+        )
+        px = to_px(centers)
+        taken = list(np.concatenate([px - halves, px + halves], axis=1))
         size = self.fig.bbox.size
         for i, text in enumerate(texts):
             c = to_px(x[i])
@@ -313,9 +321,9 @@ class Renderer:
             label.set_visible(shown)
             if not shown:
                 continue
-            r = float(to_px(x[i] + [self._radii[i], 0.0])[0] - c[0])
+            r = self._radii[i] * scale
             w, h = 0.6 * em * len(text), 1.3 * em
-            spots = {  # (box, anchor in px, ha, va)
+            spots = {  # (box in px, ha, va)
                 "above": (
                     np.r_[c[0] - w / 2, c[1] + r, c[0] + w / 2, c[1] + r + h],
                     "center",
@@ -415,7 +423,9 @@ class Renderer:
         self.robots.set_linewidths(np.where(down, 2.0, 1.0))
         if self.labels:
             self._place_labels(
-                x, [f"{i}: failed" if down[i] else _shares(i, alpha[:, i]) for i in range(len(x))]
+                x,
+                centres,
+                [f"{i}: failed" if down[i] else _shares(i, alpha[:, i]) for i in range(len(x))],
             )
         self.u_safe.set_offsets(x)
         self.u_safe.set_UVC(u_safe[:, 0], u_safe[:, 1])

@@ -3,7 +3,7 @@
 One matplotlib figure is built per renderer and its artists are updated in place for every frame
 (no figure per frame, no growth over long episodes); off-screen, what never changes (the
 connectivity circle, still obstacles, the legend) is drawn once and reused. The figure's aspect
-ratio matches the drawn extent, so the axes fill the frame. Drawn: robots (one colour each, never
+ratio matches the drawn extent, so the axes fill the frame above the legend. Drawn: robots (one colour each, never
 grey), task discs in one colour per task with their state ("12.3 s left", "done at 14.45 s", or
 red "missed"), each task's shrinking safe-set circle (radius r_m + v (t_m - t), docs/model.md §2)
 in the task's colour and labelled, obstacles at their current centres (dark grey, hatched),
@@ -57,6 +57,7 @@ OBSTACLE_STYLE: dict[str, Any] = {"facecolor": "0.3", "edgecolor": "k", "hatch":
 TARGET_STYLE: dict[str, Any] = {"marker": "x", "c": "k", "s": 30}  # scatter keywords
 DETECTED_STYLE: dict[str, Any] = {"marker": "D", "c": DETECTED_COLOR, "s": 20}
 CONNECTIVITY_STYLE: dict[str, Any] = {"color": "0.35", "ls": "-.", "lw": 0.8}  # not a robot hue
+LEGEND_STRIP = 0.6  # inches below the map for the legend
 MAX_LABELS = 40  # robots labelled in a frame; larger teams are drawn without labels
 MAX_GIF_FRAMES = 300  # frames in a GIF; longer recordings are sampled more sparsely
 _NON_INTERACTIVE = ("agg", "pdf", "svg", "ps", "cairo", "template", "pgf")
@@ -141,8 +142,9 @@ class Renderer:
     ) -> None:
         """Build the figure and its artists once.
 
-        ``size`` is the frame's larger side in pixels; the other follows the drawn extent (the
-        scenario's discs and targets, plus ``points`` ``(..., 2)`` such as a recorded path).
+        ``size`` is the map's larger side in pixels; the other follows the drawn extent (the
+        scenario's discs and targets, plus ``points`` ``(..., 2)`` such as a recorded path), and
+        the legend takes a strip of ``LEGEND_STRIP`` inches below the map.
         ``window=True`` (render mode ``human``) shows the figure in a matplotlib window; with a
         non-interactive backend (no display) it warns once and draws frames off-screen only.
         More than ``MAX_LABELS`` robots are drawn without labels (the legend says so).
@@ -151,9 +153,10 @@ class Renderer:
         lo, hi = _extent(scenario, points)
         span = hi - lo
         ratio = float(np.clip(span[1] / span[0], 0.5, 2.0))
-        figsize = (
+        width, height = (
             (size / 100, size / 100 * ratio) if ratio <= 1 else (size / 100 / ratio, size / 100)
         )
+        figsize = (width, height + LEGEND_STRIP)  # the legend below the map, never over it
         backend = matplotlib.get_backend().lower()
         self.window = window and backend not in _NON_INTERACTIVE
         if window and not self.window:
@@ -173,7 +176,7 @@ class Renderer:
         else:
             self.fig = Figure(figsize=figsize, dpi=100)
             self.canvas = FigureCanvasAgg(self.fig)
-        ax = self.fig.add_axes((0.0, 0.0, 1.0, 1.0))
+        ax = self.fig.add_axes((0.0, LEGEND_STRIP / figsize[1], 1.0, height / figsize[1]))
         self.ax = ax
         ax.set_xlim(lo[0], hi[0])
         ax.set_ylim(lo[1], hi[1])
@@ -250,19 +253,21 @@ class Renderer:
         self.u_safe = ax.quiver(x0[:, 0], x0[:, 1], zeros, zeros, color="k", width=0.004, **arrow)
         legend["u_safe (applied)"] = Line2D([], [], color="k", lw=1)
         legend["u_nominal (reference)"] = Line2D([], [], color="0.55", lw=4)
-        legend[f"robot label  i: {_ALPHA}\u2098 a"] = Line2D([], [], color="none")
-        legend[
-            "  (robot i holds share a of task m)" if labelled else f"  (labels omitted: {n} robots)"
-        ] = Line2D([], [], color="none")
         if self._unicycles:
             legend["heading (unicycle)"] = Line2D([], [], color="k", lw=1.2)
-        self.legend = ax.legend(
+        legend[
+            f"label i: {_ALPHA}\u2098 a = robot i's share a of task m"
+            if labelled
+            else f"no robot labels ({n} robots)"
+        ] = Line2D([], [], color="none")
+        self.legend = self.fig.legend(
             list(legend.values()),
             list(legend),
             handler_map={tuple: HandlerTuple(ndivide=None)},
-            loc="lower right",
+            loc="lower center",
+            ncol=3,
             fontsize=7,
-            framealpha=0.8,
+            frameon=False,
         )
         self.clock = ax.text(0.01, 0.99, "", transform=ax.transAxes, va="top", fontsize=9)
         moving = [p for p, o in zip(self.obstacles, scenario.obstacles, strict=True) if o.speed]

@@ -99,13 +99,21 @@ def test_detected_targets_are_grey_and_the_nominal_arrow_is_drawn(run):
 
 
 @pytest.mark.parametrize("name", ["paper_s1", "multi_task", "search"])
-def test_axes_fill_the_frame(name):
+def test_axes_fill_the_frame_above_the_legend(name):
     from splitcbf_env import load_scenario
+    from splitcbf_env.render import LEGEND_STRIP
 
     renderer = Renderer(load_scenario(name))
-    width, height = renderer.fig.get_size_inches()
-    assert tuple(renderer.ax.get_position().bounds) == (0.0, 0.0, 1.0, 1.0)
+    width, height = renderer.fig.get_size_inches() - (0.0, LEGEND_STRIP)
+    x, y, w, h = renderer.ax.get_position().bounds
+    assert (
+        (x, w) == (0.0, 1.0)
+        and y + h == pytest.approx(1.0)
+        and y * (height + LEGEND_STRIP) == pytest.approx(LEGEND_STRIP)
+    )
     renderer.canvas.draw()
+    legend = renderer.legend.get_window_extent()
+    assert legend.y1 <= renderer.ax.get_window_extent().y0 + 1  # below the map, not over it
     (x0, x1), (y0, y1) = renderer.ax.get_xlim(), renderer.ax.get_ylim()
     assert (y1 - y0) / (x1 - x0) == pytest.approx(height / width, rel=0.02)  # no blank band
     for p in [r.position for r in renderer.scenario.robots]:
@@ -159,13 +167,15 @@ def test_human_mode_without_a_display_warns_once(monkeypatch):
 
 
 def test_frames_are_large_and_labels_name_the_shares(run):
+    from splitcbf_env.render import LEGEND_STRIP
+
     scenario, traj, _ = run
     renderer = Renderer(scenario, points=traj.x)
     frame = draw_recorded(renderer, traj, 0)
-    assert max(frame.shape[:2]) == 800
+    assert max(frame.shape[1], frame.shape[0] - 100 * LEGEND_STRIP) == 800  # the map's larger side
     names = [t.get_text() for t in renderer.legend.get_texts()]
     assert "u_safe (applied)" in names and "target, detected" in names
-    assert any("share a of task m" in n for n in names)
+    assert any("robot i's share a of task m" in n for n in names)
     k, _, i = np.unravel_index(np.argmax(traj.alpha), traj.alpha.shape)  # robot i holds a share
     draw_recorded(renderer, traj, k)
     held = [

@@ -99,13 +99,21 @@ def test_detected_targets_are_grey_and_the_nominal_arrow_is_drawn(run):
 
 
 @pytest.mark.parametrize("name", ["paper_s1", "multi_task", "search"])
-def test_axes_fill_the_frame(name):
+def test_axes_fill_the_frame_above_the_legend(name):
     from splitcbf_env import load_scenario
+    from splitcbf_env.render import LEGEND_STRIP
 
     renderer = Renderer(load_scenario(name))
-    width, height = renderer.fig.get_size_inches()
-    assert tuple(renderer.ax.get_position().bounds) == (0.0, 0.0, 1.0, 1.0)
+    width, height = renderer.fig.get_size_inches() - (0.0, LEGEND_STRIP)
+    x, y, w, h = renderer.ax.get_position().bounds
+    assert (
+        (x, w) == (0.0, 1.0)
+        and y + h == pytest.approx(1.0)
+        and y * (height + LEGEND_STRIP) == pytest.approx(LEGEND_STRIP)
+    )
     renderer.canvas.draw()
+    legend = renderer.legend.get_window_extent()
+    assert legend.y1 <= renderer.ax.get_window_extent().y0 + 1  # below the map, not over it
     (x0, x1), (y0, y1) = renderer.ax.get_xlim(), renderer.ax.get_ylim()
     assert (y1 - y0) / (x1 - x0) == pytest.approx(height / width, rel=0.02)  # no blank band
     for p in [r.position for r in renderer.scenario.robots]:
@@ -129,3 +137,63 @@ def test_gif_has_one_frame_per_fourth_state(run, tmp_path):
     path = write_gif(scenario, traj, tmp_path / "a.gif")
     with Image.open(path) as gif:
         assert gif.n_frames == len(range(0, len(traj.t), 4))
+
+
+def test_render_before_reset_says_to_reset():
+    import splitcbf_env
+
+    env = splitcbf_env.parallel_env("paper_s1", render_mode="rgb_array")
+    with pytest.raises(RuntimeError, match=r"before reset\(\): call env.reset\(\) first"):
+        env.render()
+    env.reset(seed=0)
+    assert env.render().dtype == np.uint8
+
+
+def test_human_mode_without_a_display_warns_once(monkeypatch):
+    import matplotlib
+
+    import splitcbf_env
+
+    monkeypatch.setattr(matplotlib, "get_backend", lambda: "agg")
+    env = splitcbf_env.parallel_env("paper_s1", render_mode="human")
+    env.reset(seed=0)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")  # counts every call, not Python's once per place
+        assert env.render() is None
+        env.step({a: np.zeros(2) for a in env.agents})  # draws again: no second warning
+    said = [str(w.message) for w in caught if "interactive matplotlib backend" in str(w.message)]
+    assert len(said) == 1 and "render_mode='rgb_array'" in said[0]
+    env.close()
+
+
+def test_frames_are_large_and_labels_name_the_shares(run):
+    from splitcbf_env.render import LEGEND_STRIP
+
+    scenario, traj, _ = run
+    renderer = Renderer(scenario, points=traj.x)
+    frame = draw_recorded(renderer, traj, 0)
+    assert max(frame.shape[1], frame.shape[0] - 100 * LEGEND_STRIP) == 800  # the map's larger side
+    names = [t.get_text() for t in renderer.legend.get_texts()]
+    assert "u_safe (applied)" in names and "target, detected" in names
+    assert any("robot i's share a of task m" in n for n in names)
+    k, _, i = np.unravel_index(np.argmax(traj.alpha), traj.alpha.shape)  # robot i holds a share
+    draw_recorded(renderer, traj, k)
+    held = [
+        f"\u03b1{chr(0x2080 + m)} {a:.2f}" for m, a in enumerate(traj.alpha[k, :, i]) if a >= 0.005
+    ]
+    assert held and renderer.labels[i].get_text() == " ".join([f"{i}:", *held])
+    renderer.canvas.draw()
+    boxes = [t.get_window_extent() for t in (*renderer.labels, *renderer.countdown)]
+    assert not any(a.overlaps(b) for i, a in enumerate(boxes) for b in boxes[i + 1 :])
+    renderer.close()
+
+
+def test_gif_frames_are_bounded_and_reported(run, tmp_path):
+    from splitcbf_env.render import MAX_GIF_FRAMES, gif_frames
+
+    scenario, traj, _ = run
+    assert len(gif_frames(10 * MAX_GIF_FRAMES * 4)) == MAX_GIF_FRAMES
+    assert list(gif_frames(len(traj.t))) == list(range(0, len(traj.t), 4))
+    calls = []
+    write_gif(scenario, traj, tmp_path / "a.gif", progress=calls.append)
+    assert calls == [1] * len(gif_frames(len(traj.t)))

@@ -14,7 +14,7 @@ def copy_frame(renderer: Renderer, core: BatchedEnv, e: int) -> np.ndarray:
     """Copy ``e`` of ``core`` now, as an ``(H, W, 3)`` uint8 frame (no arrows right after a reset)."""
     last = core.last
     if last is None:
-        raise RuntimeError("call reset() before render()")
+        raise RuntimeError("render() called before reset(): call env.reset() first")
     st = last.state
     info = last.info if st.k[e] > 0 else None
     return renderer.frame(

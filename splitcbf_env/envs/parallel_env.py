@@ -254,7 +254,12 @@ class SplitCBFParallelEnv(ParallelEnv):
         return self._last.obs[0].reshape(-1).copy()
 
     def render(self) -> np.ndarray | None:
-        """``rgb_array``: an ``(H, W, 3)`` uint8 frame; ``human``: draw and return None."""
+        """``rgb_array``: an ``(H, W, 3)`` uint8 frame; ``human``: draw in a window, return None.
+
+        As in Gymnasium and PettingZoo, there is nothing to draw before :meth:`reset`: calling
+        it first raises ``RuntimeError``. ``render_mode=None`` warns and returns None; ``human``
+        without a display (a non-interactive matplotlib backend) warns once and shows nothing.
+        """
         if self.render_mode is None:
             warnings.warn("render() called with render_mode=None", UserWarning, stacklevel=2)
             return None

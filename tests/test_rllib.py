@@ -12,7 +12,7 @@ import pytest
 pytest.importorskip("ray.rllib")
 pytest.importorskip("torch")
 
-from splitcbf_env.agents import NearestTaskPolicy
+from splitcbf_env.agents import NearestTaskPolicy, PolicyError
 from splitcbf_env.cli import main
 from splitcbf_env.envs.batched import BatchedEnv
 from splitcbf_env.envs.rllib import SplitCBFMultiAgentEnv, agent_id
@@ -88,24 +88,26 @@ def test_one_iteration_writes_what_the_sb3_path_writes(trained):
 def test_evaluate_loads_the_rllib_policy_from_folder_or_checkpoint(trained, tmp_path):
     from splitcbf_env.training.rllib_policy import RLlibPolicy
 
-    res = evaluate(None, str(trained), 2, 5)
-    assert res["scenario"] == "search" and res["randomize"] == 30.0  # from config.json
+    with pytest.raises(PolicyError, match=r"RLlib checkpoint is a pickle.*--trust-model"):
+        evaluate(None, str(trained), 1, 5, quiet=True)  # loading it runs code: opt-in only
+    res = evaluate(None, str(trained), 2, 5, trust_model=True)
+    assert res["scenario"] == "search" and res["randomize"] == 30.0  # the default for every policy
     step = trained / "checkpoints" / "step_000000002400"
-    assert evaluate(None, str(step), 2, 5)["per_episode"] == res["per_episode"]
+    assert evaluate(None, str(step), 2, 5, trust_model=True)["per_episode"] == res["per_episode"]
     policy = RLlibPolicy(trained)
     obs = np.random.default_rng(0).uniform(-1, 1, (3, 4, policy.module.observation_space.shape[0]))
     actions = policy(obs.astype(np.float32), {})
     assert actions.shape == (3, 4, 2) and np.all(np.abs(actions) <= 1.0)
     np.testing.assert_array_equal(actions, policy(obs.astype(np.float32), {}))
-    argv = ["evaluate", "--policy", str(trained), "--episodes", "1", "--no-filter"]
+    argv = ["evaluate", "--policy", str(trained), "--episodes", "1", "--no-filter", "--trust-model"]
     assert main([*argv, "--out", str(tmp_path)]) == 0
     off = json.loads((tmp_path / "evaluation.json").read_text())
     assert off["safety_filter"] is False and off["summary"]["relaxed_steps"]["max"] == 0
 
 
 def test_distributed_evaluation_equals_serial(trained):
-    serial = evaluate(None, str(trained), 3, 11)
-    remote = evaluate(None, str(trained), 3, 11, workers=2)
+    serial = evaluate(None, str(trained), 3, 11, trust_model=True)
+    remote = evaluate(None, str(trained), 3, 11, workers=2, trust_model=True)
     assert remote["per_episode"] == serial["per_episode"]
 
 

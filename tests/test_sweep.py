@@ -69,7 +69,7 @@ def test_sweep_counts_equal_a_serial_recount(tmp_path):
     for row in rows:
         expected = _recount(row["seed"])
         events = row["events"]
-        assert events["collision"] + events["penetration"] == expected.pop("contacts")
+        assert events["collision"] + events["obstacle_overlap"] == expected.pop("contacts")
         assert {k: events[k] for k in expected} == expected
     assert sum(r["events"]["relaxed_step"] > 0 for r in rows) > 0  # the recount sees events
     summary = report["summary"]

@@ -2,8 +2,11 @@
 
 ``splitcbf evaluate`` and ``splitcbf compare`` run :func:`evaluate` and :func:`compare`. Episode
 ``e`` uses seed ``seed + e`` for the env (randomized starts) and the policy, for every policy, so
-all policies face the same starts. A trained policy (either engine) brings its scenario, action
-mode and start randomization from its ``config.json`` unless they are given. With ``workers`` > 1
+all policies face the same starts: the start radius defaults to :data:`DEFAULT_RANDOMIZE` (the
+training default) for every policy. A trained policy (either engine) brings its scenario and
+action mode from its ``config.json`` unless they are given, and refuses another action mode.
+Loading a model is loading code: an RLlib checkpoint loads only with ``trust_model``
+(``--trust-model``), an SB3 model without running its pickles (:mod:`.sb3_policy`). With ``workers`` > 1
 (or a Ray ``address``) every episode is a Ray task that builds a fresh env and policy
 (:func:`run_episode`), so the per-episode results are the same as in one process. Per-episode metrics are computed from the env's per-step
 infos: targets detected, tasks satisfied, deadlines missed, collisions (robot-steps in contact),
@@ -31,9 +34,11 @@ from splitcbf_env.envs.batched import BatchedEnv, Transition
 from splitcbf_env.errors import UsageError, non_negative_float, positive_int
 from splitcbf_env.safety.problem import FilterStatus
 
+from .curve import WINDOW
 from .distributed import run_jobs
 
 __all__ = [
+    "DEFAULT_RANDOMIZE",
     "EpisodeJob",
     "compare",
     "episode_metrics",
@@ -43,6 +48,9 @@ __all__ = [
     "run_episode",
     "summarize",
 ]
+
+DEFAULT_RANDOMIZE = 30.0
+"""The start radius of every evaluated policy unless given: ``splitcbf train``'s default."""
 
 METRICS = (
     "targets_detected",
@@ -102,10 +110,12 @@ def policy_settings(
     action_mode: str | None = None,
     randomize: float | None = None,
 ) -> tuple[Scenario, str, float]:
-    """Scenario, action mode and start radius: the given ones, else the trained policy's.
+    """Scenario, action mode and start radius: the given ones, else the defaults.
 
-    Without a trained policy's ``config.json`` the defaults are ``search``, the built-in
-    policy's action mode (else ``coverage``) and a radius of 0 (the scenario's own starts).
+    The scenario defaults to the trained policy's (else ``search``), the action mode to the
+    trained policy's (another one is refused: the model's actions mean nothing in it), else the
+    built-in policy's, else ``coverage``; the radius to :data:`DEFAULT_RANDOMIZE` for every
+    policy (a note on stderr when a model was trained with another).
     """
     config: dict[str, Any] = {}
     if policy_action_mode(policy) is None and ":" not in policy:
@@ -115,8 +125,20 @@ def policy_settings(
     if scenario is None:
         toml = config.get("scenario_toml")
         scenario = scenario_from_dict(tomllib.loads(toml)) if toml else "search"
-    mode = action_mode or policy_action_mode(policy) or config.get("action_mode", "coverage")
-    radius = config.get("randomize", 0.0) if randomize is None else randomize
+    trained = config.get("action_mode")
+    if action_mode is not None and trained is not None and action_mode != trained:
+        raise UsageError(
+            f"argument --action-mode: {action_mode}, but {policy} was trained in {trained} "
+            f"mode; evaluate it in {trained} mode (leave --action-mode out)"
+        )
+    mode = action_mode or policy_action_mode(policy) or trained or "coverage"
+    radius = DEFAULT_RANDOMIZE if randomize is None else randomize
+    if randomize is None and config.get("randomize", radius) != radius:
+        print(
+            f"note: {policy} was trained with --randomize {config['randomize']:g}; evaluating "
+            f"with the default {radius:g} (pass --randomize to choose)",
+            file=sys.stderr,
+        )
     return load_scenario(scenario), mode, radius
 
 
@@ -130,6 +152,7 @@ class EpisodeJob:
     action_mode: str
     backend: str
     randomize: float
+    trust_model: bool = False
 
 
 def run_episode(job: EpisodeJob) -> dict[str, float]:
@@ -137,7 +160,7 @@ def run_episode(job: EpisodeJob) -> dict[str, float]:
     env = BatchedEnv(
         job.scenario, 1, action_mode=job.action_mode, backend=job.backend, randomize=job.randomize
     )
-    steps = rollout(env, make_policy(job.policy, env), job.seed)
+    steps = rollout(env, make_policy(job.policy, env, job.trust_model), job.seed)
     return episode_metrics(steps, env.world.dt, env.world.v_max)
 
 
@@ -151,24 +174,37 @@ def evaluate(
     randomize: float | None = None,
     workers: int = 1,
     address: str | None = None,
+    trust_model: bool = False,
+    quiet: bool = False,
 ) -> dict[str, Any]:
     """Run ``episodes`` episodes; return per-episode metrics and their summary.
 
-    ``scenario`` None takes the trained policy's; ``workers`` > 1 or ``address`` runs the
-    episodes as Ray tasks (:func:`run_episode`).
+    ``scenario`` None takes the trained policy's (:func:`policy_settings`); ``workers`` > 1 or
+    ``address`` runs the episodes as Ray tasks (:func:`run_episode`); ``trust_model`` allows a
+    model whose loading runs code (an RLlib checkpoint); a progress bar over the episodes goes
+    to stderr unless ``quiet``.
     """
+    from tqdm import tqdm
+
     sc, mode, radius = policy_settings(policy, scenario, action_mode, randomize)
     backend = "exact" if safety_filter else "off"
+    label = policy_label(policy) + ("" if safety_filter else " (no filter)")
+    bar = tqdm(total=episodes, desc=label, unit="episode", disable=quiet, file=sys.stderr)
     if workers > 1 or address is not None:
-        jobs = [EpisodeJob(sc, policy, seed + e, mode, backend, radius) for e in range(episodes)]
-        rows = run_jobs(run_episode, jobs, workers, address)
-    else:
-        env = BatchedEnv(sc, 1, action_mode=mode, backend=backend, randomize=radius)
-        agent = make_policy(policy, env)
-        rows = [
-            episode_metrics(rollout(env, agent, seed + e), env.world.dt, env.world.v_max)
+        jobs = [
+            EpisodeJob(sc, policy, seed + e, mode, backend, radius, trust_model)
             for e in range(episodes)
         ]
+        rows = run_jobs(run_episode, jobs, workers, address, on_result=lambda *_: bar.update())
+    else:
+        env = BatchedEnv(sc, 1, action_mode=mode, backend=backend, randomize=radius)
+        agent = make_policy(policy, env, trust_model)
+        rows = []
+        for e in range(episodes):
+            steps = rollout(env, agent, seed + e)
+            rows.append(episode_metrics(steps, env.world.dt, env.world.v_max))
+            bar.update()
+    bar.close()
     return {
         "scenario": sc.name,
         "policy": policy,
@@ -204,12 +240,23 @@ def policy_label(policy: str) -> str:
     return policy if len(path.parts) < 2 else f"{path.parent.name}/{path.name}"
 
 
-def compare(scenario: str, model: Path, episodes: int, seed: int, out: Path) -> dict[str, Any]:
+def compare(
+    scenario: str,
+    model: Path,
+    episodes: int,
+    seed: int,
+    out: Path,
+    trust_model: bool = False,
+    quiet: bool = False,
+) -> dict[str, Any]:
     """Learned policy with and without the filter, the CBF baseline and random, same seeds.
 
-    Every policy runs on the learned policy's start randomization (its ``config.json``).
+    Every policy runs on the learned policy's start randomization (its ``config.json``);
+    ``trust_model`` and ``quiet`` as for :func:`evaluate`.
     """
-    radius = policy_settings(str(model), scenario)[2]
+    from .trained import training_config
+
+    radius = training_config(model)[1].get("randomize", DEFAULT_RANDOMIZE)
     runs = [
         ("learned + filter", str(model), True),
         ("learned, no filter", str(model), False),
@@ -217,19 +264,28 @@ def compare(scenario: str, model: Path, episodes: int, seed: int, out: Path) -> 
         ("random + filter", "random", True),
     ]
     results = [
-        evaluate(scenario, pol, episodes, seed, safety_filter=filt, randomize=radius)
+        evaluate(
+            scenario,
+            pol,
+            episodes,
+            seed,
+            safety_filter=filt,
+            randomize=radius,
+            trust_model=trust_model,
+            quiet=quiet,
+        )
         for _, pol, filt in runs
     ]
     labels = [label for label, _, _ in runs]
     out.mkdir(parents=True, exist_ok=True)
     files = [out / "comparison.json", out / "comparison.png"]
-    _plot_comparison(labels, results, files[1])
+    _save(comparison_figure(labels, results), files[1])
     progress = (model if model.is_dir() else model.parent) / "progress.csv"
     skipped = _curve_missing(progress)
     if skipped is None:
         baseline = results[2]["summary"]["targets_detected"]["mean"]
         files.append(out / "learning_curve.png")
-        _plot_learning_curve(progress, files[-1], baseline)
+        _save(learning_curve_figure(progress, baseline), files[-1])
     report = {
         "labels": labels,
         "results": results,
@@ -252,7 +308,16 @@ def _curve_missing(progress: Path) -> str | None:
     return None
 
 
-def _plot_comparison(labels: list[str], results: list[dict[str, Any]], path: Path) -> None:
+def _save(fig: Any, path: Path) -> None:
+    import matplotlib.pyplot as plt
+
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def comparison_figure(labels: list[str], results: list[dict[str, Any]]) -> Any:
+    """Bars of the mean per episode of three counts, with their 95% CI cut at 0 (no negative
+    count)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -271,11 +336,11 @@ def _plot_comparison(labels: list[str], results: list[dict[str, Any]], path: Pat
         f"{results[0]['scenario']}: {results[0]['episodes']} episodes, same seeds, mean ± 95% CI"
     )
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    return fig
 
 
-def _plot_learning_curve(progress: Path, path: Path, baseline: float) -> None:
+def learning_curve_figure(progress: Path, baseline: float) -> Any:
+    """The learning curve of ``progress.csv`` (:mod:`.curve`) and the baseline's targets."""
     import csv
 
     import matplotlib
@@ -292,11 +357,33 @@ def _plot_learning_curve(progress: Path, path: Path, baseline: float) -> None:
     ax.plot(steps, [float(r["collisions"]) for r in rows], label="collisions / episode")
     ax.axhline(baseline, color="C2", ls="--", lw=1, label="pure CBF baseline: targets (evaluation)")
     ax.set_xlabel("timesteps (robot-steps)")
-    ax.set_title("training through the filter (last 50 episodes per point)")
+    ax.set_title(
+        f"training through the filter (mean of up to the last {WINDOW} episodes per point)",
+        fontsize=10,
+    )
     ax.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    return fig
+
+
+TRUST_NOTE = (
+    "Loading a model is loading code: an SB3 model.zip loads only its weights and its plain JSON "
+    "settings (no pickle runs) unless --trust-model; an RLlib checkpoint is a pickle and loads "
+    "only with --trust-model; --policy module:Class runs that module (from PYTHONPATH or the "
+    "installed packages, never the current folder; path/to/file.py:Class names a file)."
+)
+
+
+def add_trust_args(p: argparse.ArgumentParser) -> None:
+    """``--trust-model`` and ``--quiet`` (``evaluate`` and ``compare``)."""
+    p.add_argument(
+        "--trust-model",
+        action="store_true",
+        help="load a model even where that runs code from its files (an RLlib checkpoint, an "
+        "SB3 model with pickled policy settings): only for files you trust",
+    )
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.epilog = TRUST_NOTE
 
 
 def add_evaluate_args(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
@@ -308,7 +395,8 @@ def add_evaluate_args(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
         "--policy",
         default="cbf",
         help="cbf (the paper's controller), random, nearest, adversarial, a training output "
-        "folder of either engine or a model in it, or module:Class (default cbf)",
+        "folder of either engine or a model in it, or module:Class / path/to/file.py:Class "
+        "(a class built as Class(env)); default cbf",
     )
     add_episodes_args(p)
     p.add_argument(
@@ -320,19 +408,21 @@ def add_evaluate_args(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
         "--action-mode",
         choices=("coverage", "velocity"),
         default=None,
-        help="env action mode (default: the trained policy's, coverage for cbf and random, "
-        "velocity for nearest and adversarial)",
+        help="env action mode (default: the trained policy's, which is the only one it "
+        "accepts; coverage for cbf and random, velocity for nearest and adversarial)",
     )
     p.add_argument(
         "--randomize",
         type=non_negative_float,
         default=None,
-        help="radius of the seeded start perturbation (default: the trained policy's, else 0)",
+        help=f"radius of the seeded start perturbation, the same for every policy (default "
+        f"{DEFAULT_RANDOMIZE:g}, the training default)",
     )
     p.add_argument(
         "--out", type=Path, default=None, help="output folder (default runs/evaluate/<scenario>)"
     )
     add_ray_args(p)
+    add_trust_args(p)
     return p
 
 
@@ -384,6 +474,7 @@ def add_compare_args(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
     p.add_argument(
         "--out", type=Path, default=None, help="output folder (default runs/compare/<scenario>)"
     )
+    add_trust_args(p)
     return p
 
 
@@ -399,6 +490,8 @@ def run_evaluate(args: argparse.Namespace) -> int:
         args.randomize,
         args.workers,
         args.address,
+        args.trust_model,
+        args.quiet,
     )
     out = args.out or Path("runs") / "evaluate" / res["scenario"]
     out.mkdir(parents=True, exist_ok=True)
@@ -415,7 +508,9 @@ def run_compare(args: argparse.Namespace) -> int:
         if not path.is_file():
             raise UsageError(f"argument --model: {path} does not exist")
     out = args.out or Path("runs") / "compare" / load_scenario(args.scenario).name
-    report = compare(args.scenario, args.model, args.episodes, args.seed, out)
+    report = compare(
+        args.scenario, args.model, args.episodes, args.seed, out, args.trust_model, args.quiet
+    )
     print(f"wrote {', '.join(report['files'])}")
     return 0
 

@@ -26,7 +26,8 @@ class RLlibPolicy:
     """Deterministic actions of the shared RLModule: the action distribution's mode.
 
     The action is clipped to [-1, 1], as RLlib's module-to-env connector does before the env
-    sees it, so evaluation acts exactly as RLlib's own ``explore=False`` sampling.
+    sees it, so evaluation acts exactly as RLlib's own ``explore=False`` sampling. Loading runs
+    the checkpoint's pickles: build one only from files you trust (``--trust-model``).
     """
 
     def __init__(self, path: Path) -> None:

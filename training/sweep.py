@@ -39,7 +39,7 @@ from splitcbf_env.safety.problem import FilterStatus
 from splitcbf_env.safety.qp_backend import POLYGON_ERROR
 
 from .distributed import run_jobs
-from .evaluate import add_episodes_args, add_ray_args, policy_settings
+from .evaluate import add_episodes_args, add_ray_args, add_trust_args, policy_settings
 
 __all__ = [
     "EVENTS",
@@ -62,7 +62,7 @@ FAMILIES: dict[str, Callable[[int], Scenario]] = {
 
 EVENTS = {
     "collision": "robot-steps in contact with a teammate",
-    "penetration": "robot-steps overlapping an obstacle",
+    "obstacle_overlap": "robot-steps overlapping an obstacle",
     "missed_deadline": "tasks missed",
     "early_warning": "tasks that got an early warning (nobody can make it)",
     "relaxed_step": "steps in which a filter relaxed a row",
@@ -115,7 +115,7 @@ def episode_events(steps: list[Transition], v_max: np.ndarray, backend: str) -> 
         breaks += int(bad_sum or bad_range or bad_speed)
     return {
         "collision": robot,
-        "penetration": obstacle,
+        "obstacle_overlap": obstacle,
         "missed_deadline": int(np.sum(moves[-1][0].state.missed[0])),
         "early_warning": int(np.sum(warned)),
         "relaxed_step": int(np.sum(np.any(status == FilterStatus.RELAXED, axis=-1))),
@@ -136,6 +136,7 @@ class SweepJob:
     randomize: float
     family: str | None = None
     scenario: Scenario | None = None
+    trust_model: bool = False
 
 
 def run_sweep_episode(job: SweepJob) -> dict[str, Any]:
@@ -157,7 +158,7 @@ def run_sweep_episode(job: SweepJob) -> dict[str, Any]:
         randomize=job.randomize,
         engine="reference",
     )
-    steps = rollout(env, make_policy(job.policy, env), job.seed)
+    steps = rollout(env, make_policy(job.policy, env, job.trust_model), job.seed)
     return {
         "episode": job.episode,
         "seed": job.seed,
@@ -221,8 +222,12 @@ def sweep(
     backend: str = "exact",
     resume: bool = False,
     quiet: bool = False,
+    trust_model: bool = False,
 ) -> dict[str, Any]:
-    """Run the sweep (see the module docstring); return ``sweep.json``'s content."""
+    """Run the sweep (see the module docstring); return ``sweep.json``'s content.
+
+    ``trust_model`` allows a policy model whose loading runs code (``--trust-model``).
+    """
     from tqdm import tqdm
 
     if (family is None) == (scenario is None):
@@ -260,7 +265,9 @@ def sweep(
     rows_file.write_text("".join(json.dumps(row) + "\n" for row in done.values()))
     settings_file.write_text(json.dumps({"settings": settings}, indent=2) + "\n")
     jobs = [
-        SweepJob(e, seed + e, policy, mode, backend, radius, family, None if family else sc)
+        SweepJob(
+            e, seed + e, policy, mode, backend, radius, family, None if family else sc, trust_model
+        )
         for e in range(episodes)
         if e not in done
     ]
@@ -310,7 +317,7 @@ def add_sweep_args(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
     add_backend_arg(p)
     p.add_argument("--out", type=Path, default=Path("runs/sweep"), help="output folder")
     p.add_argument("--resume", action="store_true", help="skip the episodes already in OUT")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_trust_args(p)
     add_ray_args(p)
     return p
 
@@ -330,6 +337,7 @@ def run_sweep(args: argparse.Namespace) -> int:
         args.backend,
         args.resume,
         args.quiet,
+        args.trust_model,
     )
     print(format_events(report["summary"], report["episodes"]))
     for seed, error in report["invalid_scenarios"].items():

@@ -30,7 +30,7 @@ import math
 import os
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -48,7 +48,7 @@ from splitcbf_env.errors import UsageError, non_negative_float, non_negative_int
 
 from .curve import EpisodeTally, curve_row, read_curve, write_curve
 
-__all__ = ["build_parser", "check_hyperparameters", "main", "train"]
+__all__ = ["build_parser", "check_hyperparameters", "check_values", "main", "train"]
 
 ALGOS = {"ppo": PPO, "sac": SAC}
 OUTPUTS = ("model.zip", "config.json", "scenario.toml", "progress.csv", "tb/", "checkpoints/")
@@ -62,6 +62,49 @@ _OWN_ARGS = {
     "tensorboard_log": None,
     "_init_setup_model": None,
 }
+
+
+_RANGES: dict[str, tuple[str, Callable[[float], bool]]] = {
+    # key (SB3 and RLlib names) -> (the range as written, whether a value lies in it)
+    **dict.fromkeys(("gamma", "tau"), ("in (0, 1]", lambda x: 0 < x <= 1)),
+    **dict.fromkeys(("gae_lambda", "lambda_"), ("in [0, 1]", lambda x: 0 <= x <= 1)),
+    **dict.fromkeys(
+        ("learning_rate", "lr", "clip_range", "clip_param", "max_grad_norm", "grad_clip"),
+        ("> 0", lambda x: x > 0),
+    ),
+    **dict.fromkeys(
+        ("ent_coef", "vf_coef", "vf_loss_coeff", "learning_starts"), (">= 0", lambda x: x >= 0)
+    ),
+    **dict.fromkeys(
+        ("n_steps", "batch_size", "n_epochs", "num_epochs", "minibatch_size", "buffer_size"),
+        (">= 1", lambda x: x >= 1),
+    ),
+}
+"""The ranges of the numeric hyperparameters that have one (a value outside is refused)."""
+
+
+def _numbers(value: Any) -> list[float]:
+    """Every number in a JSON value (nested lists and objects included; booleans are not)."""
+    if isinstance(value, dict):
+        return [x for v in value.values() for x in _numbers(v)]
+    if isinstance(value, list):
+        return [x for v in value for x in _numbers(v)]
+    return [float(value)] if isinstance(value, int | float) and not isinstance(value, bool) else []
+
+
+def check_values(hyper: dict[str, Any]) -> None:
+    """Raise :class:`UsageError` for a non-finite number or a number out of its key's range.
+
+    Every number (nested ones included) must be finite, and a number set for a key of
+    :data:`_RANGES` must lie in its range (``gamma`` in (0, 1], ``learning_rate`` > 0, ...);
+    a string (SAC's ``ent_coef="auto"``) or ``null`` is left to the algorithm.
+    """
+    for key, value in hyper.items():
+        numbers = _numbers(value)
+        if not all(math.isfinite(x) for x in numbers):
+            raise UsageError(f"--set {key}={json.dumps(value)}: not a finite number")
+        if key in _RANGES and numbers == [value] and not _RANGES[key][1](value):
+            raise UsageError(f"--set {key}={json.dumps(value)}: must be {_RANGES[key][0]}")
 
 
 class _Progress(BaseCallback):
@@ -132,7 +175,8 @@ class EpisodeStats(SplitCBFVecEnv):
 def check_hyperparameters(algo: str, hyper: dict[str, Any]) -> None:
     """Raise :class:`UsageError` for a key that ``algo``'s constructor does not take.
 
-    The message names the key and the closest valid names (``n_epoch`` -> ``n_epochs``).
+    The message names the key and the closest valid names (``n_epoch`` -> ``n_epochs``); the
+    values are checked by :func:`check_values`.
     """
     if algo not in ALGOS:
         raise UsageError(
@@ -151,6 +195,7 @@ def check_hyperparameters(algo: str, hyper: dict[str, Any]) -> None:
                 f"--set {key}: {algo.upper()} has no hyperparameter {key!r}{hint} "
                 f"(valid: {', '.join(k for k in valid if k not in _OWN_ARGS)})"
             )
+    check_values(hyper)
 
 
 def _collection_unit(model: BaseAlgorithm, sub_envs: int) -> tuple[int, int]:
@@ -440,6 +485,7 @@ def _overrides(pairs: list[str]) -> dict[str, Any]:
             out[key] = json.loads(value)
         except json.JSONDecodeError:
             raise UsageError(f"argument --set {key}: value is not JSON: {value!r}") from None
+    check_values(out)  # both engines
     return out
 
 

@@ -5,6 +5,10 @@
 ``checkpoints/``). A policy path is that folder or a model inside it: an SB3 ``.zip`` file, or an
 RLlib checkpoint or RLModule folder; ``config.json`` is looked up in the path's folder and the
 folders above it.
+
+Loading a model is loading code: an RLlib checkpoint is a pickle (the module's class, its
+constructor arguments and its state), so :func:`load_policy` loads one only with
+``trust_model``; an SB3 model loads without running its pickles (:mod:`.sb3_policy`).
 """
 
 from __future__ import annotations
@@ -48,12 +52,20 @@ def training_config(path: Path) -> tuple[Path, dict[str, Any]]:
     return model, {**config, "engine": engine}
 
 
-def load_policy(path: Path) -> Policy:
-    """The trained policy at ``path``, for the engine its ``config.json`` names."""
+def load_policy(path: Path, trust_model: bool = False) -> Policy:
+    """The trained policy at ``path``, for the engine its ``config.json`` names.
+
+    ``trust_model`` allows loading that runs code from the files (see the module docstring).
+    """
     if training_config(path)[1]["engine"] == "rllib":
+        if not trust_model:
+            raise PolicyError(
+                f"--policy {path}: an RLlib checkpoint is a pickle and loading it runs code from "
+                "the files: pass --trust-model if you trust it"
+            )
         from .rllib_policy import RLlibPolicy
 
         return RLlibPolicy(path)
     from .sb3_policy import SB3Policy
 
-    return SB3Policy(path)
+    return SB3Policy(path, trust_model)

@@ -1,5 +1,7 @@
 """Batched policies, their registry and the PettingZoo dict adapter."""
 
+import sys
+
 import numpy as np
 import pytest
 
@@ -73,12 +75,51 @@ def test_user_policy_class_by_module_path(tmp_path, monkeypatch):
     assert np.all(steps[1].info["u_nominal"] == 0.0)
 
 
+MARKING_POLICY = (
+    "import os, numpy as np\n"
+    "os.mkdir(os.environ['SPLITCBF_TEST_MARKER'])\n"
+    "class P:\n"
+    "    def __init__(self, env):\n"
+    "        pass\n"
+    "    def reset(self, seed=None):\n"
+    "        pass\n"
+    "    def __call__(self, obs, info):\n"
+    "        return np.zeros((*obs.shape[:2], 2))\n"
+)
+
+
+def test_module_class_never_imports_from_the_current_folder(tmp_path, monkeypatch):
+    (tmp_path / "evilmod.py").write_text(MARKING_POLICY)
+    marker = tmp_path / "imported"
+    monkeypatch.setenv("SPLITCBF_TEST_MARKER", str(marker))
+    monkeypatch.delenv("PYTHONPATH", raising=False)
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.syspath_prepend(str(tmp_path))  # what `python -m` does: the cwd first
+    monkeypatch.syspath_prepend("")  # and `python -c`
+    env = BatchedEnv("paper_s1", action_mode="velocity")
+    with pytest.raises(PolicyError, match=r"cannot import module 'evilmod'.*not searched"):
+        make_policy("evilmod:P", env)
+    assert not marker.exists()
+    make_policy(f"{tmp_path / 'evilmod.py'}:P", env)  # a file named on the command line runs
+    assert marker.exists()
+    marker.rmdir()
+    monkeypatch.setenv("PYTHONPATH", str(tmp_path))  # a folder the user named: imported
+    make_policy("evilmod:P", env)
+    assert marker.exists()
+    monkeypatch.delitem(sys.modules, "evilmod")
+
+
 @pytest.mark.parametrize(
     ("spec", "message"),
     [
         ("nerest", "did you mean 'nearest'"),
         ("no_such_module:Cls", "cannot import module"),
         ("json:NoSuchClass", "has no 'NoSuchClass'"),
+        ("os:system", "a builtin_function_or_method, not a policy class"),
+        ("json:JSONDecoder", r"JSONDecoder is not a policy: it needs __call__\(self, obs, info\)"),
+        ("collections:Counter", r"needs __call__"),
+        ("splitcbf_env.agents.base:core_env", "a function, not a policy class"),
+        ("no/such/file.py:Cls", "no Python file no/such/file.py"),
     ],
 )
 def test_bad_policy_specs_are_named(spec, message):

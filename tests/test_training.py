@@ -1,8 +1,11 @@
 """Training and evaluation commands: a short real run, determinism, counts, --no-filter, errors."""
 
+import base64
 import csv
 import json
+import os
 import shutil
+import zipfile
 
 import numpy as np
 import pytest
@@ -11,7 +14,14 @@ pytest.importorskip("stable_baselines3")
 
 from splitcbf_env.cli import main
 from splitcbf_env.envs.batched import BatchedEnv
-from splitcbf_env.training.evaluate import episode_metrics, evaluate
+from splitcbf_env.training.evaluate import (
+    DEFAULT_RANDOMIZE,
+    comparison_figure,
+    episode_metrics,
+    evaluate,
+    learning_curve_figure,
+    policy_settings,
+)
 
 
 @pytest.fixture(scope="module")
@@ -209,6 +219,12 @@ def fails_cleanly(capsys, argv, *needles):
         (["--timesteps", "0"], ["--timesteps"]),
         (["--checkpoint-every", "-1"], ["--checkpoint-every"]),
         (["--algo", "dqn"], ["--algo", "'dqn'"]),
+        (["--set", "gamma=NaN"], ["--set gamma=NaN", "not a finite number"]),
+        (["--set", "gamma=1.5"], ["--set gamma=1.5", "in (0, 1]"]),
+        (["--set", "learning_rate=0"], ["--set learning_rate=0", "> 0"]),
+        (["--set", "n_steps=0"], ["--set n_steps=0", ">= 1"]),
+        (["--set", 'policy_kwargs={"net_arch": [Infinity]}'], ["--set policy_kwargs", "finite"]),
+        (["--engine", "rllib", "--set", "lr=-1e-4"], ["--set lr=-0.0001", "> 0"]),
     ],
 )
 def test_train_user_errors(capsys, tmp_path, extra, needles):
@@ -266,3 +282,122 @@ def test_evaluate_policy_errors_are_named(trained, tmp_path, capsys):
         ["evaluate", "--policy", model, "--scenario", "paper_s1", "--episodes", "1"],
         "trained on scenario 'search'",
     )
+
+
+class _Marks:
+    """Pickled, creates the folder ``path`` when unpickled (a model file's code runs)."""
+
+    def __init__(self, path):
+        self.path = str(path)
+
+    def __reduce__(self):
+        return (os.mkdir, (self.path,))
+
+
+def _poisoned_copy(trained, folder, key, marker):
+    """A copy of the trained run whose model.zip's ``data[key]`` is a marking pickle."""
+    import cloudpickle
+
+    shutil.copytree(trained, folder, ignore=shutil.ignore_patterns("tb", "checkpoints"))
+    with zipfile.ZipFile(trained / "model.zip") as src:
+        files = {name: src.read(name) for name in src.namelist()}
+    data = json.loads(files["data"])
+    payload = base64.b64encode(cloudpickle.dumps(_Marks(marker))).decode()
+    data[key] = {":type:": "<class 'function'>", ":serialized:": payload}
+    files["data"] = json.dumps(data).encode()
+    with zipfile.ZipFile(folder / "model.zip", "w") as dst:
+        for name, content in files.items():
+            dst.writestr(name, content)
+    return folder / "model.zip"
+
+
+def test_a_model_file_runs_no_pickle_unless_trusted(trained, tmp_path, capsys):
+    from stable_baselines3 import PPO
+
+    from splitcbf_env.training.sb3_policy import SB3Policy
+
+    marker = tmp_path / "payload_ran"
+    model = _poisoned_copy(trained, tmp_path / "poisoned", "lr_schedule", marker)
+    argv = ["evaluate", "--policy", str(model), "--episodes", "1", "--quiet"]
+    assert main([*argv, "--out", str(tmp_path / "safe")]) == 0
+    assert not marker.exists()  # the weights and the JSON settings only
+    obs = np.random.default_rng(0).uniform(-1, 1, (2, 4, 53)).astype(np.float32)
+    expected = PPO.load(trained / "model.zip", device="cpu").predict(
+        obs.reshape(-1, 53), deterministic=True
+    )[0]
+    np.testing.assert_array_equal(SB3Policy(model)(obs, {}).reshape(-1, 2), expected)
+    assert main([*argv, "--trust-model", "--out", str(tmp_path / "trusted")]) == 0
+    assert marker.exists()  # SB3's own load ran it: the test above could fail
+    marker.rmdir()
+    pickled = _poisoned_copy(trained, tmp_path / "pickled", "policy_kwargs", marker)
+    fails_cleanly(
+        capsys,
+        ["evaluate", "--policy", str(pickled), "--episodes", "1"],
+        str(pickled),
+        "policy_kwargs are pickled",
+        "--trust-model",
+    )
+    assert not marker.exists()
+
+
+def test_every_policy_gets_the_same_default_start_radius(trained, tmp_path, capsys):
+    model = str(trained / "model.zip")
+    assert policy_settings("cbf")[2] == policy_settings(model)[2] == DEFAULT_RANDOMIZE == 30.0
+    argv = ["evaluate", "--policy", "cbf", "--scenario", "search", "--episodes", "2", "--quiet"]
+    assert main([*argv, "--out", str(tmp_path)]) == 0
+    res = json.loads((tmp_path / "evaluation.json").read_text())
+    assert res["randomize"] == 30.0 and res["per_episode"][0] != res["per_episode"][1]
+    other = tmp_path / "other"
+    shutil.copytree(trained, other, ignore=shutil.ignore_patterns("tb", "checkpoints"))
+    config = json.loads((other / "config.json").read_text())
+    (other / "config.json").write_text(json.dumps({**config, "randomize": 10.0}))
+    capsys.readouterr()
+    assert policy_settings(str(other))[2] == 30.0
+    assert "trained with --randomize 10; evaluating with the default 30" in capsys.readouterr().err
+
+
+def test_a_model_refuses_another_action_mode(trained, capsys):
+    model = str(trained / "model.zip")
+    fails_cleanly(
+        capsys,
+        ["evaluate", "--policy", model, "--action-mode", "velocity"],
+        "--action-mode velocity",
+        "trained in coverage mode",
+    )
+    assert policy_settings(model, None, "coverage")[1] == "coverage"
+
+
+def test_progress_goes_to_stderr_unless_quiet(tmp_path, capsys):
+    argv = ["evaluate", "--policy", "cbf", "--scenario", "paper_s1", "--episodes", "2"]
+    assert main([*argv, "--out", str(tmp_path), "--quiet"]) == 0
+    assert capsys.readouterr().err == ""
+    assert main([*argv, "--out", str(tmp_path)]) == 0
+    err = capsys.readouterr().err
+    assert "cbf" in err and "2/2" in err and "episode" in err
+
+
+def test_comparison_bars_stop_at_zero_and_the_curve_states_its_window(tmp_path):
+    from matplotlib.container import ErrorbarContainer
+
+    from splitcbf_env.training.curve import curve_row, write_curve
+
+    def stat(mean, ci):
+        return {"mean": mean, "ci95": ci, "min": 0.0, "max": 2 * mean}
+
+    keys = ("targets_detected", "deadlines_missed", "collisions")
+    results = [
+        {"scenario": "search", "episodes": 3, "summary": dict.fromkeys(keys, stat(m, 0.9))}
+        for m in (0.2, 2.0)
+    ]
+    fig = comparison_figure(["a", "b"], results)
+    for ax in fig.axes:
+        errorbar = next(c for c in ax.containers if isinstance(c, ErrorbarContainer))  # 95% CI
+        lows = [seg[:, 1].min() for seg in errorbar.lines[2][0].get_segments()]
+        np.testing.assert_allclose(lows, [0.0, 1.1])  # 0.2 - 0.9 is cut at 0; 2.0 - 0.9 is not
+    episodes = [
+        {"return": 1.0, "targets": float(i), "missed": 0.0, "collisions": 0.0} for i in range(60)
+    ]
+    rows = [curve_row(100 * n, 1.0, n, episodes[:n]) for n in (8, 16, 60)]
+    write_curve(tmp_path / "progress.csv", rows)
+    title = learning_curve_figure(tmp_path / "progress.csv", 2.0).axes[0].get_title()
+    assert "mean of up to the last 50 episodes" in title

@@ -6,8 +6,8 @@ all policies face the same starts: the start radius defaults to :data:`DEFAULT_R
 training default) for every policy. A trained policy (either engine) brings its scenario and
 action mode from its ``config.json`` unless they are given, and refuses another action mode.
 Loading a model is loading code: an RLlib checkpoint loads only with ``trust_model``
-(``--trust-model``), an SB3 model without running its pickles (:mod:`.sb3_policy`). With ``workers`` > 1
-(or a Ray ``address``) every episode is a Ray task that builds a fresh env and policy
+(``--trust-model``), an SB3 model without running its pickles (:mod:`.sb3_policy`).
+With ``workers`` > 1 (or a Ray ``address``) every episode is a Ray task that builds a fresh env and policy
 (:func:`run_episode`), so the per-episode results are the same as in one process. Per-episode metrics are computed from the env's per-step
 infos: targets detected, tasks satisfied, deadlines missed, collisions (robot-steps in contact),
 interventions (mean |u_safe - u_nominal| over robots and steps), relaxed steps (steps in which any
@@ -109,19 +109,22 @@ def policy_settings(
     scenario: str | Path | Scenario | None = None,
     action_mode: str | None = None,
     randomize: float | None = None,
+    trust_model: bool = False,
 ) -> tuple[Scenario, str, float]:
     """Scenario, action mode and start radius: the given ones, else the defaults.
 
     The scenario defaults to the trained policy's (else ``search``), the action mode to the
     trained policy's (another one is refused: the model's actions mean nothing in it), else the
     built-in policy's, else ``coverage``; the radius to :data:`DEFAULT_RANDOMIZE` for every
-    policy (a note on stderr when a model was trained with another).
+    policy (a note on stderr when a model was trained with another). A model whose loading
+    runs code is refused here, before any worker starts, unless ``trust_model``.
     """
     config: dict[str, Any] = {}
     if policy_action_mode(policy) is None and ":" not in policy:
-        from .trained import training_config
+        from .trained import check_trust, training_config
 
         config = training_config(Path(policy))[1]
+        check_trust(Path(policy), config["engine"], trust_model)
     if scenario is None:
         toml = config.get("scenario_toml")
         scenario = scenario_from_dict(tomllib.loads(toml)) if toml else "search"
@@ -186,7 +189,7 @@ def evaluate(
     """
     from tqdm import tqdm
 
-    sc, mode, radius = policy_settings(policy, scenario, action_mode, randomize)
+    sc, mode, radius = policy_settings(policy, scenario, action_mode, randomize, trust_model)
     backend = "exact" if safety_filter else "off"
     label = policy_label(policy) + ("" if safety_filter else " (no filter)")
     bar = tqdm(total=episodes, desc=label, unit="episode", disable=quiet, file=sys.stderr)

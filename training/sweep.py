@@ -238,7 +238,7 @@ def sweep(
         raise UsageError(f"--episodes must be >= 1, got {episodes}")
     first = FAMILIES[family](seed) if family is not None else load_scenario(scenario)  # type: ignore[arg-type]
     radius = 0.0 if family is not None and randomize is None else randomize
-    sc, mode, radius = policy_settings(policy, first, None, radius)
+    sc, mode, radius = policy_settings(policy, first, None, radius, trust_model)
     settings = {
         "policy": policy,
         "family": family,

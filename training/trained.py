@@ -20,7 +20,7 @@ from typing import Any
 from splitcbf_env.agents.base import Policy
 from splitcbf_env.agents.registry import PolicyError, unknown_policy
 
-__all__ = ["ENGINES", "load_policy", "training_config"]
+__all__ = ["ENGINES", "check_trust", "load_policy", "training_config"]
 
 ENGINES = ("sb3", "rllib")
 """The training engines; ``config.json``'s ``engine`` (absent: ``"sb3"``, older outputs)."""
@@ -52,17 +52,23 @@ def training_config(path: Path) -> tuple[Path, dict[str, Any]]:
     return model, {**config, "engine": engine}
 
 
+def check_trust(path: Path, engine: str, trust_model: bool) -> None:
+    """Refuse a model of ``engine`` whose loading runs code, unless ``trust_model``."""
+    if engine == "rllib" and not trust_model:
+        raise PolicyError(
+            f"--policy {path}: an RLlib checkpoint is a pickle and loading it runs code from "
+            "the files: pass --trust-model if you trust it"
+        )
+
+
 def load_policy(path: Path, trust_model: bool = False) -> Policy:
     """The trained policy at ``path``, for the engine its ``config.json`` names.
 
     ``trust_model`` allows loading that runs code from the files (see the module docstring).
     """
-    if training_config(path)[1]["engine"] == "rllib":
-        if not trust_model:
-            raise PolicyError(
-                f"--policy {path}: an RLlib checkpoint is a pickle and loading it runs code from "
-                "the files: pass --trust-model if you trust it"
-            )
+    engine = training_config(path)[1]["engine"]
+    check_trust(path, engine, trust_model)
+    if engine == "rllib":
         from .rllib_policy import RLlibPolicy
 
         return RLlibPolicy(path)

@@ -361,7 +361,7 @@ def test_a_model_refuses_another_action_mode(trained, capsys):
     fails_cleanly(
         capsys,
         ["evaluate", "--policy", model, "--action-mode", "velocity"],
-        "--action-mode velocity",
+        "--action-mode: velocity",
         "trained in coverage mode",
     )
     assert policy_settings(model, None, "coverage")[1] == "coverage"
@@ -401,3 +401,12 @@ def test_comparison_bars_stop_at_zero_and_the_curve_states_its_window(tmp_path):
     write_curve(tmp_path / "progress.csv", rows)
     title = learning_curve_figure(tmp_path / "progress.csv", 2.0).axes[0].get_title()
     assert "mean of up to the last 50 episodes" in title
+
+
+@pytest.mark.parametrize("command", ["evaluate", "compare", "sweep"])
+def test_help_says_that_loading_a_model_is_loading_code(command, capsys):
+    with pytest.raises(SystemExit):
+        main([command, "--help"])
+    out = " ".join(capsys.readouterr().out.split())
+    assert "Loading a model is loading code" in out and "--trust-model" in out
+    assert "never the current folder" in out

@@ -22,6 +22,7 @@ import math
 import sys
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -192,22 +193,25 @@ def evaluate(
     sc, mode, radius = policy_settings(policy, scenario, action_mode, randomize, trust_model)
     backend = "exact" if safety_filter else "off"
     label = policy_label(policy) + ("" if safety_filter else " (no filter)")
-    bar = tqdm(total=episodes, desc=label, unit="episode", disable=quiet, file=sys.stderr)
+    progress = partial(
+        tqdm, total=episodes, desc=label, unit="episode", disable=quiet, file=sys.stderr
+    )
     if workers > 1 or address is not None:
         jobs = [
             EpisodeJob(sc, policy, seed + e, mode, backend, radius, trust_model)
             for e in range(episodes)
         ]
-        rows = run_jobs(run_episode, jobs, workers, address, on_result=lambda *_: bar.update())
+        with progress() as bar:
+            rows = run_jobs(run_episode, jobs, workers, address, on_result=lambda *_: bar.update())
     else:
         env = BatchedEnv(sc, 1, action_mode=mode, backend=backend, randomize=radius)
-        agent = make_policy(policy, env, trust_model)
+        agent = make_policy(policy, env, trust_model)  # its errors before the bar
         rows = []
-        for e in range(episodes):
-            steps = rollout(env, agent, seed + e)
-            rows.append(episode_metrics(steps, env.world.dt, env.world.v_max))
-            bar.update()
-    bar.close()
+        with progress() as bar:
+            for e in range(episodes):
+                steps = rollout(env, agent, seed + e)
+                rows.append(episode_metrics(steps, env.world.dt, env.world.v_max))
+                bar.update()
     return {
         "scenario": sc.name,
         "policy": policy,

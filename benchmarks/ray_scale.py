@@ -56,9 +56,11 @@ def _training(runners: int, copies: int, iterations: int, folder: Path) -> dict[
 
 
 def _evaluation(workers: int, episodes: int) -> dict[str, Any]:
-    evaluate("search", "cbf", workers, 0, workers=workers)  # start (and warm) the workers
+    # the scenario's own starts (randomize 0), as the recorded numbers; no progress bar
+    settings: dict[str, Any] = {"randomize": 0.0, "workers": workers, "quiet": True}
+    evaluate("search", "cbf", workers, 0, **settings)  # start (and warm) the workers
     start = time.perf_counter()
-    evaluate("search", "cbf", episodes, 1000, workers=workers)
+    evaluate("search", "cbf", episodes, 1000, **settings)
     wall = time.perf_counter() - start
     return {
         "workers": workers,

@@ -4,8 +4,10 @@ Run: ``python examples/rllib_train.py`` (needs the ``rllib`` and ``train`` extra
 local Ray with 2 CPUs (never a cluster), trains one shared policy for two iterations with the
 batched RLlib adapter (16 copies of ``search`` stepped as one batch), writes the same outputs as
 ``splitcbf train --engine rllib`` into ``runs/rllib_quick``, and evaluates the result with the
-harness that ``splitcbf evaluate --policy runs/rllib_quick`` uses. ``--tiny`` trains one
-iteration of one copy (1,024 robot-steps) and evaluates one episode (what the tests run).
+harness that ``splitcbf evaluate --policy runs/rllib_quick --trust-model`` uses (an RLlib
+checkpoint is a pickle: loading it runs code, so it loads only from a file you trust). ``--tiny``
+trains one iteration of one copy (1,024 robot-steps) and evaluates one episode (what the tests
+run).
 """
 
 from __future__ import annotations
@@ -30,11 +32,12 @@ def main(argv: list[str] | None = None) -> None:
     ray.init(num_cpus=2, include_dashboard=False, logging_level="warning")
     try:
         train_rllib("search", timesteps, seed=0, out=args.out, envs_per_runner=copies, hyper=hyper)
-        result = evaluate(None, str(args.out), episodes=episodes, seed=1000)
+        # our own checkpoint, so trusted
+        result = evaluate(None, str(args.out), episodes=episodes, seed=1000, trust_model=True)
     finally:
         ray.shutdown()
     print(format_table([result], [f"RLlib PPO, {timesteps} robot-steps"]))
-    print(f"next: splitcbf evaluate --policy {args.out} --episodes 50")
+    print(f"next: splitcbf evaluate --policy {args.out} --episodes 50 --trust-model")
 
 
 if __name__ == "__main__":

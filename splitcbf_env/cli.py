@@ -7,12 +7,11 @@ with exit status 2 and no traceback.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
-from collections.abc import Sequence
+import warnings
+from collections.abc import Callable, Sequence
 from dataclasses import replace
-from pathlib import Path
-from typing import TYPE_CHECKING, Any, NoReturn
+from typing import TYPE_CHECKING, Any, NoReturn, TextIO
 
 import numpy as np
 
@@ -27,7 +26,8 @@ from .config import (
     load_scenario,
     scenario_to_toml,
 )
-from .errors import UsageError, non_negative_float
+from .errors import UsageError, non_negative_float, scenario_name, seed_below
+from .outputs import add_out_args, invoked_as
 
 if TYPE_CHECKING:
     from .safety.backend import FilterBackend
@@ -61,13 +61,17 @@ def _plural(count: int, noun: str) -> str:
 
 
 def _table(summary: dict[str, Any]) -> str:
-    rows = [f"{'task':>4} {'deadline':>8} {'satisfied':>9} {'at (s)':>7} {'by':>3} {'missed':>6}"]
+    def seconds(value: float | None) -> str:
+        return "-" if value is None else f"{value:.2f}"
+
+    header = f"{'task':>4} {'deadline':>8} {'satisfied':>9} {'at (s)':>7} {'by':>3} {'missed':>6}"
+    rows = [f"{header} {'warned (s)':>10}"]
     for m, task in enumerate(summary["tasks"]):
-        at = "-" if task["satisfied_at"] is None else f"{task['satisfied_at']:.2f}"
         by = "-" if task["satisfied_by"] is None else str(task["satisfied_by"])
         rows.append(
-            f"{m:>4} {task['deadline']:>8.2f} {task['satisfied']!s:>9} {at:>7} {by:>3} "
-            f"{task['missed']!s:>6}"
+            f"{m:>4} {task['deadline']:>8.2f} {task['satisfied']!s:>9} "
+            f"{seconds(task['satisfied_at']):>7} {by:>3} {task['missed']!s:>6} "
+            f"{seconds(task['warning_at']):>10}"
         )
     margin = summary["deadline_margin"]
     for m, task in enumerate(summary["tasks"]):
@@ -78,15 +82,19 @@ def _table(summary: dict[str, Any]) -> str:
                 f"was relaxed in {task['deadline_relaxed_steps']} steps)"
             )
 
-    def gap(key: str) -> str:
-        value = summary[key]
-        return "-" if value is None else f"{value:.2f}"
-
+    failed = [
+        f"robot {i} at {robot['failed_at']:.2f} s"
+        for i, robot in enumerate(summary["robots"])
+        if robot["failed_at"] is not None
+    ]
+    if failed:
+        rows.append(f"failures: {', '.join(failed)}")
     rows.append(
         f"collisions robot-robot {summary['robot_collisions']}, robot-obstacle "
-        f"{summary['obstacle_collisions']}; min clearance robot {gap('min_robot_clearance')}, "
-        f"obstacle {gap('min_obstacle_clearance')}; relaxed steps {summary['relaxed_steps']}; "
-        f"QP failures {summary['qp_failures']}"
+        f"{summary['obstacle_collisions']}; min clearance robot "
+        f"{seconds(summary['min_robot_clearance'])}, obstacle "
+        f"{seconds(summary['min_obstacle_clearance'])}; relaxed steps "
+        f"{summary['relaxed_steps']}; QP failures {summary['qp_failures']}"
     )
     return "\n".join(rows)
 
@@ -135,35 +143,48 @@ def _overrides(scenario: Scenario, args: argparse.Namespace) -> Scenario:
 def _simulate(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
+    from .outputs import RunFolder, atomic_path, default_folder
     from .plotting import plot_all
     from .simulate import simulate
 
     scenario = _overrides(load_scenario(args.scenario), args)
     backend = _backend(args.backend, args.solver)
-    out = Path(args.out or Path("runs") / scenario.name)
-    out.mkdir(parents=True, exist_ok=True)
-    with tqdm(
-        total=scenario.steps, desc=scenario.name, unit="step", file=sys.stderr, disable=args.quiet
-    ) as bar:
-        traj, summary = simulate(
-            scenario,
-            seed=args.seed,
-            backend=backend,
-            progress=bar.update,
-            randomize=args.randomize,
-        )
-    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    np.savez(out / "trajectory.npz", **traj.arrays())  # type: ignore[arg-type]  # numpy stub
-    written = plot_all(scenario, traj, out)
-    if args.gif:
-        from .render import write_gif
-
-        written.append(write_gif(scenario, traj, out / "episode.gif"))
-    print(_table(summary))
-    print(
-        f"wrote {out / 'summary.json'}, {out / 'trajectory.npz'}, "
-        + ", ".join(str(p) for p in written)
+    folder = RunFolder(
+        args.out,
+        default=default_folder("simulate", scenario.name),
+        scenario=scenario,
+        force=args.force,
     )
+    with folder as run:
+        with tqdm(
+            total=scenario.steps,
+            desc=scenario.name,
+            unit="step",
+            file=sys.stderr,
+            disable=args.quiet,
+        ) as bar:
+            traj, summary = simulate(
+                scenario,
+                seed=args.seed,
+                backend=backend,
+                progress=bar.update,
+                randomize=args.randomize,
+            )
+        written = [run.write_json("summary.json", summary)]
+        with atomic_path(run.file("trajectory.npz")) as tmp:
+            np.savez(tmp, **traj.arrays())  # type: ignore[arg-type]  # numpy stub
+        written.append(run.path / "trajectory.npz")
+        with run.staged() as staging:
+            figures = plot_all(scenario, traj, staging)
+        written += [run.path / p.name for p in figures]
+        if args.gif:
+            from .render import write_gif
+
+            with atomic_path(run.file("episode.gif")) as tmp:
+                write_gif(scenario, traj, tmp)
+            written.append(run.path / "episode.gif")
+    print(_table(summary))
+    print(f"wrote {', '.join(str(p) for p in written)} (and {run.path / 'run.json'})")
     return 0
 
 
@@ -242,11 +263,14 @@ def build_parser() -> argparse.ArgumentParser:
         "horizon; print a summary and write summary.json, trajectory.npz and the figures.",
     )
     sim.add_argument(
-        "--scenario", default="paper_s1", help="built-in name or TOML file (default paper_s1)"
+        "--scenario",
+        type=scenario_name,
+        default="paper_s1",
+        help="built-in name or TOML file (default paper_s1)",
     )
     sim.add_argument(
         "--seed",
-        type=int,
+        type=seed_below(2**63),
         default=0,
         help="seed of the --randomize start perturbation; without --randomize the run is "
         "deterministic and the seed is only recorded in summary.json (default 0)",
@@ -259,7 +283,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="move every start uniformly within R of the scenario's (seeded by --seed, never "
         "overlapping anything), as the env's randomize option does (default 0: the scenario's)",
     )
-    sim.add_argument("--out", default=None, help="output folder (default runs/<scenario>)")
+    add_out_args(sim, "runs/<scenario>")
     add_backend_arg(sim)
     sim.add_argument(
         "--solver",
@@ -286,30 +310,55 @@ def build_parser() -> argparse.ArgumentParser:
         ("sweep", "Monte-Carlo safety sweep with exact (Clopper-Pearson) confidence bounds"),
     ):
         cmd = sub.add_parser(name, help=helptext, add_help=False)
-        cmd.set_defaults(func=_training_command, command=name, summary=helptext.capitalize())
+        cmd.set_defaults(
+            func=_training_command, command=name, summary=helptext[0].upper() + helptext[1:]
+        )
     lst = sub.add_parser("scenarios", help="list the built-in scenarios")
     lst.set_defaults(func=_scenarios)
     scn = sub.add_parser("scenario", help="scenario tools: 'splitcbf scenario show NAME'")
     scn_sub = scn.add_subparsers(dest="action", required=True, metavar="ACTION")
     show = scn_sub.add_parser("show", help="print a scenario's TOML to copy and edit")
-    show.add_argument("name", help="built-in name or TOML file")
+    show.add_argument("name", type=scenario_name, help="built-in name or TOML file")
     show.set_defaults(func=_show)
     return parser
+
+
+def _one_line(original: Callable[..., None]) -> Callable[..., None]:
+    """``warnings.showwarning`` printing a ``UserWarning`` (a scenario's) as ``warning: ...``."""
+
+    def show(
+        message: Warning | str,
+        category: type[Warning],
+        filename: str,
+        lineno: int,
+        file: TextIO | None = None,
+        line: str | None = None,
+    ) -> None:
+        if issubclass(category, UserWarning):
+            print(f"warning: {message}", file=sys.stderr)
+        else:  # a library's warning: Python's own format
+            original(message, category, filename, lineno, file, line)
+
+    return show
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``splitcbf`` console script.
 
     Returns the exit status: 0, or 2 after printing a user error (:class:`ScenarioError`,
-    :class:`UsageError`) as one line on stderr.
+    :class:`UsageError`) as one line on stderr. Warnings such as a scenario's are printed as
+    one line each (``warning: ...``).
     """
+    argv = sys.argv[1:] if argv is None else list(argv)
     parser = build_parser()
     try:
-        args, rest = parser.parse_known_args(argv)
-        if getattr(args, "func", None) is not _training_command and rest:
-            parser.error(f"unrecognized arguments: {' '.join(rest)}")
-        args.rest = rest
-        return int(args.func(args))
+        with warnings.catch_warnings(), invoked_as(["splitcbf", *argv]):
+            warnings.showwarning = _one_line(warnings.showwarning)
+            args, rest = parser.parse_known_args(argv)
+            if getattr(args, "func", None) is not _training_command and rest:
+                parser.error(f"unrecognized arguments: {' '.join(rest)}")
+            args.rest = rest
+            return int(args.func(args))
     except (ScenarioError, UsageError) as exc:
         print(f"splitcbf: error: {exc}", file=sys.stderr)
         return 2

@@ -4,9 +4,19 @@ argument types of its flags that reject bad values with a message naming the fla
 from __future__ import annotations
 
 import argparse
+import difflib
 import math
+from collections.abc import Callable
+from pathlib import Path
 
-__all__ = ["UsageError", "non_negative_float", "non_negative_int", "positive_int"]
+__all__ = [
+    "UsageError",
+    "non_negative_float",
+    "non_negative_int",
+    "positive_int",
+    "scenario_name",
+    "seed_below",
+]
 
 
 class UsageError(ValueError):
@@ -42,3 +52,39 @@ def non_negative_float(text: str) -> float:
     if not (math.isfinite(value) and value >= 0.0):
         raise argparse.ArgumentTypeError(f"expected a finite number >= 0, got {text!r}")
     return value
+
+
+def seed_below(limit: int) -> Callable[[str], int]:
+    """argparse type: an integer seed in ``[0, limit)`` (numpy's generators take any
+    non-negative integer; ``np.random.seed``, which SB3 calls, needs ``limit`` = 2**32)."""
+
+    def seed(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            value = -1
+        if not 0 <= value < limit:
+            raise argparse.ArgumentTypeError(
+                f"expected an integer seed in [0, 2**{limit.bit_length() - 1}), got {text!r}"
+            )
+        return value
+
+    return seed
+
+
+def _folded(name: str) -> str:
+    return name.lower().replace("-", "_")
+
+
+def scenario_name(text: str) -> str:
+    """argparse type: a built-in scenario's name or an existing file; else the closest names."""
+    from .config import BUILTIN_SCENARIOS
+
+    if text in BUILTIN_SCENARIOS or Path(text).is_file():
+        return text
+    folded = {_folded(name): name for name in BUILTIN_SCENARIOS}
+    close = [folded[c] for c in difflib.get_close_matches(_folded(text), folded, n=1)]
+    hint = f"; did you mean {close[0]!r}?" if close else ""
+    raise argparse.ArgumentTypeError(
+        f"{text!r} is neither a built-in scenario ({', '.join(BUILTIN_SCENARIOS)}) nor a file{hint}"
+    )

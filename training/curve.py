@@ -10,12 +10,14 @@ writes the rows.
 from __future__ import annotations
 
 import csv
+import io
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 
 from splitcbf_env.envs.batched import Transition
+from splitcbf_env.outputs import atomic_write_text
 from splitcbf_env.types import BoolArray
 
 __all__ = [
@@ -84,11 +86,15 @@ def curve_row(
 
 
 def write_curve(path: Path, rows: Sequence[dict[str, float]]) -> None:
-    """Write the rows as CSV (a header line, then one line per row; the header even with none)."""
-    with path.open("w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=CURVE_FIELDS)
-        writer.writeheader()
-        writer.writerows(rows)
+    """Write the rows as CSV (a header line, then one line per row; the header even with none).
+
+    The file is replaced atomically, so a kill leaves the previous version, never a cut row.
+    """
+    text = io.StringIO(newline="")
+    writer = csv.DictWriter(text, fieldnames=CURVE_FIELDS)
+    writer.writeheader()
+    writer.writerows(rows)
+    atomic_write_text(path, text.getvalue())
 
 
 def read_curve(path: Path, until: int) -> list[dict[str, float]]:

@@ -14,7 +14,6 @@ robot's filter relaxed a row) and energy (sum over steps and robots of |u|^2 / v
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
 from collections.abc import Sequence
@@ -28,7 +27,20 @@ import tomllib
 from splitcbf_env.agents import make_policy, policy_action_mode, rollout
 from splitcbf_env.config import Scenario, load_scenario, scenario_from_dict
 from splitcbf_env.envs.batched import BatchedEnv, Transition
-from splitcbf_env.errors import UsageError, non_negative_float, positive_int
+from splitcbf_env.errors import (
+    UsageError,
+    non_negative_float,
+    positive_int,
+    scenario_name,
+    seed_below,
+)
+from splitcbf_env.outputs import (
+    RunFolder,
+    add_out_args,
+    atomic_path,
+    atomic_write_json,
+    default_folder,
+)
 from splitcbf_env.safety.problem import FilterStatus
 
 from .distributed import run_jobs
@@ -223,20 +235,22 @@ def compare(scenario: str, model: Path, episodes: int, seed: int, out: Path) -> 
     labels = [label for label, _, _ in runs]
     out.mkdir(parents=True, exist_ok=True)
     files = [out / "comparison.json", out / "comparison.png"]
-    _plot_comparison(labels, results, files[1])
+    with atomic_path(files[1]) as tmp:
+        _plot_comparison(labels, results, tmp)
     progress = (model if model.is_dir() else model.parent) / "progress.csv"
     skipped = _curve_missing(progress)
     if skipped is None:
         baseline = results[2]["summary"]["targets_detected"]["mean"]
         files.append(out / "learning_curve.png")
-        _plot_learning_curve(progress, files[-1], baseline)
+        with atomic_path(files[-1]) as tmp:
+            _plot_learning_curve(progress, tmp, baseline)
     report = {
         "labels": labels,
         "results": results,
         "files": [str(f) for f in files],
         "learning_curve_skipped": skipped,
     }
-    files[0].write_text(json.dumps(report, indent=2) + "\n")
+    atomic_write_json(files[0], report)
     print(format_table(results, labels))
     if skipped is not None:
         print(f"no learning_curve.png: {skipped}")
@@ -302,7 +316,10 @@ def _plot_learning_curve(progress: Path, path: Path, baseline: float) -> None:
 def add_evaluate_args(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
     """Arguments of ``splitcbf evaluate``."""
     p.add_argument(
-        "--scenario", default=None, help="default: the trained policy's scenario, else search"
+        "--scenario",
+        type=scenario_name,
+        default=None,
+        help="default: the trained policy's scenario, else search",
     )
     p.add_argument(
         "--policy",
@@ -329,9 +346,7 @@ def add_evaluate_args(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
         default=None,
         help="radius of the seeded start perturbation (default: the trained policy's, else 0)",
     )
-    p.add_argument(
-        "--out", type=Path, default=None, help="output folder (default runs/evaluate/<scenario>)"
-    )
+    add_out_args(p, "runs/evaluate/<scenario>")
     add_ray_args(p)
     return p
 
@@ -346,7 +361,7 @@ def add_episodes_args(p: argparse.ArgumentParser, episodes: int = 50, seed: int 
     )
     p.add_argument(
         "--seed",
-        type=int,
+        type=seed_below(2**63),
         default=seed,
         help=f"episode e uses seed SEED + e for the starts and the policy (default {seed})",
     )
@@ -372,7 +387,10 @@ def add_ray_args(p: argparse.ArgumentParser) -> None:
 def add_compare_args(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
     """Arguments of ``splitcbf compare``."""
     p.add_argument(
-        "--scenario", default="search", help="built-in name or TOML file (default search)"
+        "--scenario",
+        type=scenario_name,
+        default="search",
+        help="built-in name or TOML file (default search)",
     )
     p.add_argument(
         "--model",
@@ -381,28 +399,29 @@ def add_compare_args(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
         help="model.zip written by splitcbf train (its config.json and progress.csv beside it)",
     )
     add_episodes_args(p)
-    p.add_argument(
-        "--out", type=Path, default=None, help="output folder (default runs/compare/<scenario>)"
-    )
+    add_out_args(p, "runs/compare/<scenario>")
     return p
 
 
 def run_evaluate(args: argparse.Namespace) -> int:
-    """Run a parsed ``evaluate`` command."""
-    res = evaluate(
-        args.scenario,
-        args.policy,
-        args.episodes,
-        args.seed,
-        not args.no_filter,
-        args.action_mode,
-        args.randomize,
-        args.workers,
-        args.address,
+    """Run a parsed ``evaluate`` command (in a :class:`~splitcbf_env.outputs.RunFolder`)."""
+    sc = policy_settings(args.policy, args.scenario, args.action_mode, args.randomize)[0]
+    folder = RunFolder(
+        args.out, default=default_folder("evaluate", sc.name), scenario=sc, force=args.force
     )
-    out = args.out or Path("runs") / "evaluate" / res["scenario"]
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "evaluation.json").write_text(json.dumps(res, indent=2) + "\n")
+    with folder as run:
+        res = evaluate(
+            args.scenario,
+            args.policy,
+            args.episodes,
+            args.seed,
+            not args.no_filter,
+            args.action_mode,
+            args.randomize,
+            args.workers,
+            args.address,
+        )
+        out = run.write_json("evaluation.json", res).parent
     label = policy_label(args.policy) + ("" if not args.no_filter else " (no filter)")
     print(format_table([res], [label]))
     print(f"wrote {out / 'evaluation.json'}")
@@ -414,8 +433,12 @@ def run_compare(args: argparse.Namespace) -> int:
     for path in (args.model, args.model.parent / "config.json"):
         if not path.is_file():
             raise UsageError(f"argument --model: {path} does not exist")
-    out = args.out or Path("runs") / "compare" / load_scenario(args.scenario).name
-    report = compare(args.scenario, args.model, args.episodes, args.seed, out)
+    sc = load_scenario(args.scenario)
+    folder = RunFolder(
+        args.out, default=default_folder("compare", sc.name), scenario=sc, force=args.force
+    )
+    with folder as run:
+        report = compare(args.scenario, args.model, args.episodes, args.seed, run.path)
     print(f"wrote {', '.join(report['files'])}")
     return 0
 

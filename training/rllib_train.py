@@ -16,10 +16,7 @@ latest checkpoint (weights, optimizer, connector state) and trains on up to the 
 from __future__ import annotations
 
 import argparse
-import json
 import math
-import os
-import shutil
 import time
 from pathlib import Path
 from typing import Any
@@ -35,6 +32,7 @@ from tqdm import tqdm
 from splitcbf_env.config import Scenario, load_scenario, scenario_to_toml
 from splitcbf_env.envs.rllib import SplitCBFMultiAgentEnv
 from splitcbf_env.errors import UsageError
+from splitcbf_env.outputs import atomic_path, atomic_write_json, atomic_write_text
 
 from .curve import WINDOW, EpisodeTally, curve_row, read_curve, write_curve
 from .distributed import ray_session
@@ -181,10 +179,8 @@ def latest_rllib_checkpoint(folder: Path) -> tuple[Path, int] | None:
 def _save_checkpoint(algo: Any, folder: Path, steps: int) -> Path:
     """Save under a temporary name, then rename: a kill never leaves a partial ``step_*``."""
     final = folder / f"step_{steps:012d}"
-    partial = folder / f".partial_step_{steps:012d}"
-    shutil.rmtree(partial, ignore_errors=True)
-    algo.save_to_path(str(partial.resolve()))
-    os.replace(partial, final)
+    with atomic_path(final) as partial:
+        algo.save_to_path(str(partial.resolve()))
     return final
 
 
@@ -262,8 +258,11 @@ def train_rllib(
         "resumed_from": done if start_from is not None else None,
         "ray": ray.__version__,
     }
-    (out / "config.json").write_text(json.dumps(settings, indent=2) + "\n")
-    (out / "scenario.toml").write_text(settings["scenario_toml"])
+    atomic_write_json(out / "config.json", settings)
+    atomic_write_text(out / "scenario.toml", settings["scenario_toml"])
+    if resume:
+        where = "the beginning (no checkpoint)" if start_from is None else start_from[0]
+        print(f"resuming {out} from {where}: {done} robot-steps done, training to {timesteps}")
     rows = read_curve(out / "progress.csv", done)
     episodes = int(rows[-1]["episodes"]) if rows else 0
     window: list[dict[str, float]] = []
@@ -303,10 +302,10 @@ def train_rllib(
             print(f"trained {done} robot-steps: RLlib samples whole train batches ({steps} last)")
         writer.close()
         model = out / "model"
-        shutil.rmtree(model, ignore_errors=True)
         module = algo.get_module(MODULE_ID)
         assert module is not None
-        module.save_to_path(str(model.resolve()))
+        with atomic_path(model) as partial:
+            module.save_to_path(str(partial.resolve()))
         algo.stop()
     wall = time.perf_counter() - session_start
     runners_n = max(num_env_runners, 1)
@@ -316,7 +315,7 @@ def train_rllib(
         env_s=env_s,
         env_share=env_s / (wall * runners_n),
     )
-    (out / "config.json").write_text(json.dumps(settings, indent=2) + "\n")
+    atomic_write_json(out / "config.json", settings)
     return model
 
 

@@ -34,7 +34,16 @@ from splitcbf_env.cli import add_backend_arg
 from splitcbf_env.config import Scenario, ScenarioError, load_scenario
 from splitcbf_env.core.world import serving
 from splitcbf_env.envs.batched import BatchedEnv, Transition
-from splitcbf_env.errors import UsageError, non_negative_float
+from splitcbf_env.errors import UsageError, non_negative_float, scenario_name
+from splitcbf_env.outputs import (
+    RunFolder,
+    add_out_args,
+    atomic_write_json,
+    atomic_write_text,
+    default_folder,
+    fresh_folder,
+    read_json,
+)
 from splitcbf_env.safety.problem import FilterStatus
 from splitcbf_env.safety.qp_backend import POLYGON_ERROR
 
@@ -197,14 +206,20 @@ def format_events(summary: dict[str, dict[str, float]], n: int) -> str:
 
 
 def _read_done(path: Path) -> dict[int, dict[str, Any]]:
-    """Finished episodes of a JSONL file (a line cut short by a kill is dropped)."""
+    """Finished episodes of a JSONL file; a last line cut short by a kill is dropped (and said).
+
+    Any other line that is no episode row is a :class:`UsageError` naming it.
+    """
+    lines = path.read_text().splitlines() if path.is_file() else []
     done = {}
-    for line in path.read_text().splitlines() if path.is_file() else []:
+    for n, line in enumerate(lines, 1):
         try:
             row = json.loads(line)
-        except json.JSONDecodeError:
-            continue
-        done[int(row["episode"])] = row
+            done[int(row["episode"])] = row
+        except (json.JSONDecodeError, KeyError, TypeError, ValueError):
+            if n < len(lines):
+                raise UsageError(f"{path}: line {n} is not an episode's JSON row") from None
+            print(f"--resume: dropped the last line of {path} (cut short by a kill)")
     return done
 
 
@@ -214,7 +229,7 @@ def sweep(
     scenario: str | Path | Scenario | None = None,
     episodes: int = 100,
     seed: int = 0,
-    out: Path = Path("runs/sweep"),
+    out: Path | None = None,
     workers: int = 1,
     address: str | None = None,
     randomize: float | None = None,
@@ -222,7 +237,10 @@ def sweep(
     resume: bool = False,
     quiet: bool = False,
 ) -> dict[str, Any]:
-    """Run the sweep (see the module docstring); return ``sweep.json``'s content."""
+    """Run the sweep (see the module docstring); return ``sweep.json``'s content.
+
+    ``out`` None: a fresh ``runs/sweep/<family or scenario>`` folder (``-2``, ... if it exists).
+    """
     from tqdm import tqdm
 
     if (family is None) == (scenario is None):
@@ -244,11 +262,13 @@ def sweep(
         "action_mode": mode,
         "backend": backend,
     }
+    if out is None:
+        out = fresh_folder(default_folder("sweep", family or sc.name))
     out.mkdir(parents=True, exist_ok=True)
     settings_file, rows_file = out / "sweep.json", out / "episodes.jsonl"
     done: dict[int, dict[str, Any]] = {}
     if resume and settings_file.is_file():
-        before = json.loads(settings_file.read_text())["settings"]
+        before = read_json(settings_file)["settings"]
         changed = [k for k in settings if k != "episodes" and before.get(k) != settings[k]]
         if changed:
             raise UsageError(
@@ -257,8 +277,8 @@ def sweep(
             )
         done = {e: row for e, row in _read_done(rows_file).items() if e < episodes}
     # keep only complete rows: a line cut short by a kill must not swallow the next one
-    rows_file.write_text("".join(json.dumps(row) + "\n" for row in done.values()))
-    settings_file.write_text(json.dumps({"settings": settings}, indent=2) + "\n")
+    atomic_write_text(rows_file, "".join(json.dumps(row) + "\n" for row in done.values()))
+    atomic_write_json(settings_file, {"settings": settings})
     jobs = [
         SweepJob(e, seed + e, policy, mode, backend, radius, family, None if family else sc)
         for e in range(episodes)
@@ -286,7 +306,7 @@ def sweep(
         "invalid_scenarios": invalid,
         "summary": summarize_events(rows),
     }
-    settings_file.write_text(json.dumps(report, indent=2) + "\n")
+    atomic_write_json(settings_file, report)
     return report
 
 
@@ -299,7 +319,9 @@ def add_sweep_args(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
         default=None,
         help="a seeded scenario family (episode e: scenario seed + e)",
     )
-    p.add_argument("--scenario", default=None, help="or a built-in name or TOML file")
+    p.add_argument(
+        "--scenario", type=scenario_name, default=None, help="or a built-in name or TOML file"
+    )
     p.add_argument(
         "--randomize",
         type=non_negative_float,
@@ -308,31 +330,45 @@ def add_sweep_args(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
     )
     add_episodes_args(p, episodes=100, seed=0)
     add_backend_arg(p)
-    p.add_argument("--out", type=Path, default=Path("runs/sweep"), help="output folder")
-    p.add_argument("--resume", action="store_true", help="skip the episodes already in OUT")
+    add_out_args(p, "runs/sweep/<family or scenario>")
+    p.add_argument(
+        "--resume", action="store_true", help="continue the sweep in OUT: skip its episodes"
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     add_ray_args(p)
     return p
 
 
 def run_sweep(args: argparse.Namespace) -> int:
-    """Run a parsed ``sweep`` command."""
-    report = sweep(
-        args.policy,
-        args.family,
-        args.scenario,
-        args.episodes,
-        args.seed,
+    """Run a parsed ``sweep`` command (in a :class:`~splitcbf_env.outputs.RunFolder`)."""
+    sc = None if args.scenario is None else load_scenario(args.scenario)
+    name = args.family or (sc.name if sc is not None else "sweep")
+    folder = RunFolder(
         args.out,
-        args.workers,
-        args.address,
-        args.randomize,
-        args.backend,
-        args.resume,
-        args.quiet,
+        default=default_folder("sweep", name),
+        scenario=sc,
+        force=args.force,
+        resume=args.resume,
     )
+    with folder as run:
+        report = sweep(
+            args.policy,
+            args.family,
+            sc,
+            args.episodes,
+            args.seed,
+            run.path,
+            args.workers,
+            args.address,
+            args.randomize,
+            args.backend,
+            args.resume,
+            args.quiet,
+        )
     print(format_events(report["summary"], report["episodes"]))
     for seed, error in report["invalid_scenarios"].items():
         print(f"left out: seed {seed} generates an invalid scenario ({error})")
-    print(f"wrote {args.out / 'sweep.json'}, {args.out / 'episodes.jsonl'}")
+    print(
+        f"wrote {run.path / 'sweep.json'}, {run.path / 'episodes.jsonl'}, {run.path / 'run.json'}"
+    )
     return 0

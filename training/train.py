@@ -27,9 +27,10 @@ import difflib
 import inspect
 import json
 import math
-import os
+import pickle
 import sys
 import time
+import zipfile
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -44,14 +45,49 @@ from tqdm import tqdm
 
 from splitcbf_env.config import load_scenario, scenario_to_toml
 from splitcbf_env.envs.vec_env import SplitCBFVecEnv
-from splitcbf_env.errors import UsageError, non_negative_float, non_negative_int, positive_int
+from splitcbf_env.errors import (
+    UsageError,
+    non_negative_float,
+    non_negative_int,
+    positive_int,
+    scenario_name,
+    seed_below,
+)
+from splitcbf_env.outputs import (
+    RunFolder,
+    add_out_args,
+    atomic_path,
+    atomic_write_json,
+    atomic_write_text,
+    default_folder,
+    read_json,
+)
 
 from .curve import EpisodeTally, curve_row, read_curve, write_curve
 
 __all__ = ["build_parser", "check_hyperparameters", "main", "train"]
 
 ALGOS = {"ppo": PPO, "sac": SAC}
-OUTPUTS = ("model.zip", "config.json", "scenario.toml", "progress.csv", "tb/", "checkpoints/")
+OUTPUTS = (
+    "model.zip",
+    "config.json",
+    "scenario.toml",
+    "progress.csv",
+    "tb/",
+    "checkpoints/",
+    "run.json",
+)
+_UNREADABLE = (
+    AssertionError,
+    EOFError,
+    KeyError,
+    OSError,
+    RuntimeError,
+    ValueError,
+    pickle.UnpicklingError,
+    zipfile.BadZipFile,
+)
+"""What loading a checkpoint cut short by a kill raises (SB3 asserts on a truncated zip)."""
 # constructor arguments that `train` sets itself, and the flag that sets each
 _OWN_ARGS = {
     "policy": None,
@@ -68,7 +104,8 @@ class _Progress(BaseCallback):
     """tqdm progress bar plus the learning curve (:mod:`.curve`), to CSV.
 
     A row is written at every rollout end after which episodes have finished since the last
-    row; the file always has its header. A resumed run keeps the rows up to its checkpoint.
+    row; the file always has its header. A resumed run keeps the rows up to its checkpoint and
+    counts its episodes on from theirs.
     """
 
     def __init__(self, total: int, path: Path, robots: int, quiet: bool, done: int = 0) -> None:
@@ -76,6 +113,7 @@ class _Progress(BaseCallback):
         self.bar = tqdm(total=total, initial=done, unit="step", disable=quiet)
         self.path, self.robots = path, robots
         self.rows = read_curve(path, done)
+        self.before = int(self.rows[-1]["episodes"]) if self.rows else 0  # of the earlier run
         self.episodes: list[dict[str, float]] = []
         self.start = time.perf_counter() - (self.rows[-1]["wall_s"] if self.rows else 0.0)
         write_curve(self.path, self.rows)
@@ -89,11 +127,16 @@ class _Progress(BaseCallback):
 
     def _on_rollout_end(self) -> None:
         logged = int(self.rows[-1]["episodes"]) if self.rows else 0
-        if not self.episodes or len(self.episodes) == logged:
+        if not self.episodes or self.finished == logged:
             return  # no episode finished since the last row
         wall = time.perf_counter() - self.start
-        self.rows.append(curve_row(self.num_timesteps, wall, len(self.episodes), self.episodes))
+        self.rows.append(curve_row(self.num_timesteps, wall, self.finished, self.episodes))
         write_curve(self.path, self.rows)
+
+    @property
+    def finished(self) -> int:
+        """Episodes finished, the earlier run's (before a resume) included."""
+        return self.before + len(self.episodes)
 
     def _on_training_end(self) -> None:
         self.bar.close()
@@ -181,9 +224,10 @@ def train(
     """Train and save; return the model path (see module docstring for the outputs).
 
     ``timesteps`` (robot-steps) is rounded up to whole rollouts (printed, and recorded in
-    ``config.json`` next to the request); ``resume`` continues from the latest checkpoint in
-    ``out/checkpoints`` (if any) up to that total (weights, optimizer and step count; SAC's replay
-    buffer is not kept, it refills); a checkpoint is saved every ``checkpoint_every`` robot-steps
+    ``config.json`` next to the request); ``resume`` continues from the latest readable
+    checkpoint in ``out/checkpoints`` (if any) up to that total (weights, optimizer and step
+    count; SAC's replay buffer is not kept, it refills); every file is written atomically
+    (:mod:`splitcbf_env.outputs`); a checkpoint is saved every ``checkpoint_every`` robot-steps
     (0: none); ``hyper`` overrides the algorithm's constructor arguments
     (:func:`check_hyperparameters`).
     """
@@ -236,11 +280,22 @@ def train(
             f"{'' if count == 1 else 's'})"
         )
     out.mkdir(parents=True, exist_ok=True)
-    start_from = latest_sb3_checkpoint(out / "checkpoints", algo) if resume else None
-    if start_from is not None:
+    start_from = None
+    for checkpoint in sb3_checkpoints(out / "checkpoints", algo) if resume else []:
         loader: Any = ALGOS[algo]
-        model = loader.load(start_from, env=venv, device="cpu", tensorboard_log=str(out / "tb"))
+        try:
+            model = loader.load(checkpoint, env=venv, device="cpu", tensorboard_log=str(out / "tb"))
+        except _UNREADABLE as exc:
+            print(
+                f"--resume: {checkpoint} is unreadable ({type(exc).__name__}); trying an older one"
+            )
+            continue
+        start_from = checkpoint
+        break
     done = model.num_timesteps
+    if resume:
+        where = "the beginning (no readable checkpoint)" if start_from is None else start_from
+        print(f"resuming {out} from {where}: {done} robot-steps done, training to {total}")
     config: dict[str, Any] = {
         "scenario": sc.name,
         "scenario_toml": scenario_to_toml(sc),
@@ -257,8 +312,8 @@ def train(
         "robots": venv.n,
         "resumed_from": done if start_from is not None else None,
     }
-    (out / "config.json").write_text(json.dumps(config, indent=2) + "\n")
-    (out / "scenario.toml").write_text(config["scenario_toml"])
+    atomic_write_json(out / "config.json", config)
+    atomic_write_text(out / "scenario.toml", config["scenario_toml"])
     progress = _Progress(total, out / "progress.csv", venv.n, quiet, done)
     callbacks: list[BaseCallback] = [progress]
     if 0 < checkpoint_every <= total:
@@ -273,9 +328,11 @@ def train(
     config["wall_s"] = time.perf_counter() - start
     config["env_s"] = venv.env_seconds
     config["env_share"] = venv.env_seconds / config["wall_s"]
-    config["episodes_finished"] = len(progress.episodes)
-    (out / "config.json").write_text(json.dumps(config, indent=2) + "\n")
-    model.save(out / "model.zip")
+    config["episodes_finished"] = progress.finished
+    config["timesteps_done"] = model.num_timesteps
+    atomic_write_json(out / "config.json", config)
+    with atomic_path(out / "model.zip") as tmp:
+        model.save(tmp)
     if not progress.rows:
         print(
             f"no learning curve: no episode finished in {total // venv.num_envs} steps per "
@@ -290,28 +347,34 @@ class _AtomicCheckpoints(CheckpointCallback):
 
     def _on_step(self) -> bool:
         if self.n_calls % self.save_freq == 0:
-            path = Path(self._checkpoint_path(extension="zip"))
-            partial = path.with_name(f".partial_{path.name}")
-            self.model.save(partial)
-            os.replace(partial, path)  # a kill never leaves a partial checkpoint
+            with atomic_path(Path(self._checkpoint_path(extension="zip"))) as tmp:
+                self.model.save(tmp)  # a kill never leaves a partial checkpoint
         return True
 
 
-def latest_sb3_checkpoint(folder: Path, algo: str) -> Path | None:
-    """The newest checkpoint ``{algo}_{steps}_steps.zip`` in ``folder`` (or None)."""
+def sb3_checkpoints(folder: Path, algo: str) -> list[Path]:
+    """The checkpoints ``{algo}_{steps}_steps.zip`` in ``folder``, newest first."""
     found = [
         (int(p.stem.split("_")[-2]), p)
         for p in folder.glob(f"{algo}_*_steps.zip")
         if p.stem.split("_")[-2].isdigit()
     ]
-    return max(found)[1] if found else None
+    return [p for _, p in sorted(found, reverse=True)]
+
+
+def latest_sb3_checkpoint(folder: Path, algo: str) -> Path | None:
+    """The newest checkpoint ``{algo}_{steps}_steps.zip`` in ``folder`` (or None)."""
+    return next(iter(sb3_checkpoints(folder, algo)), None)
 
 
 def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
     """Arguments of ``splitcbf train``."""
     p = parser or argparse.ArgumentParser(prog="splitcbf train", description=__doc__)
     p.add_argument(
-        "--scenario", default="search", help="built-in name or TOML file (default search)"
+        "--scenario",
+        type=scenario_name,
+        default="search",
+        help="built-in name or TOML file (default search)",
     )
     p.add_argument(
         "--algo", choices=sorted(ALGOS), default="ppo", help="stable-baselines3 algorithm"
@@ -329,10 +392,13 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
         default=32,
         help="scenario copies; the policy sees copies x robots sub-envs (default 32)",
     )
-    p.add_argument("--seed", type=int, default=0, help="seed of SB3, torch and the env starts")
     p.add_argument(
-        "--out", type=Path, default=None, help="output folder (default runs/train/<scenario>)"
+        "--seed",
+        type=seed_below(2**32),
+        default=0,
+        help="seed of SB3, torch and the env starts (default 0)",
     )
+    add_out_args(p, "runs/train/<scenario>")
     p.add_argument(
         "--action-mode",
         choices=("coverage", "velocity"),
@@ -405,7 +471,7 @@ def add_scale_args(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--resume",
         action="store_true",
-        help="continue OUT's run (its config.json settings) from its latest checkpoint",
+        help="continue OUT's run (its config.json settings) from its latest readable checkpoint",
     )
 
 
@@ -415,7 +481,7 @@ def resume_settings(args: argparse.Namespace, out: Path) -> None:
     if not config_file.is_file():
         print(f"--resume: {config_file} does not exist; starting a new run")
         return
-    config = json.loads(config_file.read_text())
+    config = read_json(config_file)
     args.engine = config.get("engine", "sb3")
     args.scenario = str(out / "scenario.toml")
     for key in ("algo", "seed", "action_mode", "randomize"):
@@ -451,30 +517,39 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Run a parsed ``train`` command."""
-    out = args.out or Path("runs") / "train" / load_scenario(args.scenario).name
-    if args.resume:
-        resume_settings(args, out)
+    """Run a parsed ``train`` command (in a :class:`~splitcbf_env.outputs.RunFolder`)."""
+    if args.resume and args.out is not None:
+        resume_settings(args, args.out)
+    sc = load_scenario(args.scenario)
     hyper = _overrides(args.set)
-    if args.engine == "rllib":
-        from .rllib_train import run_rllib
-
-        return run_rllib(args, out, hyper)
-    check_hyperparameters(args.algo, hyper)  # before they can collide with train()'s arguments
-    path = train(
-        args.scenario,
-        args.algo,
-        args.timesteps,
-        args.num_envs,
-        args.seed,
-        out,
-        args.action_mode,
-        args.randomize,
-        args.quiet,
+    if args.engine != "rllib":
+        check_hyperparameters(args.algo, hyper)  # before they can collide with train()'s
+    folder = RunFolder(
+        args.out,
+        default=default_folder("train", sc.name),
+        scenario=sc,
+        force=args.force,
         resume=args.resume,
-        checkpoint_every=args.checkpoint_every,
-        **hyper,
     )
+    with folder as run:
+        if args.engine == "rllib":
+            from .rllib_train import run_rllib
+
+            return run_rllib(args, run.path, hyper)
+        path = train(
+            args.scenario,
+            args.algo,
+            args.timesteps,
+            args.num_envs,
+            args.seed,
+            run.path,
+            args.action_mode,
+            args.randomize,
+            args.quiet,
+            resume=args.resume,
+            checkpoint_every=args.checkpoint_every,
+            **hyper,
+        )
     written = [name for name in OUTPUTS if (path.parent / name).exists()]
     print(f"wrote {', '.join(written)} in {path.parent}")
     return 0

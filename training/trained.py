@@ -9,12 +9,12 @@ folders above it.
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any
 
 from splitcbf_env.agents.base import Policy
 from splitcbf_env.agents.registry import PolicyError, unknown_policy
+from splitcbf_env.outputs import read_json
 
 __all__ = ["ENGINES", "load_policy", "training_config"]
 
@@ -38,7 +38,7 @@ def training_config(path: Path) -> tuple[Path, dict[str, Any]]:
             f"--policy {path}: no config.json in it or above it (a model needs the config.json "
             "that `splitcbf train` writes into its output folder)"
         )
-    config = json.loads(config_file.read_text())
+    config = read_json(config_file)
     engine = config.get("engine", "sb3")
     if engine not in ENGINES:
         raise PolicyError(f"--policy {path}: {config_file} names an unknown engine {engine!r}")

@@ -61,7 +61,7 @@ def _plural(count: int, noun: str) -> str:
 
 
 def _table(summary: dict[str, Any]) -> str:
-    def seconds(value: float | None) -> str:
+    def two_places(value: float | None) -> str:
         return "-" if value is None else f"{value:.2f}"
 
     header = f"{'task':>4} {'deadline':>8} {'satisfied':>9} {'at (s)':>7} {'by':>3} {'missed':>6}"
@@ -70,8 +70,8 @@ def _table(summary: dict[str, Any]) -> str:
         by = "-" if task["satisfied_by"] is None else str(task["satisfied_by"])
         rows.append(
             f"{m:>4} {task['deadline']:>8.2f} {task['satisfied']!s:>9} "
-            f"{seconds(task['satisfied_at']):>7} {by:>3} {task['missed']!s:>6} "
-            f"{seconds(task['warning_at']):>10}"
+            f"{two_places(task['satisfied_at']):>7} {by:>3} {task['missed']!s:>6} "
+            f"{two_places(task['warning_at']):>10}"
         )
     margin = summary["deadline_margin"]
     for m, task in enumerate(summary["tasks"]):
@@ -92,8 +92,8 @@ def _table(summary: dict[str, Any]) -> str:
     rows.append(
         f"collisions robot-robot {summary['robot_collisions']}, robot-obstacle "
         f"{summary['obstacle_collisions']}; min clearance robot "
-        f"{seconds(summary['min_robot_clearance'])}, obstacle "
-        f"{seconds(summary['min_obstacle_clearance'])}; relaxed steps "
+        f"{two_places(summary['min_robot_clearance'])}, obstacle "
+        f"{two_places(summary['min_obstacle_clearance'])}; relaxed steps "
         f"{summary['relaxed_steps']}; QP failures {summary['qp_failures']}"
     )
     return "\n".join(rows)

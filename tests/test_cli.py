@@ -1,6 +1,7 @@
 """The `splitcbf` command's user errors (one line, exit status 2, no traceback), help and version."""
 
 import argparse
+import json
 
 import pytest
 
@@ -36,6 +37,10 @@ def missing_deadline(tmp_path):
         (["simulate", "--randomize", "-1"], ["--randomize"]),
         (["simulate", "--randomize", "nan"], ["--randomize"]),
         (["simulate", "--seed", "x"], ["--seed"]),
+        (["simulate", "--seed", "-1"], ["--seed", "'-1'"]),
+        (["simulate", "--seed", "1e30"], ["--seed", "'1e30'"]),
+        (["simulate", "--seed", str(2**63)], ["--seed", "2**63"]),
+        (["simulate", "--scenario", "paper-s1"], ["did you mean 'paper_s1'?"]),
         (["simulate", "--scenario", "nosuch"], ["'nosuch'", "paper_s1"]),
         (["simulate", "--bogus"], ["--bogus"]),
         (["simulat"], ["'simulat'", "simulate"]),
@@ -99,3 +104,28 @@ def test_scenarios_pluralizes(capsys):
     paper = next(line for line in out.splitlines() if line.startswith("paper_s2"))
     assert "1 task," in paper and "1 obstacle," in paper and "0 targets" in paper
     assert "1 tasks" not in out and "1 obstacles" not in out
+
+
+def test_command_summaries_keep_their_names(capsys):
+    parser = build_parser()
+    (sub,) = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
+    sweep = sub.choices["sweep"].get_default("summary")
+    assert sweep.startswith("Monte-Carlo") and "(Clopper-Pearson)" in sweep
+    assert "(SB3; RLlib" in sub.choices["train"].get_default("summary")
+
+
+def test_table_lists_failures_and_warning_times(capsys, tmp_path):
+    path = tmp_path / "late.toml"
+    toml = builtin_toml("paper_s1").replace("deadline = 15.0", "deadline = 0.5")
+    path.write_text(toml.replace("horizon = 20.0", "horizon = 1.0"))
+    argv = ["simulate", "--scenario", str(path), "--fail", "1@0.5", "--quiet"]
+    assert main([*argv, "--out", str(tmp_path / "out")]) == 0
+    captured = capsys.readouterr()
+    err = captured.err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("warning: tasks[0] cannot be reached"), err
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    warned = summary["tasks"][0]["warning_at"]
+    lines = captured.out.splitlines()
+    assert lines[0].split()[-2:] == ["warned", "(s)"]
+    assert warned is not None and lines[1].split()[-1] == f"{warned:.2f}"
+    assert "failures: robot 1 at 0.50 s" in lines

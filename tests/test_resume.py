@@ -38,3 +38,60 @@ def test_sb3_resume_after_sigkill(tmp_path, wait_for):
     assert max(steps) > killed_at
     rows = (out / "progress.csv").read_text().splitlines()[1:]
     assert float(rows[-1].split(",")[0]) >= 5120
+
+
+def _train(out, timesteps, *extra):
+    argv = [sys.executable, "-m", "splitcbf_env.training.train", "--out", str(out), "--quiet"]
+    argv += ["--timesteps", str(timesteps), *extra]
+    return subprocess.run(argv, capture_output=True, text=True, check=False)
+
+
+@pytest.mark.slow
+def test_resume_past_a_cut_checkpoint_counts_on(tmp_path):
+    from stable_baselines3 import PPO
+
+    out = tmp_path / "run"
+    first = _train(
+        out,
+        3200,
+        "--scenario",
+        "paper_s1",
+        "--num-envs",
+        "1",
+        "--set",
+        "n_steps=64",
+        "--set",
+        "batch_size=64",
+        "--set",
+        "n_epochs=1",
+        "--checkpoint-every",
+        "1600",
+    )
+    assert first.returncode == 0, first.stderr
+    newest = out / "checkpoints" / "ppo_3200_steps.zip"
+    newest.write_bytes(newest.read_bytes()[:2000])  # cut short, as by a power cut
+    (out / "model.zip").unlink()
+    rows = (out / "progress.csv").read_text().splitlines()[1:]
+    kept = [r for r in rows if float(r.split(",")[0]) <= 1600]
+    resumed = _train(out, 4800, "--resume")
+    assert resumed.returncode == 0, resumed.stderr
+    said = resumed.stdout.splitlines()
+    assert any(f"{newest} is unreadable" in line for line in said), said
+    assert f"resuming {out} from {out / 'checkpoints' / 'ppo_1600_steps.zip'}: 1600" in said[1]
+    config = json.loads((out / "config.json").read_text())
+    done = PPO.load(out / "model.zip", device="cpu").num_timesteps
+    assert config["resumed_from"] == 1600 and config["timesteps_done"] == done >= 4800
+    episodes = [float(r.split(",")[2]) for r in (out / "progress.csv").read_text().splitlines()[1:]]
+    assert len(episodes) > len(kept) and episodes == sorted(set(episodes))  # counted on
+    assert json.loads((out / "run.json").read_text())["complete"] is True
+
+
+def test_resume_names_a_cut_config(tmp_path, capsys):
+    from splitcbf_env.cli import main
+
+    (tmp_path / "config.json").write_text('{"engine": "sb3", "alg')
+    assert main(["train", "--out", str(tmp_path), "--resume"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"{tmp_path / 'config.json'} is not valid JSON" in err[0], err
+    assert main(["evaluate", "--policy", str(tmp_path)]) == 2
+    assert "config.json is not valid JSON" in capsys.readouterr().err

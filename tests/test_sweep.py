@@ -20,6 +20,7 @@ from splitcbf_env.safety.problem import FilterStatus
 from splitcbf_env.training.sweep import (
     EVENTS,
     FAMILIES,
+    _read_done,
     clopper_pearson_upper,
     episode_events,
     summarize_events,
@@ -109,7 +110,7 @@ def _rows(folder):
     return {r["episode"]: r for r in map(json.loads, (folder / "episodes.jsonl").open())}
 
 
-def test_sweep_on_ray_equals_serial_and_resumes(local_ray, tmp_path):
+def test_sweep_on_ray_equals_serial_and_resumes(local_ray, tmp_path, capsys):
     sweep(scenario="paper_s2", randomize=25.0, episodes=4, out=tmp_path / "a", quiet=True)
     serial = _rows(tmp_path / "a")
     argv = ["sweep", "--scenario", "paper_s2", "--randomize", "25", "--workers", "2"]
@@ -122,6 +123,7 @@ def test_sweep_on_ray_equals_serial_and_resumes(local_ray, tmp_path):
     cut = [json.dumps(kept), lines[1], lines[2][:17]]  # the last line cut short by a kill
     (out / "episodes.jsonl").write_text("\n".join(cut))
     assert main([*argv, "--episodes", "4", "--out", str(out), "--resume", "--quiet"]) == 0
+    assert f"dropped the last line of {out / 'episodes.jsonl'}" in capsys.readouterr().out
     rows = _rows(out)
     assert sorted(rows) == [0, 1, 2, 3] and rows[kept["episode"]] == kept
     assert all(rows[e] == serial[e] for e in rows if e != kept["episode"])
@@ -158,3 +160,29 @@ def test_episode_events_refuses_fused_transitions():
     steps = rollout(env, CBFBaseline(env), 0)[:5]
     with pytest.raises(ValueError, match="engine='reference'"):
         episode_events(steps, env.world.v_max, "exact")
+
+
+def test_cut_files_of_a_sweep_are_named(tmp_path, capsys):
+    (tmp_path / "sweep.json").write_text('{"settings": {"pol')
+    with pytest.raises(UsageError, match=r"sweep\.json is not valid JSON"):
+        sweep(family="unblocked", episodes=1, out=tmp_path, resume=True, quiet=True)
+    rows = tmp_path / "episodes.jsonl"
+    rows.write_text('{"episode": 0}\n{"epi\n{"episode": 2}\n')
+    with pytest.raises(UsageError, match="line 2 is not an episode's JSON row"):
+        _read_done(rows)
+    rows.write_text('{"episode": 0}\n{"episode": 1}\n{"epis')
+    assert sorted(_read_done(rows)) == [0, 1]
+    assert "dropped the last line" in capsys.readouterr().out
+
+
+def test_sweep_default_folders_are_fresh_per_family(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    argv = ["sweep", "--family", "unblocked", "--episodes", "1", "--quiet"]
+    assert main(argv) == 0 and main(argv) == 0
+    assert sorted(p.name for p in (tmp_path / "runs" / "sweep").iterdir()) == [
+        "unblocked",
+        "unblocked-2",
+    ]
+    capsys.readouterr()
+    assert main([*argv, "--resume"]) == 2
+    assert "--out is required with --resume" in capsys.readouterr().err

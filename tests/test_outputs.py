@@ -165,10 +165,11 @@ def test_scenario_warnings_are_one_clean_line(capsys, tmp_path):
     assert err == [err[0]] and err[0].startswith("warning: tasks[0] cannot be reached"), err
 
 
-def test_version_imports_no_numba_matplotlib_or_torch():
+@pytest.mark.parametrize("flag", ["--version", "--help"])
+def test_version_and_help_import_no_numba_matplotlib_or_torch(flag):
     code = (
         "import sys\nfrom splitcbf_env.cli import main\n"
-        "try:\n    main(['--version'])\nexcept SystemExit:\n    pass\n"
+        f"try:\n    main([{flag!r}])\nexcept SystemExit:\n    pass\n"
         "print(sorted(m for m in ('numba', 'matplotlib', 'torch') if m in sys.modules))"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)

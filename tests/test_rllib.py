@@ -143,4 +143,4 @@ def test_rllib_resume_after_sigkill(local_ray, tmp_path, wait_for):
     rows = (out / "progress.csv").read_text().splitlines()[1:]
     timesteps = [float(r.split(",")[0]) for r in rows]
     assert timesteps == sorted(timesteps) and timesteps[-1] == config["timesteps_done"]
-    assert not list((out / "checkpoints").glob(".partial_*"))
+    assert not list((out / "checkpoints").glob(".*"))  # no temporary left

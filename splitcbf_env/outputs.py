@@ -289,13 +289,16 @@ class RunFolder:
         exc: BaseException | None,
         tb: TracebackType | None,
     ) -> None:
-        """Mark the run complete (no error), or remove what a run that wrote nothing left."""
+        """Mark the run complete (no error) or not, or remove what a run that wrote nothing left."""
         try:
+            self.files.update(p.name for p in self.path.iterdir() if p.name in OUTPUTS)
             if kind is None:
-                self.files.update(p.name for p in self.path.iterdir() if p.name in OUTPUTS)
                 self._record.update(finished=_now(), complete=True)
                 self._write_record()
-            elif not self.files - {RUN_FILE} and not self.resume:
+            elif self.files - {RUN_FILE} or self.resume:
+                with contextlib.suppress(OSError):  # keep the run's own error
+                    self._write_record()  # incomplete, with the files it wrote
+            else:
                 (self.path / RUN_FILE).unlink(missing_ok=True)
         finally:
             self._unlock()

@@ -60,10 +60,11 @@ def test_run_json_records_the_run_and_its_completion(tmp_path):
 
 
 def test_a_failed_run_stays_incomplete_or_leaves_nothing(tmp_path):
-    with pytest.raises(RuntimeError), RunFolder(tmp_path / "a") as run:
-        run.write_json("summary.json", {})
-        raise RuntimeError("killed")
-    assert json.loads((tmp_path / "a" / "run.json").read_text())["complete"] is False
+    with pytest.raises(KeyboardInterrupt), RunFolder(tmp_path / "a") as run:
+        atomic_write_text(run.path / "config.json", "{}")  # as train() writes it
+        raise KeyboardInterrupt
+    record = json.loads((tmp_path / "a" / "run.json").read_text())
+    assert record["complete"] is False and "config.json" in record["files"]
     with pytest.raises(UsageError), RunFolder(tmp_path / "b"):
         raise UsageError("bad policy")
     assert not (tmp_path / "b").exists()  # nothing written: no trace

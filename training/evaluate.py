@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 import tomllib
 
+from splitcbf_env import outputs
 from splitcbf_env.agents import make_policy, policy_action_mode, rollout
 from splitcbf_env.config import Scenario, load_scenario, scenario_from_dict
 from splitcbf_env.envs.batched import BatchedEnv, Transition
@@ -33,13 +34,6 @@ from splitcbf_env.errors import (
     positive_int,
     scenario_name,
     seed_below,
-)
-from splitcbf_env.outputs import (
-    RunFolder,
-    add_out_args,
-    atomic_path,
-    atomic_write_json,
-    default_folder,
 )
 from splitcbf_env.safety.problem import FilterStatus
 
@@ -235,14 +229,14 @@ def compare(scenario: str, model: Path, episodes: int, seed: int, out: Path) -> 
     labels = [label for label, _, _ in runs]
     out.mkdir(parents=True, exist_ok=True)
     files = [out / "comparison.json", out / "comparison.png"]
-    with atomic_path(files[1]) as tmp:
+    with outputs.atomic_path(files[1]) as tmp:
         _plot_comparison(labels, results, tmp)
     progress = (model if model.is_dir() else model.parent) / "progress.csv"
     skipped = _curve_missing(progress)
     if skipped is None:
         baseline = results[2]["summary"]["targets_detected"]["mean"]
         files.append(out / "learning_curve.png")
-        with atomic_path(files[-1]) as tmp:
+        with outputs.atomic_path(files[-1]) as tmp:
             _plot_learning_curve(progress, tmp, baseline)
     report = {
         "labels": labels,
@@ -250,7 +244,7 @@ def compare(scenario: str, model: Path, episodes: int, seed: int, out: Path) -> 
         "files": [str(f) for f in files],
         "learning_curve_skipped": skipped,
     }
-    atomic_write_json(files[0], report)
+    outputs.atomic_write_json(files[0], report)
     print(format_table(results, labels))
     if skipped is not None:
         print(f"no learning_curve.png: {skipped}")
@@ -346,7 +340,7 @@ def add_evaluate_args(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
         default=None,
         help="radius of the seeded start perturbation (default: the trained policy's, else 0)",
     )
-    add_out_args(p, "runs/evaluate/<scenario>")
+    outputs.add_out_args(p, "runs/evaluate/<scenario>")
     add_ray_args(p)
     return p
 
@@ -399,15 +393,15 @@ def add_compare_args(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
         help="model.zip written by splitcbf train (its config.json and progress.csv beside it)",
     )
     add_episodes_args(p)
-    add_out_args(p, "runs/compare/<scenario>")
+    outputs.add_out_args(p, "runs/compare/<scenario>")
     return p
 
 
 def run_evaluate(args: argparse.Namespace) -> int:
     """Run a parsed ``evaluate`` command (in a :class:`~splitcbf_env.outputs.RunFolder`)."""
     sc = policy_settings(args.policy, args.scenario, args.action_mode, args.randomize)[0]
-    folder = RunFolder(
-        args.out, default=default_folder("evaluate", sc.name), scenario=sc, force=args.force
+    folder = outputs.RunFolder(
+        args.out, default=outputs.default_folder("evaluate", sc.name), scenario=sc, force=args.force
     )
     with folder as run:
         res = evaluate(
@@ -434,8 +428,8 @@ def run_compare(args: argparse.Namespace) -> int:
         if not path.is_file():
             raise UsageError(f"argument --model: {path} does not exist")
     sc = load_scenario(args.scenario)
-    folder = RunFolder(
-        args.out, default=default_folder("compare", sc.name), scenario=sc, force=args.force
+    folder = outputs.RunFolder(
+        args.out, default=outputs.default_folder("compare", sc.name), scenario=sc, force=args.force
     )
     with folder as run:
         report = compare(args.scenario, args.model, args.episodes, args.seed, run.path)

@@ -17,7 +17,6 @@ robot's filter relaxed a row) and energy (sum over steps and robots of |u|^2 / v
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
 from collections.abc import Sequence
@@ -29,10 +28,17 @@ from typing import Any
 import numpy as np
 import tomllib
 
+from splitcbf_env import outputs
 from splitcbf_env.agents import make_policy, policy_action_mode, rollout
 from splitcbf_env.config import Scenario, load_scenario, scenario_from_dict
 from splitcbf_env.envs.batched import BatchedEnv, Transition
-from splitcbf_env.errors import UsageError, non_negative_float, positive_int
+from splitcbf_env.errors import (
+    UsageError,
+    non_negative_float,
+    positive_int,
+    scenario_name,
+    seed_below,
+)
 from splitcbf_env.safety.problem import FilterStatus
 
 from .curve import WINDOW
@@ -286,20 +292,22 @@ def compare(
     labels = [label for label, _, _ in runs]
     out.mkdir(parents=True, exist_ok=True)
     files = [out / "comparison.json", out / "comparison.png"]
-    _save(comparison_figure(labels, results), files[1])
+    with outputs.atomic_path(files[1]) as tmp:
+        _save(comparison_figure(labels, results), tmp)
     progress = (model if model.is_dir() else model.parent) / "progress.csv"
     skipped = _curve_missing(progress)
     if skipped is None:
         baseline = results[2]["summary"]["targets_detected"]["mean"]
         files.append(out / "learning_curve.png")
-        _save(learning_curve_figure(progress, baseline), files[-1])
+        with outputs.atomic_path(files[-1]) as tmp:
+            _save(learning_curve_figure(progress, baseline), tmp)
     report = {
         "labels": labels,
         "results": results,
         "files": [str(f) for f in files],
         "learning_curve_skipped": skipped,
     }
-    files[0].write_text(json.dumps(report, indent=2) + "\n")
+    outputs.atomic_write_json(files[0], report)
     print(format_table(results, labels))
     if skipped is not None:
         print(f"no learning_curve.png: {skipped}")
@@ -396,7 +404,10 @@ def add_trust_args(p: argparse.ArgumentParser) -> None:
 def add_evaluate_args(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
     """Arguments of ``splitcbf evaluate``."""
     p.add_argument(
-        "--scenario", default=None, help="default: the trained policy's scenario, else search"
+        "--scenario",
+        type=scenario_name,
+        default=None,
+        help="default: the trained policy's scenario, else search",
     )
     p.add_argument(
         "--policy",
@@ -425,9 +436,7 @@ def add_evaluate_args(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
         help=f"radius of the seeded start perturbation, the same for every policy (default "
         f"{DEFAULT_RANDOMIZE:g}, the training default)",
     )
-    p.add_argument(
-        "--out", type=Path, default=None, help="output folder (default runs/evaluate/<scenario>)"
-    )
+    outputs.add_out_args(p, "runs/evaluate/<scenario>")
     add_ray_args(p)
     add_trust_args(p)
     return p
@@ -443,7 +452,7 @@ def add_episodes_args(p: argparse.ArgumentParser, episodes: int = 50, seed: int 
     )
     p.add_argument(
         "--seed",
-        type=int,
+        type=seed_below(2**63),
         default=seed,
         help=f"episode e uses seed SEED + e for the starts and the policy (default {seed})",
     )
@@ -469,7 +478,10 @@ def add_ray_args(p: argparse.ArgumentParser) -> None:
 def add_compare_args(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
     """Arguments of ``splitcbf compare``."""
     p.add_argument(
-        "--scenario", default="search", help="built-in name or TOML file (default search)"
+        "--scenario",
+        type=scenario_name,
+        default="search",
+        help="built-in name or TOML file (default search)",
     )
     p.add_argument(
         "--model",
@@ -478,31 +490,34 @@ def add_compare_args(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
         help="model.zip written by splitcbf train (its config.json and progress.csv beside it)",
     )
     add_episodes_args(p)
-    p.add_argument(
-        "--out", type=Path, default=None, help="output folder (default runs/compare/<scenario>)"
-    )
+    outputs.add_out_args(p, "runs/compare/<scenario>")
     add_trust_args(p)
     return p
 
 
 def run_evaluate(args: argparse.Namespace) -> int:
-    """Run a parsed ``evaluate`` command."""
-    res = evaluate(
-        args.scenario,
-        args.policy,
-        args.episodes,
-        args.seed,
-        not args.no_filter,
-        args.action_mode,
-        args.randomize,
-        args.workers,
-        args.address,
-        args.trust_model,
-        args.quiet,
+    """Run a parsed ``evaluate`` command (in a :class:`~splitcbf_env.outputs.RunFolder`)."""
+    sc = policy_settings(
+        args.policy, args.scenario, args.action_mode, args.randomize, args.trust_model
+    )[0]
+    folder = outputs.RunFolder(
+        args.out, default=outputs.default_folder("evaluate", sc.name), scenario=sc, force=args.force
     )
-    out = args.out or Path("runs") / "evaluate" / res["scenario"]
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "evaluation.json").write_text(json.dumps(res, indent=2) + "\n")
+    with folder as run:
+        res = evaluate(
+            args.scenario,
+            args.policy,
+            args.episodes,
+            args.seed,
+            not args.no_filter,
+            args.action_mode,
+            args.randomize,
+            args.workers,
+            args.address,
+            args.trust_model,
+            args.quiet,
+        )
+        out = run.write_json("evaluation.json", res).parent
     label = policy_label(args.policy) + ("" if not args.no_filter else " (no filter)")
     print(format_table([res], [label]))
     print(f"wrote {out / 'evaluation.json'}")
@@ -514,10 +529,20 @@ def run_compare(args: argparse.Namespace) -> int:
     for path in (args.model, args.model.parent / "config.json"):
         if not path.is_file():
             raise UsageError(f"argument --model: {path} does not exist")
-    out = args.out or Path("runs") / "compare" / load_scenario(args.scenario).name
-    report = compare(
-        args.scenario, args.model, args.episodes, args.seed, out, args.trust_model, args.quiet
+    sc = load_scenario(args.scenario)
+    folder = outputs.RunFolder(
+        args.out, default=outputs.default_folder("compare", sc.name), scenario=sc, force=args.force
     )
+    with folder as run:
+        report = compare(
+            args.scenario,
+            args.model,
+            args.episodes,
+            args.seed,
+            run.path,
+            args.trust_model,
+            args.quiet,
+        )
     print(f"wrote {', '.join(report['files'])}")
     return 0
 

@@ -151,7 +151,7 @@ def test_sac_trains(tmp_path):
     assert res["summary"]["deadlines_missed"]["mean"] == 0.0
 
 
-def test_compare_writes_table_and_figures(trained, tmp_path):
+def test_compare_writes_table_and_figures(trained, tmp_path, capsys):
     assert (
         main(
             [
@@ -164,10 +164,12 @@ def test_compare_writes_table_and_figures(trained, tmp_path):
                 "2",
                 "--out",
                 str(tmp_path),
+                "--quiet",
             ]
         )
         == 0
     )
+    assert capsys.readouterr().err == ""  # --quiet: no progress bar
     report = json.loads((tmp_path / "comparison.json").read_text())
     assert report["labels"][1] == "learned, no filter"
     assert report["results"][1]["safety_filter"] is False
@@ -261,7 +263,9 @@ def test_compare_without_a_learning_curve_says_why(trained, tmp_path, capsys):
     out = tmp_path / "cmp"
     argv = ["compare", "--scenario", "search", "--model", str(model_dir / "model.zip")]
     assert main([*argv, "--episodes", "1", "--out", str(out)]) == 0
-    printed = capsys.readouterr().out
+    printed, err = capsys.readouterr()
+    for label in ("model/model.zip (no filter)", "cbf", "random"):
+        assert f"{label}: 100%" in err  # one progress bar per policy
     assert "no learning_curve.png" in printed and "has no rows" in printed
     report = json.loads((out / "comparison.json").read_text())
     assert report["files"] == [str(out / "comparison.json"), str(out / "comparison.png")]

@@ -324,7 +324,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _one_line(original: Callable[..., None]) -> Callable[..., None]:
-    """``warnings.showwarning`` printing a ``UserWarning`` (a scenario's) as ``warning: ...``."""
+    """``warnings.showwarning`` printing a ``UserWarning`` (a scenario's) as ``warning: ...``,
+    each message once (a scenario is validated again wherever the command rebuilds it)."""
+    shown: set[str] = set()
 
     def show(
         message: Warning | str,
@@ -335,7 +337,9 @@ def _one_line(original: Callable[..., None]) -> Callable[..., None]:
         line: str | None = None,
     ) -> None:
         if issubclass(category, UserWarning):
-            print(f"warning: {message}", file=sys.stderr)
+            if str(message) not in shown:
+                shown.add(str(message))
+                print(f"warning: {message}", file=sys.stderr)
         else:  # a library's warning: Python's own format
             original(message, category, filename, lineno, file, line)
 

@@ -382,7 +382,9 @@ def _per_task(
     fig = _new_figure((8.0, 2.6 * m))
     axes = fig.subplots(m, 1, squeeze=False, sharex=True)[:, 0]
     height = 2.6 * m
-    fig.subplots_adjust(left=0.1, right=0.75, top=1 - 0.3 / height, bottom=0.5 / height, hspace=0.3)
+    fig.subplots_adjust(
+        left=0.1, right=0.75, top=1 - 0.45 / height, bottom=0.5 / height, hspace=0.3
+    )
     colors = robot_colors(n)
     stride = _stride(len(traj.t), n)
     if stride > 1:
@@ -409,13 +411,10 @@ def _per_task(
         deadline = scenario.tasks[j].deadline
         missed = outcome[j] == "missed"
         line = MISSED_COLOR if missed else "0.3"
-        if deadline <= t1:
+        late = deadline > t1  # no line: the time axis ends at the horizon
+        if not late:
             ax.axvline(deadline, color=line, ls=":", lw=1.5 if missed else 1)
             handles[f"deadline t_m = {deadline:g} s"] = Line2D([], [], color=line, ls=":")
-        else:
-            handles[f"deadline t_m = {deadline:g} s (after the horizon)"] = Line2D(
-                [], [], color="none"
-            )
         if warned[j] is not None:
             ax.axvline(warned[j], color="tab:orange", ls="--", lw=1)
             handles[f"early warning at {warned[j]:g} s"] = Line2D(
@@ -425,14 +424,11 @@ def _per_task(
             ax.axvline(at, color=colors[i], ls="-.", lw=1.2)
             handles[f"robot {i} fails"] = Line2D([], [], color=colors[i], ls="-.", lw=1.2)
         title = f"task {j}: {outcome[j] or 'pending'}"
-        ax.set_title(title, fontsize=9, loc="left", color=MISSED_COLOR if missed else "k")
+        title += f" (deadline {deadline:g} s, after the horizon)" if late else ""
+        ax.set_title(title, fontsize=9, loc="right", color=MISSED_COLOR if missed else "k")
         ax.set_ylabel(f"{ylabel}, task {j}")
         ax.set_xlim(t0, t1 if t1 > t0 else t0 + 1.0)
-        low, high = np.nanmin(data[:, j], initial=np.inf), np.nanmax(data[:, j], initial=-np.inf)
-        if np.isfinite(low) and np.isfinite(high):
-            span = high - low  # inf for values near the float range: no padding then
-            pad = 1.0 if span == 0 else 0.05 * span if span < 1e300 else 0.0
-            ax.set_ylim(low - pad, high + pad)
+        ax.autoscale_view(scalex=False)  # the curves are a collection: scale y to them
         ax.legend(
             list(handles.values()),
             list(handles),

@@ -110,8 +110,8 @@ def test_the_trajectory_legend_names_every_kind_of_mark(tmp_path, monkeypatch):
     for name in ("alpha.png", "barrier.png"):
         axes = figures[name].axes
         assert (
-            axes[0].get_title(loc="left") == "task 0: missed"
-            and axes[1].get_title(loc="left") == "task 1: met at 0.50 s"
+            axes[0].get_title(loc="right") == "task 0: missed"
+            and axes[1].get_title(loc="right") == "task 1: met at 0.50 s"
         )
         assert "early warning at 0.4 s" in _legend(figures[name])
 
@@ -147,7 +147,7 @@ def test_thousands_of_robots_and_a_huge_deadline_stay_bounded(tmp_path, monkeypa
         axes = figures[name].axes
         assert len(axes) == plotting.MAX_PANELS
         assert axes[0].get_xlim() == (0.0, 30.0)  # not stretched to the deadline
-        assert "deadline t_m = 1e+300 s (after the horizon)" in _legend(figures[name])
+        assert axes[0].get_title(loc="right").endswith("(deadline 1e+300 s, after the horizon)")
 
 
 def test_non_finite_and_huge_values_are_left_out_and_said(tmp_path):

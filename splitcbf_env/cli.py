@@ -174,16 +174,20 @@ def _simulate(args: argparse.Namespace) -> int:
         with atomic_path(run.file("trajectory.npz")) as tmp:
             np.savez(tmp, **traj.arrays())  # type: ignore[arg-type]  # numpy stub
         written.append(run.path / "trajectory.npz")
-        with run.staged() as staging:
-            figures = plot_all(scenario, traj, staging)
-        written += [run.path / p.name for p in figures]
-        if args.gif:
-            from .render import write_gif
+        print(_table(summary), flush=True)  # the results before the figures are drawn
+        from .render import gif_frames, write_gif
 
-            with atomic_path(run.file("episode.gif")) as tmp:
-                write_gif(scenario, traj, tmp)
-            written.append(run.path / "episode.gif")
-    print(_table(summary))
+        images = 3 + (len(gif_frames(len(traj.t))) if args.gif else 0)
+        with tqdm(
+            total=images, desc="figures", unit="image", file=sys.stderr, disable=args.quiet
+        ) as bar:
+            with run.staged() as staging:
+                figures = plot_all(scenario, traj, staging, summary, progress=bar.update)
+            written += [run.path / p.name for p in figures]
+            if args.gif:
+                with atomic_path(run.file("episode.gif")) as tmp:
+                    write_gif(scenario, traj, tmp, progress=bar.update)
+                written.append(run.path / "episode.gif")
     print(f"wrote {', '.join(str(p) for p in written)} (and {run.path / 'run.json'})")
     return 0
 

@@ -34,7 +34,7 @@ PARALLEL_MIN_COPIES = 64
 THREADS = int(numba.config.NUMBA_NUM_THREADS)  # type: ignore[attr-defined]
 """Threads for large batches: numba's thread count (the CPUs, or ``NUMBA_NUM_THREADS``)."""
 
-COMPILING = "the fused env step with numba, about 25 s of CPU"
+COMPILING = "the fused env step with numba: about 25 s on an idle machine, minutes on a busy one"
 """What the first step compiles, for the notice on stderr before a cold compile."""
 
 _POOL: tuple[int, ThreadPoolExecutor] | None = None

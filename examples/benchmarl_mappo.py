@@ -5,8 +5,8 @@ in its own virtual environment: ``pip install torch==2.13.0 benchmarl==1.5.2 .``
 does this and runs ``--tiny``). The task wraps ``splitcbf_env.parallel_env`` in TorchRL's
 ``PettingZooWrapper`` (one group ``robot``, continuous actions, ``use_mask=True`` so a failed
 robot is masked out: scenario ``failure``, robot 1 stops at 5 s) and hands BenchMARL its specs;
-``MappoConfig`` and ``MlpConfig`` are BenchMARL's defaults. ``--tiny`` runs one iteration of 120
-frames and one evaluation episode of 150 steps (what CI runs)::
+``MappoConfig`` and ``MlpConfig`` are BenchMARL's defaults. ``--tiny`` runs one iteration of one
+150-step episode (past the failure) and one evaluation episode (what CI runs)::
 
     python examples/benchmarl_mappo.py --iterations 5
 """
@@ -97,15 +97,15 @@ class SplitCBFTask(TaskClass):
 
 
 def main(argv: list[str] | None = None) -> float:
-    """Train; return (and print) BenchMARL's mean evaluation return."""
+    """Train; return (and print) the mean return of the last iteration's finished episodes."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--iterations", type=int, default=5)
     parser.add_argument("--frames", type=int, default=2000, help="frames per iteration")
-    parser.add_argument("--tiny", action="store_true", help="one iteration of 120 frames")
+    parser.add_argument("--tiny", action="store_true", help="one iteration: one 150-step episode")
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)
-    iterations, frames = (1, 120) if args.tiny else (args.iterations, args.frames)
-    episode = {"max_cycles": 150} if args.tiny else {}  # tiny: past the failure, then stop
+    iterations, frames = (1, 150) if args.tiny else (args.iterations, args.frames)
+    episode = {"max_cycles": 150} if args.tiny else {}
     config = ExperimentConfig.get_from_yaml()
     config.max_n_iters = iterations
     config.max_n_frames = None
@@ -126,8 +126,8 @@ def main(argv: list[str] | None = None) -> float:
         config=config,
     )
     experiment.run()
-    print(f"{experiment.total_frames} frames; mean evaluation return {experiment.mean_return:.2f}")
-    print(f"BenchMARL's logs: {config.save_folder}")
+    print(f"{experiment.total_frames} frames; mean episode return {experiment.mean_return:.3f}")
+    print(f"BenchMARL's logs (the evaluation's among them): {config.save_folder}")
     return float(experiment.mean_return)
 
 

@@ -9,7 +9,8 @@ itself never has to.
 It runs the policy and the pure CBF baseline on the same seeded starts (episode e: seed S + e)
 through the one rollout loop, and prints the same table as ``splitcbf evaluate``. The same class
 runs from the command line: ``splitcbf evaluate --policy evaluate_custom_policy:TargetSeeker
---action-mode velocity`` (with this folder on PYTHONPATH). About 20 s on 2 cores::
+--action-mode velocity`` (with this folder on PYTHONPATH). 57 s, measured once under load (load
+average near 8) on the 2-core project machine::
 
     python examples/evaluate_custom_policy.py --episodes 5
 """

@@ -3,7 +3,9 @@
 ``splitcbf_env.gym_env("failure")`` is a ``gymnasium.Env`` whose action is all robots' actions
 as one ``Box`` (a failed robot's entries are ignored; README, "Gymnasium"), so Tianshou's
 single-agent PPO runs on it unchanged: Gaussian actor and critic MLPs, two envs in a
-``DummyVectorEnv``. ``--tiny`` collects 64 steps and updates once (what the tests run)::
+``DummyVectorEnv``. ``--tiny`` collects 64 steps and updates once (what the tests run)
+Run time of ``--tiny``: 206 s, measured once under load (other jobs kept the load average
+near 14) on the 2-core project machine; the default budget was not timed there. The full budget::
 
     python examples/tianshou_ppo.py --epochs 5
 """
@@ -50,7 +52,10 @@ def main(argv: list[str] | None = None) -> float:
     def body() -> Net:
         return Net(state_shape=obs_dim, hidden_sizes=(64, 64), activation=torch.nn.Tanh)
 
-    actor = ContinuousActorProbabilistic(preprocess_net=body(), action_shape=act_dim)
+    # unbounded mean; the policy clips its samples to the action space (Tianshou's defaults)
+    actor = ContinuousActorProbabilistic(
+        preprocess_net=body(), action_shape=act_dim, unbounded=True
+    )
     policy = ProbabilisticActorPolicy(
         actor=actor,
         dist_fn=lambda loc_scale: torch.distributions.Independent(

@@ -6,7 +6,9 @@ parameters reading each robot's own observation (a tanh-Gaussian in [-1, 1]); th
 centralised ``MultiAgentMLP`` reading every observation (MAPPO); ``ClipPPOLoss`` with GAE,
 as TorchRL's multi-agent PPO tutorial. Scenario ``failure`` (robot 1 stops at 5 s): with
 ``use_mask=True`` TorchRL masks the failed robot out (its action is ignored, as the env does).
-``--tiny`` runs one short iteration (what the tests run)::
+``--tiny`` runs one short iteration (what the tests run)
+Run time of ``--tiny``: 111 s, measured once under load (other jobs kept the load average
+near 14) on the 2-core project machine; the default budget was not timed there. The full budget::
 
     python examples/torchrl_mappo.py --iterations 10
 """

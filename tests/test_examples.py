@@ -21,7 +21,7 @@ CASES = [
     ("torchrl_mappo.py", ("torchrl",), "iteration 0: mean reward"),
     ("tianshou_ppo.py", ("tianshou",), "evaluation return"),
     ("rllib_train.py", ("ray.rllib",), "next: splitcbf evaluate"),
-    ("benchmarl_mappo.py", ("benchmarl",), "mean evaluation return"),
+    ("benchmarl_mappo.py", ("benchmarl",), "mean episode return"),
 ]
 
 

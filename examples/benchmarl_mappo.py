@@ -1,12 +1,15 @@
 """BenchMARL MAPPO on a custom task: the PettingZoo env as a BenchMARL ``TaskClass``.
 
 BenchMARL 1.5 pins ``torchrl < 0.12`` (this package's test extra has a newer torchrl), so it runs
-in its own virtual environment: ``pip install torch==2.13.0 benchmarl==1.5.2 .`` (``.ci/run``
-does this and runs ``--tiny``). The task wraps ``splitcbf_env.parallel_env`` in TorchRL's
+in its own virtual environment: ``pip install torch==2.13.0``, then ``pip install -c c.txt
+benchmarl==1.5.2 -e .`` with ``torch==2.13.0`` in ``c.txt`` (else its torchvision pulls a CUDA
+torch; ``.ci/run`` does this and runs ``--tiny``). The task wraps ``splitcbf_env.parallel_env`` in TorchRL's
 ``PettingZooWrapper`` (one group ``robot``, continuous actions, ``use_mask=True`` so a failed
 robot is masked out: scenario ``failure``, robot 1 stops at 5 s) and hands BenchMARL its specs;
 ``MappoConfig`` and ``MlpConfig`` are BenchMARL's defaults. ``--tiny`` runs one iteration of one
-150-step episode (past the failure) and one evaluation episode (what CI runs)::
+150-step episode (past the failure) and one evaluation episode (what CI runs). Run time of
+``--tiny``: 149 s, measured once under load (other jobs kept the load average near 12) on the
+2-core project machine; the default budget was not timed there. The full budget::
 
     python examples/benchmarl_mappo.py --iterations 5
 """

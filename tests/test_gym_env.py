@@ -8,6 +8,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env, data_equivalence
 
 import splitcbf_env
+from splitcbf_env.envs.inputs import EnvInputError
 
 SCENARIOS = ["paper_s1", "failure"]
 # check_env's only remark on a directly constructed env (no gymnasium.make, so no spec)
@@ -112,10 +113,14 @@ def test_bad_actions_are_rejected():
     with pytest.raises(RuntimeError, match="reset"):
         env.step(np.zeros(2 * n))
     env.reset(seed=0)
-    with pytest.raises(ValueError, match=rf"shape \({2 * n},\), got \({n}, 2\)"):
+    with pytest.raises(
+        EnvInputError, match=rf"^action must have shape \({2 * n},\), got \({n}, 2\)"
+    ):
         env.step(np.zeros((n, 2)))
-    with pytest.raises(ValueError, match="numeric"):
+    with pytest.raises(EnvInputError, match=r"^action is not numeric"):
         env.step(["a"] * (2 * n))
+    with pytest.raises(EnvInputError, match=r"^seed must be an int"):
+        env.reset(seed=1.5)
     bad = np.zeros(2 * n)
     bad[3] = np.nan
     with pytest.raises(ValueError, match=r"robot_1 .*NaN"):
@@ -141,3 +146,18 @@ def test_sb3_ppo_learns_on_it():
     assert model.num_timesteps == 128
     action, _ = model.predict(env.reset(seed=0)[0], deterministic=True)
     assert env.action_space.contains(action)
+
+
+def test_rgb_array_frames_and_writable_observations():
+    env = splitcbf_env.gym_env("failure", render_mode="rgb_array")
+    obs, _ = env.reset(seed=0)
+    obs[:] = 0.0  # fresh arrays: writing into them never reaches the env
+    first = env.render()
+    obs, *_ = env.step(np.zeros(env.action_space.shape))
+    frame = env.render()
+    assert frame.dtype == np.uint8 and frame.ndim == 3 and frame.shape == first.shape
+    copy = pickle.loads(pickle.dumps(env))
+    np.testing.assert_array_equal(copy.render(), frame)
+    env.close()
+    with pytest.raises(ValueError, match="render_mode"):
+        splitcbf_env.gym_env("paper_s1", render_mode="human")

@@ -8,8 +8,8 @@ finished 300-step episodes per copy for the learning curve. Nothing this short l
 shows the pipeline. The output folder holds ``model.zip`` with its ``config.json`` (what
 ``splitcbf evaluate --policy`` and ``splitcbf compare --model`` load), ``progress.csv`` and the
 TensorBoard logs in ``tb/``. ``--tiny`` trains one rollout (4,096 robot-steps; what the tests
-run). Run time of ``--tiny``: 171 s, measured once under load (other jobs kept the load average
-near 14) on the 2-core project machine; the default budget was not timed there. The full budget::
+run). Run times, each measured once under load from other jobs (load average 11-14) on the
+2-core project machine: 174 s for the default budget, 171 s for ``--tiny``::
 
     python examples/train_sb3.py --out runs/examples/train_sb3
 

@@ -1,6 +1,8 @@
 """The Gymnasium joint-control env: the checkers, determinism, pickling, SB3, bad actions."""
 
 import pickle
+import subprocess
+import sys
 import warnings
 
 import numpy as np
@@ -161,3 +163,13 @@ def test_rgb_array_frames_and_writable_observations():
     env.close()
     with pytest.raises(ValueError, match="render_mode"):
         splitcbf_env.gym_env("paper_s1", render_mode="human")
+
+
+def test_gym_env_needs_no_torch_or_sb3():
+    code = (
+        "import sys, numpy as np, splitcbf_env\n"
+        "e = splitcbf_env.gym_env('paper_s1'); e.reset(seed=0); e.step(np.zeros(10))\n"
+        "bad = {'torch', 'stable_baselines3', 'ray', 'torchrl', 'pettingzoo'} & set(sys.modules)\n"
+        "assert not bad, bad\n"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True, capture_output=True)

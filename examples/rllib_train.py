@@ -8,6 +8,8 @@ harness that ``splitcbf evaluate --policy runs/rllib_quick --trust-model`` uses 
 checkpoint is a pickle: loading it runs code, so it loads only from a file you trust). ``--tiny``
 trains one iteration of one copy (1,024 robot-steps) and evaluates one episode (what the tests
 run).
+Run time of ``--tiny``: 205 s, measured once under load (other jobs kept the load average
+near 14) on the 2-core project machine; the default budget was not timed there.
 """
 
 from __future__ import annotations

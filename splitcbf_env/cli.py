@@ -23,10 +23,11 @@ from .config import (
     Scenario,
     ScenarioError,
     builtin_toml,
+    check_randomize,
     load_scenario,
     scenario_to_toml,
 )
-from .errors import UsageError, non_negative_float, scenario_name, seed_below
+from .errors import UsageError, checked_float, scenario_name, seed_below
 from .outputs import add_out_args, invoked_as
 
 if TYPE_CHECKING:
@@ -281,7 +282,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sim.add_argument(
         "--randomize",
-        type=non_negative_float,
+        type=checked_float(check_randomize),
         default=0.0,
         metavar="R",
         help="move every start uniformly within R of the scenario's (seeded by --seed, never "

@@ -11,6 +11,7 @@ from pathlib import Path
 
 __all__ = [
     "UsageError",
+    "checked_float",
     "non_negative_float",
     "non_negative_int",
     "positive_int",
@@ -52,6 +53,22 @@ def non_negative_float(text: str) -> float:
     if not (math.isfinite(value) and value >= 0.0):
         raise argparse.ArgumentTypeError(f"expected a finite number >= 0, got {text!r}")
     return value
+
+
+def checked_float(check: Callable[[float], float]) -> Callable[[str], float]:
+    """argparse type: a number that ``check`` accepts; its error message becomes the flag's."""
+
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+        try:
+            return check(value)
+        except ValueError as exc:
+            raise argparse.ArgumentTypeError(str(exc)) from None
+
+    return parse
 
 
 def seed_below(limit: int) -> Callable[[str], int]:

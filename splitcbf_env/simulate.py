@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from .config import Scenario
+from .config import Scenario, check_randomize
 from .core.nominal import cost_reference, coverage_gradient
 from .core.starts import random_start
 from .core.world import World, WorldState, initial_state
@@ -228,8 +228,7 @@ def simulate(
         randomize: move every start uniformly within this radius (seeded by ``seed``, never
             overlapping anything), as the env's ``randomize`` option does; 0 keeps the starts.
     """
-    if not (np.isfinite(randomize) and randomize >= 0.0):
-        raise UsageError(f"randomize must be a finite number >= 0, got {randomize!r}")
+    randomize = check_randomize(randomize)
     if randomize and x0 is not None:
         raise UsageError("give either x0 or randomize, not both")
     filt = SafetyFilter(scenario, backend)

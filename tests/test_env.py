@@ -268,6 +268,7 @@ def test_step_after_the_end_is_an_error():
         ({"render_mode": "ansi"}, "render_mode"),
         ({"randomize": -1.0}, "randomize"),
         ({"randomize": float("nan")}, "randomize"),
+        ({"randomize": 1e308}, "randomize"),
         ({"backend": 3}, "backend"),
     ],
 )

@@ -30,11 +30,11 @@ import tomllib
 
 from splitcbf_env import outputs
 from splitcbf_env.agents import make_policy, policy_action_mode, rollout
-from splitcbf_env.config import Scenario, load_scenario, scenario_from_dict
+from splitcbf_env.config import Scenario, check_randomize, load_scenario, scenario_from_dict
 from splitcbf_env.envs.batched import BatchedEnv, Transition
 from splitcbf_env.errors import (
     UsageError,
-    non_negative_float,
+    checked_float,
     positive_int,
     scenario_name,
     seed_below,
@@ -431,7 +431,7 @@ def add_evaluate_args(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--randomize",
-        type=non_negative_float,
+        type=checked_float(check_randomize),
         default=None,
         help=f"radius of the seeded start perturbation, the same for every policy (default "
         f"{DEFAULT_RANDOMIZE:g}, the training default)",

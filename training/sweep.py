@@ -31,10 +31,10 @@ import numpy as np
 from splitcbf_env import families
 from splitcbf_env.agents import make_policy, rollout
 from splitcbf_env.cli import add_backend_arg
-from splitcbf_env.config import Scenario, ScenarioError, load_scenario
+from splitcbf_env.config import Scenario, ScenarioError, check_randomize, load_scenario
 from splitcbf_env.core.world import serving
 from splitcbf_env.envs.batched import BatchedEnv, Transition
-from splitcbf_env.errors import UsageError, non_negative_float, scenario_name
+from splitcbf_env.errors import UsageError, checked_float, scenario_name
 from splitcbf_env.outputs import (
     RunFolder,
     add_out_args,
@@ -329,7 +329,7 @@ def add_sweep_args(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--randomize",
-        type=non_negative_float,
+        type=checked_float(check_randomize),
         default=None,
         help="start perturbation radius (default 0 on a family, 30 on a scenario)",
     )

@@ -43,11 +43,11 @@ from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
 from stable_baselines3.common.type_aliases import TrainFrequencyUnit
 from tqdm import tqdm
 
-from splitcbf_env.config import load_scenario, scenario_to_toml
+from splitcbf_env.config import check_randomize, load_scenario, scenario_to_toml
 from splitcbf_env.envs.vec_env import SplitCBFVecEnv
 from splitcbf_env.errors import (
     UsageError,
-    non_negative_float,
+    checked_float,
     non_negative_int,
     positive_int,
     scenario_name,
@@ -453,7 +453,7 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     )
     p.add_argument(
         "--randomize",
-        type=non_negative_float,
+        type=checked_float(check_randomize),
         default=30.0,
         help="radius of the seeded start perturbation at every reset (default 30)",
     )

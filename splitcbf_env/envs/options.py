@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from ..config import check_randomize
 from ..core.neighbours import GRID_MIN_ROBOTS
 from ..core.observations import ObservationConfig
 from ..core.rewards import RewardConfig
@@ -45,9 +46,7 @@ class EnvOptions:
         if self.action_mode not in ACTION_MODES:
             raise ValueError(f"action_mode must be one of {ACTION_MODES}, got {self.action_mode!r}")
         object.__setattr__(self, "backend", FilterBackend.coerce(self.backend))
-        r = self.randomize
-        if isinstance(r, bool) or not isinstance(r, int | float) or not math.isfinite(r) or r < 0:
-            raise ValueError(f"randomize must be a finite number >= 0, got {r!r}")
+        object.__setattr__(self, "randomize", check_randomize(self.randomize))
         f = self.failure_rate
         if isinstance(f, bool) or not isinstance(f, int | float) or not math.isfinite(f) or f < 0:
             raise ValueError(f"failure_rate must be a finite number >= 0, got {f!r}")

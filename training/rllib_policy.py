@@ -47,7 +47,7 @@ class RLlibPolicy:
         import torch
 
         flat = torch.from_numpy(
-            np.ascontiguousarray(obs, dtype=np.float32).reshape(-1, obs.shape[-1])
+            np.array(obs, dtype=np.float32).reshape(-1, obs.shape[-1])
         )
         with torch.no_grad():
             out = self.module.forward_inference({"obs": flat})

@@ -46,9 +46,7 @@ class RLlibPolicy:
         """The module's action for every robot of every copy ``(B, N, 2)``."""
         import torch
 
-        flat = torch.from_numpy(
-            np.array(obs, dtype=np.float32).reshape(-1, obs.shape[-1])
-        )
+        flat = torch.from_numpy(np.array(obs, dtype=np.float32).reshape(-1, obs.shape[-1]))
         with torch.no_grad():
             out = self.module.forward_inference({"obs": flat})
             actions = self._dist.from_logits(out["action_dist_inputs"]).to_deterministic().sample()

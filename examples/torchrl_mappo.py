@@ -7,8 +7,8 @@ centralised ``MultiAgentMLP`` reading every observation (MAPPO); ``ClipPPOLoss``
 as TorchRL's multi-agent PPO tutorial. Scenario ``failure`` (robot 1 stops at 5 s): with
 ``use_mask=True`` TorchRL masks the failed robot out (its action is ignored, as the env does).
 ``--tiny`` runs one short iteration (what the tests run)
-Run time of ``--tiny``: 111 s, measured once under load (other jobs kept the load average
-near 14) on the 2-core project machine; the default budget was not timed there. The full budget::
+Run times, each measured once under load from other jobs on the 2-core project machine: 575 s
+for the default budget (load average 3-10), 111 s for ``--tiny`` (load average near 14)::
 
     python examples/torchrl_mappo.py --iterations 10
 """

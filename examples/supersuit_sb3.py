@@ -6,8 +6,8 @@
 needs agents that never leave, so this runs ``paper_s2`` without failures; with failures use
 ``splitcbf_env.make_vec_env``, which keeps a failed robot's slot (README, client notes).
 ``--tiny`` runs one short rollout (what the tests run)
-Run time of ``--tiny``: 134 s, measured once under load (other jobs kept the load average
-near 14) on the 2-core project machine; the default budget was not timed there. The full budget::
+Run times, each measured once under load from other jobs on the 2-core project machine: 49 s
+for the default budget (load average near 3), 134 s for ``--tiny`` (load average near 14)::
 
     python examples/supersuit_sb3.py --timesteps 20000
 """

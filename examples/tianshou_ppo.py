@@ -4,8 +4,8 @@
 as one ``Box`` (a failed robot's entries are ignored; README, "Gymnasium"), so Tianshou's
 single-agent PPO runs on it unchanged: Gaussian actor and critic MLPs, two envs in a
 ``DummyVectorEnv``. ``--tiny`` collects 64 steps and updates once (what the tests run)
-Run time of ``--tiny``: 206 s, measured once under load (other jobs kept the load average
-near 14) on the 2-core project machine; the default budget was not timed there. The full budget::
+Run times, each measured once under load from other jobs on the 2-core project machine: 88 s
+for the default budget (load average near 3), 206 s for ``--tiny`` (load average near 14)::
 
     python examples/tianshou_ppo.py --epochs 5
 """

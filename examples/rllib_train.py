@@ -6,8 +6,8 @@ batched RLlib adapter (16 copies of ``search`` stepped as one batch), writes the
 ``splitcbf train --engine rllib`` into ``runs/rllib_quick``, and evaluates the result with the
 harness that ``splitcbf evaluate --policy runs/rllib_quick`` uses. ``--tiny`` trains one
 iteration of one copy (1,024 robot-steps) and evaluates one episode (what the tests run).
-Run time of ``--tiny``: 205 s, measured once under load (other jobs kept the load average
-near 14) on the 2-core project machine; the default budget was not timed there.
+Run times, each measured once under load from other jobs on the 2-core project machine: 59 s
+for the default budget (load average near 3), 205 s for ``--tiny`` (load average near 14).
 """
 
 from __future__ import annotations

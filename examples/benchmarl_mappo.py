@@ -7,9 +7,9 @@ torch; ``.ci/run`` does this and runs ``--tiny``). The task wraps ``splitcbf_env
 ``PettingZooWrapper`` (one group ``robot``, continuous actions, ``use_mask=True`` so a failed
 robot is masked out: scenario ``failure``, robot 1 stops at 5 s) and hands BenchMARL its specs;
 ``MappoConfig`` and ``MlpConfig`` are BenchMARL's defaults. ``--tiny`` runs one iteration of one
-150-step episode (past the failure) and one evaluation episode (what CI runs). Run time of
-``--tiny``: 149 s, measured once under load (other jobs kept the load average near 12) on the
-2-core project machine; the default budget was not timed there. The full budget::
+150-step episode (past the failure) and one evaluation episode (what CI runs). Run times, each
+measured once under load from other jobs on the 2-core project machine: 492 s for the default
+budget (load average 3-5), 149 s for ``--tiny`` (load average near 12)::
 
     python examples/benchmarl_mappo.py --iterations 5
 """

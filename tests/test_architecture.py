@@ -1,13 +1,16 @@
 """Dependency rules: the math imports no RL stack; the main job and the env load no torch or Ray."""
 
 import ast
+import fnmatch
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+import tomllib
 
-PACKAGE = Path(__file__).resolve().parents[1] / "splitcbf_env"
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGE = ROOT / "splitcbf_env"
 FORBIDDEN = {"gymnasium", "pettingzoo", "supersuit", "stable_baselines3", "torch", "ray"}
 
 
@@ -65,6 +68,23 @@ def test_installed_layout_exposes_only_the_package(tmp_path):
         "    raise AssertionError('splitcbf_env.' + name + ' is importable')\n"
     )
     subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, cwd=tmp_path)
+
+
+def test_the_wheel_lists_every_package_and_its_data():
+    """pyproject's hand-kept package list is every folder with an __init__.py, as installed."""
+    tools = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
+    folders = {"splitcbf_env": "splitcbf_env", **tools["package-dir"]}
+    found = {
+        ".".join((top, *init.parent.relative_to(ROOT / folder).parts)): init.parent
+        for top, folder in folders.items()
+        for init in (ROOT / folder).rglob("__init__.py")
+    }
+    assert sorted(tools["packages"]) == sorted(found)
+    for name, folder in found.items():
+        data = [f.name for f in folder.iterdir() if f.is_file() and f.suffix not in {".py", ".pyc"}]
+        globs = tools["package-data"].get(name, [])
+        missing = [f for f in data if not any(fnmatch.fnmatch(f, g) for g in globs)]
+        assert not missing, f"{name}: {missing} not in package-data"
 
 
 def test_envs_and_filter_need_no_torch_or_sb3():

@@ -4,10 +4,13 @@ import numpy as np
 import pytest
 
 from splitcbf_env.config import load_scenario
+from splitcbf_env.core import splitting
 from splitcbf_env.core.splitting import (
+    drop_residues,
     handover_floor,
     init_alpha,
     project_simplex,
+    unsaturated,
     update_alpha,
 )
 from splitcbf_env.core.world import World, initial_state
@@ -135,3 +138,64 @@ def test_handover_floor_ties_go_to_the_lower_index():
     np.testing.assert_array_equal(lower, [[[0.0, 0.05, 0.05, 0.0, 0.0]]])
     active[..., 1] = False
     np.testing.assert_array_equal(handover_floor(h, active, 0.05), [[[0.0, 0.0, 0.05, 0.05, 0.0]]])
+
+
+# paper_s1 at steps 4-6: robot 0 holds no share; the projection at step 5 leaves it a 2.2e-17
+# rounding residue (docs/model.md §3)
+PAPER_S1_ALPHA_4 = [
+    0.0,
+    0.3285836774216581,
+    0.2980279547757588,
+    0.1986854405502721,
+    0.17470292725231087,
+]
+PAPER_S1_H_5 = [
+    1.9726853378602733,
+    9.946637783075651,
+    9.417601067315365,
+    7.54309419617412,
+    7.048660801566874,
+]
+PAPER_S1_H_6 = [
+    1.9226853378602726,
+    9.896863952319613,
+    9.367803788781323,
+    7.493221969261318,
+    6.998770804436417,
+]
+
+
+def _two_paper_s1_steps(alpha):
+    active = np.ones((1, 1, 5), dtype=bool)
+    out = []
+    for h in (PAPER_S1_H_5, PAPER_S1_H_6):
+        alpha = update_alpha(alpha, np.array([[h]]), active, 0.05, 0.05, 0.05)
+        out.append(alpha)
+    return out
+
+
+def test_the_projection_residue_is_dropped():
+    alpha, _ = _two_paper_s1_steps(np.array([[PAPER_S1_ALPHA_4]]))
+    assert alpha[0, 0, 0] == 0.0
+    assert abs(alpha.sum() - 1.0) < 1e-15
+
+
+def test_a_last_bit_change_no_longer_changes_the_saturated_robots(monkeypatch):
+    """2.2e-16 more in one share: the same robots saturate and the shares stay that close."""
+    start = np.array([[PAPER_S1_ALPHA_4]])
+    nudged = start + np.array([[[0.0, 2.2e-16, 0.0, 0.0, 0.0]]])
+    active = np.ones((1, 1, 5), dtype=bool)
+    for a, b in zip(_two_paper_s1_steps(start), _two_paper_s1_steps(nudged), strict=True):
+        np.testing.assert_array_equal(unsaturated(a, active), unsaturated(b, active))
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-15)
+    monkeypatch.setattr(splitting, "SHARE_TOL", 0.0)  # without the tolerance the case parts
+    a, b = _two_paper_s1_steps(start)[1], _two_paper_s1_steps(nudged)[1]
+    assert np.abs(a - b).max() > 1e-3
+
+
+@pytest.mark.parametrize("residue", [2.2e-17, 1e-12])
+def test_drop_residues_zeroes_and_renormalises_only_rows_with_a_residue(residue):
+    alpha = np.array([[[residue, 0.4, 0.6 - residue], [0.0, 0.25, 0.75]]])
+    out = drop_residues(alpha)
+    assert out[0, 0, 0] == 0.0 and out.sum(-1)[0, 0] == pytest.approx(1.0, abs=1e-15)
+    np.testing.assert_array_equal(out[0, 1], alpha[0, 1])

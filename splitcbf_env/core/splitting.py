@@ -8,6 +8,8 @@ Update rule (eq. 9-10, fixed as docs/model.md §3 explains): with W = alpha * h 
 ``alpha_i += dt * beta * gamma_i * sum_{j: gamma_j = 1} (W_i - W_j)``, i.e. differences are summed
 only over unsaturated robots, so the step conserves the sum; then the result is projected onto
 the simplex over the active robots (which also renormalises when a robot leaves its safe set).
+A share at or below :data:`SHARE_TOL` counts as 0: it is saturated in the switch, and the
+global update sets it to 0 and renormalises, so a rounding residue never changes gamma.
 
 ``handover`` protocol (the default): during that projection the two active robots with the largest
 h keep at least ``floor_share``, so the runner-up keeps its own deadline barrier and can take
@@ -25,13 +27,36 @@ import numpy as np
 from ..types import BoolArray, FloatArray
 
 __all__ = [
+    "SHARE_TOL",
+    "drop_residues",
     "handover_floor",
     "init_alpha",
     "local_floor",
     "project_simplex",
+    "unsaturated",
     "update_alpha",
     "update_alpha_local",
 ]
+
+SHARE_TOL = 1e-12
+"""Shares at or below this are rounding residues and count as 0 (docs/model.md §3)."""
+
+
+def unsaturated(alpha: FloatArray, can: BoolArray) -> BoolArray:
+    """Eq. 10's switch gamma: ``SHARE_TOL < alpha < 1`` for robots that can serve the task."""
+    return (alpha > SHARE_TOL) & (alpha < 1.0) & can
+
+
+def drop_residues(alpha: FloatArray) -> FloatArray:
+    """Set shares in ``(0, SHARE_TOL]`` to 0 and renormalise those rows to sum 1 (last axis).
+
+    Rows without such a share are returned unchanged, bit for bit.
+    """
+    residue = (alpha > 0.0) & (alpha <= SHARE_TOL)
+    kept = np.where(residue, 0.0, alpha)
+    total = np.sum(kept, axis=-1, keepdims=True)
+    rows = np.any(residue, axis=-1, keepdims=True)
+    return np.divide(kept, total, out=alpha.copy(), where=rows)
 
 
 def init_alpha(h: FloatArray) -> FloatArray:
@@ -92,12 +117,12 @@ def update_alpha(
         floor_share: 0 for the ``paper`` protocol, the hand-over floor otherwise.
     """
     weight = alpha * h
-    gamma = (alpha > 0.0) & (alpha < 1.0) & active
+    gamma = unsaturated(alpha, active)
     n_gamma = np.sum(gamma, axis=-1, keepdims=True)
     w_sum = np.sum(np.where(gamma, weight, 0.0), axis=-1, keepdims=True)
     rate = beta * np.where(gamma, n_gamma * weight - w_sum, 0.0)
     lower = handover_floor(h, active, floor_share) if floor_share > 0.0 else np.zeros_like(h)
-    return project_simplex(alpha + dt * rate, active, lower)
+    return drop_residues(project_simplex(alpha + dt * rate, active, lower))
 
 
 def local_floor(h: FloatArray, serve: BoolArray, link: BoolArray, floor_share: float) -> FloatArray:
@@ -132,6 +157,8 @@ def update_alpha_local(
     1. Exchange (eq. 10 over the neighbours): each link between two unsaturated serving robots
        moves ``dt beta (W_i - W_j)`` from j to i (W = alpha h); a giver's total outflow is scaled
        down so it keeps its floor (and stays >= 0), which replaces the clipping to [0, 1].
+       A share at or below :data:`SHARE_TOL` takes no part (it is saturated) but is kept: the
+       renormalisation of :func:`drop_residues` is not a pairwise transfer.
     2. Hand-off: a robot that can no longer serve (h < 0 or failed) gives its coefficient and
        any held share in equal parts to the serving robots it hears; with none in range it holds
        the share (``held``) and hands it on at the first step it hears one.
@@ -152,7 +179,7 @@ def update_alpha_local(
     """
     pair = link[:, None]
     floor = local_floor(h, serve, link, floor_share)
-    gamma = (alpha > 0.0) & (alpha < 1.0) & serve
+    gamma = unsaturated(alpha, serve)
     weight = alpha * h
     both = pair & gamma[..., :, None] & gamma[..., None, :]
     flow = np.where(both, dt * beta * (weight[..., :, None] - weight[..., None, :]), 0.0)

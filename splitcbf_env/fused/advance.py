@@ -16,6 +16,7 @@ import numpy as np
 from numba import njit
 
 from ..core.communication import _GOLDEN, _MUL1, _MUL2  # the link draws' splitmix64 constants
+from ..core.splitting import SHARE_TOL
 from ..types import BoolArray, FloatArray
 from .layout import Consts, State, Step
 from .sums import np_sum
@@ -256,10 +257,11 @@ def _split_global(
     alpha: FloatArray,
     held: FloatArray,
 ) -> None:
-    """Eq. 9-10 with gamma-only sums, then the projection with the hand-over floor (§3).
+    """Eq. 9-10 with gamma-only sums, the projection with the hand-over floor, residues dropped.
 
-    ``core.splitting.update_alpha`` for one copy: ``(M, N)`` arrays, ``h``, ``failed``,
-    ``satisfied`` and ``missed`` of the new state; writes ``alpha`` and ``held`` (= ``held_old``).
+    ``core.splitting.update_alpha`` (docs/model.md §3) for one copy: ``(M, N)`` arrays, ``h``,
+    ``failed``, ``satisfied`` and ``missed`` of the new state; writes ``alpha`` and ``held``
+    (= ``held_old``).
     """
     m, n = h.shape
     active = np.empty(n, np.bool_)
@@ -272,17 +274,27 @@ def _split_global(
             hi, a = h[mm, i], alpha_old[mm, i]
             active[i] = pending and hi >= 0.0 and not failed[i]
             weight[i] = a * hi
-            gamma = a > 0.0 and a < 1.0 and active[i]
+            gamma = a > SHARE_TOL and a < 1.0 and active[i]
             n_gamma += gamma
             buf[i] = weight[i] if gamma else 0.0
         w_sum = np_sum(buf)
         for i in range(n):
             a = alpha_old[mm, i]
-            gamma = a > 0.0 and a < 1.0 and active[i]
+            gamma = a > SHARE_TOL and a < 1.0 and active[i]
             rate = beta * (n_gamma * weight[i] - w_sum if gamma else 0.0)
             v[i] = a + dt * rate
         _top_two(h[mm], active, lower, floor_share)
         _project_simplex(v, active, lower, y, srt, alpha[mm])
+        residue = False  # drop_residues: shares in (0, SHARE_TOL] to 0, the row renormalised
+        for i in range(n):
+            a = alpha[mm, i]
+            drop = a > 0.0 and a <= SHARE_TOL
+            residue = residue or drop
+            buf[i] = 0.0 if drop else a
+        if residue:
+            total = np_sum(buf)
+            for i in range(n):
+                alpha[mm, i] = buf[i] / total
         for i in range(n):
             held[mm, i] = held_old[mm, i]
 
@@ -371,7 +383,7 @@ def _split_local(
                 rank += link[i, j] and serve[j] and ahead
             floor[i] = floor_share if serve[i] and rank < 2 else 0.0
             a = alpha_old[mm, i]
-            gamma[i] = a > 0.0 and a < 1.0 and serve[i]
+            gamma[i] = a > SHARE_TOL and a < 1.0 and serve[i]
             weight[i] = a * h[i]
         outflow.fill(0.0)
         for i in range(n):  # 1. exchange

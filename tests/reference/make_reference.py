@@ -1,7 +1,8 @@
 """Regenerate the pinned trajectories: `python tests/reference/make_reference.py [NAME ...]`.
 
 Run from the root; with names, only those cases are rewritten. Recorded at commit 20020ba, before
-the batched-environment refactor; multi_task re-recorded when its p3 became 1000. Regenerate only
+the batched-environment refactor; multi_task re-recorded when its p3 became 1000, all of them
+when shares at or below 1e-12 came to count as 0 (docs/model.md §3). Regenerate only
 for a deliberate change of results, and state it with before/after numbers.
 """
 
@@ -11,7 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+ROOT = Path(__file__).resolve().parents[2]
+sys.path[:0] = [str(ROOT / "tests"), str(ROOT)]  # this checkout's package, whatever is installed
 from test_pinned import CASES, REF
 
 from splitcbf_env.simulate import simulate

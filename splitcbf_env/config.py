@@ -12,14 +12,13 @@ from __future__ import annotations
 import dataclasses
 import math
 import sys
+import tomllib
 import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import MISSING, dataclass, field, fields
 from importlib import resources
 from pathlib import Path
 from typing import Any
-
-import tomllib
 
 from .core.unicycle import point_speed
 

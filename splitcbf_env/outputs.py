@@ -37,7 +37,7 @@ from . import __version__
 from .errors import UsageError
 
 if TYPE_CHECKING:
-    from typing_extensions import Self
+    from typing import Self
 
     from .config import Scenario
 

@@ -4,10 +4,10 @@ import ast
 import fnmatch
 import subprocess
 import sys
+import tomllib
 from pathlib import Path
 
 import pytest
-import tomllib
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / "splitcbf_env"

@@ -4,13 +4,13 @@ error, the documented ranges of every number and their edges."""
 import math
 import random
 import re
+import tomllib
 import warnings
 from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
-import tomllib
 
 from splitcbf_env.cli import main
 from splitcbf_env.config import (

@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+import tomllib
 from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import partial
@@ -26,7 +27,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import tomllib
 
 from splitcbf_env import outputs
 from splitcbf_env.agents import make_policy, policy_action_mode, rollout

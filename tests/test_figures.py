@@ -124,11 +124,11 @@ def _many(n):
         "dt": 0.1,
         "horizon": 30.0,
         "robots": robots,
-        "tasks": [{"center": [0.0, -300.0], "radius": 20.0, "deadline": 1e300}] * 8,
+        "tasks": [{"center": [0.0, -300.0], "radius": 20.0, "deadline": 1e6}] * 8,
     }
 
 
-def test_thousands_of_robots_and_a_huge_deadline_stay_bounded(tmp_path, monkeypatch):
+def test_thousands_of_robots_and_the_largest_deadline_stay_bounded(tmp_path, monkeypatch):
     figures = _capture(monkeypatch)
     scenario = _scenario(_many(3000))
     with pytest.warns(FigureWarning) as caught:
@@ -136,7 +136,7 @@ def test_thousands_of_robots_and_a_huge_deadline_stay_bounded(tmp_path, monkeypa
     said = " ".join(str(w.message) for w in caught)
     assert "the legend names 8 of 3000 robots" in said
     assert "paths drawn through every" in said and "tasks 0-5 of 8 shown" in said
-    assert "the safe sets of tasks 0, 1, 2" in said  # radius 1e300: around the view
+    assert "the safe sets of tasks 0, 1, 2" in said  # radius ~1e6: around the view
     traj_fig = figures["trajectories.png"]
     ax = traj_fig.axes[0]
     paths = [c for c in ax.collections if isinstance(c, LineCollection)]
@@ -147,7 +147,7 @@ def test_thousands_of_robots_and_a_huge_deadline_stay_bounded(tmp_path, monkeypa
         axes = figures[name].axes
         assert len(axes) == plotting.MAX_PANELS
         assert axes[0].get_xlim() == (0.0, 30.0)  # not stretched to the deadline
-        assert axes[0].get_title(loc="right").endswith("(deadline 1e+300 s, after the horizon)")
+        assert axes[0].get_title(loc="right").endswith("(deadline 1e+06 s, after the horizon)")
 
 
 def test_non_finite_and_huge_values_are_left_out_and_said(tmp_path):

@@ -373,9 +373,9 @@ def test_a_model_refuses_another_action_mode(trained, capsys):
 
 def test_progress_goes_to_stderr_unless_quiet(tmp_path, capsys):
     argv = ["evaluate", "--policy", "cbf", "--scenario", "paper_s1", "--episodes", "2"]
-    assert main([*argv, "--out", str(tmp_path), "--quiet"]) == 0
+    assert main([*argv, "--out", str(tmp_path / "quiet"), "--quiet"]) == 0
     assert capsys.readouterr().err == ""
-    assert main([*argv, "--out", str(tmp_path)]) == 0
+    assert main([*argv, "--out", str(tmp_path / "bar")]) == 0
     err = capsys.readouterr().err
     assert "cbf" in err and "2/2" in err and "episode" in err
 

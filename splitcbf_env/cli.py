@@ -144,18 +144,13 @@ def _overrides(scenario: Scenario, args: argparse.Namespace) -> Scenario:
 def _simulate(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from .outputs import RunFolder, atomic_path, default_folder
+    from .outputs import RunFolder, atomic_path
     from .plotting import plot_all
     from .simulate import simulate
 
     scenario = _overrides(load_scenario(args.scenario), args)
     backend = _backend(args.backend, args.solver)
-    folder = RunFolder(
-        args.out,
-        default=default_folder("simulate", scenario.name),
-        scenario=scenario,
-        force=args.force,
-    )
+    folder = RunFolder.of_command(args, "simulate", scenario)
     with folder as run:
         with tqdm(
             total=scenario.steps,

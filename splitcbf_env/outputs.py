@@ -251,6 +251,22 @@ class RunFolder:
         self._created = False
         self._record: dict[str, Any] = {}
 
+    @classmethod
+    def of_command(
+        cls, args: argparse.Namespace, command: str, scenario: Scenario | None, name: str = ""
+    ) -> RunFolder:
+        """The folder of a parsed command: ``--out``, else a fresh one under
+        :func:`default_folder` named ``name`` (default the scenario's), with the command's
+        ``--force`` and ``--resume``."""
+        label = name or (scenario.name if scenario is not None else command)
+        return cls(
+            args.out,
+            default=default_folder(command, label),
+            scenario=scenario,
+            force=args.force,
+            resume=getattr(args, "resume", False),
+        )
+
     def __enter__(self) -> Self:
         """Create and lock the folder, apply the folder policy, write ``run.json``."""
         if self._out is None:

@@ -500,9 +500,7 @@ def run_evaluate(args: argparse.Namespace) -> int:
     sc = policy_settings(
         args.policy, args.scenario, args.action_mode, args.randomize, args.trust_model
     )[0]
-    folder = outputs.RunFolder(
-        args.out, default=outputs.default_folder("evaluate", sc.name), scenario=sc, force=args.force
-    )
+    folder = outputs.RunFolder.of_command(args, "evaluate", sc)
     with folder as run:
         res = evaluate(
             args.scenario,
@@ -530,9 +528,7 @@ def run_compare(args: argparse.Namespace) -> int:
         if not path.is_file():
             raise UsageError(f"argument --model: {path} does not exist")
     sc = load_scenario(args.scenario)
-    folder = outputs.RunFolder(
-        args.out, default=outputs.default_folder("compare", sc.name), scenario=sc, force=args.force
-    )
+    folder = outputs.RunFolder.of_command(args, "compare", sc)
     with folder as run:
         report = compare(
             args.scenario,

@@ -347,14 +347,7 @@ def add_sweep_args(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
 def run_sweep(args: argparse.Namespace) -> int:
     """Run a parsed ``sweep`` command (in a :class:`~splitcbf_env.outputs.RunFolder`)."""
     sc = None if args.scenario is None else load_scenario(args.scenario)
-    name = args.family or (sc.name if sc is not None else "sweep")
-    folder = RunFolder(
-        args.out,
-        default=default_folder("sweep", name),
-        scenario=sc,
-        force=args.force,
-        resume=args.resume,
-    )
+    folder = RunFolder.of_command(args, "sweep", sc, args.family or "")
     with folder as run:
         report = sweep(
             args.policy,

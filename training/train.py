@@ -59,7 +59,6 @@ from splitcbf_env.outputs import (
     atomic_path,
     atomic_write_json,
     atomic_write_text,
-    default_folder,
     read_json,
 )
 
@@ -570,13 +569,7 @@ def run(args: argparse.Namespace) -> int:
     hyper = _overrides(args.set)
     if args.engine != "rllib":
         check_hyperparameters(args.algo, hyper)  # before they can collide with train()'s
-    folder = RunFolder(
-        args.out,
-        default=default_folder("train", sc.name),
-        scenario=sc,
-        force=args.force,
-        resume=args.resume,
-    )
+    folder = RunFolder.of_command(args, "train", sc)
     with folder as run:
         if args.engine == "rllib":
             from .rllib_train import run_rllib

@@ -371,11 +371,6 @@ def test_a_model_refuses_another_action_mode(trained, capsys):
     assert policy_settings(model, None, "coverage")[1] == "coverage"
 
 
-def test_a_builtin_policy_refuses_another_action_mode(capsys):
-    argv = ["evaluate", "--policy", "cbf", "--action-mode", "velocity", "--episodes", "1"]
-    fails_cleanly(capsys, argv, "--action-mode: velocity", "cbf acts in coverage mode")
-
-
 def test_progress_goes_to_stderr_unless_quiet(tmp_path, capsys):
     argv = ["evaluate", "--policy", "cbf", "--scenario", "paper_s1", "--episodes", "2"]
     assert main([*argv, "--out", str(tmp_path / "quiet"), "--quiet"]) == 0

@@ -136,14 +136,12 @@ def policy_settings(
         toml = config.get("scenario_toml")
         scenario = scenario_from_dict(tomllib.loads(toml)) if toml else "search"
     trained = config.get("action_mode")
-    needed = policy_action_mode(policy) or trained
-    if action_mode is not None and needed is not None and action_mode != needed:
-        how = "was trained in" if trained else "acts in"
+    if action_mode is not None and trained is not None and action_mode != trained:
         raise UsageError(
-            f"argument --action-mode: {action_mode}, but {policy} {how} {needed} "
-            f"mode; evaluate it in {needed} mode (leave --action-mode out)"
+            f"argument --action-mode: {action_mode}, but {policy} was trained in {trained} "
+            f"mode; evaluate it in {trained} mode (leave --action-mode out)"
         )
-    mode = action_mode or needed or "coverage"
+    mode = action_mode or policy_action_mode(policy) or trained or "coverage"
     radius = DEFAULT_RANDOMIZE if randomize is None else randomize
     if randomize is None and config.get("randomize", radius) != radius:
         print(

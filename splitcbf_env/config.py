@@ -491,15 +491,16 @@ class Scenario:
             raise ScenarioError("robots must list at least one robot")
         if not self.tasks:
             raise ScenarioError("tasks must list at least one task")
-        for key, kind, optional in (
+        sections: tuple[tuple[str, type, bool], ...] = (
             ("controller", ControllerConfig, False),
             ("sensing", Sensing, False),
             ("connectivity", Connectivity, True),
             ("communication", Communication, True),
-        ):
+        )
+        for key, section, optional in sections:
             value = getattr(self, key)
-            if not isinstance(value, kind) and not (optional and value is None):
-                raise ScenarioError(f"{key} must be a {kind.__name__} object")
+            if not isinstance(value, section) and not (optional and value is None):
+                raise ScenarioError(f"{key} must be a {section.__name__} object")
         self._check_unicycles()
         self._check_splitting()
         self._check_failures()

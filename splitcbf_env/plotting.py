@@ -399,7 +399,8 @@ def _per_task(
         handles: dict[str, Any] = {}
         ax.add_collection(
             LineCollection(
-                np.stack([np.broadcast_to(t, (n, len(t))), data[k, j].T], axis=-1), colors=colors
+                list(np.stack([np.broadcast_to(t, (n, len(t))), data[k, j].T], axis=-1)),
+                colors=colors,
             )
         )
         _robot_legend(handles, colors, [])

@@ -66,15 +66,18 @@ _SUBSCRIPTS = str.maketrans("0123456789", "₀₁₂₃₄₅₆₇₈₉")
 _TAB20_NO_GREY = [i for i in (*range(0, 20, 2), *range(1, 20, 2)) if i not in (14, 15)]
 
 
-def robot_colors(n: int) -> list[tuple[float, ...]]:
+def robot_colors(n: int) -> list[tuple[float, float, float, float]]:
     """``n`` robot colours without grey (obstacles are grey): tab20's 18 hues, then a hue wheel.
 
     The first seven are matplotlib's default cycle C0-C6, so small teams keep the usual colours.
     """
     if n <= len(_TAB20_NO_GREY):
         table = colormaps["tab20"].colors  # type: ignore[attr-defined]
-        return [tuple(table[i]) for i in _TAB20_NO_GREY[:n]]
-    return [tuple(c) for c in colormaps["hsv"](np.arange(n) / n)]
+        return [
+            (float(table[i][0]), float(table[i][1]), float(table[i][2]), 1.0)
+            for i in _TAB20_NO_GREY[:n]
+        ]
+    return [(r, g, b, a) for r, g, b, a in colormaps["hsv"](np.arange(n) / n).tolist()]
 
 
 def task_colors(m: int) -> list[tuple[float, float, float]]:
@@ -305,7 +308,7 @@ class Renderer:
         nowhere keeps the place above its robot; a robot far outside the frame has none.
         """
         to_px = self.ax.transData.transform
-        em = self.labels[0].get_fontsize() * self.fig.dpi / 72.0 if self.labels else 0.0
+        em = float(self.labels[0].get_fontsize()) * self.fig.dpi / 72.0 if self.labels else 0.0
         s = self.scenario
         scale = float(to_px([1.0, 0.0])[0] - to_px([0.0, 0.0])[0])  # px per length unit
         centers = np.concatenate([np.reshape([t.center for t in s.tasks], (-1, 2)), obstacles, x])
@@ -318,7 +321,7 @@ class Renderer:
         )
         px = to_px(centers)
         taken = list(np.concatenate([px - halves, px + halves], axis=1))
-        size = self.fig.bbox.size
+        size = np.asarray(self.fig.bbox.size)
         for i, text in enumerate(texts):
             c = to_px(x[i])
             label = self.labels[i]
@@ -356,9 +359,9 @@ class Renderer:
             taken.append(box)
             anchor = {"center": (box[0] + box[2]) / 2, "left": box[0], "right": box[2]}[ha]
             level = {"bottom": box[1], "top": box[3], "center": (box[1] + box[3]) / 2}[va]
-            label.set_position(self.ax.transData.inverted().transform((anchor, level)))
-            label.set_ha(ha)
-            label.set_va(va)
+            at_x, at_y = self.ax.transData.inverted().transform((anchor, level))
+            label.set_position((float(at_x), float(at_y)))
+            label.set(horizontalalignment=ha, verticalalignment=va)
             label.set_text(text)
 
     def frame(
@@ -394,7 +397,7 @@ class Renderer:
             tips = x[u] + self._radii[u, None] * np.stack(
                 [np.cos(heading[u]), np.sin(heading[u])], -1
             )
-            self.headings.set_segments(np.stack([x[u], tips], axis=1))
+            self.headings.set_segments(list(np.stack([x[u], tips], axis=1)))
         else:
             self.headings.set_segments([])
         for m, task in enumerate(self.scenario.tasks):
@@ -421,11 +424,11 @@ class Renderer:
             self.targets.set_paths([self._target_paths[int(d)] for d in found])
         down = np.zeros(len(x), dtype=bool) if failed is None else np.asarray(failed, dtype=bool)
         self.robots.set_offsets(x)
-        self.robots.set_edgecolors(
+        self.robots.set_edgecolor(
             [(0, 0, 0, 1) if d else c for d, c in zip(down, self._colors, strict=True)]
         )
-        self.robots.set_linestyles(["--" if d else "-" for d in down])
-        self.robots.set_linewidths(np.where(down, 2.0, 1.0))
+        self.robots.set_linestyle(["--" if d else "-" for d in down])
+        self.robots.set_linewidth(np.where(down, 2.0, 1.0).tolist())
         if self.labels:
             self._place_labels(
                 x,

@@ -43,7 +43,7 @@ def _box(model: Path, data: dict[str, Any], key: str) -> Any:
     entry = data.get(key)
     try:
         low, high = float(entry["low_repr"]), float(entry["high_repr"])  # type: ignore[index]
-        return Box(low, high, tuple(entry["_shape"]), np.dtype(entry["dtype"]))  # type: ignore[index]
+        return Box(low, high, tuple(entry["_shape"]), np.dtype(entry["dtype"]).type)  # type: ignore[index]
     except (KeyError, TypeError, ValueError):
         raise _untrusted(model, f"its {key} is not a Box with scalar bounds") from None
 
@@ -63,7 +63,8 @@ def load_sb3_weights(model: Path, algo: str) -> Any:
     if not isinstance(kwargs, dict) or _PICKLED in kwargs:
         raise _untrusted(model, "its policy_kwargs are pickled")
     kwargs = {"use_sde": bool(data.get("use_sde", False)), **kwargs}  # SAC keeps use_sde in them
-    policy_class = {"ppo": PPO, "sac": SAC}[algo].policy_aliases["MlpPolicy"]
+    algorithms: dict[str, type[PPO | SAC]] = {"ppo": PPO, "sac": SAC}
+    policy_class = algorithms[algo].policy_aliases["MlpPolicy"]
     obs_space, act_space = (_box(model, data, key) for key in ("observation_space", "action_space"))
     try:
         policy = policy_class(obs_space, act_space, lambda _: 0.0, **kwargs)

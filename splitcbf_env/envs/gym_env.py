@@ -24,7 +24,7 @@ actions. Stepping after the episode ended raises until ``reset``.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any, ClassVar
+from typing import Any
 
 import gymnasium
 import numpy as np
@@ -47,7 +47,7 @@ class SplitCBFGymEnv(gymnasium.Env[np.ndarray, np.ndarray]):
             max_cycles, randomize, failure_rate, observation, reward, engine).
     """
 
-    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 20}
+    metadata: dict[str, Any] = {"render_modes": ["rgb_array"], "render_fps": 20}  # noqa: RUF012 (gymnasium.Env declares it an instance variable)
 
     def __init__(
         self,
@@ -90,7 +90,7 @@ class SplitCBFGymEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         obs, info = self._view(tr)
         return obs, float(np.mean(tr.reward[0])), terminated, truncated, info
 
-    def render(self) -> np.ndarray | None:
+    def render(self) -> np.ndarray | None:  # type: ignore[override]  # RenderFrame is unbound
         """``rgb_array``: the frame ``(H, W, 3)`` uint8; None without a render mode."""
         if self.render_mode is None:
             return None

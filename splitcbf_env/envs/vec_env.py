@@ -67,7 +67,8 @@ class SplitCBFVecEnv(VecEnv):
             spaces.Box(-1.0, 1.0, (self.core.obs_dim,), np.float32),
             spaces.Box(-1.0, 1.0, (2,), np.float32),
         )
-        self.metadata["render_fps"] = 20  # as the PettingZoo env; read by VecVideoRecorder
+        # as the PettingZoo env; read by VecVideoRecorder (SB3 types metadata's values as lists)
+        self.metadata["render_fps"] = 20  # type: ignore[assignment]
         self._pending_seed: int | None = None
         self._actions: np.ndarray | None = None
         self.last: Transition | None = None

@@ -75,4 +75,4 @@ def pairwise_sum(a: FloatArray, start: int, n: int) -> float:
 @kernel(error_model="numpy")
 def np_sum(a: FloatArray) -> float:
     """``np.sum`` of a contiguous 1-D float64 array, bit for bit."""
-    return pairwise_sum(a, np.int64(0), a.shape[0])  # a literal 0 would compile both again
+    return pairwise_sum(a, np.int64(0), a.shape[0])  # type: ignore[arg-type]  # a literal 0 would compile both again

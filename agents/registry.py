@@ -132,7 +132,10 @@ def make_policy(spec: str, env: Any, trust_model: bool = False) -> Policy:
     an SB3 model with pickled policy keywords; ``--trust-model``).
     """
     if spec in POLICIES:
-        return POLICIES[spec][0](env)
+        try:
+            return POLICIES[spec][0](env)
+        except ValueError as exc:  # a built-in that cannot run this env (e.g. its action mode)
+            raise PolicyError(f"--policy {spec}: {exc}") from None
     if ":" in spec and not Path(spec).exists():
         return _user_class(spec, env)
     if Path(spec).exists():

@@ -130,3 +130,9 @@ def test_bad_policy_specs_are_named(spec, message):
 def test_cbf_baseline_needs_coverage_mode():
     with pytest.raises(ValueError, match="coverage"):
         make_policy("cbf", BatchedEnv("paper_s1", action_mode="velocity"))
+
+
+def test_a_built_in_that_cannot_run_the_env_is_a_policy_error():
+    env = BatchedEnv("paper_s1", action_mode="velocity")
+    with pytest.raises(PolicyError, match=r"--policy cbf: .*action_mode='coverage'"):
+        make_policy("cbf", env)

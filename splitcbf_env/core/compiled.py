@@ -5,19 +5,82 @@ user's cache folder, whichever it can write first; with none writable (a read-on
 HOME) ``cache=True`` fails at import. :data:`CACHE` is decided once, at import, by asking numba's
 own locators for a function of this package: when none is writable the kernels are compiled in
 memory in every process, with a one-line notice on stderr.
+
+numba checks a cached kernel against its own file only, so a kernel whose callee in another
+file changed would load stale code (an edited barrier silently ignored). Every cache folder of
+this package's kernels therefore carries a stamp, :data:`SOURCES`, the digest of every module in
+:data:`KERNEL_FOLDERS`; a folder with another stamp loses its compiled files before any is loaded.
 """
 
 from __future__ import annotations
 
+import hashlib
+import os
 import sys
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any, TypeVar
 
 from numba import njit
 
-__all__ = ["CACHE", "cache_writable", "kernel", "notify_first_compile"]
+__all__ = [
+    "CACHE",
+    "KERNEL_FOLDERS",
+    "PACKAGE",
+    "SOURCES",
+    "cache_writable",
+    "kernel",
+    "notify_first_compile",
+    "refresh_cache_folder",
+    "sources_digest",
+]
 
 F = TypeVar("F", bound=Callable[..., Any])
+
+KERNEL_FOLDERS = ("core", "fused", "safety")
+"""The package folders whose modules define kernels (a test checks no other module does)."""
+
+STAMP = "splitcbf-sources"
+"""The stamp file's name in a cache folder."""
+
+
+PACKAGE = Path(__file__).resolve().parents[1]
+"""The package folder (``splitcbf_env``)."""
+
+
+def sources_digest(package: Path = PACKAGE) -> str:
+    """The digest of every module in ``package``'s :data:`KERNEL_FOLDERS` (names and bytes)."""
+    digest = hashlib.sha256()
+    for folder in KERNEL_FOLDERS:
+        for path in sorted((package / folder).glob("*.py")):
+            digest.update(f"{folder}/{path.name}\0".encode())
+            digest.update(path.read_bytes())
+    return digest.hexdigest()
+
+
+SOURCES = sources_digest()
+"""The kernels' sources as this process imported them."""
+
+_STAMPED: set[str] = set()  # cache folders checked by this process
+
+
+def refresh_cache_folder(folder: Path, sources: str = SOURCES) -> None:
+    """Remove numba's compiled files (``*.nbi``, ``*.nbc``) from ``folder`` unless its stamp is
+    ``sources``, then stamp it (written to a temporary name and renamed: never half a stamp).
+
+    Only this package's kernels are cached there: numba keeps one folder per source folder.
+    """
+    stamp = folder / STAMP
+    try:
+        if stamp.read_text() == sources:
+            return
+    except OSError:
+        pass
+    for path in [*folder.glob("*.nbi"), *folder.glob("*.nbc")]:
+        path.unlink(missing_ok=True)
+    partial = folder / f"{STAMP}.{os.getpid()}"
+    partial.write_text(sources)
+    partial.replace(stamp)
 
 
 def _probe() -> None:
@@ -48,8 +111,23 @@ if not CACHE:
 
 
 def kernel(**options: Any) -> Callable[[F], F]:
-    """``numba.njit(cache=CACHE, nogil=True, **options)``: the decorator of every kernel."""
-    decorate: Callable[[F], F] = njit(cache=CACHE, nogil=True, **options)
+    """``numba.njit(cache=CACHE, nogil=True, **options)``: the decorator of every kernel.
+
+    With a disk cache, the kernel's cache folder is refreshed (:func:`refresh_cache_folder`)
+    the first time this process decorates a kernel there.
+    """
+    jit = njit(cache=CACHE, nogil=True, **options)
+
+    def decorate(function: F) -> F:
+        dispatcher = jit(function)
+        if CACHE:
+            folder = dispatcher._cache._cache_path
+            if folder not in _STAMPED:
+                refresh_cache_folder(Path(folder))
+                _STAMPED.add(folder)
+        compiled: F = dispatcher
+        return compiled
+
     return decorate
 
 

@@ -120,8 +120,9 @@ def kernel(**options: Any) -> Callable[[F], F]:
 
     def decorate(function: F) -> F:
         dispatcher = jit(function)
-        if CACHE:
-            folder = dispatcher._cache._cache_path
+        cache = getattr(dispatcher, "_cache", None)  # a plain function under NUMBA_DISABLE_JIT=1
+        if CACHE and cache is not None:
+            folder = cache._cache_path
             if folder not in _STAMPED:
                 refresh_cache_folder(Path(folder))
                 _STAMPED.add(folder)
@@ -143,7 +144,7 @@ def notify_first_compile(dispatcher: Any, what: str) -> None:
     ``what``: what is compiled and about how long it takes. Checked only while the process has
     not compiled or loaded the kernel yet, by reading numba's cache index (cheap).
     """
-    if dispatcher.signatures or _cached(dispatcher):
-        return
+    if not hasattr(dispatcher, "signatures") or dispatcher.signatures or _cached(dispatcher):
+        return  # plain Python (NUMBA_DISABLE_JIT=1), compiled already, or cached
     where = "once per install" if CACHE else "in every process: no writable cache"
     print(f"splitcbf-env: compiling {what} ({where})", file=sys.stderr)

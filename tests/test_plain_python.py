@@ -1,0 +1,48 @@
+"""The kernels run as plain Python (``NUMBA_DISABLE_JIT=1``, the debugging mode) and give the
+pinned results: env episodes (single integrators, unicycles, failures under limited
+communication) and ``simulate``."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+TESTS = Path(__file__).resolve().parent
+
+CODE = """
+import json, sys, warnings
+import numpy as np
+import numba
+assert numba.config.DISABLE_JIT
+from splitcbf_env.core.compiled import kernel
+assert not hasattr(kernel()(abs), "signatures")  # kernels are plain functions, not dispatchers
+warnings.simplefilter("ignore", RuntimeWarning)  # splitmix64 wraps on purpose (numpy warns)
+sys.path.insert(0, sys.argv[1])
+import test_pinned as tp
+worst = {}
+for name in ("paper_s1", "failure_comm", "paper_s1_unicycle"):
+    ref, got = np.load(tp.REF / f"env_{name}.npz"), tp.env_episode(name)
+    worst[name] = max(float(np.max(np.abs(1.0 * got[k] - ref[k]))) for k in tp.ENV_KEYS)
+traj, _ = tp.simulate(tp.CASES["paper_s1"]())
+ref = np.load(tp.REF / "paper_s1.npz")
+worst["simulate"] = max(float(np.max(np.abs(traj.arrays()[k] - ref[k]))) for k in ("x", "alpha"))
+print(json.dumps(worst))
+"""
+
+
+def test_plain_python_mode_reproduces_the_pinned_outputs(tmp_path):
+    env = {**os.environ, "NUMBA_DISABLE_JIT": "1"}
+    done = subprocess.run(
+        [sys.executable, "-c", CODE, str(TESTS)],
+        env=env,
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=600,
+        check=False,
+    )
+    assert done.returncode == 0, done.stderr[-3000:]
+    worst = json.loads(done.stdout.strip().splitlines()[-1])
+    assert set(worst) == {"paper_s1", "failure_comm", "paper_s1_unicycle", "simulate"}
+    assert all(value <= 1e-6 for value in worst.values()), worst

@@ -16,7 +16,7 @@ import numpy as np
 import numba
 assert numba.config.DISABLE_JIT
 from splitcbf_env.core.compiled import kernel
-assert not hasattr(kernel()(abs), "signatures")  # kernels are plain functions, not dispatchers
+assert not hasattr(kernel()(lambda v: v), "signatures")  # plain functions, not dispatchers
 warnings.simplefilter("ignore", RuntimeWarning)  # splitmix64 wraps on purpose (numpy warns)
 sys.path.insert(0, sys.argv[1])
 import test_pinned as tp

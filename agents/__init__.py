@@ -10,6 +10,7 @@ from .adversarial import AdversarialPolicy
 from .base import DictPolicy, EnvPolicy, Policy, core_env, rollout
 from .cbf import CBFBaseline
 from .nearest import NearestTaskPolicy
+from .oracle import OraclePolicy
 from .random_policy import RandomPolicy
 from .registry import POLICIES, PolicyError, make_policy, policy_action_mode
 
@@ -20,6 +21,7 @@ __all__ = [
     "DictPolicy",
     "EnvPolicy",
     "NearestTaskPolicy",
+    "OraclePolicy",
     "Policy",
     "PolicyError",
     "RandomPolicy",

@@ -27,6 +27,7 @@ from .adversarial import AdversarialPolicy
 from .base import Policy, core_env
 from .cbf import CBFBaseline
 from .nearest import NearestTaskPolicy
+from .oracle import OraclePolicy
 from .random_policy import RandomPolicy
 
 __all__ = ["POLICIES", "PolicyError", "make_policy", "policy_action_mode", "unknown_policy"]
@@ -41,6 +42,7 @@ POLICIES: dict[str, tuple[Callable[[Any], Policy], str]] = {
     "nearest": (NearestTaskPolicy, "velocity"),
     "random": (lambda env: RandomPolicy(0), "coverage"),
     "adversarial": (AdversarialPolicy, "velocity"),
+    "oracle": (OraclePolicy, "velocity"),
 }
 """Built-in policies: name -> (factory taking the env, the action mode it needs)."""
 

@@ -305,7 +305,7 @@ def build_parser() -> argparse.ArgumentParser:
     sim.set_defaults(func=_simulate)
     for name, helptext in (
         ("train", "train a shared policy through the filter (SB3; RLlib with --engine rllib)"),
-        ("evaluate", "evaluate a policy (cbf, random, nearest, a training folder) on fixed seeds"),
+        ("evaluate", "evaluate a policy (built-in, trained or module:Class) on fixed seeds"),
         ("compare", "a learned policy with and without the filter against the baselines"),
         ("sweep", "Monte-Carlo safety sweep with exact (Clopper-Pearson) confidence bounds"),
     ):

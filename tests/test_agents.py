@@ -136,3 +136,43 @@ def test_a_built_in_that_cannot_run_the_env_is_a_policy_error():
     env = BatchedEnv("paper_s1", action_mode="velocity")
     with pytest.raises(PolicyError, match=r"--policy cbf: .*action_mode='coverage'"):
         make_policy("cbf", env)
+
+
+def test_greedy_assignment_gives_each_target_to_its_closest_free_robot():
+    from splitcbf_env.agents.oracle import greedy_assignment
+
+    inf = np.inf
+    dist = np.array(
+        [
+            [[1.0, 2.0], [0.5, 4.0], [3.0, 3.5]],  # robot 1 is closer to target 0 than robot 0
+            [[1.0, inf], [2.0, inf], [inf, inf]],  # one target left: one robot gets it
+        ]
+    )
+    np.testing.assert_array_equal(greedy_assignment(dist), [[1, 0, -1], [0, -1, -1]])
+
+
+def test_oracle_heads_for_distinct_undetected_targets_and_else_for_the_deadline():
+    from splitcbf_env.core.nominal import deadline_pull
+
+    env = BatchedEnv("search", 2, action_mode="velocity", randomize=30.0)
+    tr = env.reset(seed=2)
+    oracle = make_policy("oracle", env)
+    actions = oracle(tr.obs, tr.info)
+    np.testing.assert_allclose(np.linalg.norm(actions, axis=-1), 1.0)  # full speed
+    to = env.world.targets[None, None] - env.state.x[:, :, None]
+    unit = to / np.linalg.norm(to, axis=-1, keepdims=True)
+    chosen = np.argmax(np.einsum("bnk,bntk->bnt", actions, unit), axis=-1)
+    np.testing.assert_allclose(
+        np.take_along_axis(unit, chosen[..., None, None], 2)[:, :, 0], actions
+    )
+    for b in range(2):
+        assert len(set(chosen[b])) == env.n_robots and not env.state.detected[b, chosen[b]].any()
+        d = np.linalg.norm(to[b], axis=-1)
+        i, j = np.unravel_index(np.argmin(np.where(env.state.detected[b], np.inf, d)), d.shape)
+        assert chosen[b, i] == j  # the closest pair of all is matched
+    none = BatchedEnv("paper_s1", action_mode="velocity")  # no targets: the deadline term
+    t1 = none.reset(seed=0)
+    pull = deadline_pull(none.world, none.state) / none.world.v_max[None, :, None]
+    np.testing.assert_array_equal(
+        make_policy("oracle", none)(t1.obs, t1.info), np.clip(pull, -1, 1)
+    )

@@ -412,7 +412,8 @@ def add_evaluate_args(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
     p.add_argument(
         "--policy",
         default="cbf",
-        help="cbf (the paper's controller), random, nearest, adversarial, a training output "
+        help="cbf (the paper's controller), random, nearest, adversarial, oracle (knows every "
+        "target: an upper reference), a training output "
         "folder of either engine or a model in it, or module:Class / path/to/file.py:Class "
         "(a class built as Class(env)); default cbf",
     )
@@ -427,7 +428,7 @@ def add_evaluate_args(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
         choices=("coverage", "velocity"),
         default=None,
         help="env action mode (default: the trained policy's, which is the only one it "
-        "accepts; coverage for cbf and random, velocity for nearest and adversarial)",
+        "accepts; coverage for cbf and random, velocity for nearest, adversarial and oracle)",
     )
     p.add_argument(
         "--randomize",

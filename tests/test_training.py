@@ -227,6 +227,19 @@ def fails_cleanly(capsys, argv, *needles):
         (["--set", "n_steps=0"], ["--set n_steps=0", ">= 1"]),
         (["--set", 'policy_kwargs={"net_arch": [Infinity]}'], ["--set policy_kwargs", "finite"]),
         (["--engine", "rllib", "--set", "lr=-1e-4"], ["--set lr=-0.0001", "> 0"]),
+        (["--algo", "mappo"], ["--algo", "'mappo'", "--engine rllib"]),
+        (["--engine", "rllib", "--algo", "sac"], ["--algo", "ppo or mappo"]),
+        (
+            [
+                "--engine",
+                "rllib",
+                "--algo",
+                "mappo",
+                "--set",
+                'model_config={"vf_share_layers": 1}',
+            ],
+            ["--set model_config", "vf_share_layers"],
+        ),
     ],
 )
 def test_train_user_errors(capsys, tmp_path, extra, needles):

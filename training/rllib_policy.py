@@ -6,6 +6,7 @@ from collections.abc import Mapping
 from pathlib import Path
 
 import numpy as np
+from gymnasium import spaces
 
 from .trained import training_config
 
@@ -23,7 +24,7 @@ def module_path(model: Path) -> Path:
 
 
 class RLlibPolicy:
-    """Deterministic actions of the shared RLModule: the action distribution's mode.
+    """Deterministic actions of the shared RLModule (PPO or MAPPO): the distribution's mode.
 
     The action is clipped to [-1, 1], as RLlib's module-to-env connector does before the env
     sees it, so evaluation acts exactly as RLlib's own ``explore=False`` sampling. Loading runs
@@ -37,6 +38,8 @@ class RLlibPolicy:
         model, self.config = training_config(Path(path).resolve())  # RLlib needs absolute paths
         self.module = RLModule.from_checkpoint(module_path(model))
         self._dist = self.module.get_inference_action_dist_cls()
+        # a MAPPO module observes {"obs", "state"}; acting reads only "obs"
+        self._keyed = isinstance(self.module.observation_space, spaces.Dict)
 
     def reset(self, seed: int | None = None) -> None:
         """Deterministic actions: nothing to reset."""
@@ -48,6 +51,6 @@ class RLlibPolicy:
 
         flat = torch.from_numpy(np.array(obs, dtype=np.float32).reshape(-1, obs.shape[-1]))
         with torch.no_grad():
-            out = self.module.forward_inference({"obs": flat})
+            out = self.module.forward_inference({"obs": {"obs": flat} if self._keyed else flat})
             actions = self._dist.from_logits(out["action_dist_inputs"]).to_deterministic().sample()
         return np.clip(np.asarray(actions), -1.0, 1.0).reshape(*obs.shape[:2], 2)

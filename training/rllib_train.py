@@ -1,7 +1,10 @@
 """``splitcbf train --engine rllib``: RLlib PPO (new API stack) through the safety filter, on Ray.
 
-One RLModule (``shared``) serves every robot (parameter sharing). Each env runner holds one
-:class:`~splitcbf_env.envs.rllib.SplitCBFMultiAgentEnv` of ``envs_per_runner`` copies stepped as
+One RLModule (``shared``) serves every robot (parameter sharing). ``algo="ppo"`` (independent
+PPO): RLlib's default PPO module, actor and critic on each robot's own observation.
+``algo="mappo"``: the actor still acts on each robot's observation, the critic reads the global
+state (:class:`.mappo_module.MAPPOModule`; the env hands it over with ``global_state=True``).
+Each env runner holds one :class:`~splitcbf_env.envs.rllib.SplitCBFMultiAgentEnv` of ``envs_per_runner`` copies stepped as
 one batch; ``num_env_runners`` = 0 samples in this process. Timesteps are robot-steps (RLlib's
 agent steps), as in the SB3 path; the default batch is 256 steps of every copy of every runner.
 
@@ -36,9 +39,11 @@ from splitcbf_env.outputs import atomic_path, atomic_write_json, atomic_write_te
 
 from .curve import WINDOW, EpisodeTally, curve_row, read_curve, write_curve
 from .distributed import ray_session
+from .mappo_module import MAPPOModule
 from .rllib_policy import MODULE_ID
 
 __all__ = [
+    "RLLIB_ALGOS",
     "StatsCallback",
     "StatsEnv",
     "latest_rllib_checkpoint",
@@ -52,6 +57,9 @@ _ENV_S = ("splitcbf", "env_s")  # seconds spent inside the env per sample() call
 
 MODEL_DEFAULTS: dict[str, Any] = {"fcnet_hiddens": [64, 64], "fcnet_activation": "tanh"}
 """The shared module's network (SB3's MlpPolicy default), overridable with ``model_config``."""
+
+RLLIB_ALGOS = ("ppo", "mappo")
+"""What ``--engine rllib`` trains: independent PPO, or MAPPO with a critic on the global state."""
 
 
 class StatsEnv(SplitCBFMultiAgentEnv):
@@ -111,11 +119,17 @@ def ppo_config(
     num_env_runners: int,
     envs_per_runner: int,
     hyper: dict[str, Any],
+    algo: str = "ppo",
 ) -> tuple[PPOConfig, dict[str, Any]]:
-    """The PPO config and the resolved hyperparameters (PPO's ``training()`` keywords).
+    """The PPO config of ``algo`` and the resolved hyperparameters (PPO's ``training()`` keywords).
 
-    ``hyper`` overrides the defaults; its ``model_config`` entry updates the network.
+    ``hyper`` overrides the defaults; its ``model_config`` entry updates the network (for
+    ``mappo`` only ``fcnet_hiddens`` and ``fcnet_activation``, which both nets use).
     """
+    if algo not in RLLIB_ALGOS:
+        raise UsageError(
+            f"argument --algo: --engine rllib trains {' or '.join(RLLIB_ALGOS)}, got {algo}"
+        )
     robots = len(scenario.robots)
     params: dict[str, Any] = {
         "train_batch_size_per_learner": 256 * envs_per_runner * robots * max(num_env_runners, 1),
@@ -138,8 +152,17 @@ def ppo_config(
         "num_envs": envs_per_runner,
         "action_mode": action_mode,
         "randomize": randomize,
+        "global_state": algo == "mappo",
     }
     module = RLModuleSpec(model_config=params["model_config"])
+    if algo == "mappo":
+        unknown = sorted(set(params["model_config"]) - set(MODEL_DEFAULTS))
+        if unknown:
+            raise UsageError(
+                f"--set model_config: mappo's nets take only {', '.join(MODEL_DEFAULTS)}, "
+                f"not {', '.join(unknown)}"
+            )
+        module = RLModuleSpec(module_class=MAPPOModule, model_config=params["model_config"])
     try:
         config = (
             PPOConfig()
@@ -215,8 +238,10 @@ def train_rllib(
     checkpoint_every: int | None = None,
     hyper: dict[str, Any] | None = None,
     torch_threads: int = 1,
+    algo: str = "ppo",
 ) -> Path:
-    """Train; return the folder of the saved shared module (see the module docstring).
+    """Train ``algo`` (:data:`RLLIB_ALGOS`); return the folder of the saved shared module (see
+    the module docstring).
 
     ``torch_threads`` is this process's torch thread count (learner, and sampling when
     ``num_env_runners`` = 0); Ray's env runners use one thread each.
@@ -237,13 +262,13 @@ def train_rllib(
     done = 0 if start_from is None else start_from[1]
     every = checkpoint_every or max(timesteps // 5, 1)
     config, params = ppo_config(
-        sc, seed, action_mode, randomize, num_env_runners, envs_per_runner, dict(hyper or {})
+        sc, seed, action_mode, randomize, num_env_runners, envs_per_runner, dict(hyper or {}), algo
     )
     settings: dict[str, Any] = {
         "engine": "rllib",
         "scenario": sc.name,
         "scenario_toml": scenario_to_toml(sc),
-        "algo": "ppo",
+        "algo": algo,
         "timesteps": timesteps,
         "num_env_runners": num_env_runners,
         "envs_per_runner": envs_per_runner,
@@ -270,7 +295,7 @@ def train_rllib(
         algo = config.build_algo()
         if start_from is not None:
             algo.restore_from_path(str(start_from[0].resolve()))
-        writer = SummaryWriter(str(out / "tb" / "rllib_ppo"), purge_step=done or None)
+        writer = SummaryWriter(str(out / "tb" / f"rllib_{algo}"), purge_step=done or None)
         bar = tqdm(total=timesteps, initial=done, unit="step", disable=quiet)
         start = time.perf_counter() - (rows[-1]["wall_s"] if rows else 0.0)
         session_start, env_s = time.perf_counter(), 0.0
@@ -321,8 +346,6 @@ def train_rllib(
 
 def run_rllib(args: argparse.Namespace, out: Path, hyper: dict[str, Any]) -> int:
     """Run a parsed ``splitcbf train --engine rllib`` command."""
-    if args.algo != "ppo":
-        raise UsageError(f"--engine rllib trains PPO only, got --algo {args.algo}")
     path = train_rllib(
         args.scenario,
         args.timesteps,
@@ -338,6 +361,7 @@ def run_rllib(args: argparse.Namespace, out: Path, hyper: dict[str, Any]) -> int
         checkpoint_every=args.checkpoint_every,
         hyper=hyper,
         torch_threads=args.torch_threads,
+        algo=args.algo,
     )
     print(f"saved {path}")
     return 0

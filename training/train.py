@@ -221,8 +221,10 @@ def check_hyperparameters(algo: str, hyper: dict[str, Any]) -> None:
     values are checked by :func:`check_values`.
     """
     if algo not in ALGOS:
+        hint = " (mappo trains with --engine rllib)" if algo == "mappo" else ""
         raise UsageError(
-            f"argument --algo: unknown algorithm {algo!r}; choose from {sorted(ALGOS)}"
+            f"argument --algo: unknown algorithm {algo!r} for sb3; choose from {sorted(ALGOS)}"
+            + hint
         )
     valid = list(inspect.signature(ALGOS[algo]).parameters)
     for key in hyper:
@@ -421,7 +423,11 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
         help="built-in name or TOML file (default search)",
     )
     p.add_argument(
-        "--algo", choices=sorted(ALGOS), default="ppo", help="stable-baselines3 algorithm"
+        "--algo",
+        choices=sorted({*ALGOS, "mappo"}),
+        default="ppo",
+        help="sb3: ppo (default) or sac; rllib: ppo (independent, default) or mappo (a critic on "
+        "the global state)",
     )
     p.add_argument(
         "--timesteps",

@@ -18,6 +18,11 @@ idles (it is still stepped in the batch, but produces no samples) until the slow
 with a fixed horizon and no early termination (``search``) every copy ends at the same step and
 nothing idles.
 
+**Global state.** ``global_state=True`` (for a centralised critic, ``--algo mappo``) makes every
+agent's observation a dict: ``"obs"``, its own observation, and ``"state"``, its copy's global
+state (:meth:`SplitCBFMultiAgentEnv.state`: the PettingZoo env's ``state()``, every robot's
+observation concatenated in robot order, in ``state_space``).
+
 Infos are empty dicts for speed (RLlib stores every info); ``full_infos=True`` gives the
 PettingZoo env's per-robot info dicts. ``last`` holds the latest
 :class:`~splitcbf_env.envs.batched.Transition`.
@@ -51,7 +56,8 @@ class SplitCBFMultiAgentEnv(MultiAgentEnv):
 
     Args:
         config: RLlib's ``env_config``: ``scenario`` (name, TOML path or Scenario), ``num_envs``
-            (copies E, default 1), ``full_infos`` (default False) and any
+            (copies E, default 1), ``full_infos`` (default False), ``global_state`` (default
+            False: see the module docstring) and any
             :class:`~splitcbf_env.envs.batched.BatchedEnv` keyword (action_mode, backend,
             max_cycles, randomize, failure_rate, observation, reward, engine).
     """
@@ -63,6 +69,7 @@ class SplitCBFMultiAgentEnv(MultiAgentEnv):
         scenario = options.pop("scenario", "paper_s1")
         copies = options.pop("num_envs", 1)
         self.full_infos = bool(options.pop("full_infos", False))
+        self.global_state = bool(options.pop("global_state", False))
         self.core = BatchedEnv(scenario, copies, **options)
         self.copies, self.n = copies, self.core.n_robots
         self._ids = np.array(
@@ -70,7 +77,10 @@ class SplitCBFMultiAgentEnv(MultiAgentEnv):
         )
         self.possible_agents: list[AgentID] = list(self._ids.reshape(-1))
         self.agents: list[AgentID] = []
-        obs_space = spaces.Box(-1.0, 1.0, (self.core.obs_dim,), np.float32)
+        obs_space: spaces.Space[Any] = spaces.Box(-1.0, 1.0, (self.core.obs_dim,), np.float32)
+        self.state_space = spaces.Box(-1.0, 1.0, (self.n * self.core.obs_dim,), np.float32)
+        if self.global_state:
+            obs_space = spaces.Dict({"obs": obs_space, "state": self.state_space})
         act_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
         self.observation_spaces = dict.fromkeys(self.possible_agents, obs_space)
         self.action_spaces = dict.fromkeys(self.possible_agents, act_space)
@@ -88,7 +98,24 @@ class SplitCBFMultiAgentEnv(MultiAgentEnv):
         self._live[:] = True
         self._terminated[:] = False
         self.agents = list(self.possible_agents)
-        return self._select(tr.obs, self._live), self._infos(tr, self._live)
+        return self._observations(tr, self._live), self._infos(tr, self._live)
+
+    def state(self) -> np.ndarray:
+        """The global state of every copy ``(E, N * D)`` float32: the PettingZoo env's
+        ``state()`` (every robot's observation concatenated), a fresh array."""
+        if self.last is None:
+            raise RuntimeError("call reset() before using the environment")
+        return self.last.obs.reshape(self.copies, -1).copy()
+
+    def _observations(self, tr: Transition, mask: BoolArray) -> MultiAgentDict:
+        """The observations of the agents in ``mask``, with their copy's state if asked."""
+        if not self.global_state:
+            return self._select(tr.obs, mask)
+        states = self.state()[np.nonzero(mask)[0]]
+        return {
+            aid: {"obs": obs, "state": state}
+            for aid, obs, state in zip(self._ids[mask], tr.obs[mask], states, strict=True)
+        }
 
     def _select(self, values: np.ndarray, mask: BoolArray) -> MultiAgentDict:
         """``values`` ``(E, N, ...)`` as a dict over the agents in ``mask`` ``(E, N)``."""
@@ -143,4 +170,4 @@ class SplitCBFMultiAgentEnv(MultiAgentEnv):
         terms["__all__"] = done and bool(np.all(self._terminated))
         truncs["__all__"] = done and not terms["__all__"]
         rewards = {a: float(r) for a, r in self._select(tr.reward, acted).items()}
-        return self._select(tr.obs, acted), rewards, terms, truncs, self._infos(tr, acted)
+        return self._observations(tr, acted), rewards, terms, truncs, self._infos(tr, acted)

@@ -162,11 +162,12 @@ def test_non_finite_and_huge_values_are_left_out_and_said(tmp_path):
     assert all(p.stat().st_size > 0 for p in paths)
 
 
-def test_progress_is_called_once_per_figure(tmp_path):
+def test_progress_is_called_once_per_figure(tmp_path, monkeypatch):
+    figures = _capture(monkeypatch)
     scenario = _scenario(SMALL)
     calls = []
     plot_all(scenario, _trajectory(scenario), tmp_path, progress=calls.append)
-    assert calls == [1, 1, 1]
+    assert calls == [1] * len(figures) == [1, 1, 1]
 
 
 def test_a_frame_with_a_robot_far_away_leaves_its_label_out():

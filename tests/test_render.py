@@ -42,6 +42,17 @@ def run():
     return scenario, traj, summary
 
 
+@pytest.fixture(scope="module")
+def gif(run, tmp_path_factory):
+    """The run's GIF, written once for the tests that read it, and its progress calls."""
+    scenario, traj, _ = run
+    calls = []
+    path = write_gif(
+        scenario, traj, tmp_path_factory.mktemp("gif") / "a.gif", progress=calls.append
+    )
+    return path, calls
+
+
 def test_recorded_outcomes_match_the_summary(run):
     _, traj, summary = run
     assert traj.satisfied.shape == traj.missed.shape == (len(traj.t), 2)
@@ -130,13 +141,12 @@ def test_robot_colours_are_distinct_and_never_grey(n):
         assert [tuple(c) for c in colors] == [to_rgb(f"C{i}") for i in range(n)]
 
 
-def test_gif_has_one_frame_per_fourth_state(run, tmp_path):
+def test_gif_has_one_frame_per_fourth_state(run, gif):
     from PIL import Image
 
-    scenario, traj, _ = run
-    path = write_gif(scenario, traj, tmp_path / "a.gif")
-    with Image.open(path) as gif:
-        assert gif.n_frames == len(range(0, len(traj.t), 4))
+    _, traj, _ = run
+    with Image.open(gif[0]) as frames:
+        assert frames.n_frames == len(range(0, len(traj.t), 4))
 
 
 def test_render_before_reset_says_to_reset():
@@ -188,12 +198,10 @@ def test_frames_are_large_and_labels_name_the_shares(run):
     renderer.close()
 
 
-def test_gif_frames_are_bounded_and_reported(run, tmp_path):
+def test_gif_frames_are_bounded_and_reported(run, gif):
     from splitcbf_env.render import MAX_GIF_FRAMES, gif_frames
 
-    scenario, traj, _ = run
+    _, traj, _ = run
     assert len(gif_frames(10 * MAX_GIF_FRAMES * 4)) == MAX_GIF_FRAMES
     assert list(gif_frames(len(traj.t))) == list(range(0, len(traj.t), 4))
-    calls = []
-    write_gif(scenario, traj, tmp_path / "a.gif", progress=calls.append)
-    assert calls == [1] * len(gif_frames(len(traj.t)))
+    assert gif[1] == [1] * len(gif_frames(len(traj.t)))

@@ -166,12 +166,13 @@ def test_scenario_warnings_are_one_clean_line(capsys, tmp_path):
     assert err == [err[0]] and err[0].startswith("warning: tasks[0] cannot be reached"), err
 
 
-@pytest.mark.parametrize("flag", ["--version", "--help"])
-def test_version_and_help_import_no_numba_matplotlib_or_torch(flag):
+def test_version_and_help_import_no_numba_matplotlib_or_torch():
     code = (
         "import sys\nfrom splitcbf_env.cli import main\n"
-        f"try:\n    main([{flag!r}])\nexcept SystemExit:\n    pass\n"
-        "print(sorted(m for m in ('numba', 'matplotlib', 'torch') if m in sys.modules))"
+        "for flag in ('--version', '--help'):\n"
+        "    try:\n        main([flag])\n    except SystemExit:\n        pass\n"
+        "    heavy = sorted(m for m in ('numba', 'matplotlib', 'torch') if m in sys.modules)\n"
+        "    print(flag, heavy, file=sys.stderr)\n"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert out.stdout.strip().splitlines()[-1] == "[]"
+    assert out.stderr.splitlines()[-2:] == ["--version []", "--help []"]

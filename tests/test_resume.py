@@ -1,4 +1,7 @@
-"""``splitcbf train --resume`` (SB3) after the run was killed with SIGKILL."""
+"""``splitcbf train --resume`` (SB3) after the run was killed with SIGKILL.
+
+Only the run that is killed needs a process of its own: the others run ``splitcbf train`` here.
+"""
 
 import json
 import os
@@ -11,7 +14,16 @@ import pytest
 pytest.importorskip("stable_baselines3")
 
 
-def test_sb3_resume_after_sigkill(tmp_path, wait_for):
+def _train(capsys, *argv):
+    """``splitcbf train --quiet ARGV`` in this process: its exit status and its output."""
+    from splitcbf_env.cli import main
+
+    capsys.readouterr()
+    status = main(["train", "--quiet", *argv])
+    return status, capsys.readouterr()
+
+
+def test_sb3_resume_after_sigkill(tmp_path, wait_for, capsys):
     from stable_baselines3 import PPO
 
     out = tmp_path / "run"
@@ -29,8 +41,8 @@ def test_sb3_resume_after_sigkill(tmp_path, wait_for):
     latest = latest_sb3_checkpoint(out / "checkpoints", "ppo")
     assert latest is not None and not (out / "model.zip").exists()
     killed_at = PPO.load(latest, device="cpu").num_timesteps
-    resume = [sys.executable, "-m", "splitcbf_env.training.train", "--out", str(out), "--resume"]
-    subprocess.run([*resume, "--timesteps", "5120", "--quiet"], check=True, capture_output=True)
+    status, said = _train(capsys, "--out", str(out), "--resume", "--timesteps", "5120")
+    assert status == 0, said.err
     config = json.loads((out / "config.json").read_text())
     assert config["resumed_from"] == killed_at and config["num_envs"] == 1
     assert PPO.load(out / "model.zip", device="cpu").num_timesteps >= 5120
@@ -40,20 +52,17 @@ def test_sb3_resume_after_sigkill(tmp_path, wait_for):
     assert float(rows[-1].split(",")[0]) >= 5120
 
 
-def _train(out, timesteps, *extra):
-    argv = [sys.executable, "-m", "splitcbf_env.training.train", "--out", str(out), "--quiet"]
-    argv += ["--timesteps", str(timesteps), *extra]
-    return subprocess.run(argv, capture_output=True, text=True, check=False)
-
-
 @pytest.mark.slow
-def test_resume_past_a_cut_checkpoint_counts_on(tmp_path):
+def test_resume_past_a_cut_checkpoint_counts_on(tmp_path, capsys):
     from stable_baselines3 import PPO
 
     out = tmp_path / "run"
-    first = _train(
-        out,
-        3200,
+    status, first = _train(
+        capsys,
+        "--out",
+        str(out),
+        "--timesteps",
+        "3200",
         "--scenario",
         "paper_s1",
         "--num-envs",
@@ -67,15 +76,15 @@ def test_resume_past_a_cut_checkpoint_counts_on(tmp_path):
         "--checkpoint-every",
         "1600",
     )
-    assert first.returncode == 0, first.stderr
+    assert status == 0, first.err
     newest = out / "checkpoints" / "ppo_3200_steps.zip"
     newest.write_bytes(newest.read_bytes()[:2000])  # cut short, as by a power cut
     (out / "model.zip").unlink()
     rows = (out / "progress.csv").read_text().splitlines()[1:]
     kept = [r for r in rows if float(r.split(",")[0]) <= 1600]
-    resumed = _train(out, 4800, "--resume")
-    assert resumed.returncode == 0, resumed.stderr
-    said = resumed.stdout.splitlines()
+    status, resumed = _train(capsys, "--out", str(out), "--timesteps", "4800", "--resume")
+    assert status == 0, resumed.err
+    said = resumed.out.splitlines()
     assert any(f"{newest} is unreadable" in line for line in said), said
     assert f"resuming {out} from {out / 'checkpoints' / 'ppo_1600_steps.zip'}: 1600" in said[1]
     config = json.loads((out / "config.json").read_text())

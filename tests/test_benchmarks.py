@@ -3,18 +3,24 @@ expected JSON; optional baselines that are missing or broken are reported as wha
 
 Speed is measured by the benchmark, never asserted here, and nothing here depends on it (no
 timeout). Parts that need an optional package (mpe2, vmas) are checked when it is installed and
-must say ``unavailable`` otherwise.
+must say ``unavailable`` otherwise. The start-up measurement's cold and warm processes also check
+the compiled step's cold notice (printed once, with an empty numba cache; a warm run is silent),
+so the suite compiles the fused step from nothing only once.
 """
 
 import importlib.util
 import json
+import subprocess
 import sys
 from dataclasses import asdict
+from types import SimpleNamespace
 
 import pytest
 
 from benchmarks import envs, run
+from benchmarks import targets as target_runs
 from benchmarks.common import SMOKE, Unavailable, optional_import
+from splitcbf_env.fused.step import COMPILING
 
 
 def _has(module: str) -> bool:
@@ -28,7 +34,14 @@ def _check(section: dict, key: str, installed: bool) -> None:
         assert "unavailable" in section, section
 
 
-def test_smoke_benchmark_writes_expected_json(tmp_path, capsys):
+def test_smoke_benchmark_writes_expected_json(tmp_path, capsys, monkeypatch):
+    started = []  # the start-up measurement's processes: the only ones of benchmarks.targets
+
+    def record(*args, check, **kwargs):
+        started.append(subprocess.run(*args, check=check, **kwargs))
+        return started[-1]
+
+    monkeypatch.setattr(target_runs, "subprocess", SimpleNamespace(run=record))
     out = tmp_path / "results.json"
     run.main(["--smoke", "--out", str(out)])
     assert "measurement" in capsys.readouterr().out
@@ -67,6 +80,8 @@ def test_smoke_benchmark_writes_expected_json(tmp_path, capsys):
     assert set(targets["ring"]) == {"10", "40"}
     assert all(isinstance(r["ms_per_step"], float) for r in targets["ring"].values())
     assert {"cold_seconds", "warm_seconds"} <= set(targets["startup"])
+    notice = f"splitcbf-env: compiling {COMPILING} (once per install)\n"
+    assert [proc.stderr for proc in started] == [notice, ""]  # cold, then warm
 
     row_keys = {"measurement", "ours", "baseline", "ratio", "target", "met"}
     assert data["table"] and all(set(row) == row_keys for row in data["table"])

@@ -2,6 +2,8 @@
 
 Tests run as root, which ignores permission bits, so unwritable locations are made by putting a
 regular file where numba needs a folder (a folder cannot be made under a file, not even by root).
+The fused step's own cold notice is checked by the benchmark smoke test (tests/test_benchmarks.py),
+whose start-up measurement already compiles it from an empty cache.
 """
 
 import os
@@ -10,10 +12,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-import pytest
-
 from splitcbf_env.core import compiled
-from splitcbf_env.fused.step import COMPILING
 
 ROOT = Path(__file__).resolve().parents[1]
 NO_CACHE = "no writable numba cache"
@@ -101,15 +100,3 @@ def test_the_first_compile_is_announced_once_per_cache(tmp_path):
     (tmp_path / "tiny.py").write_text(_TINY + "\n# edited: the cached code is stale\n")
     stale = _run(code, tmp_path, NUMBA_CACHE_DIR=str(tmp_path / "cache"))
     assert "compiling the tiny kernel" in stale.stderr
-
-
-@pytest.mark.slow
-def test_the_fused_step_announces_its_cold_compile(tmp_path):
-    """The env's first fused step with an empty cache prints the notice; a warm run does not."""
-    code = (
-        "import numpy as np, splitcbf_env\n"
-        "env = splitcbf_env.BatchedEnv('paper_s1', 1, engine='fused'); env.reset(seed=0)\n"
-        "env.step(np.zeros((1, 5, 2))); env.step(np.zeros((1, 5, 2)))\n"
-    )
-    notice = f"splitcbf-env: compiling {COMPILING} (once per install)\n"
-    assert _cold_then_warm(code, tmp_path) == (notice, "")

@@ -5,6 +5,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from test_families import family_run
 
 from splitcbf_env import families
 from splitcbf_env.cli import main
@@ -159,7 +160,7 @@ def test_all_failed_gives_early_warning_and_no_share():
 def test_handover_after_failure(seed):
     """Seeds where a trailing robot is blocked by the failed one: robot 1 takes over."""
     s = families.failure(seed)
-    traj, summary = simulate(s)
+    traj, summary = family_run(families.failure, seed, "handover")
     k = int(np.argmax(traj.failed[:, 0]))
     assert len(s.robots) >= 3 and traj.alpha[k - 1, 0].argmax() == 0
     trailing = np.linalg.norm(traj.x[k:, 2] - traj.x[k:, 0], axis=-1) - 20.0
@@ -173,7 +174,7 @@ def test_handover_after_failure(seed):
 def test_failure_family_meets_deadlines():
     met, collisions = 0, 0
     for seed in range(20):
-        _, summary = simulate(families.failure(seed))
+        _, summary = family_run(families.failure, seed, "handover")
         met += all(t["satisfied"] for t in summary["tasks"])
         collisions += summary["robot_collisions"] + summary["obstacle_collisions"]
     assert met >= 18 and collisions == 0

@@ -1,5 +1,7 @@
 """Seeded scenario families (docs/model.md §3 "Hand-over"): the default protocol's success rates."""
 
+import functools
+
 import numpy as np
 import pytest
 
@@ -9,11 +11,17 @@ from splitcbf_env.simulate import simulate
 pytestmark = pytest.mark.slow
 
 
+@functools.cache
+def family_run(family, seed, protocol):
+    """``simulate`` of one family scenario, once per test process (tests/test_failures.py reads
+    the same runs of the failure family); the callers only read the result."""
+    return simulate(family(seed, protocol))
+
+
 def outcomes(family, protocol, seeds):
     met, collisions = [], 0
     for seed in seeds:
-        scenario = family(seed, protocol)
-        _, summary = simulate(scenario)
+        _, summary = family_run(family, seed, protocol)
         met.append(all(t["satisfied"] for t in summary["tasks"]))
         for task in summary["tasks"]:  # the margin is lost only where a deadline row was relaxed
             assert task["margin_met"] is not False or task["deadline_relaxed_steps"] > 0

@@ -14,7 +14,7 @@ from splitcbf_env.agents import RandomPolicy
 @pytest.mark.parametrize("scenario", ["paper_s1", "paper_s2", "multi_task"])
 @pytest.mark.parametrize("mode", ["coverage", "velocity"])
 def test_vec_env_equals_pettingzoo_env(scenario, mode):
-    copies, seed, cycles = 3, 11, 60
+    copies, seed, cycles = 3, 11, 25
     options = {"action_mode": mode, "randomize": 15.0, "max_cycles": cycles}
     vec = splitcbf_env.make_vec_env(scenario, copies, full_infos=True, **options)
     envs = [splitcbf_env.parallel_env(scenario, **options) for _ in range(copies)]

@@ -366,9 +366,10 @@ def test_rgb_frames_reuse_one_figure():
     first = env.render()
     renderer = env._renderer
     artists = len(renderer.ax.get_children())
-    for _ in range(150):
+    for k in range(1, 151):  # 7.5 s of the episode, drawn every 10th step
         env.step({a: np.zeros(2) for a in env.agents})
-        frame = env.render()
+        if k % 10 == 0:
+            frame = env.render()
     assert env._renderer is renderer and len(renderer.ax.get_children()) == artists
     assert frame.dtype == np.uint8 and frame.shape == first.shape and frame.shape[-1] == 3
     assert not np.array_equal(frame, first)

@@ -70,8 +70,8 @@ class Sizes:
         vec_envs: numbers of batched envs; robots: robot counts of the scaling sweep.
         scaling_steps: world steps timed per robot count.
         memory_envs, memory_steps: batch size and steps of the memory measurement.
-        ring_robots, ring_steps: robot counts and timed steps of the ring scaling (the first
-            count is the reference of the ratio, the last the one compared with it).
+        ring_robots, ring_steps: robot counts and timed steps of the ring scaling (each count
+            is compared with the one before it).
         ppo_timesteps: robot-steps of the PPO run (rounded up to whole rollouts by SB3).
     """
 
@@ -85,7 +85,7 @@ class Sizes:
     scaling_steps: int
     memory_envs: int
     memory_steps: int
-    ring_robots: tuple[int, ...] = (100, 1000)
+    ring_robots: tuple[int, ...] = (100, 1000, 10_000)
     ring_steps: int = 20
     ppo_timesteps: int = 3 * 128 * 128
 

@@ -10,6 +10,7 @@ quadprog) or function is missing is recorded as ``{"unavailable": reason}``.
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import os
 import shlex
@@ -48,7 +49,9 @@ STEP_TARGET_N = 100
 VELOCITY_TARGET = 3.0  # single env, velocity mode, against MPE2
 VEC_TARGET = 4.0  # make_vec_env B=1024 against VMAS
 PPO_SHARE_TARGET = 0.15  # share of PPO's wall time inside the VecEnv
-RING_TARGET = 12.0  # cost per step at N=1000 over N=100
+RING_TARGET = 12.0  # cost per step at 10x the robots (N=1000 over N=100, N=10000 over N=1000)
+RING_LARGE_N = 10_000
+RING_LARGE_MS = 25.0  # ms per env step of the ring with RING_LARGE_N robots
 NOTES = {
     "qp": "solve_exact on the whole batch (median of repeats / P); the qpsolvers backend "
     "(solve_qpsolvers, its defaults: OSQP eps 1e-9 + polishing) once on the first `subset` "
@@ -70,8 +73,8 @@ NOTES = {
     "(the BatchedEnv alone) imports no torch.",
     "targets": "velocity: parallel_env paper_s1 action_mode=velocity, zero actions; ppo: SB3 "
     "PPO n_steps=128 batch_size=2048 on make_vec_env('search', 32), share of learn() inside "
-    "reset/step_wait; ring: BatchedEnv B=1 velocity mode, robots 30 apart on a ring around one "
-    "task, sensing 60, full env step; startup: fresh process, import to first step, empty "
+    "reset/step_wait; ring: BatchedEnv B=1 velocity mode (the default engine: fused at every N), "
+    "robots 30 apart on a ring around one task, sensing 60, full env step; startup: fresh process, import to first step, empty "
     "NUMBA_CACHE_DIR then the same directory again.",
 }
 
@@ -292,16 +295,30 @@ def _target_rows(targets: dict[str, Any]) -> list[Row]:
         )
     )
     ring = targets["ring"]
-    small, large = ring[min(ring, key=int)], ring[max(ring, key=int)]
-    ratio = large["ms_per_step"] / small["ms_per_step"]
+    sizes = sorted(ring, key=int)
+    for a, b in itertools.pairwise(sizes):
+        small, large = ring[a], ring[b]
+        ratio = large["ms_per_step"] / small["ms_per_step"]
+        rows.append(
+            Row(
+                f"ms/step ring N={large['robots']} vs N={small['robots']} (BatchedEnv, sensing 60)",
+                _num(large["ms_per_step"]),
+                _num(small["ms_per_step"]),
+                f"{ratio:.3g}x slower",
+                f"<= {RING_TARGET:g}x",
+                ratio <= RING_TARGET,
+            )
+        )
+    largest = ring[sizes[-1]]
+    at_target = largest["robots"] == RING_LARGE_N
     rows.append(
         Row(
-            f"ms/step ring N={large['robots']} vs N={small['robots']} (BatchedEnv, sensing 60)",
-            _num(large["ms_per_step"]),
-            _num(small["ms_per_step"]),
-            f"{ratio:.3g}x slower",
-            f"<= {RING_TARGET:g}x",
-            ratio <= RING_TARGET,
+            f"ms/step ring N={largest['robots']} (BatchedEnv, sensing 60)",
+            _num(largest["ms_per_step"]),
+            "-",
+            "-",
+            f"<= {RING_LARGE_MS:g} ms" if at_target else "",
+            largest["ms_per_step"] <= RING_LARGE_MS if at_target else None,
         )
     )
     boot = targets["startup"]

@@ -116,16 +116,34 @@ def test_team_rewards_and_observation_slots_agree() -> None:
 
 
 def test_large_team_agrees_with_the_grid_path() -> None:
-    """70 robots: the dense compiled loops against the reference path's grid."""
+    """70 robots: the compiled step's grid against the reference path's grid."""
     base = load_scenario("paper_s1")
     robots = tuple(
         replace(base.robots[0], position=(60.0 * (i % 10) - 270.0, 60.0 * (i // 10) - 200.0))
         for i in range(70)
     )
     big = replace(base, robots=robots, connectivity=None)
-    auto = BatchedEnv(big, 1)
-    assert auto.engine == "reference"  # auto leaves large teams on the grid path
+    assert BatchedEnv(big, 1).engine == "fused"  # auto: any team size
     _episodes(big, copies=2, steps=40, action_mode="velocity")
+
+
+def test_a_team_of_250_with_limited_communication_agrees() -> None:
+    """250 robots (a lattice wider than the sensing range, three far outliers) with range and
+    dropout: sparse links, robot rows, contacts and teammate slots (rings and the dense
+    fallback) through the compiled grid against the numpy engine."""
+    base = load_scenario("paper_s1")
+    spots = [(45.0 * (i % 25) - 300.0, 45.0 * (i // 25) - 100.0) for i in range(247)]
+    spots += [(3000.0, 0.0), (-2500.0, 1800.0), (3000.0, 5.0)]
+    robots = tuple(replace(base.robots[0], position=p, radius=12.0) for p in spots)
+    big = replace(
+        base,
+        robots=robots,
+        connectivity=None,
+        sensing=replace(base.sensing, range=40.0),
+        communication=Communication(range=110.0, dropout=0.2),
+    )
+    assert BatchedEnv(big, 1).engine == "fused"
+    _episodes(big, copies=2, steps=15, randomize=8.0, action_mode="velocity")
 
 
 def test_threaded_batches_agree(monkeypatch: pytest.MonkeyPatch) -> None:

@@ -62,11 +62,15 @@ def _check(world, consts, state, u, ref=None, ref_out=None, where=""):
     new, out = _kernel(consts, state, u)
     # single integrators: bit for bit (+ - * / sqrt, sorts and sums in numpy's order); unicycles
     # to 1e-12: numpy's SIMD arctan2 and tan differ from libm's by an ulp, and a unicycle's u is
-    # (p[k+1] - p[k]) / dt, which turns an ulp of p into ulp(p) / dt (1e-12 at |p| ~ 300)
+    # (p[k+1] - p[k]) / dt, which turns an ulp of p into ulp(p) / dt (1e-12 at |p| ~ 300);
+    # the local protocol's shares to 1e-12: a robot's sum over its links is sequential, numpy's
+    # over the dense row pairwise (an ulp apart, far below eq. 10's switch tolerance)
     uni = bool(np.any(world.unicycle))
     atol, rtol = (1e-12, 1e-12) if uni else (0.0, 0.0)
+    local = 1e-12 if world.scenario.communication is not None else atol
     for f in FLOAT_FIELDS:
-        np.testing.assert_allclose(getattr(new, f), getattr(ref, f), 0, atol, err_msg=where + f)
+        tol = max(atol, local) if f in ("alpha", "held") else atol
+        np.testing.assert_allclose(getattr(new, f), getattr(ref, f), 0, tol, err_msg=where + f)
     for f in (*EXACT_FIELDS, "link_seed"):
         np.testing.assert_array_equal(getattr(new, f), getattr(ref, f), err_msg=where + f)
     np.testing.assert_allclose(out.u, motion.u, rtol, atol, err_msg=where + "u")

@@ -149,7 +149,7 @@ class BatchedEnv:
         self._cycles: np.ndarray = np.zeros(num_envs, dtype=np.int64)
         self._info: dict[str, np.ndarray] = {}
         self._fused: FusedStep | None = None
-        if self.options.fused(self.n_robots):
+        if self.options.fused():
             from ..fused.step import FusedStep  # compiles (or loads from the cache) on first use
 
             self._fused = FusedStep(

@@ -6,7 +6,6 @@ import math
 from dataclasses import dataclass, field
 
 from ..config import check_randomize
-from ..core.neighbours import GRID_MIN_ROBOTS
 from ..core.observations import ObservationConfig
 from ..core.rewards import RewardConfig
 from ..safety.backend import FilterBackend
@@ -62,13 +61,12 @@ class EnvOptions:
                 " (use engine='reference' or 'auto')"
             )
 
-    def fused(self, n_robots: int) -> bool:
-        """Whether a team of ``n_robots`` steps through the fused engine.
+    def fused(self) -> bool:
+        """Whether the env steps through the fused engine.
 
-        ``auto``: with the exact backend and fewer than
-        :data:`~splitcbf_env.core.neighbours.GRID_MIN_ROBOTS` robots (larger teams take the
-        reference path, whose pairwise work goes through the grid).
+        ``auto``: with the exact backend, for any team size (the compiled step's pairwise work
+        goes through its grid, :mod:`splitcbf_env.fused.grid`).
         """
         if self.engine == "auto":
-            return self.backend.name == "exact" and n_robots < GRID_MIN_ROBOTS
+            return self.backend.name == "exact"
         return self.engine == "fused"

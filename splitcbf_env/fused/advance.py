@@ -5,9 +5,11 @@ and :func:`~splitcbf_env.engine.advance` compute for the whole batch: the exact 
 integrators and unicycles (docs/model.md §1, §9.4), the outcome rules and events (§8, §9.1, §9.3)
 and one step of the splitting protocol, global (eq. 9-10, §3) or over the links of the step
 (§9.2). Every operation follows the numpy path's order, so the numbers agree bit for bit (both
-engines take the unicycles' ``tan`` and ``atan2`` from the C library, ``core/libm.py``).
-Sums over robots replicate ``np.sum``'s pairwise summation (:func:`.sums.np_sum`), sums over the
-second-to-last axis are sequential, as numpy's are.
+engines take the unicycles' ``tan`` and ``atan2`` from the C library, ``core/libm.py``), except
+the local protocol's sums over a robot's links (sequential, :func:`_split_local`). Sums over
+robots replicate ``np.sum``'s pairwise summation (:func:`.sums.np_sum`), sums over the
+second-to-last axis are sequential, as numpy's are. Pairwise work (contacts, links) runs over
+the grid's neighbours (:mod:`.grid`).
 """
 
 from __future__ import annotations
@@ -17,7 +19,8 @@ import numpy as np
 from ..core.communication import _GOLDEN, _MUL1, _MUL2  # the link draws' splitmix64 constants
 from ..core.compiled import kernel
 from ..core.splitting import SHARE_TOL
-from ..types import BoolArray, FloatArray
+from ..types import BoolArray, FloatArray, IntArray
+from .grid import neighbours
 from .layout import Consts, State, Step
 from .sums import np_sum
 
@@ -165,13 +168,17 @@ def _events(c: Consts, s: State, e: int, t: float, out: Step, new: State) -> Non
         out.detected[e, q] = near and not was_detected[q]
     o_centre, o_velocity, o_radius = c.obstacle_center, c.obstacle_velocity, c.obstacle_radius
     collision = out.collision[e]
+    rmax = 0.0
+    for i in range(n):
+        rmax = max(rmax, radius[i])
+    start, nbr = neighbours(x, 2.0 * rmax)  # a contact needs |x_i - x_j| < r_i + r_j
     for i in range(n):
         x0, x1 = x[i, 0], x[i, 1]
         hit = False
-        for j in range(n):
-            if j != i:
-                d0, d1 = x0 - x[j, 0], x1 - x[j, 1]
-                hit = hit or np.sqrt(d0 * d0 + d1 * d1) - (radius[i] + radius[j]) < 0.0
+        for q in range(start[i], start[i + 1]):
+            j = nbr[q]
+            d0, d1 = x0 - x[j, 0], x1 - x[j, 1]
+            hit = hit or np.sqrt(d0 * d0 + d1 * d1) - (radius[i] + radius[j]) < 0.0
         for k in range(o_radius.shape[0]):
             d0 = x0 - (o_centre[k, 0] + o_velocity[k, 0] * t)
             d1 = x1 - (o_centre[k, 1] + o_velocity[k, 1] * t)
@@ -310,33 +317,56 @@ def _splitmix(z: np.uint64) -> np.uint64:
 
 @kernel(error_model="numpy")
 def _links(
-    x: FloatArray, seed: int, k: int, comm_range: float, dropout: float, link: BoolArray
-) -> None:
+    x: FloatArray, seed: int, k: int, comm_range: float, dropout: float
+) -> tuple[IntArray, IntArray]:
     """Who hears whom at centres ``x`` at step k (docs/model.md §9.2), as
     ``core.communication.links``: within range, and the pair's counter-based draw (splitmix64
-    of seed, step and pair) at least the dropout; symmetric, no self link."""
+    of seed, step and pair i * N + j, i < j) at least the dropout; symmetric, no self link.
+
+    Returns CSR ``start`` ``(N + 1,)`` and ``nbr``: robot i hears ``nbr[start[i]:start[i + 1]]``
+    (ascending). With a range the candidates are the grid's neighbours within it
+    (:func:`.grid.neighbours`); without one every pair is a candidate (the dropout alone thins
+    the graph).
+    """
     n = x.shape[0]
     ranged = comm_range < np.inf
+    if ranged:
+        near_start, near = neighbours(x, comm_range)
+    else:
+        near_start = np.arange(n + 1) * (n - 1)
+        near = np.empty(n * (n - 1), dtype=np.int64)
+        for i in range(n):
+            for j in range(n - 1):
+                near[i * (n - 1) + j] = j if j < i else j + 1
     r2 = comm_range * comm_range
     base = _splitmix(_splitmix(np.uint64(seed)) ^ np.uint64(k))
+    start = np.empty(n + 1, dtype=np.int64)
+    nbr = np.empty(near.shape[0], dtype=np.int64)
+    top = 0
     for i in range(n):
-        link[i, i] = False
-        for j in range(i + 1, n):
+        start[i] = top
+        for q in range(near_start[i], near_start[i + 1]):
+            j = near[q]
             d0, d1 = x[i, 0] - x[j, 0], x[i, 1] - x[j, 1]
             up = not ranged or d0 * d0 + d1 * d1 <= r2
             if dropout > 0.0:
-                z = _splitmix(base ^ np.uint64(i * n + j))
+                z = _splitmix(base ^ np.uint64(min(i, j) * n + max(i, j)))
                 up = up and float(z >> np.uint64(11)) * 2.0**-53 >= dropout
-            link[i, j] = link[j, i] = up
+            if up:
+                nbr[top] = j
+                top += 1
+    start[n] = top
+    return start, nbr[:top]
 
 
 @kernel(error_model="numpy")
-def _column_sums(a: FloatArray, out: FloatArray) -> None:
-    """``np.sum(a, axis=-2)`` of a square ``a``: sequential over the rows, as numpy sums it."""
+def _column_sums(start: IntArray, nbr: IntArray, flow: FloatArray, out: FloatArray) -> None:
+    """``out[j]``: the sum of ``flow`` over the links (i, j), in robot order i, as numpy's
+    ``np.sum(axis=-2)`` of the dense matrix adds them."""
     out.fill(0.0)
-    for i in range(a.shape[0]):
-        for j in range(a.shape[1]):
-            out[j] += a[i, j]
+    for i in range(start.shape[0] - 1):
+        for q in range(start[i], start[i + 1]):
+            out[nbr[q]] += flow[q]
 
 
 @kernel(error_model="numpy")
@@ -360,11 +390,16 @@ def _split_local(
 ) -> None:
     """The splitting protocol over the links of step k (docs/model.md §9.2), as
     ``core.splitting.update_alpha_local`` (exchange, hand-off, floor) for one copy, then alpha
-    and held zeroed for tasks no longer pending (``engine._update_coefficients``)."""
+    and held zeroed for tasks no longer pending (``engine._update_coefficients``).
+
+    Every pass runs over the links (:func:`_links`), so a step costs about N times the robots
+    a robot hears. Column sums add in robot order, as numpy's; a robot's sum over its links is
+    sequential (numpy's pairwise sum of the dense row rounds differently, by far less than
+    eq. 10's switch tolerance ``SHARE_TOL``).
+    """
     m, n = h_new.shape
-    link = np.empty((n, n), np.bool_)
-    _links(x, seed, k, comm_range, dropout, link)
-    flow = np.empty((n, n))
+    start, nbr = _links(x, seed, k, comm_range, dropout)
+    flow = np.empty(nbr.shape[0])  # one entry per link (i, nbr[q])
     serve, gamma = np.empty(n, np.bool_), np.empty(n, np.bool_)
     work = np.empty((9, n))
     floor, weight, outflow, scale, alpha = work[0], work[1], work[2], work[3], work[4]
@@ -378,38 +413,41 @@ def _split_local(
             serve[i] = pending and h[i] >= 0.0 and not failed[i]
         for i in range(n):  # local_floor: rank among the serving robots i hears
             rank = 0
-            for j in range(n):
-                ahead = h[j] > h[i] or (h[j] == h[i] and j < i)
-                rank += link[i, j] and serve[j] and ahead
+            for q in range(start[i], start[i + 1]):
+                j = nbr[q]
+                rank += serve[j] and (h[j] > h[i] or (h[j] == h[i] and j < i))
             floor[i] = floor_share if serve[i] and rank < 2 else 0.0
             a = alpha_old[mm, i]
             gamma[i] = a > SHARE_TOL and a < 1.0 and serve[i]
             weight[i] = a * h[i]
         outflow.fill(0.0)
         for i in range(n):  # 1. exchange
-            for j in range(n):
-                both = link[i, j] and gamma[i] and gamma[j]
-                flow[i, j] = rate * (weight[i] - weight[j]) if both else 0.0
-                outflow[j] += _maximum(flow[i, j], 0.0)
+            for q in range(start[i], start[i + 1]):
+                j = nbr[q]
+                flow[q] = rate * (weight[i] - weight[j]) if gamma[i] and gamma[j] else 0.0
+                outflow[j] += _maximum(flow[q], 0.0)
         for j in range(n):
             spare = _maximum(alpha_old[mm, j] - floor[j], 0.0)
             scale[j] = _minimum(1.0, spare / outflow[j] if outflow[j] > 0.0 else 1.0)
         for i in range(n):
-            for j in range(n):
-                f = flow[i, j]
-                flow[i, j] = f * scale[j] if f > 0.0 else f * scale[i]
-            alpha[i] = alpha_old[mm, i] + np_sum(flow[i])
+            total = 0.0
+            for q in range(start[i], start[i + 1]):
+                f = flow[q]
+                flow[q] = f * scale[nbr[q]] if f > 0.0 else f * scale[i]
+                total += flow[q]
+            alpha[i] = alpha_old[mm, i] + total
         for i in range(n):  # 2. hand-off
             give[i] = 0.0 if serve[i] else alpha[i] + held_old[mm, i]
             takers = 0
-            for j in range(n):
-                takers += link[i, j] and serve[j]
+            for q in range(start[i], start[i + 1]):
+                takers += serve[nbr[q]]
             count[i] = takers
             each[i] = give[i] / takers if takers > 0 else 0.0
         col.fill(0.0)
         for i in range(n):
-            for j in range(n):
-                col[j] += (1.0 if link[i, j] and serve[j] else 0.0) * each[i]
+            for q in range(start[i], start[i + 1]):
+                if serve[nbr[q]]:
+                    col[nbr[q]] += each[i]
         for i in range(n):
             alpha[i] = (alpha[i] if serve[i] else 0.0) + col[i]
             held[mm, i] = 0.0 if count[i] > 0 else give[i]
@@ -417,20 +455,24 @@ def _split_local(
             surplus[i] = _maximum(alpha[i] - floor[i], 0.0) if serve[i] else 0.0
         for i in range(n):
             deficit = _maximum(floor[i] - alpha[i], 0.0)
-            for j in range(n):
-                flow[i, j] = surplus[j] if link[i, j] else 0.0
-            total = np_sum(flow[i])
+            total = 0.0
+            for q in range(start[i], start[i + 1]):
+                flow[q] = surplus[nbr[q]]
+                total += flow[q]
             share = _minimum(1.0, deficit / total if total > 0.0 else 0.0)
-            for j in range(n):
-                flow[i, j] = flow[i, j] * share
-        _column_sums(flow, col)
-        for j in range(n):
-            grant = _minimum(1.0, surplus[j] / col[j] if col[j] > 0.0 else 1.0)
-            for i in range(n):
-                flow[i, j] = flow[i, j] * grant
-        _column_sums(flow, col)
+            for q in range(start[i], start[i + 1]):
+                flow[q] = flow[q] * share
+        _column_sums(start, nbr, flow, col)
+        for j in range(n):  # each robot's grant of its surplus, kept in ``scale``
+            scale[j] = _minimum(1.0, surplus[j] / col[j] if col[j] > 0.0 else 1.0)
+        for q in range(nbr.shape[0]):
+            flow[q] = flow[q] * scale[nbr[q]]
+        _column_sums(start, nbr, flow, col)
         for i in range(n):
-            a = _clip(alpha[i] + np_sum(flow[i]) - col[i], 0.0, 1.0)
+            total = 0.0
+            for q in range(start[i], start[i + 1]):
+                total += flow[q]
+            a = _clip(alpha[i] + total - col[i], 0.0, 1.0)
             alpha_new[mm, i] = a if pending else 0.0
             if not pending:
                 held[mm, i] = 0.0

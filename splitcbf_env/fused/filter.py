@@ -19,6 +19,7 @@ from ..core.compiled import kernel
 from ..safety.exact import _BISECTIONS, FEAS_TOL, _project_one
 from ..safety.problem import FilterStatus, RowKind
 from ..types import BoolArray, FloatArray, IntArray
+from .grid import neighbours
 from .layout import Consts, State, Step
 
 __all__ = ["filter_copy"]
@@ -247,7 +248,8 @@ def filter_copy(c: Consts, s: State, e: int, out: Step) -> None:
     Each robot's rows G u <= b (eq. 17, docs/model.md §4, §9) come in ``assemble``'s order:
     obstacles, robots, connectivity, the input polygon, deadlines. They are built in this
     function's own loop: a helper taking the named tuples would pay their reference counts
-    at every call.
+    at every call. The robot rows come from the grid's neighbours within the sensing range plus
+    the largest radius (:func:`.grid.neighbours`), in ascending index order as the dense loop.
     """
     n, n_tasks, n_obs = c.radius.shape[0], c.deadline.shape[0], c.obstacle_radius.shape[0]
     x, heading, alpha, failed, t = s.x[e], s.heading[e], s.alpha[e], s.failed[e], s.t[e]
@@ -266,7 +268,14 @@ def filter_copy(c: Consts, s: State, e: int, out: Step) -> None:
     for k in range(n_obs):
         obs[k, 0] = c.obstacle_center[k, 0] + c.obstacle_velocity[k, 0] * t
         obs[k, 1] = c.obstacle_center[k, 1] + c.obstacle_velocity[k, 1] * t
-    width = n_obs + n + 1 + 6 + n_tasks
+    rmax = 0.0
+    for i in range(n):
+        rmax = max(rmax, c.radius[i])
+    start, nbr = neighbours(x, c.sense + rmax)
+    degree = 0
+    for i in range(n):
+        degree = max(degree, start[i + 1] - start[i])
+    width = n_obs + degree + 1 + 6 + n_tasks
     rows, levels = np.empty((width, 4)), np.empty(width, dtype=np.int64)
     kind, index = np.empty(width, dtype=np.int64), np.empty(width, dtype=np.int64)
     normals, work = np.empty((width, 2)), np.empty((3, width))
@@ -293,9 +302,8 @@ def filter_copy(c: Consts, s: State, e: int, out: Step) -> None:
                 rows[count, 2], rows[count, 3] = _kappa(code, gain, h) + h_t, 1.0
                 kind[count], index[count], levels[count] = _OBSTACLE, k, _LEVEL_OBSTACLE
                 count += 1
-            for j in range(n):  # kappa(h) / 2, in full against a failed robot (§9.1)
-                if j == i:
-                    continue
+            for q in range(start[i], start[i + 1]):  # kappa(h) / 2, in full if j failed (§9.1)
+                j = nbr[q]
                 cx, cy = x[i, 0] - x[j, 0], x[i, 1] - x[j, 1]
                 gap = np.sqrt(cx * cx + cy * cy) - (rad_i + c.radius[j])
                 if not gap + rad_i <= sense:

@@ -20,10 +20,13 @@ import numpy as np
 from ..core.compiled import kernel
 from ..types import FloatArray, IntArray
 
-__all__ = ["MARGIN", "Grid", "build", "neighbours", "ring"]
+__all__ = ["DENSE_MAX", "MARGIN", "Grid", "build", "neighbours", "ring"]
 
 MARGIN = 1e-9
 """Relative widening of a reach: the pairs listed are a superset of those within it."""
+
+DENSE_MAX = 16
+"""Teams up to this size are listed pair by pair (cells cost more than they save)."""
 
 _MAX_CELLS = 1 << 20  # cells per axis at most (coarser cells for very spread teams)
 _OUTSIDE = -1  # the key of a robot with a non-finite position
@@ -122,21 +125,33 @@ def ring(g: Grid, i: int, r: int, buf: IntArray, count: int) -> int:
 
 @kernel()
 def neighbours(x: FloatArray, reach: float) -> tuple[IntArray, IntArray]:
-    """Every robot's neighbours within ``reach`` of positions ``x`` ``(N, 2)``, as CSR.
+    """Every robot's neighbours within a finite ``reach`` of positions ``x`` ``(N, 2)``, as CSR.
 
     Returns ``start`` ``(N + 1,)`` and ``nbr``: robot i's neighbours are
     ``nbr[start[i]:start[i + 1]]``, in ascending order, every j != i with
-    ``|x_i - x_j|^2 <= reach^2`` and possibly some up to a relative 1e-9 beyond.
+    ``|x_i - x_j|^2 <= reach^2`` and possibly some up to a relative 1e-9 beyond. Small teams
+    (up to :data:`DENSE_MAX` robots) are compared pair by pair, without cells.
     """
     n = x.shape[0]
+    reach2 = reach * reach * (1.0 + MARGIN)
+    start = np.empty(n + 1, dtype=np.int64)
+    start[0] = 0
+    if n <= DENSE_MAX:
+        nbr = np.empty(max(1, n * (n - 1)), dtype=np.int64)
+        for i in range(n):
+            top = start[i]
+            for j in range(n):
+                ex, ey = x[i, 0] - x[j, 0], x[i, 1] - x[j, 1]
+                if j != i and ex * ex + ey * ey <= reach2:
+                    nbr[top] = j
+                    top += 1
+            start[i + 1] = top
+        return start, nbr[: start[n]]
     g = build(x, reach)
     span = reach * (1.0 + MARGIN) / g.cell  # cells a pair within reach can be apart
     w = max(1, math.ceil(span)) if span < g.nx + g.ny else g.nx + g.ny
-    reach2 = reach * reach * (1.0 + MARGIN)
-    start = np.empty(n + 1, dtype=np.int64)
-    nbr = np.empty(max(16, 8 * n), dtype=np.int64)
+    nbr = np.empty(8 * n, dtype=np.int64)
     cand = np.empty(n, dtype=np.int64)
-    start[0] = 0
     for i in range(n):
         count = 0
         key = g.keys[i]

@@ -30,6 +30,7 @@ import numpy as np
 
 from ..core.compiled import kernel
 from ..types import FloatArray, IntArray
+from .grid import DENSE_MAX, Grid, build, ring
 from .layout import Consts, State, Step
 from .sums import pairwise_sum
 
@@ -55,16 +56,17 @@ def _keep(best: FloatArray, k: int, count: int, d: float, j: int) -> int:
     """Insert entry ``j`` at distance ``d`` into the ``count`` sorted nearest; the new count.
 
     ``best`` rows are (distance, index); the list keeps the ``k`` (>= 1) smallest distances,
-    ties in index order (entries arrive by increasing index), as a stable argsort orders them.
+    ties in index order (in any order of arrival), as a stable argsort orders them.
     """
     if count == k:
-        if not d < best[k - 1, 0]:
+        last_d, last_j = best[k - 1, 0], best[k - 1, 1]
+        if not (d < last_d or (d == last_d and j < last_j)):
             return count
         pos = k - 1
     else:
         pos = count
         count += 1
-    while pos > 0 and best[pos - 1, 0] > d:
+    while pos > 0 and (best[pos - 1, 0] > d or (best[pos - 1, 0] == d and best[pos - 1, 1] > j)):
         best[pos, 0], best[pos, 1] = best[pos - 1, 0], best[pos - 1, 1]
         pos -= 1
     best[pos, 0], best[pos, 1] = d, j
@@ -162,13 +164,66 @@ def _nearest(
     return start + (width + 1) * slots
 
 
+@kernel(error_model="numpy")
+def _mates(
+    g: Grid, x: FloatArray, i: int, scale: float, k: int, best: FloatArray, cand: IntArray
+) -> int:
+    """Robot i's ``k`` (>= 1) nearest teammates at any distance, into ``best``; their count.
+
+    Distances are squared and over L, ties to the lower index (the dense argsort's order). The
+    grid's rings around robot i are searched until no robot not yet seen can be nearer than
+    the k-th (exact), or, past about N cells or in a team of at most
+    :data:`~splitcbf_env.fused.grid.DENSE_MAX`, every robot is compared.
+    """
+    n = x.shape[0]
+    x0, x1 = x[i, 0], x[i, 1]
+    if not (math.isfinite(x0) and math.isfinite(x1)):
+        return 0  # no teammate is at a finite distance
+    r, count = 0, 0
+    while n > DENSE_MAX and (2 * r + 1) * (2 * r + 1) <= 4 * n:
+        found = ring(g, i, r, cand, 0)
+        for q in range(found):
+            j = cand[q]
+            dx, dy = (x[j, 0] - x0) / scale, (x[j, 1] - x1) / scale
+            d = dx * dx + dy * dy
+            if j != i and math.isfinite(d):
+                count = _keep(best, k, count, d, j)
+        seen = (r - 0.01) * g.cell / scale  # every robot not yet seen is farther
+        if (count == k and r > 0 and best[k - 1, 0] < seen * seen) or r >= g.nx + g.ny:
+            return count
+        r += 1
+    count = 0
+    for j in range(n):
+        dx, dy = (x[j, 0] - x0) / scale, (x[j, 1] - x1) / scale
+        d = dx * dx + dy * dy
+        if j != i and math.isfinite(d):
+            count = _keep(best, k, count, d, j)
+    return count
+
+
 @kernel(inline="always", error_model="numpy")
-def _mate_rows(x: FloatArray, i: int, scale: float, rows: FloatArray) -> None:
-    """Teammates relative to robot i, over L, at their squared scaled distance (any distance)."""
-    for j in range(x.shape[0]):
-        rows[j, 0] = (x[j, 0] - x[i, 0]) / scale
-        rows[j, 1] = (x[j, 1] - x[i, 1]) / scale
-        rows[j, _DIST] = rows[j, 0] * rows[j, 0] + rows[j, 1] * rows[j, 1] if j != i else np.inf
+def _teammates(
+    x: FloatArray,
+    g: Grid,
+    i: int,
+    scale: float,
+    k: int,
+    obs: np.ndarray,
+    start: int,
+    best: FloatArray,
+    cand: IntArray,
+) -> int:
+    """Robot i's ``k`` teammate slots: (x_j - x_i) / L and a present flag each, padded; the
+    next column."""
+    count = _mates(g, x, i, scale, k, best, cand) if k > 0 else 0
+    col = start
+    for q in range(count):
+        j = int(best[q, 1])
+        col = _put(obs, i, col, (x[j, 0] - x[i, 0]) / scale)
+        col = _put(obs, i, col, (x[j, 1] - x[i, 1]) / scale)
+        col = _put(obs, i, col, 1.0)
+    _pad(obs, i, col, count, k, 3)
+    return start + 3 * k
 
 
 @kernel(inline="always", error_model="numpy")
@@ -231,13 +286,15 @@ def _observe(
     col = _own(x, u, c.v_max, c.frame_center, scale, (c.horizon - t) / c.horizon, obs)
     start = _tasks(x, c.task_center, c.deadline, h, alpha, satisfied, warning, scale, obs, col)
     n, k, p = x.shape[0], radius.shape[0], targets.shape[0]
-    rows = np.empty((max(n, k, p), 4))  # one kind's entries at a time
+    rows = np.empty((max(k, p), 4))  # one kind's entries at a time
     best = np.empty((max(k_mates, k_obstacles, k_targets), 2))  # the nearest so far
+    rmax = 0.0
+    for i in range(n):
+        rmax = max(rmax, c.radius[i])
+    grid, cand = build(x, sense + rmax), np.empty(n, dtype=np.int64)
     for i in range(n):
         x0, x1 = x[i, 0], x[i, 1]
-        if k_mates:
-            _mate_rows(x, i, scale, rows)
-        col = _nearest(rows, n, 2, k_mates, obs, i, start, best)
+        col = _teammates(x, grid, i, scale, k_mates, obs, start, best, cand)
         if k_obstacles:
             _obstacle_rows(centre, velocity, radius, t, x0, x1, scale, sense, rows)
         col = _nearest(rows, k, 3, k_obstacles, obs, i, col, best)

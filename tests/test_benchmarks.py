@@ -115,3 +115,24 @@ def test_an_older_module_name_is_the_fallback():
     assert optional_import("json.no_such_v4", "json.decoder").__name__ == "json.decoder"
     with pytest.raises(Unavailable, match=r"has none of json\.a, json\.b$"):
         optional_import("json.a", "json.b")
+
+
+def test_ring_rows_compare_each_size_with_the_one_before():
+    """Each ring size against the one 10x smaller (<= 12x), the largest at <= 25 ms when 10,000."""
+    ring = {
+        str(n): {"robots": n, "steps": 1, "ms_per_step": ms}
+        for n, ms in ((100, 1.0), (1000, 8.0), (10_000, 130.0))
+    }
+    targets = {
+        "ppo": {"unavailable": "-"},
+        "ring": ring,
+        "startup": {"cold_seconds": 2.0, "warm_seconds": 1.0},
+    }
+    rows = {r.measurement.split(" (")[0]: r for r in run._target_rows(targets)}
+    assert rows["ms/step ring N=1000 vs N=100"].met is True
+    assert rows["ms/step ring N=10000 vs N=1000"].met is False  # 16.25x
+    large = rows["ms/step ring N=10000"]
+    assert (large.target, large.met) == ("<= 25 ms", False)
+    del ring["10000"]
+    rows = {r.measurement.split(" (")[0]: r for r in run._target_rows(targets)}
+    assert rows["ms/step ring N=1000"].met is None  # no target below 10,000 robots

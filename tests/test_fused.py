@@ -133,7 +133,7 @@ def test_a_team_of_250_with_limited_communication_agrees() -> None:
     fallback) through the compiled grid against the numpy engine."""
     base = load_scenario("paper_s1")
     spots = [(45.0 * (i % 25) - 300.0, 45.0 * (i // 25) - 100.0) for i in range(247)]
-    spots += [(3000.0, 0.0), (-2500.0, 1800.0), (3000.0, 5.0)]
+    spots += [(3000.0, 0.0), (-2500.0, 1800.0), (3000.0, 30.0)]
     robots = tuple(replace(base.robots[0], position=p, radius=12.0) for p in spots)
     big = replace(
         base,

@@ -9,21 +9,28 @@ refused. Each call takes the positions the robots are actually at (your dynamics
 disturbances) and the time, updates the task outcomes and the splitting coefficients from them
 (eq. 9-10 with the elapsed time as the Euler step, exactly the scenario's dt when the call comes
 one dt, to rounding, after the previous one; or the call's ``dt``), then solves every robot's QP
-(eq. 19) for ``u_nominal``. The batched environment runs the same functions
-(:mod:`splitcbf_env.engine`) through :meth:`SafetyFilter.step`: one filter implementation.
+(eq. 19) for ``u_nominal``. With the exact backend a call is one compiled call of the env step's
+own kernels (:mod:`splitcbf_env.fused.user`); the full filter result (every robot's rows,
+:attr:`FilterOutput.result`) is built only when it is read.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
+from functools import cache
 from pathlib import Path
 
 import numpy as np
 
 from .config import Scenario, load_scenario
+from .core.compiled import notify_first_compile
+from .core.observations import ObservationConfig
+from .core.rewards import RewardConfig
 from .core.world import World, WorldState, initial_state, move
-from .engine import StepOutput, advance, filter_velocities, step
+from .engine import StepOutput, advance, check_input, filter_velocities, step
 from .errors import UsageError
+from .fused.layout import State, Step, allocate, pack, to_state, to_world_state
 from .safety.backend import FilterBackend
 from .safety.problem import FilterResult
 from .types import FloatArray, IntArray
@@ -42,8 +49,8 @@ class FilterOutput:
         u_unicycle: for unicycles the inputs (v, omega) ``(B, N, 2)`` that move the look-ahead
             point by ``dt * u`` over the scenario's dt (docs/dynamics.md); NaN for single
             integrators.
-        result: the full :class:`~splitcbf_env.safety.problem.FilterResult` (rows, slacks).
         state: the world state the filter keeps (task outcomes, coefficients).
+    ``result`` (a property): the full filter result, built when first read.
     """
 
     u: FloatArray
@@ -52,8 +59,14 @@ class FilterOutput:
     slack: FloatArray
     alpha: FloatArray
     h: FloatArray
-    result: FilterResult
     state: WorldState
+    _full: Callable[[], FilterResult]
+
+    @property
+    def result(self) -> FilterResult:
+        """The full :class:`~splitcbf_env.safety.problem.FilterResult` (rows, slacks), flat over
+        ``B * N`` robots; built on first read (the call itself needs only the velocities)."""
+        return self._full()
 
 
 def _real(name: str, value: object) -> FloatArray:
@@ -131,6 +144,7 @@ class SafetyFilter:
         self.world = World.from_scenario(load_scenario(scenario))
         self.backend = FilterBackend.coerce(backend)
         self.state: WorldState | None = None
+        self._compiled: _Compiled | None = None
 
     def step(self, state: WorldState, u_ref: FloatArray) -> tuple[WorldState, StepOutput]:
         """One env step from ``state`` (filter, x + dt u, events, coefficients); pure."""
@@ -202,26 +216,18 @@ class SafetyFilter:
         elapsed = times - state.t
         if np.any(elapsed < 0.0):
             raise UsageError(f"time went backwards: t={times.tolist()} after {state.t.tolist()}")
+        euler = None
         if np.any(elapsed > 0.0):
             if step_dt is None:
                 one = self.world.dt
                 euler = np.where(np.abs(elapsed - one) <= 1e-9 * one, one, elapsed)
             else:
                 euler = np.where(elapsed > 0.0, step_dt, 0.0)
-            state, _ = advance(self.world, state, x, theta, times, euler[:, None, None])
-        u, result = filter_velocities(self.world, state, u_nom, self.backend)
-        self.state = state
-        shape = x.shape[:2]
-        out = FilterOutput(
-            u=u,
-            u_unicycle=move(self.world, state, u).u_unicycle,
-            status=result.status.reshape(shape),
-            slack=result.max_slack().reshape(shape),
-            alpha=state.alpha,
-            h=state.h,
-            result=result,
-            state=state,
-        )
+        if self.backend.name == "exact":
+            out = self._compiled_call(state, x, theta, times, euler, u_nom)
+        else:
+            out = self._numpy_call(state, x, theta, times, euler, u_nom)
+        self.state = out.state
         if not single:
             return out
         return FilterOutput(
@@ -231,6 +237,112 @@ class SafetyFilter:
             out.slack[0],
             out.alpha[0],
             out.h[0],
-            result,
-            state,
+            out.state,
+            out._full,
         )
+
+    def _result(self, state: WorldState, u_nom: FloatArray) -> Callable[[], FilterResult]:
+        """The full filter result at ``state`` for ``u_nom``, computed once when first asked."""
+        return cache(lambda: filter_velocities(self.world, state, u_nom, self.backend)[1])
+
+    def _numpy_call(
+        self,
+        state: WorldState,
+        x: FloatArray,
+        theta: FloatArray,
+        times: FloatArray,
+        euler: FloatArray | None,
+        u_nom: FloatArray,
+    ) -> FilterOutput:
+        """A call through the numpy engine (the ``qpsolvers`` and ``off`` backends)."""
+        if euler is not None:
+            state, _ = advance(self.world, state, x, theta, times, euler[:, None, None])
+        u, result = filter_velocities(self.world, state, u_nom, self.backend)
+        shape = x.shape[:2]
+        return FilterOutput(
+            u=u,
+            u_unicycle=move(self.world, state, u).u_unicycle,
+            status=result.status.reshape(shape),
+            slack=result.max_slack().reshape(shape),
+            alpha=state.alpha,
+            h=state.h,
+            state=state,
+            _full=lambda: result,
+        )
+
+    def _compiled_call(
+        self,
+        state: WorldState,
+        x: FloatArray,
+        theta: FloatArray,
+        times: FloatArray,
+        euler: FloatArray | None,
+        u_nom: FloatArray,
+    ) -> FilterOutput:
+        """A call through the compiled kernels (:func:`splitcbf_env.fused.user.filter_at`)."""
+        if self._compiled is None:
+            self._compiled = _Compiled(self.world)
+        new_state, out = self._compiled(state, x, theta, times, euler, u_nom)
+        check_input(out.status, out.u_ref, new_state)
+        return FilterOutput(
+            u=out.u_filter,
+            u_unicycle=out.u_unicycle,
+            status=out.status,
+            slack=out.slack,
+            alpha=new_state.alpha,
+            h=new_state.h,
+            state=new_state,
+            _full=self._result(new_state, u_nom),
+        )
+
+
+class _Compiled:
+    """The compiled call of one world: its constants, and the state arrays it last returned."""
+
+    def __init__(self, world: World) -> None:
+        """Pack the world (the options do not matter to the filter)."""
+        from .fused.user import COMPILING, Entry, filter_at  # compiled (or loaded) on first use
+
+        notify_first_compile(filter_at, COMPILING)
+
+        self.consts = pack(
+            world, velocity_mode=True, observation=ObservationConfig(), reward=RewardConfig()
+        )
+        self.entry = Entry(filter_at)
+        self.typed = filter_at
+        self.mine: tuple[WorldState, State] | None = None
+        self.scratch: State | None = None
+
+    def __call__(
+        self,
+        state: WorldState,
+        x: FloatArray,
+        theta: FloatArray,
+        times: FloatArray,
+        euler: FloatArray | None,
+        u_nom: FloatArray,
+    ) -> tuple[WorldState, Step]:
+        """The state after the call (``state`` itself when no copy's time advanced) and the
+        kernel's outputs."""
+        batch = x.shape[0]
+        new, out = allocate(self.consts, batch)
+        if self.scratch is None or self.scratch.x.shape[0] != batch:
+            self.scratch = allocate(self.consts, batch)[0]
+        out.u_ref[...] = u_nom
+        call: Callable[..., None] = self.typed
+        if self.mine is not None and self.mine[0] is state:  # arrays of the types entry knows
+            s, call = self.mine[1], self.entry
+        else:  # a state the kernels did not write (reset's, or the user's)
+            s = State(*(np.array(a, order="C") for a in to_state(state)))
+        advance = euler is not None
+        args = (
+            np.ascontiguousarray(x),
+            np.ascontiguousarray(theta),
+            times,
+            np.zeros(batch) if euler is None else euler,
+        )
+        call(self.consts, s, *args, advance, out, new, self.scratch)
+        if advance:
+            state, s = to_world_state(new), new
+        self.mine = (state, s)
+        return state, out

@@ -13,12 +13,15 @@ from typing import Any
 import numpy as np
 
 from .config import Scenario, check_randomize
-from .core.nominal import cost_reference, coverage_gradient
+from .core.nominal import cost_reference, coverage_gradient, coverage_velocity
+from .core.observations import ObservationConfig
+from .core.rewards import RewardConfig
 from .core.starts import random_start
 from .core.world import World, WorldState, initial_state
-from .engine import StepOutput
+from .engine import step
+from .envs.options import EnvOptions
 from .errors import UsageError
-from .filter import SafetyFilter
+from .fused.layout import Consts, Step, allocate, pack
 from .safety.backend import FilterBackend
 from .safety.problem import FilterStatus, RowKind
 from .types import BoolArray, FloatArray
@@ -80,11 +83,7 @@ def _failure_times(t: FloatArray, failed: BoolArray) -> list[float | None]:
 
 
 _STATE_SERIES = ("x", "alpha", "h", "satisfied", "missed", "detected", "heading", "failed")
-_STEP_SERIES = {
-    "u": "u",
-    "u_nominal": "u_ref",
-    "u_unicycle": "u_unicycle",
-}  # name: StepOutput field
+_STEP_SERIES = {"u": "u", "u_unicycle": "u_unicycle"}  # name: Step field
 
 
 @dataclass
@@ -121,33 +120,33 @@ class Recorder:
             self.series[name].append(getattr(state, name)[0].copy())
         self.series["obstacles"].append(self.world.obstacle_centers(state.t[:1])[0])
 
-    def add(self, state: WorldState, out: StepOutput) -> None:
-        """Record one step's outputs and new state."""
-        n = self.world.n_robots
-        c, ev, res = self.counts, out.events, out.result
+    def add(self, state: WorldState, out: Step) -> None:
+        """Record one step's outputs (the compiled step's, :class:`~splitcbf_env.fused.layout.Step`)
+        and new state."""
+        c = self.counts
+        was_failed = self.series["failed"][-1]  # a failed robot's reference is recorded as 0
+        self.series["u_nominal"].append(np.where(was_failed[:, None], 0.0, out.u_ref[0]))
         for name, attr in _STEP_SERIES.items():
             self.series[name].append(getattr(out, attr)[0].copy())
         self._record(state)
-        c["robot_collisions"] += int(np.sum(ev.robot_collision[0]))
-        c["obstacle_collisions"] += int(np.sum(ev.obstacle_collision[0]))
-        c["connectivity_lost_steps"] += int(np.any(ev.connectivity_lost[0]))
-        c["min_robot_clearance"] = min(c["min_robot_clearance"], float(ev.robot_clearance[0]))
+        c["robot_collisions"] += int(np.sum(out.robot_collision[0]))
+        c["obstacle_collisions"] += int(np.sum(out.obstacle_collision[0]))
+        c["connectivity_lost_steps"] += int(np.any(out.connectivity_lost[0]))
+        c["min_robot_clearance"] = min(c["min_robot_clearance"], float(out.robot_clearance[0]))
         c["min_obstacle_clearance"] = min(
-            c["min_obstacle_clearance"], float(ev.obstacle_clearance[0])
+            c["min_obstacle_clearance"], float(out.obstacle_clearance[0])
         )
-        status = res.status[:n]
+        status = out.status[0]
         c["relaxed_steps"] += int(np.any(status == FilterStatus.RELAXED))
         c["qp_failures"] += int(np.sum(status == FilterStatus.FALLBACK))
-        kinds = res.problem.kind[:n][res.relaxed[:n]]
-        for kind in set(kinds.tolist()):
+        for kind in np.flatnonzero(np.any(out.relaxed[0], axis=0)):
             c["relaxed_by_kind"][RowKind(kind).label] += 1
-        relaxed_tasks = np.any(res.relaxed_tasks(self.world.n_tasks)[:n], axis=0)
-        for m in np.flatnonzero(relaxed_tasks):
+        for m in np.flatnonzero(np.any(out.deadline_relaxed[0], axis=0)):
             c["deadline_relaxed_steps"][m] += 1
-        for m in np.flatnonzero(ev.warning[0]):
+        for m in np.flatnonzero(state.warning[0]):
             if c["warning_at"][m] is None:
                 c["warning_at"][m] = self.series["t"][-1]
-        c["targets_detected"] += int(np.sum(ev.detected[0]))
+        c["targets_detected"] += int(np.sum(out.detected[0]))
 
     def trajectory(self) -> Trajectory:
         """The recorded arrays."""
@@ -231,16 +230,61 @@ def simulate(
     randomize = check_randomize(randomize)
     if randomize and x0 is not None:
         raise UsageError("give either x0 or randomize, not both")
-    filt = SafetyFilter(scenario, backend)
-    world = filt.world
+    world, backend = World.from_scenario(scenario), FilterBackend.coerce(backend)
     if x0 is None:
         x0 = random_start(world, np.random.default_rng(seed), randomize)
     state = initial_state(world, np.asarray(x0, dtype=np.float64)[None], link_seed=seed)
     rec = Recorder(world)
     rec.start(state)
+    advance = _stepper(world, backend)
+    grad = coverage_gradient(world, state)
     for _ in range(scenario.steps):
-        state, out = filt.step(state, baseline_reference(world, state))
+        state, out = advance(state, grad)
+        grad = out.coverage_grad
         rec.add(state, out)
         if progress is not None:
             progress(1)
-    return rec.trajectory(), rec.summary(state, seed, filt.backend.name, randomize)
+    return rec.trajectory(), rec.summary(state, seed, backend.name, randomize)
+
+
+_Stepper = Callable[[WorldState, FloatArray], tuple[WorldState, Step]]
+
+
+def _stepper(world: World, backend: FilterBackend) -> _Stepper:
+    """One baseline step from a state and its coverage gradient dH/dx: the compiled env step in
+    ``coverage`` action mode (the env's own, as the CBF baseline policy drives it), or the numpy
+    engine where the env takes it (another backend, large teams)."""
+    observation, reward = ObservationConfig(), RewardConfig()
+    options = EnvOptions("coverage", backend, 0.0, 0.0, observation, reward, "auto")
+    if not options.fused(world.n_robots):
+        consts = pack(world, velocity_mode=False, observation=observation, reward=reward)
+        return lambda state, _: _numpy_step(world, consts, backend, state)
+    from .fused.step import FusedStep  # compiled (or loaded) on first use
+
+    fused = FusedStep(world, velocity_mode=False, observation=observation, reward=reward)
+    v_max = world.v_max[None, :, None]
+    return lambda state, grad: fused(state, coverage_velocity(world, grad) / v_max)
+
+
+def _numpy_step(
+    world: World, consts: Consts, backend: FilterBackend, state: WorldState
+) -> tuple[WorldState, Step]:
+    """A numpy engine step of the baseline, in the compiled step's :class:`Step` fields (those
+    :class:`Recorder` reads)."""
+    new, out = step(world, state, baseline_reference(world, state), backend)
+    ev, res, shape = out.events, out.result, state.failed.shape
+    fields = {
+        "u_ref": out.u_ref,
+        "u": out.u,
+        "u_unicycle": out.u_unicycle,
+        "status": res.status.reshape(shape),
+        "relaxed": res.relaxed_kinds().reshape(*shape, len(RowKind)),
+        "deadline_relaxed": res.relaxed_tasks(world.n_tasks).reshape(*shape, world.n_tasks),
+        "detected": ev.detected,
+        "robot_collision": ev.robot_collision,
+        "obstacle_collision": ev.obstacle_collision,
+        "robot_clearance": ev.robot_clearance,
+        "obstacle_clearance": ev.obstacle_clearance,
+        "connectivity_lost": ev.connectivity_lost,
+    }
+    return new, allocate(consts, state.x.shape[0])[1]._replace(**fields)

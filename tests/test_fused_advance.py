@@ -75,6 +75,11 @@ def _check(world, consts, state, u, ref=None, ref_out=None, where=""):
         np.testing.assert_array_equal(getattr(out, f), getattr(events, f), err_msg=where + f)
     hit = events.robot_collision | events.obstacle_collision
     np.testing.assert_array_equal(out.collision, hit, err_msg=where + "collision")
+    for f in ("robot_collision", "obstacle_collision", "connectivity_lost"):
+        np.testing.assert_array_equal(getattr(out, f), getattr(events, f), err_msg=where + f)
+    np.testing.assert_array_equal(out.failed_now, events.failed, err_msg=where + "failed_now")
+    for f in ("robot_clearance", "obstacle_clearance"):
+        np.testing.assert_allclose(getattr(out, f), getattr(events, f), 0, atol, err_msg=where + f)
     return events
 
 

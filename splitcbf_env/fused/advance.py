@@ -1,7 +1,9 @@
 """Motion, events and the coefficient update of one copy: the compiled twin of ``move`` + ``advance``.
 
-:func:`advance_copy` computes, for copy e of a batch, what :func:`~splitcbf_env.core.world.move`
-and :func:`~splitcbf_env.engine.advance` compute for the whole batch: the exact step of single
+:func:`advance_copy` (:func:`move_copy` then :func:`update_copy`) computes, for copy e of a
+batch, what :func:`~splitcbf_env.core.world.move` and :func:`~splitcbf_env.engine.advance`
+compute for the whole batch; :func:`advance_at` runs :func:`update_copy` at positions, headings,
+times and Euler steps a caller gives (a user's own clock). They compute the exact step of single
 integrators and unicycles (docs/model.md §1, §9.4), the outcome rules and events (§8, §9.1, §9.3)
 and one step of the splitting protocol, global (eq. 9-10, §3) or over the links of the step
 (§9.2). Every operation follows the numpy path's order, so the numbers agree bit for bit (both
@@ -21,7 +23,7 @@ from ..types import BoolArray, FloatArray
 from .layout import Consts, State, Step
 from .sums import np_sum
 
-__all__ = ["advance_copy"]
+__all__ = ["advance_at", "advance_copy", "move_copy", "update_copy"]
 
 _EPS = float(np.finfo(np.float64).eps)  # np.sinc's stand-in for 0
 
@@ -60,7 +62,7 @@ def _sinc(z: float) -> float:
 
 
 @kernel(error_model="numpy")
-def _move(c: Consts, s: State, e: int, out: Step, new: State) -> None:
+def move_copy(c: Consts, s: State, e: int, out: Step, new: State) -> None:
     """One step of motion (docs/model.md §1, §9.4): new centres, headings and applied velocities.
 
     Single integrators: x + dt u. Unicycles: the (v, omega) whose exact arc moves the look-ahead
@@ -102,7 +104,9 @@ def _events(c: Consts, s: State, e: int, t: float, out: Step, new: State) -> Non
     """The outcome rules at the new centres and time t (docs/model.md §8, §9.1, §9.3).
 
     Writes h (eq. 6 at the filtered points), failures, satisfied/missed tasks (ties to the lowest
-    robot index; a failed robot never satisfies), the early warning, detections and contacts.
+    robot index; a failed robot never satisfies), the early warning, detections, and the events
+    of :class:`~splitcbf_env.core.world.Events`: contacts and smallest surface gaps of the bodies
+    (robots and obstacles at o(t)), robots outside the connectivity disc, new failures.
     """
     radius, look, speed, task_radius, deadline = (
         c.radius,
@@ -164,19 +168,28 @@ def _events(c: Consts, s: State, e: int, t: float, out: Step, new: State) -> Non
         new.detected[e, q] = was_detected[q] or near
         out.detected[e, q] = near and not was_detected[q]
     o_centre, o_velocity, o_radius = c.obstacle_center, c.obstacle_velocity, c.obstacle_radius
-    collision = out.collision[e]
-    for i in range(n):
+    gap_robot, gap_obstacle = np.inf, np.inf
+    for i in range(n):  # contacts and clearances: one loop over the pairs
         x0, x1 = x[i, 0], x[i, 1]
-        hit = False
+        robot, obstacle = False, False
         for j in range(n):
             if j != i:
                 d0, d1 = x0 - x[j, 0], x1 - x[j, 1]
-                hit = hit or np.sqrt(d0 * d0 + d1 * d1) - (radius[i] + radius[j]) < 0.0
+                gap = np.sqrt(d0 * d0 + d1 * d1) - (radius[i] + radius[j])
+                robot = robot or gap < 0.0
+                gap_robot = _minimum(gap_robot, gap)
         for k in range(o_radius.shape[0]):
             d0 = x0 - (o_centre[k, 0] + o_velocity[k, 0] * t)
             d1 = x1 - (o_centre[k, 1] + o_velocity[k, 1] * t)
-            hit = hit or np.sqrt(d0 * d0 + d1 * d1) - (radius[i] + o_radius[k]) < 0.0
-        collision[i] = hit
+            gap = np.sqrt(d0 * d0 + d1 * d1) - (radius[i] + o_radius[k])
+            obstacle = obstacle or gap < 0.0
+            gap_obstacle = _minimum(gap_obstacle, gap)
+        out.robot_collision[e, i], out.obstacle_collision[e, i] = robot, obstacle
+        out.collision[e, i] = robot or obstacle
+        d0, d1 = x0 - c.conn_center[0], x1 - c.conn_center[1]
+        out.connectivity_lost[e, i] = c.has_conn and d0 * d0 + d1 * d1 > c.conn_radius**2
+        out.failed_now[e, i] = failed[i] and not was_failed[i]
+    out.robot_clearance[e], out.obstacle_clearance[e] = gap_robot, gap_obstacle
 
 
 @kernel(error_model="numpy")
@@ -437,15 +450,15 @@ def _split_local(
 
 
 @kernel(error_model="numpy")
-def advance_copy(c: Consts, s: State, e: int, out: Step, new: State) -> None:
-    """Copy e's motion, events and coefficient update: ``move`` then ``engine.advance``.
+def update_copy(c: Consts, s: State, e: int, t: float, dt: float, out: Step, new: State) -> None:
+    """Copy e's events and coefficient update at the new centres and headings: ``engine.advance``.
 
-    Reads the old state ``s`` and the filter's velocities ``out.u_filter[e]``; writes every field
-    of ``new`` at e and ``out.u``, ``u_unicycle``, ``satisfied``, ``missed``, ``detected`` and
-    ``collision`` (robot or obstacle contact) at e. The time is t = (k + 1) dt.
+    Reads the old state ``s`` and ``new.x[e]``, ``new.heading[e]`` (written by the caller); writes
+    the other fields of ``new`` at e (k + 1, time ``t``) and the events of ``out`` at e:
+    ``satisfied``, ``missed``, ``detected``, ``collision`` (robot or obstacle contact),
+    ``robot_collision``, ``obstacle_collision``, ``robot_clearance``, ``obstacle_clearance``,
+    ``connectivity_lost`` and ``failed_now``. ``dt`` is eq. 10's Euler step.
     """
-    _move(c, s, e, out, new)
-    t = (s.k[e] + 1) * c.dt
     _events(c, s, e, t, out, new)
     alpha_old, held_old, h, failed = s.alpha[e], s.held[e], new.h[e], new.failed[e]
     satisfied, missed, alpha, held = new.satisfied[e], new.missed[e], new.alpha[e], new.held[e]
@@ -463,7 +476,7 @@ def advance_copy(c: Consts, s: State, e: int, out: Step, new: State) -> None:
             c.comm_range,
             c.dropout,
             c.beta,
-            c.dt,
+            dt,
             c.floor_share,
             alpha,
             held,
@@ -477,8 +490,40 @@ def advance_copy(c: Consts, s: State, e: int, out: Step, new: State) -> None:
             satisfied,
             missed,
             c.beta,
-            c.dt,
+            dt,
             c.floor_share,
             alpha,
             held,
         )
+
+
+@kernel(error_model="numpy")
+def advance_copy(c: Consts, s: State, e: int, out: Step, new: State) -> None:
+    """Copy e's motion, events and coefficient update: ``move`` then ``engine.advance``.
+
+    Reads the old state ``s`` and the filter's velocities ``out.u_filter[e]``; writes every field
+    of ``new`` at e, ``out.u``, ``u_unicycle`` and the events of :func:`update_copy` at e. The
+    time is t = (k + 1) dt, eq. 10's step the scenario's dt.
+    """
+    move_copy(c, s, e, out, new)
+    update_copy(c, s, e, (s.k[e] + 1) * c.dt, c.dt, out, new)
+
+
+@kernel(error_model="numpy")
+def advance_at(
+    c: Consts,
+    s: State,
+    x: FloatArray,
+    heading: FloatArray,
+    t: FloatArray,
+    dt: FloatArray,
+    out: Step,
+    new: State,
+) -> None:
+    """Every copy's events and coefficient update at the caller's centres ``x`` ``(B, N, 2)``,
+    headings ``(B, N)`` and times ``t`` ``(B,)``, with Euler steps ``dt`` ``(B,)`` for eq. 10
+    (a user's own clock, :class:`~splitcbf_env.filter.SafetyFilter`)."""
+    for e in range(x.shape[0]):
+        new.x[e] = x[e]
+        new.heading[e] = heading[e]
+        update_copy(c, s, e, t[e], dt[e], out, new)

@@ -235,14 +235,15 @@ def _solve_robot(
 
 
 @kernel(error_model="numpy")
-def filter_copy(c: Consts, s: State, e: int, out: Step) -> None:
+def filter_copy(c: Consts, s: State, e: int, out: Step, reference: bool = True) -> None:
     """Reference (eq. 13) and filtered (eq. 19) velocities of copy ``e`` at the old state ``s``.
 
     Reads ``out.action[e]`` (the clipped actions); writes ``out.u_ref[e]`` (not zeroed for
     failed robots), ``out.u_filter[e]`` (exactly zero for failed robots, which get a zero
     reference and no rows, docs/model.md §9.1; NaN where the input is not finite),
     ``out.status[e]``, ``out.slack[e]`` (the largest row slack), ``out.relaxed[e]`` (relaxed row
-    kinds) and ``out.deadline_relaxed[e]`` (tasks whose deadline row was relaxed).
+    kinds) and ``out.deadline_relaxed[e]`` (tasks whose deadline row was relaxed). Without
+    ``reference``, ``out.u_ref[e]`` is the caller's reference and is filtered as it is.
 
     Each robot's rows G u <= b (eq. 17, docs/model.md §4, §9) come in ``assemble``'s order:
     obstacles, robots, connectivity, the input polygon, deadlines. They are built in this
@@ -258,10 +259,9 @@ def filter_copy(c: Consts, s: State, e: int, out: Step) -> None:
     h_task, unit = np.empty((n_tasks, n)), np.empty((n_tasks, n, 2))
     _control_points(x, heading, c.lookahead, c.any_unicycle, p)
     _deadline(c.task_center, c.task_radius, c.deadline, c.lookahead, c.speed, t, p, h_task, unit)
-    u_ref = out.u_ref[e]
-    _reference(
-        c.v_max, c.speed, c.velocity_mode, c.p1, c.p2, alpha, pending, unit, out.action[e], u_ref
-    )
+    u_ref, act = out.u_ref[e], out.action[e]
+    if reference:
+        _reference(c.v_max, c.speed, c.velocity_mode, c.p1, c.p2, alpha, pending, unit, act, u_ref)
     obs = np.empty((n_obs, 2))  # o_k(t) = o_k + v_k t (docs/model.md §9.3)
     for k in range(n_obs):
         obs[k, 0] = c.obstacle_center[k, 0] + c.obstacle_velocity[k, 0] * t

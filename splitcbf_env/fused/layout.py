@@ -115,6 +115,12 @@ class Step(NamedTuple):
     missed: np.ndarray  # (B, M) bool: missed this step
     detected: np.ndarray  # (B, T) bool: detected this step
     collision: np.ndarray  # (B, N) bool: robot or obstacle contact after the step
+    robot_collision: np.ndarray  # (B, N) bool: contact with another robot (Events')
+    obstacle_collision: np.ndarray  # (B, N) bool: contact with an obstacle
+    robot_clearance: np.ndarray  # (B,) smallest robot-robot surface gap (inf if none)
+    obstacle_clearance: np.ndarray  # (B,) smallest robot-obstacle surface gap (inf if none)
+    connectivity_lost: np.ndarray  # (B, N) bool: outside the connectivity disc
+    failed_now: np.ndarray  # (B, N) bool: robots that failed this step (Events.failed)
     reward: np.ndarray  # (B, N)
     obs: np.ndarray  # (B, N, D) float32
     coverage_grad: np.ndarray  # (B, N, 2)
@@ -232,6 +238,12 @@ def allocate(c: Consts, batch: int) -> tuple[State, Step]:
         missed=np.empty((batch, m), b1),
         detected=np.empty((batch, t), b1),
         collision=np.empty((batch, n), b1),
+        robot_collision=np.empty((batch, n), b1),
+        obstacle_collision=np.empty((batch, n), b1),
+        robot_clearance=np.empty(batch, f8),
+        obstacle_clearance=np.empty(batch, f8),
+        connectivity_lost=np.empty((batch, n), b1),
+        failed_now=np.empty((batch, n), b1),
         reward=np.empty((batch, n), f8),
         obs=np.empty((batch, n, c.obs_dim), np.float32),
         coverage_grad=np.empty((batch, n, 2), f8),

@@ -14,7 +14,7 @@ pytest.importorskip("scipy")
 from splitcbf_env import families
 from splitcbf_env.agents import CBFBaseline, rollout
 from splitcbf_env.cli import main
-from splitcbf_env.config import ScenarioError
+from splitcbf_env.config import ScenarioError, load_scenario
 from splitcbf_env.envs.batched import BatchedEnv
 from splitcbf_env.safety.problem import FilterStatus
 from splitcbf_env.training.sweep import (
@@ -154,12 +154,19 @@ def test_failure_family_sweep(tmp_path):
     assert out["episodes"] == 3 and out["summary"]["collision"]["episodes"] == 0
 
 
-def test_episode_events_refuses_fused_transitions():
-    env = BatchedEnv("paper_s1", 1)
-    assert env.engine == "fused"
-    steps = rollout(env, CBFBaseline(env), 0)[:5]
-    with pytest.raises(ValueError, match="engine='reference'"):
-        episode_events(steps, env.world.v_max, "exact")
+@pytest.mark.parametrize("scenario", ["blocked", "paper_s2"])
+def test_episode_events_equal_on_both_engines(scenario):
+    """The compiled step's events (``Transition.step``) count what the numpy events count."""
+    sc = families.blocked(3) if scenario == "blocked" else load_scenario(scenario)
+    counts = []
+    for engine in ("fused", "reference"):
+        env = BatchedEnv(sc, 1, randomize=20.0, engine=engine)
+        steps = rollout(env, CBFBaseline(env), 1)
+        assert (steps[1].step is None) == (engine == "reference")
+        counts.append(episode_events(steps, env.world.v_max, "exact"))
+    assert counts[0] == counts[1]
+    with pytest.raises(ValueError, match="transitions of steps"):
+        episode_events(steps[:1] * 2, env.world.v_max, "exact")
 
 
 def test_cut_files_of_a_sweep_are_named(tmp_path, capsys):

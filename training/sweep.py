@@ -98,34 +98,40 @@ def _speed_tolerance(backend: str) -> float:
     return POLYGON_ERROR + INVARIANT_TOL if backend == "qpsolvers" else INVARIANT_TOL
 
 
+def _contacts(tr: Transition) -> tuple[int, int]:
+    """Robot-robot and robot-obstacle contacts of copy 0 in a step's transition."""
+    ev = tr.output.events if tr.step is None and tr.output is not None else tr.step
+    if ev is None:
+        raise ValueError("episode_events needs the transitions of steps, not of a reset")
+    return int(np.sum(ev.robot_collision[0])), int(np.sum(ev.obstacle_collision[0]))
+
+
 def episode_events(steps: list[Transition], v_max: np.ndarray, backend: str) -> dict[str, int]:
     """Counts of every event of :data:`EVENTS` in copy 0's episode (a rollout, reset first).
 
-    The transitions must come from the reference engine (they carry the filter result and the
-    events, ``Transition.output``).
+    The contacts come from the compiled step's outputs (``Transition.step``), or the numpy
+    step's events (``Transition.output``) where the env runs the reference engine.
     """
-    if any(tr.output is None for tr in steps[1:]):
-        raise ValueError("episode_events needs transitions of an env with engine='reference'")
-    moves = [(tr, tr.output) for tr in steps[1:] if tr.output is not None]
-    status = np.stack([out.result.status.reshape(tr.reward.shape)[0] for tr, out in moves])
-    robot = sum(int(np.sum(out.events.robot_collision[0])) for _, out in moves)
-    obstacle = sum(int(np.sum(out.events.obstacle_collision[0])) for _, out in moves)
-    warned = np.any(np.stack([tr.state.warning[0] for tr, _ in moves]), axis=0)
+    moves = steps[1:]
+    status = np.stack([tr.info["filter_status"][0] for tr in moves])
+    contacts = np.array([_contacts(tr) for tr in moves]).reshape(-1, 2)
+    robot, obstacle = (int(n) for n in contacts.sum(axis=0))
+    warned = np.any(np.stack([tr.state.warning[0] for tr in moves]), axis=0)
     speed_limit = v_max * (1.0 + _speed_tolerance(backend))
     breaks = 0
-    for tr, out in moves:
+    for tr in moves:
         st = tr.state
         can_serve = np.any(serving(st, st.h)[0], axis=-1)
         alpha = st.alpha[0]
         total = np.sum(alpha + st.held[0], axis=-1)  # held: shares nobody heard (§9.2)
         bad_sum = np.any(np.abs(total - 1.0)[can_serve] > INVARIANT_TOL)
         bad_range = np.any((alpha < -INVARIANT_TOL) | (alpha > 1.0 + INVARIANT_TOL))
-        bad_speed = np.any(np.linalg.norm(out.u[0], axis=-1) > speed_limit)
+        bad_speed = np.any(np.linalg.norm(tr.info["u_safe"][0], axis=-1) > speed_limit)
         breaks += int(bad_sum or bad_range or bad_speed)
     return {
         "collision": robot,
         "obstacle_overlap": obstacle,
-        "missed_deadline": int(np.sum(moves[-1][0].state.missed[0])),
+        "missed_deadline": int(np.sum(moves[-1].state.missed[0])),
         "early_warning": int(np.sum(warned)),
         "relaxed_step": int(np.sum(np.any(status == FilterStatus.RELAXED, axis=-1))),
         "qp_failure": int(np.sum(status == FilterStatus.FALLBACK)),
@@ -159,13 +165,8 @@ def run_sweep_episode(job: SweepJob) -> dict[str, Any]:
     except ScenarioError as exc:
         return {"episode": job.episode, "seed": job.seed, "invalid": str(exc)}
     assert sc is not None
-    env = BatchedEnv(  # the reference engine: the counts need the filter result and the events
-        sc,
-        1,
-        action_mode=job.action_mode,
-        backend=job.backend,
-        randomize=job.randomize,
-        engine="reference",
+    env = BatchedEnv(
+        sc, 1, action_mode=job.action_mode, backend=job.backend, randomize=job.randomize
     )
     steps = rollout(env, make_policy(job.policy, env, job.trust_model), job.seed)
     return {

@@ -29,6 +29,7 @@ from ..core.starts import random_start
 from ..core.world import WorldState, initial_state, pick_envs, select_envs
 from ..engine import StepOutput
 from ..filter import SafetyFilter
+from ..fused.layout import Step
 from ..safety.backend import FilterBackend
 from ..types import BoolArray, FloatArray
 from .actions import clip_actions, reference
@@ -63,6 +64,8 @@ class Transition:
         state: the world state after the step.
         output: the step's filter result and events (``None`` after a reset, and with the fused
             engine: its infos carry the same numbers).
+        step: the compiled step's outputs, events included (:class:`~splitcbf_env.fused.layout.Step`,
+            read-only views; ``None`` after a reset and with the reference engine).
     """
 
     obs: np.ndarray
@@ -72,6 +75,14 @@ class Transition:
     info: dict[str, np.ndarray]
     state: WorldState
     output: StepOutput | None
+    _step: Step | None = None
+
+    @property
+    def step(self) -> Step | None:
+        """The compiled step's outputs (see the class docstring), made read-only when read."""
+        if self._step is None:
+            return None
+        return Step(*(_read_only(a) for a in self._step))
 
     def __post_init__(self) -> None:
         """Replace every array (state and infos included) by a read-only view."""
@@ -246,9 +257,10 @@ class BatchedEnv:
         if self._fused is not None:
             new_state, fused = self._fused(state, action)
             self._state, self._u = new_state, fused.u
-            obs, reward, out = fused.obs, fused.reward, None
+            obs, reward, out, compiled = fused.obs, fused.reward, None, fused
             self._info = fused_infos(new_state, fused, clipped)
         else:
+            compiled = None
             u_ref = reference(self.world, state, action, self.action_mode)
             new_state, out = self.filter.step(state, u_ref)
             self._state, self._u = new_state, out.u
@@ -258,5 +270,7 @@ class BatchedEnv:
         self._cycles = self._cycles + 1
         terminated = new_state.finished
         truncated = (self._cycles >= self.max_cycles) & ~terminated
-        self._last = Transition(obs, reward, terminated, truncated, self._info, new_state, out)
+        self._last = Transition(
+            obs, reward, terminated, truncated, self._info, new_state, out, compiled
+        )
         return self._last

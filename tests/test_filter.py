@@ -2,12 +2,14 @@
 
 import subprocess
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from splitcbf_env import FilterBackend, FilterStatus, SafetyFilter, load_scenario
+from splitcbf_env.config import Communication
 from splitcbf_env.engine import advance
 from splitcbf_env.simulate import baseline_reference, simulate
 
@@ -239,3 +241,59 @@ def test_example_runs():
         text=True,
     )
     assert "task satisfied: True" in out.stdout
+
+
+def _failure_with_links():
+    return replace(load_scenario("failure"), communication=Communication(range=150.0, dropout=0.3))
+
+
+@pytest.mark.parametrize(
+    "make",
+    [
+        lambda: load_scenario("paper_s1"),
+        lambda: load_scenario("paper_s1_unicycle"),
+        _failure_with_links,
+    ],
+    ids=["paper_s1", "paper_s1_unicycle", "failure+communication"],
+)
+def test_compiled_calls_equal_the_numpy_engine(make):
+    """100 calls on a user's irregular clock (repeated times, explicit dt, two copies with their
+    own times): the compiled call gives the numpy engine's answer and state, copy by copy (the
+    numpy engine's coefficient update under [communication] takes one copy at a time)."""
+    scenario = make()
+    fast, slow = SafetyFilter(scenario), [SafetyFilter(scenario) for _ in range(2)]
+    rng = np.random.default_rng(7)
+    x0 = fast.world.x0
+    x = np.stack([x0, x0 + rng.normal(0.0, 2.0, x0.shape)])
+    heading, t = np.stack([fast.world.heading0] * 2), np.zeros(2)
+    fast.reset(x, t, heading)
+    for e, filt in enumerate(slow):
+        filt._compiled_call = filt._numpy_call  # the numpy engine with the exact backend
+        filt.reset(x[e], t[e], heading[e])
+    v_max = fast.world.v_max[:, None]
+    seen = np.zeros(3, dtype=int)  # live robots the filter moved off u_nom, satisfied, failed
+    for k in range(100):
+        # a call that advances one copy advances both (eq. 10 with dt 0 for the other), so the
+        # copies' own times advance together or not at all to match a filter per copy
+        t = t + scenario.dt * rng.choice([0.3, 1.0, 1.7], size=2) * (k % 4 != 1)
+        dt = scenario.dt * rng.uniform(0.5, 2.0, 2) if k % 3 == 0 else None
+        inward = x.mean(axis=1, keepdims=True) - x  # robots pressed together: rows bind
+        inward /= np.linalg.norm(inward, axis=-1, keepdims=True)
+        u_nom = (inward + rng.uniform(-0.5, 0.5, x.shape)) * v_max
+        a = fast(x, u_nom, t, heading, dt)
+        for e, filt in enumerate(slow):
+            b = filt(x[e], u_nom[e], t[e], heading[e], None if dt is None else dt[e])
+            for name in ("u", "u_unicycle", "slack", "alpha", "h"):
+                got, want = getattr(a, name)[e], getattr(b, name)
+                np.testing.assert_allclose(got, want, 0, 1e-9, err_msg=name)
+            np.testing.assert_array_equal(a.status[e], b.status)
+            for name in ("k", "t", "satisfied", "missed", "failed", "detected", "warning", "held"):
+                got, want = getattr(a.state, name)[e], getattr(b.state, name)[0]
+                np.testing.assert_allclose(got, want, 0, 1e-9, err_msg=name)
+            n = fast.world.n_robots
+            np.testing.assert_allclose(a.result.u[e * n : (e + 1) * n], b.result.u, 0, 1e-9)
+        changed = np.linalg.norm(a.u - u_nom, axis=-1) > 1e-6 * v_max[:, 0]
+        seen += [np.sum(changed & ~a.state.failed), a.state.satisfied.sum(), a.state.failed.sum()]
+        x = x + scenario.dt * a.u + rng.normal(0.0, 0.05, x.shape)
+        heading = heading + scenario.dt * np.nan_to_num(a.u_unicycle[..., 1])
+    assert seen[0] > 100 and a.state.k.min() < 100  # the filter acted; some times repeated

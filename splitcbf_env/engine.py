@@ -16,7 +16,7 @@ from .core.splitting import update_alpha, update_alpha_local
 from .core.world import Events, World, WorldState, detect_events, move, serving
 from .safety.assemble import assemble
 from .safety.backend import FilterBackend
-from .safety.problem import FilterProblem, FilterResult, FilterStatus
+from .safety.problem import FilterResult, FilterStatus
 from .types import FloatArray, IntArray
 
 __all__ = [
@@ -73,30 +73,6 @@ def check_input(status: IntArray, u_ref: FloatArray, state: WorldState) -> None:
         )
 
 
-def _switched_off(u: FloatArray, v_max: FloatArray) -> FilterResult:
-    """The result reported when the filter is off: status ``off``, no rows, no slack."""
-    p = u.shape[0]
-    empty = np.zeros((p, 0))
-    problem = FilterProblem(
-        u_ref=u,
-        v_max=v_max.reshape(-1).copy(),
-        G=np.zeros((p, 0, 2)),
-        b=empty,
-        valid=empty.astype(bool),
-        kind=empty.astype(np.int64),
-        index=empty.astype(np.int64),
-        weight=empty,
-        level=empty.astype(np.int64),
-    )
-    return FilterResult(
-        u=u,
-        status=np.full(p, FilterStatus.OFF),
-        slack=empty,
-        relaxed=empty.astype(bool),
-        problem=problem,
-    )
-
-
 def filter_velocities(
     world: World, state: WorldState, u_ref: FloatArray, backend: FilterBackend | str = EXACT
 ) -> tuple[FloatArray, FilterResult]:
@@ -121,7 +97,9 @@ def filter_velocities(
         raise FilterInputError("non-finite reference velocity with the filter off")
     speed = np.sqrt(sq_norm(u_ref))[..., None]
     u = u_ref * np.minimum(1.0, world.disc[:, None] / np.where(speed > 0.0, speed, 1.0))
-    return u, _switched_off(u.reshape(-1, 2), np.broadcast_to(world.disc, (batch, n)))
+    return u, FilterResult.switched_off(
+        u.reshape(-1, 2), np.broadcast_to(world.disc, (batch, n)).reshape(-1)
+    )
 
 
 def advance(

@@ -141,9 +141,8 @@ def test_threaded_batches_agree(monkeypatch: pytest.MonkeyPatch) -> None:
 def test_engine_option_is_validated() -> None:
     with pytest.raises(ValueError, match="engine must be one of"):
         BatchedEnv("paper_s1", engine="numba")
-    with pytest.raises(ValueError, match="engine='fused' runs the exact solver only"):
-        BatchedEnv("paper_s1", engine="fused", backend="off")
-    assert BatchedEnv("paper_s1", backend="off").engine == "reference"
+    assert BatchedEnv("paper_s1", engine="fused", backend="off").engine == "fused"
+    assert BatchedEnv("paper_s1", backend="off").engine == "fused"
     assert BatchedEnv("paper_s1").engine == "fused"
     import splitcbf_env
 

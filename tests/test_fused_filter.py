@@ -30,7 +30,7 @@ from splitcbf_env.core.rewards import RewardConfig
 from splitcbf_env.engine import filter_velocities
 from splitcbf_env.envs.actions import clip_actions, reference
 from splitcbf_env.envs.batched import BatchedEnv
-from splitcbf_env.fused.filter import _ranks, filter_copy
+from splitcbf_env.fused.filter import SOLVE, _ranks, filter_copy, row_buffers
 from splitcbf_env.fused.layout import allocate, pack, to_state
 from splitcbf_env.safety.assemble import assemble
 from splitcbf_env.safety.exact import solve_exact
@@ -38,9 +38,9 @@ from splitcbf_env.safety.problem import FilterStatus, RowKind
 
 
 @njit  # not cached: a cached caller would keep a stale filter_copy
-def _drive(c, s, out):
+def _drive(c, s, out, rows):
     for e in range(s.x.shape[0]):
-        filter_copy(c, s, e, out)
+        filter_copy(c, s, e, out, rows, True, SOLVE)
 
 
 def _fused(env, state, action):
@@ -52,7 +52,7 @@ def _fused(env, state, action):
     )
     _, out = allocate(c, state.x.shape[0])
     out.action[:] = action
-    _drive(c, to_state(state), out)
+    _drive(c, to_state(state), out, row_buffers(c, 0))
     return out
 
 

@@ -104,7 +104,7 @@ class BatchedEnv:
             copy's seeded generator and combined with the scenario's ``[[failures]]``
             (docs/model.md §9.1); 0 draws none.
         observation: neighbour slot counts; reward: reward weights.
-        engine: ``"auto"`` (default), ``"fused"`` (the compiled step, exact backend only) or
+        engine: ``"auto"`` (default), ``"fused"`` (the compiled step, any backend) or
             ``"reference"`` (the numpy step); both give the same numbers (docs/model.md §10).
             ``Transition.output`` (the full filter result) comes from the reference engine only.
     """
@@ -154,6 +154,7 @@ class BatchedEnv:
 
             self._fused = FusedStep(
                 self.world,
+                backend=self.options.backend,
                 velocity_mode=self.action_mode == "velocity",
                 observation=self.options.observation,
                 reward=self.options.reward,

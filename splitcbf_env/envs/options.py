@@ -56,19 +56,14 @@ class EnvOptions:
             raise TypeError("reward must be a RewardConfig")
         if self.engine not in ENGINES:
             raise ValueError(f"engine must be one of {ENGINES}, got {self.engine!r}")
-        if self.engine == "fused" and self.backend.name != "exact":
-            raise ValueError(
-                f"engine='fused' runs the exact solver only, got backend {self.backend.name!r}"
-                " (use engine='reference' or 'auto')"
-            )
 
     def fused(self, n_robots: int) -> bool:
         """Whether a team of ``n_robots`` steps through the fused engine.
 
-        ``auto``: with the exact backend and fewer than
-        :data:`~splitcbf_env.core.neighbours.GRID_MIN_ROBOTS` robots (larger teams take the
-        reference path, whose pairwise work goes through the grid).
+        ``auto``: with fewer than :data:`~splitcbf_env.core.neighbours.GRID_MIN_ROBOTS` robots,
+        whatever the backend (larger teams take the reference path, whose pairwise work goes
+        through the grid).
         """
         if self.engine == "auto":
-            return self.backend.name == "exact" and n_robots < GRID_MIN_ROBOTS
+            return n_robots < GRID_MIN_ROBOTS
         return self.engine == "fused"

@@ -1,10 +1,11 @@
-"""The fused step: every copy's whole step in one compiled call (threads over large batches).
+"""The fused step: every copy's whole step in compiled calls (threads over large batches).
 
 Per copy e, in Algorithm 1's order: reference and filter (:func:`.filter.filter_copy`), motion,
 events and coefficients (:func:`.advance.advance_copy`), then observations, rewards and the
-coverage gradient at the new state (:mod:`.observe`). The numpy path (:mod:`splitcbf_env.engine`
-and the env's rewards and observations) is the reference implementation; the two agree to 1e-9
-over whole episodes (tests/test_fused.py).
+coverage gradient at the new state (:mod:`.observe`). With the exact or the ``off`` backend that
+is one compiled call; with ``qpsolvers`` the rows of every copy are solved outside between the
+two phases of the same kernel. The numpy path (:mod:`splitcbf_env.engine` and the env's rewards
+and observations) agrees to 1e-9 over whole episodes (tests/test_fused.py).
 """
 
 from __future__ import annotations
@@ -12,17 +13,22 @@ from __future__ import annotations
 import itertools
 import os
 from concurrent.futures import ThreadPoolExecutor
+from dataclasses import replace
+from typing import Any
 
 import numba
+import numpy as np
 
 from ..core.compiled import kernel, notify_first_compile
 from ..core.observations import ObservationConfig
 from ..core.rewards import RewardConfig
 from ..core.world import World, WorldState
 from ..engine import check_input
+from ..safety.backend import FilterBackend
+from ..safety.problem import FilterProblem, FilterResult, RowKind
 from ..types import FloatArray
 from .advance import advance_copy
-from .filter import filter_copy
+from .filter import NO_SOLVE, OFF, ROWS, SOLVE, Rows, as_problem, filter_copy, row_buffers
 from .layout import Consts, State, Step, allocate, pack, to_state, to_world_state
 from .observe import coverage_copy, observe_copy, reward_copy
 
@@ -49,21 +55,45 @@ def _pool() -> ThreadPoolExecutor:
 
 
 @kernel(error_model="numpy")
-def _run(c: Consts, s: State, out: Step, new: State, start: int, stop: int) -> None:
-    """Step copies ``start .. stop - 1`` (the GIL is released: threads run chunks at once)."""
+def _run(
+    c: Consts,
+    s: State,
+    out: Step,
+    new: State,
+    rows: Rows,
+    start: int,
+    stop: int,
+    reference: bool,
+    solver: int,
+    finish: bool,
+) -> None:
+    """Copies ``start .. stop - 1`` (the GIL is released: threads run chunks at once).
+
+    The step's phases, shared by every backend: the reference and the filter
+    (:func:`.filter.filter_copy` with ``reference`` and ``solver``), then with ``finish`` the
+    motion, events and coefficients (:func:`.advance.advance_copy`) and the observations,
+    rewards and coverage gradient at the new state (:mod:`.observe`).
+    """
     for e in range(start, stop):
-        filter_copy(c, s, e, out)
-        advance_copy(c, s, e, out, new)
-        observe_copy(c, new, e, out)
-        reward_copy(c, new, e, out)
-        coverage_copy(c, new, e, out)
+        filter_copy(c, s, e, out, rows, reference, solver)
+        if finish:
+            advance_copy(c, s, e, out, new)
+            observe_copy(c, new, e, out)
+            reward_copy(c, new, e, out)
+            coverage_copy(c, new, e, out)
 
 
 class FusedStep:
-    """The compiled step of one world with the env's options.
+    """The compiled step of one world with the env's options, for any filter backend.
+
+    ``exact``: one compiled call per step. ``qpsolvers``: the compiled rows of every copy, solved
+    by :func:`~splitcbf_env.safety.qp_backend.solve_qpsolvers`, then the same compiled motion,
+    events, coefficients, observations and rewards. ``off``: the reference clipped to each
+    robot's speed disc, status ``off``, no rows.
 
     Args:
         world: the static world.
+        backend: a :class:`~splitcbf_env.safety.backend.FilterBackend` or its name.
         velocity_mode: actions are nominal velocities (else eq. 13's coverage term).
         observation, reward: the env's observation slots and reward weights.
     """
@@ -72,14 +102,48 @@ class FusedStep:
         self,
         world: World,
         *,
+        backend: FilterBackend | str = "exact",
         velocity_mode: bool,
         observation: ObservationConfig,
         reward: RewardConfig,
     ) -> None:
         """Pack the world's constants once."""
+        self.world = world
+        self.backend = FilterBackend.coerce(backend)
         self.consts = pack(
             world, velocity_mode=velocity_mode, observation=observation, reward=reward
         )
+        self._no_rows = row_buffers(self.consts, 0)
+        self._solver = {"exact": SOLVE, "qpsolvers": ROWS, "off": OFF}[self.backend.name]
+
+    def _launch(self, args: tuple[Any, ...], batch: int, *phases: Any) -> None:
+        """``_run`` over every copy, in threads for large batches (``phases``: its last args)."""
+        notify_first_compile(_run, COMPILING)
+        chunks = min(THREADS, batch // PARALLEL_MIN_COPIES)
+        if chunks < 2:
+            _run(*args, 0, batch, *phases)
+            return
+        bounds = [batch * i // chunks for i in range(chunks + 1)]
+        pool = _pool()
+        jobs = [
+            pool.submit(_run, *args, lo, hi, *phases) for lo, hi in itertools.pairwise(bounds[1:])
+        ]
+        _run(*args, 0, bounds[1], *phases)  # the first chunk in this thread
+        for job in jobs:
+            job.result()
+
+    def _solve_rows(self, state: WorldState, out: Step, rows: Rows) -> FilterResult:
+        """The kept rows as a :class:`FilterProblem`, solved by the backend; fills ``out``."""
+        result = self.backend.solve(as_problem(rows, out.u_ref, state.failed, self.world.disc))
+        batch, n = state.failed.shape
+        u = result.u.reshape(batch, n, 2)
+        out.u_filter[...] = np.where(state.failed[..., None], 0.0, u)
+        out.status[...] = result.status.reshape(batch, n)
+        out.slack[...] = result.max_slack().reshape(batch, n)
+        out.relaxed[...] = result.relaxed_kinds().reshape(out.relaxed.shape)
+        tasks = result.relaxed_tasks(self.world.n_tasks)
+        out.deadline_relaxed[...] = tasks.reshape(out.deadline_relaxed.shape)
+        return result
 
     def __call__(self, state: WorldState, action: FloatArray) -> tuple[WorldState, Step]:
         """Step every copy of ``state`` with clipped actions ``(B, N, 2)``: new state, outputs."""
@@ -87,16 +151,57 @@ class FusedStep:
         new, out = allocate(self.consts, batch)
         out.action[...] = action
         args = (self.consts, to_state(state), out, new)
-        notify_first_compile(_run, COMPILING)
-        chunks = min(THREADS, batch // PARALLEL_MIN_COPIES)
-        if chunks < 2:
-            _run(*args, 0, batch)
+        if self._solver == ROWS:
+            rows = row_buffers(self.consts, batch)
+            self._launch((*args, rows), batch, True, ROWS, False)
+            self._solve_rows(state, out, rows)
+            self._launch((*args, self._no_rows), batch, False, NO_SOLVE, True)
         else:
-            bounds = [batch * i // chunks for i in range(chunks + 1)]
-            pool = _pool()
-            jobs = [pool.submit(_run, *args, lo, hi) for lo, hi in itertools.pairwise(bounds[1:])]
-            _run(*args, 0, bounds[1])  # the first chunk in this thread
-            for job in jobs:
-                job.result()
+            self._launch((*args, self._no_rows), batch, True, self._solver, True)
         check_input(out.status, out.u_ref, state)  # a failed robot is never invalid input
         return to_world_state(new), out
+
+    def filter(self, state: WorldState, u_ref: FloatArray, full: bool = False) -> FilterResult:
+        """The filter alone at ``state`` for reference velocities ``u_ref`` ``(B, N, 2)``.
+
+        Rows and solve (eq. 17, 19; docs/model.md §4-6) as in a step, nothing moves. A failed
+        robot's reference counts as zero and its velocity is exactly zero. ``full``: the
+        result's ``problem`` holds every robot's rows (so ``relaxed_rows`` names them) and
+        ``slack`` / ``relaxed`` are per row; otherwise the result carries per-robot summaries
+        only (``max_slack``, ``relaxed_kinds``, ``relaxed_tasks``). The ``qpsolvers`` backend
+        always returns its full result; ``off`` has no rows. Does not raise on non-finite
+        input: such robots have status ``invalid_input`` and NaN velocity.
+        """
+        batch = state.x.shape[0]
+        new, out = allocate(self.consts, batch)
+        out.u_ref[...] = u_ref
+        keep = full or self._solver == ROWS
+        rows = row_buffers(self.consts, batch) if keep else self._no_rows
+        self._launch(
+            (self.consts, to_state(state), out, new, rows), batch, False, self._solver, False
+        )
+        if self._solver == ROWS:
+            return self._solve_rows(state, out, rows)
+        u, status = out.u_filter.reshape(-1, 2), out.status.reshape(-1)
+        disc = np.broadcast_to(self.world.disc, state.failed.shape).reshape(-1)
+        if self._solver == OFF:
+            return replace(FilterResult.switched_off(u, disc), status=status)
+        if full:
+            problem = as_problem(rows, out.u_ref, state.failed, self.world.disc)
+            width = problem.b.shape[1]
+            slack = rows.slack[:, :, :width].reshape(-1, width)
+            relaxed = rows.relaxed[:, :, :width].reshape(-1, width)
+            return FilterResult(u=u, status=status, slack=slack, relaxed=relaxed, problem=problem)
+        none = FilterProblem.without_rows(
+            np.where(state.failed[..., None], 0.0, u_ref).reshape(-1, 2), disc
+        )
+        return FilterResult(
+            u,
+            status,
+            none.b,
+            none.valid,
+            none,
+            largest=out.slack.reshape(-1),
+            kinds=out.relaxed.reshape(-1, len(RowKind)),
+            tasks=out.deadline_relaxed.reshape(-1, self.world.n_tasks),
+        )

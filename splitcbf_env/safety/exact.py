@@ -19,13 +19,22 @@ import numpy as np
 
 from ..core.barriers import sq_norm
 from ..core.compiled import kernel
-from ..types import BoolArray, FloatArray
+from ..types import BoolArray, FloatArray, IntArray
 from .problem import FilterProblem, FilterResult, FilterStatus
 
-__all__ = ["FEAS_TOL", "normalise_rows", "project", "solve_exact"]
+__all__ = [
+    "FEAS_TOL",
+    "candidates",
+    "normalise_rows",
+    "project",
+    "solve_exact",
+    "solve_robot",
+]
 
 FEAS_TOL = 1e-9  # feasibility tolerance, relative to v_max
 _BISECTIONS = 60
+_OK, _RELAXED = int(FilterStatus.OK), int(FilterStatus.RELAXED)
+_FALLBACK, _INVALID = int(FilterStatus.FALLBACK), int(FilterStatus.INVALID_INPUT)
 
 
 def normalise_rows(problem: FilterProblem) -> tuple[FloatArray, FloatArray, BoolArray, FloatArray]:
@@ -133,87 +142,193 @@ def project(
     )
 
 
+@kernel(error_model="numpy")
 def _min_level_slack(
-    g: FloatArray, b: FloatArray, shift: FloatArray, v: FloatArray, hi: FloatArray
-) -> FloatArray:
-    """Smallest s in [0, hi] with {g u <= b + s shift} ∩ disc non-empty (bisection)."""
-    lo = np.zeros_like(hi)
-    zero = np.zeros((len(v), 2))
-    _, ok0 = project(zero, g, b, v)
-    hi = np.where(ok0, 0.0, hi)
+    g: FloatArray, b: FloatArray, shift: FloatArray, v: float, hi: float, cands: FloatArray
+) -> float:
+    """Smallest s in [0, hi] with {g u <= b + s shift} ∩ disc non-empty (bisection, docs/model.md §6)."""
+    if _project_one(0.0, 0.0, g, b, v, cands)[2]:
+        return 0.0
+    lo = 0.0
+    trial = np.empty_like(b)
     for _ in range(_BISECTIONS):
         mid = 0.5 * (lo + hi)
-        _, ok = project(zero, g, b + mid[:, None] * shift, v)
-        hi = np.where(ok, mid, hi)
-        lo = np.where(ok, lo, mid)
+        for r in range(b.shape[0]):
+            trial[r] = b[r] + mid * shift[r]
+        if _project_one(0.0, 0.0, g, trial, v, cands)[2]:
+            hi = mid
+        else:
+            lo = mid
     return hi
 
 
+@kernel(error_model="numpy")
 def _relax(
-    g: FloatArray,
-    b: FloatArray,
-    live: BoolArray,
-    level: FloatArray,
-    weight: FloatArray,
-    v: FloatArray,
+    g: FloatArray, b: FloatArray, level: IntArray, weight: FloatArray, v: float, cands: FloatArray
 ) -> FloatArray:
-    """Lexicographic minimal-slack rhs for infeasible problems (docs/model.md §6 priority order)."""
-    relaxed_b = b.copy()
-    for lvl in range(int(np.max(np.where(live, level, 0), initial=0)) + 1):
-        rows = live & (level == lvl)
-        if not np.any(rows):
+    """Lexicographic minimal-slack rhs of unit rows (docs/model.md §6 priority order).
+
+    Level by level (0, 1, ...; level -1 is never relaxed), the smallest uniform slack that makes
+    the level feasible with the levels before it, each row shifted by its weight.
+    """
+    rows = b.shape[0]
+    relaxed = b.copy()
+    top = 0
+    for r in range(rows):
+        top = max(top, level[r])
+    gg, bb, shift = np.empty((rows, 2)), np.empty(rows), np.empty(rows)
+    for lvl in range(top + 1):
+        used, need, any_row = 0, 0.0, False
+        for r in range(rows):
+            if level[r] <= lvl:
+                gg[used, 0], gg[used, 1], bb[used] = g[r, 0], g[r, 1], relaxed[r]
+                shift[used] = weight[r] if level[r] == lvl else 0.0
+                if level[r] == lvl:
+                    # a unit row is violated by at most 2 v + max(-b, 0) in the disc
+                    need = max(need, (2.0 * v + max(-b[r], 0.0)) / weight[r])
+                    any_row = True
+                used += 1
+        if not any_row:
             continue
-        use = live & (level <= lvl)
-        bb = np.where(use, relaxed_b, np.inf)
-        gg = np.where(use[..., None], g, 0.0)
-        shift = np.where(rows, weight, 0.0)
-        # Any u in the disc violates a unit row by at most v - b: bound the level's slack by that.
-        need = np.where(
-            rows, (2.0 * v[:, None] + np.maximum(-b, 0.0)) / np.where(rows, weight, 1.0), 0.0
-        )
-        s = _min_level_slack(gg, bb, shift, v, np.max(need, axis=-1))
+        slack = _min_level_slack(gg[:used], bb[:used], shift[:used], v, need, cands)
         # bisection accepts sets that are non-empty only within FEAS_TOL; widen by twice that so
         # the higher-priority rows hold exactly at the final projection
-        pad = np.where(rows & (s > 0.0)[:, None], 2.0 * FEAS_TOL * (1.0 + v)[:, None], 0.0)
-        relaxed_b = relaxed_b + s[:, None] * shift + pad
-    return relaxed_b
+        pad = 2.0 * FEAS_TOL * (1.0 + v) if slack > 0.0 else 0.0
+        for r in range(rows):
+            if level[r] == lvl:
+                relaxed[r] = relaxed[r] + slack * weight[r] + pad
+    return relaxed
 
 
-def _finite_pairs(a: FloatArray) -> BoolArray:
-    """Both entries of the last axis (length 2) finite."""
-    return np.isfinite(a[..., 0]) & np.isfinite(a[..., 1])
+@kernel()
+def candidates(count: int, cands: FloatArray) -> FloatArray:
+    """``cands``, or a larger scratch array when ``count`` rows need more candidates."""
+    size = 1 + 3 * count + count * (count - 1) // 2
+    return cands if cands.shape[0] >= size else np.empty((size, 2))
+
+
+@kernel(error_model="numpy")
+def solve_robot(
+    ux: float,
+    uy: float,
+    v: float,
+    G: FloatArray,
+    b: FloatArray,
+    level: IntArray,
+    weight: FloatArray,
+    count: int,
+    slack: FloatArray,
+    relaxed: BoolArray,
+    normals: FloatArray,
+    work: FloatArray,
+    slots: IntArray,
+    cands: FloatArray,
+) -> tuple[float, float, int]:
+    """Eq. 19 for one robot with rows ``G[:count] u <= b[:count]``: u and its status.
+
+    The one exact solver (docs/model.md §5-6). Non-finite input (u_ref, v <= 0 or a row) gives
+    NaN and ``INVALID_INPUT``. Rows are normalised; a row with a vanishing normal does not
+    constrain u and counts max(-b, 0) as its slack. An empty set is relaxed level by level
+    (:func:`_relax`); if even u = 0 is outside the relaxed set, u = 0 with ``FALLBACK``. Each
+    row's slack (speed units) goes to ``slack[:count]``, whether it exceeds the tolerance to
+    ``relaxed[:count]``; any relaxed row makes an ``OK`` answer ``RELAXED``. ``normals``
+    ``(R, 2)``, ``work`` ``(2, R)`` and ``slots`` ``(2, R)`` are scratch for ``R >= count`` rows,
+    ``cands`` for their candidates (:func:`candidates`).
+    """
+    finite = np.isfinite(ux) and np.isfinite(uy) and np.isfinite(v) and v > 0.0
+    for r in range(count):
+        finite = finite and np.isfinite(G[r, 0]) and np.isfinite(G[r, 1]) and np.isfinite(b[r])
+        slack[r], relaxed[r] = 0.0, False
+    if not finite:
+        return np.nan, np.nan, _INVALID
+    g, bn, wt = normals, work[0], work[1]
+    lv, slot = slots[0], slots[1]  # the live rows' levels and slots
+    live = 0
+    for r in range(count):
+        gx, gy, br = G[r, 0], G[r, 1], b[r]
+        norm = np.sqrt(gx * gx + gy * gy)
+        if norm > 1e-12 * (1.0 + abs(br)):
+            g[live, 0], g[live, 1], bn[live] = gx / norm, gy / norm, br / norm
+            lv[live], wt[live], slot[live] = level[r], weight[r], r
+            live += 1
+        else:
+            slack[r] = max(-br, 0.0)
+    g, bn = g[:live], bn[:live]
+    status = _OK
+    u0, u1, found = _project_one(ux, uy, g, bn, v, cands)
+    if not found:
+        rb = _relax(g, bn, lv[:live], wt[:live], v, cands)
+        u0, u1, ok = _project_one(ux, uy, g, rb, v, cands)
+        if not ok:
+            u0, u1, ok_zero = _project_one(0.0, 0.0, g, rb, v, cands)
+            if not ok_zero:
+                u0, u1, status = 0.0, 0.0, _FALLBACK
+    for q in range(live):
+        slack[slot[q]] = max(g[q, 0] * u0 + g[q, 1] * u1 - bn[q], 0.0) + 0.0
+    tol = FEAS_TOL * (1.0 + v)
+    for r in range(count):
+        relaxed[r] = slack[r] > tol
+        if relaxed[r] and status == _OK:
+            status = _RELAXED
+    return u0, u1, status
+
+
+@kernel(error_model="numpy")
+def _solve_batch(
+    u_ref: FloatArray,
+    v: FloatArray,
+    G: FloatArray,
+    b: FloatArray,
+    valid: BoolArray,
+    level: IntArray,
+    weight: FloatArray,
+    u: FloatArray,
+    status: IntArray,
+    slack: FloatArray,
+    relaxed: BoolArray,
+) -> None:
+    """:func:`solve_robot` for every problem, on its valid rows gathered in order."""
+    rows = b.shape[1]
+    g_p, b_p, w_p = np.empty((rows, 2)), np.empty(rows), np.empty(rows)
+    lv_p, at = np.empty(rows, dtype=np.int64), np.empty(rows, dtype=np.int64)
+    s_p, r_p = np.empty(rows), np.empty(rows, dtype=np.bool_)
+    normals, work = np.empty((rows, 2)), np.empty((2, rows))
+    slots = np.empty((2, rows), dtype=np.int64)
+    cands = np.empty((1, 2))
+    for p in range(u_ref.shape[0]):
+        count = 0
+        for r in range(rows):
+            slack[p, r], relaxed[p, r] = 0.0, False
+            if valid[p, r]:
+                g_p[count, 0], g_p[count, 1], b_p[count] = G[p, r, 0], G[p, r, 1], b[p, r]
+                lv_p[count], w_p[count], at[count] = level[p, r], weight[p, r], r
+                count += 1
+        cands = candidates(count, cands)
+        ux, uy, vp = u_ref[p, 0], u_ref[p, 1], v[p]
+        u[p, 0], u[p, 1], status[p] = solve_robot(
+            ux, uy, vp, g_p, b_p, lv_p, w_p, count, s_p, r_p, normals, work, slots, cands
+        )
+        for q in range(count):
+            slack[p, at[q]], relaxed[p, at[q]] = s_p[q], r_p[q]
 
 
 def solve_exact(problem: FilterProblem) -> FilterResult:
-    """Solve a batch exactly; infeasible problems come back ``relaxed`` with minimal slack."""
-    g, b, live, zero_slack = normalise_rows(problem)
-    v = problem.v_max
-    finite = (
-        _finite_pairs(problem.u_ref)
-        & np.isfinite(v)
-        & (v > 0.0)
-        & np.all(_finite_pairs(problem.G) | ~problem.valid, axis=-1)
-        & np.all(np.isfinite(problem.b) | ~problem.valid, axis=-1)
+    """Solve a batch exactly (:func:`solve_robot` per problem); empty sets come back relaxed."""
+    size, rows = problem.b.shape
+    u, status = np.empty((size, 2)), np.empty(size, dtype=np.int64)
+    slack, relaxed = np.empty((size, rows)), np.empty((size, rows), dtype=bool)
+    f8, i8 = np.float64, np.int64
+    _solve_batch(
+        np.ascontiguousarray(problem.u_ref, dtype=f8),
+        np.ascontiguousarray(problem.v_max, dtype=f8),
+        np.ascontiguousarray(problem.G, dtype=f8),
+        np.ascontiguousarray(problem.b, dtype=f8),
+        np.ascontiguousarray(problem.valid, dtype=bool),
+        np.ascontiguousarray(problem.level, dtype=i8),
+        np.ascontiguousarray(problem.weight, dtype=f8),
+        u,
+        status,
+        slack,
+        relaxed,
     )
-    u_ref = np.where(finite[:, None], problem.u_ref, 0.0)
-    vv = np.where(finite, v, 1.0)
-    u, found = project(u_ref, g, b, vv)
-    bad = ~found & finite
-    if np.any(bad):
-        rb = _relax(g[bad], b[bad], live[bad], problem.level[bad], problem.weight[bad], vv[bad])
-        u_bad, ok = project(u_ref[bad], g[bad], rb, vv[bad])
-        u_zero, ok_zero = project(np.zeros_like(u_bad), g[bad], rb, vv[bad])
-        u[bad] = np.where(ok[:, None], u_bad, np.where(ok_zero[:, None], u_zero, 0.0))
-        unsolved = np.zeros_like(found)
-        unsolved[bad] = ~(ok | ok_zero)
-    slack = np.where(live, np.maximum(np.einsum("prk,pk->pr", g, u) - b, 0.0), 0.0) + zero_slack
-    slack = np.where(finite[:, None], slack, 0.0)
-    relaxed = slack > FEAS_TOL * (1.0 + vv)[:, None]
-    status = np.where(np.any(relaxed, axis=-1), FilterStatus.RELAXED, FilterStatus.OK)
-    if np.any(bad):
-        status = np.where(unsolved, FilterStatus.FALLBACK, status)
-    status = np.where(finite, status, FilterStatus.INVALID_INPUT)
-    u = np.where(finite[:, None], u, np.nan)
-    return FilterResult(
-        u=u, status=status.astype(np.int64), slack=slack, relaxed=relaxed, problem=problem
-    )
+    return FilterResult(u=u, status=status, slack=slack, relaxed=relaxed, problem=problem)

@@ -112,6 +112,16 @@ class FilterProblem:
         """Number of problems P."""
         return int(self.u_ref.shape[0])
 
+    @classmethod
+    def without_rows(cls, u_ref: FloatArray, v_max: FloatArray) -> FilterProblem:
+        """Problems ``(P,)`` with no row slots (R = 0)."""
+        p = u_ref.shape[0]
+        empty = np.zeros((p, 0))
+        ints = empty.astype(np.int64)
+        return cls(
+            u_ref, v_max, np.zeros((p, 0, 2)), empty, empty.astype(bool), ints, ints, empty, ints
+        )
+
 
 @dataclass(frozen=True, slots=True)
 class FilterResult:
@@ -123,6 +133,10 @@ class FilterResult:
         slack: violation ``max(0, G_r u - b_r) / |G_r|`` of each row in speed units ``(P, R)``.
         relaxed: rows the solver had to relax ``(P, R)``.
         problem: the problem that was solved, to name relaxed rows.
+        largest, kinds, tasks: a result that kept no rows (R = 0) carries instead each problem's
+            largest slack ``(P,)``, relaxed kinds ``(P, len(RowKind))`` and relaxed tasks
+            ``(P, M)``, which :meth:`max_slack`, :meth:`relaxed_kinds` and
+            :meth:`relaxed_tasks` return (``None`` when the rows are kept).
     """
 
     u: FloatArray
@@ -130,15 +144,28 @@ class FilterResult:
     slack: FloatArray
     relaxed: BoolArray
     problem: FilterProblem
+    largest: FloatArray | None = None
+    kinds: BoolArray | None = None
+    tasks: BoolArray | None = None
+
+    @classmethod
+    def switched_off(cls, u: FloatArray, v_max: FloatArray) -> FilterResult:
+        """The result when the filter is off: ``u`` applied, status ``off``, no rows, no slack."""
+        problem = FilterProblem.without_rows(u, v_max)
+        return cls(u, np.full(u.shape[0], FilterStatus.OFF), problem.b, problem.valid, problem)
 
     def relaxed_rows(self, p: int) -> list[str]:
         """Names like ``"deadline[0]"`` of the rows relaxed in problem ``p``."""
+        if self.kinds is not None:
+            raise ValueError("this filter result kept no rows: ask for the full result")
         rows = np.flatnonzero(self.relaxed[p])
         kind, index = self.problem.kind[p], self.problem.index[p]
         return [f"{RowKind(kind[r]).label}[{index[r]}]" for r in rows]
 
     def relaxed_kinds(self) -> BoolArray:
         """Which row kinds were relaxed, per problem ``(P, len(RowKind))``."""
+        if self.kinds is not None:
+            return self.kinds
         p, r = np.nonzero(self.relaxed)
         out = np.zeros((self.relaxed.shape[0], len(RowKind)), dtype=bool)
         out[p, self.problem.kind[p, r]] = True
@@ -146,6 +173,8 @@ class FilterResult:
 
     def relaxed_tasks(self, n_tasks: int) -> BoolArray:
         """Which tasks' deadline rows were relaxed, per problem ``(P, n_tasks)``."""
+        if self.tasks is not None:
+            return self.tasks
         p, r = np.nonzero(self.relaxed & (self.problem.kind == RowKind.DEADLINE))
         out = np.zeros((self.relaxed.shape[0], n_tasks), dtype=bool)
         out[p, self.problem.index[p, r]] = True
@@ -153,6 +182,8 @@ class FilterResult:
 
     def max_slack(self) -> FloatArray:
         """Largest slack per problem ``(P,)``."""
+        if self.largest is not None:
+            return self.largest
         return np.max(self.slack, axis=-1, initial=0.0)
 
 

@@ -21,18 +21,18 @@ from splitcbf_env.envs.infos import INFO_KEYS
 TOL = 1e-9
 
 
-def _agree(ref: Transition, fused: Transition, where: str) -> None:
+def _agree(ref: Transition, fused: Transition, where: str, tol: float = TOL) -> None:
     for field in WorldState.__slots__:
         a, b = getattr(ref.state, field), getattr(fused.state, field)
         assert a.dtype == b.dtype, f"{where}: state.{field} dtype"
         if a.dtype.kind == "f":
-            np.testing.assert_allclose(b, a, rtol=0, atol=TOL, err_msg=f"{where}: state.{field}")
+            np.testing.assert_allclose(b, a, rtol=0, atol=tol, err_msg=f"{where}: state.{field}")
         else:
             np.testing.assert_array_equal(b, a, err_msg=f"{where}: state.{field}")
-    np.testing.assert_allclose(fused.reward, ref.reward, rtol=0, atol=TOL, err_msg=where)
+    np.testing.assert_allclose(fused.reward, ref.reward, rtol=0, atol=tol, err_msg=where)
     ulp = np.spacing(np.abs(ref.obs)).astype(np.float64)
     gap = np.abs(fused.obs.astype(np.float64) - ref.obs.astype(np.float64))
-    assert fused.obs.dtype == np.float32 and np.all(gap <= TOL + ulp), f"{where}: obs"
+    assert fused.obs.dtype == np.float32 and np.all(gap <= tol + ulp), f"{where}: obs"
     np.testing.assert_array_equal(fused.terminated, ref.terminated, err_msg=where)
     np.testing.assert_array_equal(fused.truncated, ref.truncated, err_msg=where)
     assert list(fused.info) == list(INFO_KEYS) == list(ref.info)
@@ -40,7 +40,7 @@ def _agree(ref: Transition, fused: Transition, where: str) -> None:
         a, b = ref.info[key], fused.info[key]
         assert a.shape == b.shape and a.dtype == b.dtype, f"{where}: info[{key!r}]"
         if a.dtype.kind == "f":
-            np.testing.assert_allclose(b, a, rtol=0, atol=TOL, err_msg=f"{where}: {key}")
+            np.testing.assert_allclose(b, a, rtol=0, atol=tol, err_msg=f"{where}: {key}")
         else:
             np.testing.assert_array_equal(b, a, err_msg=f"{where}: info[{key!r}]")
 
@@ -51,21 +51,22 @@ def _episodes(
     copies: int = 3,
     steps: int | None = None,
     seed: int = 0,
+    tol: float = TOL,
     **options: object,
 ) -> int:
     """Step both engines side by side (auto-resetting ended copies); returns the steps run."""
     ref = BatchedEnv(scenario, copies, engine="reference", **options)  # type: ignore[arg-type]
     fused = BatchedEnv(scenario, copies, engine="fused", **options)  # type: ignore[arg-type]
     assert (ref.engine, fused.engine) == ("reference", "fused")
-    _agree(ref.reset(seed=seed), fused.reset(seed=seed), "reset")
+    _agree(ref.reset(seed=seed), fused.reset(seed=seed), "reset", tol)
     rng = np.random.default_rng(seed)
     total = ref.max_cycles + 5 if steps is None else steps
     for k in range(total):
         act = rng.uniform(-1.2, 1.2, (copies, ref.n_robots, 2))
         a, b = ref.step(act), fused.step(act)
-        _agree(a, b, f"{ref.scenario.name} step {k}")
+        _agree(a, b, f"{ref.scenario.name} step {k}", tol)
         if np.any(a.done):
-            _agree(ref.reset(mask=a.done), fused.reset(mask=b.done), f"reset at {k}")
+            _agree(ref.reset(mask=a.done), fused.reset(mask=b.done), f"reset at {k}", tol)
     return total
 
 
@@ -73,6 +74,22 @@ def _episodes(
 @pytest.mark.parametrize("name", BUILTIN_SCENARIOS)
 def test_builtins_agree_over_whole_episodes(name: str, mode: str) -> None:
     assert _episodes(name, action_mode=mode, randomize=5.0) > 100
+
+
+@pytest.mark.parametrize("name", ["paper_s2", "paper_s1_unicycle", "failure", "crossing"])
+def test_the_off_backend_agrees_over_whole_episodes(name: str) -> None:
+    """No rows, the reference clipped to the speed disc: the same numbers as numpy's."""
+    assert _episodes(name, copies=2, backend="off", randomize=5.0) > 100
+
+
+@pytest.mark.parametrize(("name", "mode"), [("search", "coverage"), ("crossing", "velocity")])
+def test_the_qpsolvers_backend_agrees_over_whole_episodes(name: str, mode: str) -> None:
+    """The compiled rows solved by qpsolvers equal the assembled rows solved by it.
+
+    To qpsolvers' verification tolerance (1e-6 relative to v_max, ``qp_backend``); the same
+    solver on rows equal to 1e-12 agrees far closer in practice.
+    """
+    _episodes(name, copies=1, backend="qpsolvers", action_mode=mode, randomize=5.0, tol=1e-6)
 
 
 FAMILY_CASES = {

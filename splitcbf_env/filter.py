@@ -9,9 +9,9 @@ refused. Each call takes the positions the robots are actually at (your dynamics
 disturbances) and the time, updates the task outcomes and the splitting coefficients from them
 (eq. 9-10 with the elapsed time as the Euler step, exactly the scenario's dt when the call comes
 one dt, to rounding, after the previous one; or the call's ``dt``), then solves every robot's QP
-(eq. 19) for ``u_nominal``. With the exact backend a call is one compiled call of the env step's
-own kernels (:mod:`splitcbf_env.fused.user`); the full filter result (every robot's rows,
-:attr:`FilterOutput.result`) is built only when it is read.
+(eq. 19) for ``u_nominal``. With the exact and ``off`` backends a call is one compiled call of the
+env step's own kernels (:mod:`splitcbf_env.fused.user`); the full filter result (every robot's
+rows, :attr:`FilterOutput.result`) is built only when it is read (``FusedStep.filter``).
 """
 
 from __future__ import annotations
@@ -20,6 +20,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cache
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -34,6 +35,9 @@ from .fused.layout import State, Step, allocate, pack, to_state, to_world_state
 from .safety.backend import FilterBackend
 from .safety.problem import FilterResult
 from .types import FloatArray, IntArray
+
+if TYPE_CHECKING:
+    from .fused.step import FusedStep
 
 __all__ = ["FilterOutput", "SafetyFilter"]
 
@@ -223,10 +227,10 @@ class SafetyFilter:
                 euler = np.where(np.abs(elapsed - one) <= 1e-9 * one, one, elapsed)
             else:
                 euler = np.where(elapsed > 0.0, step_dt, 0.0)
-        if self.backend.name == "exact":
-            out = self._compiled_call(state, x, theta, times, euler, u_nom)
-        else:
+        if self.backend.name == "qpsolvers":
             out = self._numpy_call(state, x, theta, times, euler, u_nom)
+        else:
+            out = self._compiled_call(state, x, theta, times, euler, u_nom)
         self.state = out.state
         if not single:
             return out
@@ -241,10 +245,6 @@ class SafetyFilter:
             out._full,
         )
 
-    def _result(self, state: WorldState, u_nom: FloatArray) -> Callable[[], FilterResult]:
-        """The full filter result at ``state`` for ``u_nom``, computed once when first asked."""
-        return cache(lambda: filter_velocities(self.world, state, u_nom, self.backend)[1])
-
     def _numpy_call(
         self,
         state: WorldState,
@@ -254,7 +254,7 @@ class SafetyFilter:
         euler: FloatArray | None,
         u_nom: FloatArray,
     ) -> FilterOutput:
-        """A call through the numpy engine (the ``qpsolvers`` and ``off`` backends)."""
+        """A call through the numpy engine (the ``qpsolvers`` backend)."""
         if euler is not None:
             state, _ = advance(self.world, state, x, theta, times, euler[:, None, None])
         u, result = filter_velocities(self.world, state, u_nom, self.backend)
@@ -281,8 +281,9 @@ class SafetyFilter:
     ) -> FilterOutput:
         """A call through the compiled kernels (:func:`splitcbf_env.fused.user.filter_at`)."""
         if self._compiled is None:
-            self._compiled = _Compiled(self.world)
-        new_state, out = self._compiled(state, x, theta, times, euler, u_nom)
+            self._compiled = _Compiled(self.world, self.backend)
+        compiled = self._compiled
+        new_state, out = compiled(state, x, theta, times, euler, u_nom)
         check_input(out.status, out.u_ref, new_state)
         return FilterOutput(
             u=out.u_filter,
@@ -292,26 +293,45 @@ class SafetyFilter:
             alpha=new_state.alpha,
             h=new_state.h,
             state=new_state,
-            _full=self._result(new_state, u_nom),
+            _full=cache(lambda: compiled.result(new_state, u_nom)),
         )
 
 
 class _Compiled:
-    """The compiled call of one world: its constants, and the state arrays it last returned."""
+    """The compiled call of one world and backend (``exact`` or ``off``): its constants, and the
+    state arrays it last returned."""
 
-    def __init__(self, world: World) -> None:
-        """Pack the world (the options do not matter to the filter)."""
-        from .fused.user import COMPILING, Entry, filter_at  # compiled (or loaded) on first use
+    def __init__(self, world: World, backend: FilterBackend) -> None:
+        """Pack the world (the env's options do not matter to the filter)."""
+        from .fused.filter import OFF, SOLVE, row_buffers  # compiled (or loaded) on first use
+        from .fused.user import COMPILING, Entry, filter_at
 
         notify_first_compile(filter_at, COMPILING)
-
+        self.world, self.backend = world, backend
         self.consts = pack(
             world, velocity_mode=True, observation=ObservationConfig(), reward=RewardConfig()
         )
+        self.solver = OFF if backend.name == "off" else SOLVE
+        self.rows = row_buffers(self.consts, 0)  # none kept: the velocities only
         self.entry = Entry(filter_at)
         self.typed = filter_at
         self.mine: tuple[WorldState, State] | None = None
         self.scratch: State | None = None
+        self.fused: FusedStep | None = None
+
+    def result(self, state: WorldState, u_nom: FloatArray) -> FilterResult:
+        """The full filter result (every robot's rows) at ``state`` for ``u_nom``."""
+        if self.fused is None:
+            from .fused.step import FusedStep
+
+            self.fused = FusedStep(
+                self.world,
+                backend=self.backend,
+                velocity_mode=True,
+                observation=ObservationConfig(),
+                reward=RewardConfig(),
+            )
+        return self.fused.filter(state, u_nom, full=True)
 
     def __call__(
         self,
@@ -341,7 +361,7 @@ class _Compiled:
             times,
             np.zeros(batch) if euler is None else euler,
         )
-        call(self.consts, s, *args, advance, out, new, self.scratch)
+        call(self.consts, s, *args, advance, self.solver, out, new, self.rows, self.scratch)
         if advance:
             state, s = to_world_state(new), new
         self.mine = (state, s)

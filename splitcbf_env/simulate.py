@@ -253,15 +253,16 @@ _Stepper = Callable[[WorldState, FloatArray], tuple[WorldState, Step]]
 def _stepper(world: World, backend: FilterBackend) -> _Stepper:
     """One baseline step from a state and its coverage gradient dH/dx: the compiled env step in
     ``coverage`` action mode (the env's own, as the CBF baseline policy drives it), or the numpy
-    engine where the env takes it (another backend, large teams)."""
+    engine where the env takes it (large teams)."""
     observation, reward = ObservationConfig(), RewardConfig()
-    options = EnvOptions("coverage", backend, 0.0, 0.0, observation, reward, "auto")
-    if not options.fused(world.n_robots):
+    if not EnvOptions(backend=backend).fused(world.n_robots):
         consts = pack(world, velocity_mode=False, observation=observation, reward=reward)
         return lambda state, _: _numpy_step(world, consts, backend, state)
     from .fused.step import FusedStep  # compiled (or loaded) on first use
 
-    fused = FusedStep(world, velocity_mode=False, observation=observation, reward=reward)
+    fused = FusedStep(
+        world, backend=backend, velocity_mode=False, observation=observation, reward=reward
+    )
     v_max = world.v_max[None, :, None]
     return lambda state, grad: fused(state, coverage_velocity(world, grad) / v_max)
 

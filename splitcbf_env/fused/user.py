@@ -18,7 +18,7 @@ from typing import Any
 from ..core.compiled import kernel
 from ..types import FloatArray
 from .advance import advance_at, move_copy
-from .filter import filter_copy
+from .filter import Rows, filter_copy
 from .layout import Consts, State, Step
 
 __all__ = ["COMPILING", "Entry", "filter_at"]
@@ -36,8 +36,10 @@ def filter_at(
     t: FloatArray,
     dt: FloatArray,
     advance: bool,
+    solver: int,
     out: Step,
     new: State,
+    rows: Rows,
     scratch: State,
 ) -> None:
     """Filter ``out.u_ref`` ``(B, N, 2)`` at ``new`` (``advance``: ``s`` advanced to ``x``,
@@ -45,13 +47,14 @@ def filter_at(
 
     Writes ``new`` (when ``advance``) with the events of :func:`.advance.update_copy`, and
     ``out.u_filter``, ``status``, ``slack``, ``relaxed``, ``deadline_relaxed``, ``u`` and
-    ``u_unicycle``; ``scratch`` receives the motion's centres and headings (not read back).
+    ``u_unicycle``; ``solver`` is :func:`.filter.filter_copy`'s (``SOLVE`` or ``OFF``), ``rows``
+    its row buffers, ``scratch`` receives the motion's centres and headings (not read back).
     """
     if advance:
         advance_at(c, s, x, heading, t, dt, out, new)
     at = new if advance else s
     for e in range(x.shape[0]):
-        filter_copy(c, at, e, out, False)
+        filter_copy(c, at, e, out, rows, False, solver)
         move_copy(c, at, e, out, scratch)
 
 

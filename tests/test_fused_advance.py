@@ -79,6 +79,11 @@ def _check(world, consts, state, u, ref=None, ref_out=None, where=""):
         np.testing.assert_array_equal(getattr(out, f), getattr(events, f), err_msg=where + f)
     hit = events.robot_collision | events.obstacle_collision
     np.testing.assert_array_equal(out.collision, hit, err_msg=where + "collision")
+    for f in ("robot_collision", "obstacle_collision", "connectivity_lost"):
+        np.testing.assert_array_equal(getattr(out, f), getattr(events, f), err_msg=where + f)
+    np.testing.assert_array_equal(out.failed_now, events.failed, err_msg=where + "failed_now")
+    for f in ("robot_clearance", "obstacle_clearance"):
+        np.testing.assert_allclose(getattr(out, f), getattr(events, f), 0, atol, err_msg=where + f)
     return events
 
 
@@ -207,3 +212,22 @@ def test_random_failures_without_communication():
 )
 def test_a_team_of_70_against_the_grid_path(extra):
     _sweep(_team(70, 0, **extra), seed=0, mode="velocity", steps=40, batch=2, randomize=6.0)
+
+
+def test_the_clearance_beyond_every_near_pair_is_the_exact_minimum():
+    """Sparse teams (no pair within the sensing range): the ring search finds numpy's minimum;
+    a NaN position propagates as numpy's does."""
+    from splitcbf_env.fused.advance import _robot_clearance
+
+    rng = np.random.default_rng(2)
+    for n, side in ((12, 2000.0), (40, 3000.0), (300, 1e5)):
+        x = rng.uniform(-side, side, (n, 2))
+        x[-1] = x[0] + 1e7  # a far outlier: its search ends comparing every robot
+        radius = rng.uniform(2.0, 9.0, n)
+        gap = np.sqrt(np.sum((x[:, None] - x[None]) ** 2, axis=-1))
+        gap = gap - (radius[:, None] + radius[None]) + np.diag(np.full(n, np.inf))
+        reach = 60.0 + 2.0 * radius.max()
+        assert np.min(gap) > 60.0  # no pair the near-pair loop would settle
+        assert _robot_clearance(x, radius, radius.max(), reach, True) == np.min(gap)
+        x[3, 1] = np.nan
+        assert np.isnan(_robot_clearance(x, radius, radius.max(), reach, False))

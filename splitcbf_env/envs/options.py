@@ -55,18 +55,11 @@ class EnvOptions:
             raise TypeError("reward must be a RewardConfig")
         if self.engine not in ENGINES:
             raise ValueError(f"engine must be one of {ENGINES}, got {self.engine!r}")
-        if self.engine == "fused" and self.backend.name != "exact":
-            raise ValueError(
-                f"engine='fused' runs the exact solver only, got backend {self.backend.name!r}"
-                " (use engine='reference' or 'auto')"
-            )
 
     def fused(self) -> bool:
         """Whether the env steps through the fused engine.
 
-        ``auto``: with the exact backend, for any team size (the compiled step's pairwise work
-        goes through its grid, :mod:`splitcbf_env.fused.grid`).
+        ``auto``: always, whatever the backend and the team size (the compiled step's pairwise
+        work goes through its grid, :mod:`splitcbf_env.fused.grid`).
         """
-        if self.engine == "auto":
-            return self.backend.name == "exact"
-        return self.engine == "fused"
+        return self.engine in ("auto", "fused")

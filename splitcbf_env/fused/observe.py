@@ -15,7 +15,8 @@ pairwise summation where numpy uses it, stable ordering of equal distances: lowe
 so observations and rewards agree bit for bit. The one libm difference is ``exp`` in the
 coverage kernel (last-bit differences from numpy's). Squares of Python floats (``r**2``, which
 CPython computes with ``pow``) are written ``r * r``; they agree wherever ``pow`` rounds
-correctly.
+correctly. The nearest teammates come from a search of the grid's cells around each robot
+(:mod:`.grid`, :func:`_mates`), so a team's slots cost about N, not N^2.
 
 Each public kernel only unpacks the named tuples and calls one worker with plain arrays: a call
 that passes the tuples on, where LLVM does not inline it, pays a reference count for each of
@@ -288,10 +289,7 @@ def _observe(
     n, k, p = x.shape[0], radius.shape[0], targets.shape[0]
     rows = np.empty((max(k, p), 4))  # one kind's entries at a time
     best = np.empty((max(k_mates, k_obstacles, k_targets), 2))  # the nearest so far
-    rmax = 0.0
-    for i in range(n):
-        rmax = max(rmax, c.radius[i])
-    grid, cand = build(x, sense + rmax), np.empty(n, dtype=np.int64)
+    grid, cand = build(x, sense + np.max(c.radius)), np.empty(n, dtype=np.int64)
     for i in range(n):
         x0, x1 = x[i, 0], x[i, 1]
         col = _teammates(x, grid, i, scale, k_mates, obs, start, best, cand)

@@ -255,7 +255,7 @@ def _stepper(world: World, backend: FilterBackend) -> _Stepper:
     ``coverage`` action mode (the env's own, as the CBF baseline policy drives it), or the numpy
     engine where the env takes it (large teams)."""
     observation, reward = ObservationConfig(), RewardConfig()
-    if not EnvOptions(backend=backend).fused(world.n_robots):
+    if not EnvOptions(backend=backend).fused():
         consts = pack(world, velocity_mode=False, observation=observation, reward=reward)
         return lambda state, _: _numpy_step(world, consts, backend, state)
     from .fused.step import FusedStep  # compiled (or loaded) on first use

@@ -226,8 +226,8 @@ def test_the_clearance_beyond_every_near_pair_is_the_exact_minimum():
         radius = rng.uniform(2.0, 9.0, n)
         gap = np.sqrt(np.sum((x[:, None] - x[None]) ** 2, axis=-1))
         gap = gap - (radius[:, None] + radius[None]) + np.diag(np.full(n, np.inf))
-        reach = 60.0 + 2.0 * radius.max()
-        assert np.min(gap) > 60.0  # no pair the near-pair loop would settle
+        reach = 20.0 + 2.0 * radius.max()
+        assert np.min(gap) > 20.0  # no pair the near-pair loop would settle
         assert _robot_clearance(x, radius, radius.max(), reach, True) == np.min(gap)
         x[3, 1] = np.nan
         assert np.isnan(_robot_clearance(x, radius, radius.max(), reach, False))

@@ -202,3 +202,20 @@ def test_nearest_slots_follow_distance_then_index(k):
             for s, (_, e) in enumerate(keep):
                 want[s] = (*feat[b, i, e], 1.0)
             np.testing.assert_array_equal(got[b, i], want)
+
+
+def test_grid_neighbours_leave_out_non_finite_robots_and_coarsen_wide_teams():
+    """The compiled cell lists: ascending neighbours equal to brute force, with NaN and inf
+    positions (in no cell) and a team 1e12 wide (more cells than the grid allows)."""
+    from splitcbf_env.fused.grid import neighbours
+
+    rng = np.random.default_rng(4)
+    x = rng.uniform(-100.0, 100.0, (300, 2))
+    x[:40] = rng.uniform(-1e12, 1e12, (40, 2))
+    x[5], x[7, 0], x[9, 1] = np.nan, np.inf, -np.inf
+    start, nbr = neighbours(x, 15.0)
+    with np.errstate(invalid="ignore"):
+        d2 = np.sum((x[:, None] - x[None]) ** 2, axis=-1)
+    for i in range(len(x)):
+        want = [j for j in range(len(x)) if j != i and d2[i, j] <= 15.0**2]
+        assert nbr[start[i] : start[i + 1]].tolist() == want

@@ -1,13 +1,17 @@
 """Motion, events and the coefficient update of one copy: the compiled twin of ``move`` + ``advance``.
 
-:func:`advance_copy` computes, for copy e of a batch, what :func:`~splitcbf_env.core.world.move`
-and :func:`~splitcbf_env.engine.advance` compute for the whole batch: the exact step of single
+:func:`advance_copy` (:func:`move_copy` then :func:`update_copy`) computes, for copy e of a
+batch, what :func:`~splitcbf_env.core.world.move` and :func:`~splitcbf_env.engine.advance`
+compute for the whole batch; :func:`advance_at` runs :func:`update_copy` at positions, headings,
+times and Euler steps a caller gives (a user's own clock). They compute the exact step of single
 integrators and unicycles (docs/model.md §1, §9.4), the outcome rules and events (§8, §9.1, §9.3)
 and one step of the splitting protocol, global (eq. 9-10, §3) or over the links of the step
 (§9.2). Every operation follows the numpy path's order, so the numbers agree bit for bit (both
-engines take the unicycles' ``tan`` and ``atan2`` from the C library, ``core/libm.py``).
-Sums over robots replicate ``np.sum``'s pairwise summation (:func:`.sums.np_sum`), sums over the
-second-to-last axis are sequential, as numpy's are.
+engines take the unicycles' ``tan`` and ``atan2`` from the C library, ``core/libm.py``), except
+the local protocol's sums over a robot's links (sequential, :func:`_split_local`). Sums over
+robots replicate ``np.sum``'s pairwise summation (:func:`.sums.np_sum`), sums over the
+second-to-last axis are sequential, as numpy's are. Pairwise work (contacts, links) runs over
+the grid's neighbours (:mod:`.grid`).
 """
 
 from __future__ import annotations
@@ -17,11 +21,12 @@ import numpy as np
 from ..core.communication import _GOLDEN, _MUL1, _MUL2  # the link draws' splitmix64 constants
 from ..core.compiled import kernel
 from ..core.splitting import SHARE_TOL
-from ..types import BoolArray, FloatArray
+from ..types import BoolArray, FloatArray, IntArray
+from .grid import DENSE_MAX, build, neighbours, ring
 from .layout import Consts, State, Step
 from .sums import np_sum
 
-__all__ = ["advance_copy"]
+__all__ = ["advance_at", "advance_copy", "move_copy", "update_copy"]
 
 _EPS = float(np.finfo(np.float64).eps)  # np.sinc's stand-in for 0
 
@@ -60,7 +65,7 @@ def _sinc(z: float) -> float:
 
 
 @kernel(error_model="numpy")
-def _move(c: Consts, s: State, e: int, out: Step, new: State) -> None:
+def move_copy(c: Consts, s: State, e: int, out: Step, new: State) -> None:
     """One step of motion (docs/model.md §1, §9.4): new centres, headings and applied velocities.
 
     Single integrators: x + dt u. Unicycles: the (v, omega) whose exact arc moves the look-ahead
@@ -97,12 +102,59 @@ def _move(c: Consts, s: State, e: int, out: Step, new: State) -> None:
         inputs[i, 0], inputs[i, 1] = v, omega
 
 
+@kernel(inline="always", error_model="numpy")
+def _gap(x: FloatArray, radius: FloatArray, i: int, j: int) -> float:
+    """The surface gap of robots i and j at centres ``x``: |x_i - x_j| - (r_i + r_j)."""
+    d0, d1 = x[i, 0] - x[j, 0], x[i, 1] - x[j, 1]
+    return np.sqrt(d0 * d0 + d1 * d1) - (radius[i] + radius[j])
+
+
+@kernel(error_model="numpy")
+def _robot_clearance(
+    x: FloatArray, radius: FloatArray, rmax: float, reach: float, finite: bool
+) -> float:
+    """The smallest robot-robot surface gap at centres ``x``, exact, when no pair within
+    ``reach`` settles it (docs/model.md §8).
+
+    With every position finite, each robot searches the grid's rings until no robot it has not
+    seen can be nearer than the smallest gap so far (a robot compares all others past about
+    N cells); with a non-finite position (``finite`` false) every pair is compared, so a NaN
+    propagates as ``np.min``'s does.
+    """
+    n = x.shape[0]
+    best = np.inf
+    if finite and n > DENSE_MAX:
+        g, cand = build(x, reach), np.empty(n, dtype=np.int64)
+        for i in range(n):
+            r, done = 0, False
+            while not done and (2 * r + 1) * (2 * r + 1) <= 4 * n:
+                found = ring(g, i, r, cand, 0)
+                for q in range(found):
+                    if cand[q] != i:
+                        best = min(best, _gap(x, radius, i, cand[q]))
+                unseen = (r - 0.01) * g.cell - (radius[i] + rmax)  # the nearest gap not seen
+                done = unseen >= best or r >= g.nx + g.ny
+                r += 1
+            if not done:
+                for j in range(n):
+                    if j != i:
+                        best = min(best, _gap(x, radius, i, j))
+        return best
+    for i in range(n):
+        for j in range(n):
+            if j != i:
+                best = _minimum(best, _gap(x, radius, i, j))
+    return best
+
+
 @kernel(error_model="numpy")
 def _events(c: Consts, s: State, e: int, t: float, out: Step, new: State) -> None:
     """The outcome rules at the new centres and time t (docs/model.md §8, §9.1, §9.3).
 
     Writes h (eq. 6 at the filtered points), failures, satisfied/missed tasks (ties to the lowest
-    robot index; a failed robot never satisfies), the early warning, detections and contacts.
+    robot index; a failed robot never satisfies), the early warning, detections, and the events
+    of :class:`~splitcbf_env.core.world.Events`: contacts and smallest surface gaps of the bodies
+    (robots and obstacles at o(t)), robots outside the connectivity disc, new failures.
     """
     radius, look, speed, task_radius, deadline = (
         c.radius,
@@ -164,19 +216,33 @@ def _events(c: Consts, s: State, e: int, t: float, out: Step, new: State) -> Non
         new.detected[e, q] = was_detected[q] or near
         out.detected[e, q] = near and not was_detected[q]
     o_centre, o_velocity, o_radius = c.obstacle_center, c.obstacle_velocity, c.obstacle_radius
-    collision = out.collision[e]
+    rmax, finite = np.max(radius), True
     for i in range(n):
+        finite = finite and np.isfinite(x[i, 0]) and np.isfinite(x[i, 1])
+    cutoff = c.sense + 2.0 * rmax  # holds every contact: |x_i - x_j| < r_i + r_j <= 2 rmax
+    start, nbr = neighbours(x, cutoff)
+    gap_robot, gap_obstacle = np.inf, np.inf
+    for i in range(n):  # contacts and clearances: one loop over the near pairs
         x0, x1 = x[i, 0], x[i, 1]
-        hit = False
-        for j in range(n):
-            if j != i:
-                d0, d1 = x0 - x[j, 0], x1 - x[j, 1]
-                hit = hit or np.sqrt(d0 * d0 + d1 * d1) - (radius[i] + radius[j]) < 0.0
+        robot, obstacle = False, False
+        for q in range(start[i], start[i + 1]):
+            gap = _gap(x, radius, i, nbr[q])
+            robot = robot or gap < 0.0
+            gap_robot = _minimum(gap_robot, gap)
         for k in range(o_radius.shape[0]):
             d0 = x0 - (o_centre[k, 0] + o_velocity[k, 0] * t)
             d1 = x1 - (o_centre[k, 1] + o_velocity[k, 1] * t)
-            hit = hit or np.sqrt(d0 * d0 + d1 * d1) - (radius[i] + o_radius[k]) < 0.0
-        collision[i] = hit
+            gap = np.sqrt(d0 * d0 + d1 * d1) - (radius[i] + o_radius[k])
+            obstacle = obstacle or gap < 0.0
+            gap_obstacle = _minimum(gap_obstacle, gap)
+        out.robot_collision[e, i], out.obstacle_collision[e, i] = robot, obstacle
+        out.collision[e, i] = robot or obstacle
+        d0, d1 = x0 - c.conn_center[0], x1 - c.conn_center[1]
+        out.connectivity_lost[e, i] = c.has_conn and d0 * d0 + d1 * d1 > c.conn_radius**2
+        out.failed_now[e, i] = failed[i] and not was_failed[i]
+    if n > 1 and not (finite and gap_robot < cutoff - 2.0 * rmax):  # a pair farther apart:
+        gap_robot = _robot_clearance(x, radius, rmax, cutoff, finite)  # or a non-finite one
+    out.robot_clearance[e], out.obstacle_clearance[e] = gap_robot, gap_obstacle
 
 
 @kernel(error_model="numpy")
@@ -310,33 +376,56 @@ def _splitmix(z: np.uint64) -> np.uint64:
 
 @kernel(error_model="numpy")
 def _links(
-    x: FloatArray, seed: int, k: int, comm_range: float, dropout: float, link: BoolArray
-) -> None:
+    x: FloatArray, seed: int, k: int, comm_range: float, dropout: float
+) -> tuple[IntArray, IntArray]:
     """Who hears whom at centres ``x`` at step k (docs/model.md §9.2), as
     ``core.communication.links``: within range, and the pair's counter-based draw (splitmix64
-    of seed, step and pair) at least the dropout; symmetric, no self link."""
+    of seed, step and pair i * N + j, i < j) at least the dropout; symmetric, no self link.
+
+    Returns CSR ``start`` ``(N + 1,)`` and ``nbr``: robot i hears ``nbr[start[i]:start[i + 1]]``
+    (ascending). With a range the candidates are the grid's neighbours within it
+    (:func:`.grid.neighbours`); without one every pair is a candidate (the dropout alone thins
+    the graph).
+    """
     n = x.shape[0]
     ranged = comm_range < np.inf
+    if ranged:
+        near_start, near = neighbours(x, comm_range)
+    else:
+        near_start = np.arange(n + 1) * (n - 1)
+        near = np.empty(n * (n - 1), dtype=np.int64)
+        for i in range(n):
+            for j in range(n - 1):
+                near[i * (n - 1) + j] = j if j < i else j + 1
     r2 = comm_range * comm_range
     base = _splitmix(_splitmix(np.uint64(seed)) ^ np.uint64(k))
+    start = np.empty(n + 1, dtype=np.int64)
+    nbr = np.empty(near.shape[0], dtype=np.int64)
+    top = 0
     for i in range(n):
-        link[i, i] = False
-        for j in range(i + 1, n):
+        start[i] = top
+        for q in range(near_start[i], near_start[i + 1]):
+            j = near[q]
             d0, d1 = x[i, 0] - x[j, 0], x[i, 1] - x[j, 1]
             up = not ranged or d0 * d0 + d1 * d1 <= r2
             if dropout > 0.0:
-                z = _splitmix(base ^ np.uint64(i * n + j))
+                z = _splitmix(base ^ np.uint64(min(i, j) * n + max(i, j)))
                 up = up and float(z >> np.uint64(11)) * 2.0**-53 >= dropout
-            link[i, j] = link[j, i] = up
+            if up:
+                nbr[top] = j
+                top += 1
+    start[n] = top
+    return start, nbr[:top]
 
 
 @kernel(error_model="numpy")
-def _column_sums(a: FloatArray, out: FloatArray) -> None:
-    """``np.sum(a, axis=-2)`` of a square ``a``: sequential over the rows, as numpy sums it."""
+def _column_sums(start: IntArray, nbr: IntArray, flow: FloatArray, out: FloatArray) -> None:
+    """``out[j]``: the sum of ``flow`` over the links (i, j), in robot order i, as numpy's
+    ``np.sum(axis=-2)`` of the dense matrix adds them."""
     out.fill(0.0)
-    for i in range(a.shape[0]):
-        for j in range(a.shape[1]):
-            out[j] += a[i, j]
+    for i in range(start.shape[0] - 1):
+        for q in range(start[i], start[i + 1]):
+            out[nbr[q]] += flow[q]
 
 
 @kernel(error_model="numpy")
@@ -360,11 +449,16 @@ def _split_local(
 ) -> None:
     """The splitting protocol over the links of step k (docs/model.md §9.2), as
     ``core.splitting.update_alpha_local`` (exchange, hand-off, floor) for one copy, then alpha
-    and held zeroed for tasks no longer pending (``engine._update_coefficients``)."""
+    and held zeroed for tasks no longer pending (``engine._update_coefficients``).
+
+    Every pass runs over the links (:func:`_links`), so a step costs about N times the robots
+    a robot hears. Column sums add in robot order, as numpy's; a robot's sum over its links is
+    sequential (numpy's pairwise sum of the dense row rounds differently, by far less than
+    eq. 10's switch tolerance ``SHARE_TOL``).
+    """
     m, n = h_new.shape
-    link = np.empty((n, n), np.bool_)
-    _links(x, seed, k, comm_range, dropout, link)
-    flow = np.empty((n, n))
+    start, nbr = _links(x, seed, k, comm_range, dropout)
+    flow = np.empty(nbr.shape[0])  # one entry per link (i, nbr[q])
     serve, gamma = np.empty(n, np.bool_), np.empty(n, np.bool_)
     work = np.empty((9, n))
     floor, weight, outflow, scale, alpha = work[0], work[1], work[2], work[3], work[4]
@@ -378,38 +472,41 @@ def _split_local(
             serve[i] = pending and h[i] >= 0.0 and not failed[i]
         for i in range(n):  # local_floor: rank among the serving robots i hears
             rank = 0
-            for j in range(n):
-                ahead = h[j] > h[i] or (h[j] == h[i] and j < i)
-                rank += link[i, j] and serve[j] and ahead
+            for q in range(start[i], start[i + 1]):
+                j = nbr[q]
+                rank += serve[j] and (h[j] > h[i] or (h[j] == h[i] and j < i))
             floor[i] = floor_share if serve[i] and rank < 2 else 0.0
             a = alpha_old[mm, i]
             gamma[i] = a > SHARE_TOL and a < 1.0 and serve[i]
             weight[i] = a * h[i]
         outflow.fill(0.0)
         for i in range(n):  # 1. exchange
-            for j in range(n):
-                both = link[i, j] and gamma[i] and gamma[j]
-                flow[i, j] = rate * (weight[i] - weight[j]) if both else 0.0
-                outflow[j] += _maximum(flow[i, j], 0.0)
+            for q in range(start[i], start[i + 1]):
+                j = nbr[q]
+                flow[q] = rate * (weight[i] - weight[j]) if gamma[i] and gamma[j] else 0.0
+                outflow[j] += _maximum(flow[q], 0.0)
         for j in range(n):
             spare = _maximum(alpha_old[mm, j] - floor[j], 0.0)
             scale[j] = _minimum(1.0, spare / outflow[j] if outflow[j] > 0.0 else 1.0)
         for i in range(n):
-            for j in range(n):
-                f = flow[i, j]
-                flow[i, j] = f * scale[j] if f > 0.0 else f * scale[i]
-            alpha[i] = alpha_old[mm, i] + np_sum(flow[i])
+            total = 0.0
+            for q in range(start[i], start[i + 1]):
+                f = flow[q]
+                flow[q] = f * scale[nbr[q]] if f > 0.0 else f * scale[i]
+                total += flow[q]
+            alpha[i] = alpha_old[mm, i] + total
         for i in range(n):  # 2. hand-off
             give[i] = 0.0 if serve[i] else alpha[i] + held_old[mm, i]
             takers = 0
-            for j in range(n):
-                takers += link[i, j] and serve[j]
+            for q in range(start[i], start[i + 1]):
+                takers += serve[nbr[q]]
             count[i] = takers
             each[i] = give[i] / takers if takers > 0 else 0.0
         col.fill(0.0)
         for i in range(n):
-            for j in range(n):
-                col[j] += (1.0 if link[i, j] and serve[j] else 0.0) * each[i]
+            for q in range(start[i], start[i + 1]):
+                if serve[nbr[q]]:
+                    col[nbr[q]] += each[i]
         for i in range(n):
             alpha[i] = (alpha[i] if serve[i] else 0.0) + col[i]
             held[mm, i] = 0.0 if count[i] > 0 else give[i]
@@ -417,35 +514,39 @@ def _split_local(
             surplus[i] = _maximum(alpha[i] - floor[i], 0.0) if serve[i] else 0.0
         for i in range(n):
             deficit = _maximum(floor[i] - alpha[i], 0.0)
-            for j in range(n):
-                flow[i, j] = surplus[j] if link[i, j] else 0.0
-            total = np_sum(flow[i])
+            total = 0.0
+            for q in range(start[i], start[i + 1]):
+                flow[q] = surplus[nbr[q]]
+                total += flow[q]
             share = _minimum(1.0, deficit / total if total > 0.0 else 0.0)
-            for j in range(n):
-                flow[i, j] = flow[i, j] * share
-        _column_sums(flow, col)
-        for j in range(n):
-            grant = _minimum(1.0, surplus[j] / col[j] if col[j] > 0.0 else 1.0)
-            for i in range(n):
-                flow[i, j] = flow[i, j] * grant
-        _column_sums(flow, col)
+            for q in range(start[i], start[i + 1]):
+                flow[q] = flow[q] * share
+        _column_sums(start, nbr, flow, col)
+        for j in range(n):  # each robot's grant of its surplus, kept in ``scale``
+            scale[j] = _minimum(1.0, surplus[j] / col[j] if col[j] > 0.0 else 1.0)
+        for q in range(nbr.shape[0]):
+            flow[q] = flow[q] * scale[nbr[q]]
+        _column_sums(start, nbr, flow, col)
         for i in range(n):
-            a = _clip(alpha[i] + np_sum(flow[i]) - col[i], 0.0, 1.0)
+            total = 0.0
+            for q in range(start[i], start[i + 1]):
+                total += flow[q]
+            a = _clip(alpha[i] + total - col[i], 0.0, 1.0)
             alpha_new[mm, i] = a if pending else 0.0
             if not pending:
                 held[mm, i] = 0.0
 
 
 @kernel(error_model="numpy")
-def advance_copy(c: Consts, s: State, e: int, out: Step, new: State) -> None:
-    """Copy e's motion, events and coefficient update: ``move`` then ``engine.advance``.
+def update_copy(c: Consts, s: State, e: int, t: float, dt: float, out: Step, new: State) -> None:
+    """Copy e's events and coefficient update at the new centres and headings: ``engine.advance``.
 
-    Reads the old state ``s`` and the filter's velocities ``out.u_filter[e]``; writes every field
-    of ``new`` at e and ``out.u``, ``u_unicycle``, ``satisfied``, ``missed``, ``detected`` and
-    ``collision`` (robot or obstacle contact) at e. The time is t = (k + 1) dt.
+    Reads the old state ``s`` and ``new.x[e]``, ``new.heading[e]`` (written by the caller); writes
+    the other fields of ``new`` at e (k + 1, time ``t``) and the events of ``out`` at e:
+    ``satisfied``, ``missed``, ``detected``, ``collision`` (robot or obstacle contact),
+    ``robot_collision``, ``obstacle_collision``, ``robot_clearance``, ``obstacle_clearance``,
+    ``connectivity_lost`` and ``failed_now``. ``dt`` is eq. 10's Euler step.
     """
-    _move(c, s, e, out, new)
-    t = (s.k[e] + 1) * c.dt
     _events(c, s, e, t, out, new)
     alpha_old, held_old, h, failed = s.alpha[e], s.held[e], new.h[e], new.failed[e]
     satisfied, missed, alpha, held = new.satisfied[e], new.missed[e], new.alpha[e], new.held[e]
@@ -463,7 +564,7 @@ def advance_copy(c: Consts, s: State, e: int, out: Step, new: State) -> None:
             c.comm_range,
             c.dropout,
             c.beta,
-            c.dt,
+            dt,
             c.floor_share,
             alpha,
             held,
@@ -477,8 +578,40 @@ def advance_copy(c: Consts, s: State, e: int, out: Step, new: State) -> None:
             satisfied,
             missed,
             c.beta,
-            c.dt,
+            dt,
             c.floor_share,
             alpha,
             held,
         )
+
+
+@kernel(error_model="numpy")
+def advance_copy(c: Consts, s: State, e: int, out: Step, new: State) -> None:
+    """Copy e's motion, events and coefficient update: ``move`` then ``engine.advance``.
+
+    Reads the old state ``s`` and the filter's velocities ``out.u_filter[e]``; writes every field
+    of ``new`` at e, ``out.u``, ``u_unicycle`` and the events of :func:`update_copy` at e. The
+    time is t = (k + 1) dt, eq. 10's step the scenario's dt.
+    """
+    move_copy(c, s, e, out, new)
+    update_copy(c, s, e, (s.k[e] + 1) * c.dt, c.dt, out, new)
+
+
+@kernel(error_model="numpy")
+def advance_at(
+    c: Consts,
+    s: State,
+    x: FloatArray,
+    heading: FloatArray,
+    t: FloatArray,
+    dt: FloatArray,
+    out: Step,
+    new: State,
+) -> None:
+    """Every copy's events and coefficient update at the caller's centres ``x`` ``(B, N, 2)``,
+    headings ``(B, N)`` and times ``t`` ``(B,)``, with Euler steps ``dt`` ``(B,)`` for eq. 10
+    (a user's own clock, :class:`~splitcbf_env.filter.SafetyFilter`)."""
+    for e in range(x.shape[0]):
+        new.x[e] = x[e]
+        new.heading[e] = heading[e]
+        update_copy(c, s, e, t[e], dt[e], out, new)

@@ -148,6 +148,7 @@ class SafetyFilter:
         self.world = World.from_scenario(load_scenario(scenario))
         self.backend = FilterBackend.coerce(backend)
         self.state: WorldState | None = None
+        self._kernels = self.backend.name != "qpsolvers"  # qpsolvers: the numpy engine
         self._compiled: _Compiled | None = None
 
     def step(self, state: WorldState, u_ref: FloatArray) -> tuple[WorldState, StepOutput]:
@@ -227,10 +228,7 @@ class SafetyFilter:
                 euler = np.where(np.abs(elapsed - one) <= 1e-9 * one, one, elapsed)
             else:
                 euler = np.where(elapsed > 0.0, step_dt, 0.0)
-        if self.backend.name == "qpsolvers":
-            out = self._numpy_call(state, x, theta, times, euler, u_nom)
-        else:
-            out = self._compiled_call(state, x, theta, times, euler, u_nom)
+        out = self._answer(state, x, theta, times, euler, u_nom)
         self.state = out.state
         if not single:
             return out
@@ -245,7 +243,7 @@ class SafetyFilter:
             out._full,
         )
 
-    def _numpy_call(
+    def _answer(
         self,
         state: WorldState,
         x: FloatArray,
@@ -254,32 +252,24 @@ class SafetyFilter:
         euler: FloatArray | None,
         u_nom: FloatArray,
     ) -> FilterOutput:
-        """A call through the numpy engine (the ``qpsolvers`` backend)."""
-        if euler is not None:
-            state, _ = advance(self.world, state, x, theta, times, euler[:, None, None])
-        u, result = filter_velocities(self.world, state, u_nom, self.backend)
-        shape = x.shape[:2]
-        return FilterOutput(
-            u=u,
-            u_unicycle=move(self.world, state, u).u_unicycle,
-            status=result.status.reshape(shape),
-            slack=result.max_slack().reshape(shape),
-            alpha=state.alpha,
-            h=state.h,
-            state=state,
-            _full=lambda: result,
-        )
-
-    def _compiled_call(
-        self,
-        state: WorldState,
-        x: FloatArray,
-        theta: FloatArray,
-        times: FloatArray,
-        euler: FloatArray | None,
-        u_nom: FloatArray,
-    ) -> FilterOutput:
-        """A call through the compiled kernels (:func:`splitcbf_env.fused.user.filter_at`)."""
+        """The call's answer at ``(x, theta, times)`` (advanced with Euler steps ``euler``, or
+        not at all if None): through the compiled kernels (:func:`.fused.user.filter_at`), or
+        the numpy engine for the ``qpsolvers`` backend."""
+        if not self._kernels:
+            if euler is not None:
+                state, _ = advance(self.world, state, x, theta, times, euler[:, None, None])
+            u, result = filter_velocities(self.world, state, u_nom, self.backend)
+            shape = x.shape[:2]
+            return FilterOutput(
+                u=u,
+                u_unicycle=move(self.world, state, u).u_unicycle,
+                status=result.status.reshape(shape),
+                slack=result.max_slack().reshape(shape),
+                alpha=state.alpha,
+                h=state.h,
+                state=state,
+                _full=lambda: result,
+            )
         if self._compiled is None:
             self._compiled = _Compiled(self.world, self.backend)
         compiled = self._compiled

@@ -268,7 +268,7 @@ def test_compiled_calls_equal_the_numpy_engine(make):
     heading, t = np.stack([fast.world.heading0] * 2), np.zeros(2)
     fast.reset(x, t, heading)
     for e, filt in enumerate(slow):
-        filt._compiled_call = filt._numpy_call  # the numpy engine with the exact backend
+        filt._kernels = False  # the numpy engine with the exact backend
         filt.reset(x[e], t[e], heading[e])
     v_max = fast.world.v_max[:, None]
     seen = np.zeros(3, dtype=int)  # live robots the filter moved off u_nom, satisfied, failed

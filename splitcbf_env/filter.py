@@ -18,7 +18,6 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from functools import cache
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -283,8 +282,20 @@ class SafetyFilter:
             alpha=new_state.alpha,
             h=new_state.h,
             state=new_state,
-            _full=cache(lambda: compiled.result(new_state, u_nom)),
+            _full=_once(lambda: compiled.result(new_state, u_nom)),
         )
+
+
+def _once(compute: Callable[[], FilterResult]) -> Callable[[], FilterResult]:
+    """``compute``, called on the first call only (cheaper to build than ``functools.cache``)."""
+    done: list[FilterResult] = []
+
+    def result() -> FilterResult:
+        if not done:
+            done.append(compute())
+        return done[0]
+
+    return result
 
 
 class _Compiled:

@@ -208,3 +208,13 @@ def test_random_failures_without_communication():
 )
 def test_a_team_of_70_against_the_grid_path(extra):
     _sweep(_team(70, 0, **extra), seed=0, mode="velocity", steps=40, batch=2, randomize=6.0)
+
+
+def test_kernel_state_fields_follow_world_state():
+    """``layout.to_world_state`` passes the kernel arrays to ``WorldState`` by position."""
+    from dataclasses import fields
+
+    from splitcbf_env.core.world import WorldState
+    from splitcbf_env.fused.layout import State
+
+    assert State._fields == tuple(f.name for f in fields(WorldState))

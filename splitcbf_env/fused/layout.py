@@ -198,8 +198,8 @@ def to_state(state: WorldState) -> State:
 
 
 def to_world_state(arrays: State) -> WorldState:
-    """The :class:`~splitcbf_env.core.world.WorldState` of kernel arrays."""
-    return WorldState(**arrays._asdict())
+    """The :class:`~splitcbf_env.core.world.WorldState` of kernel arrays (same field order)."""
+    return WorldState(*arrays)
 
 
 def allocate(c: Consts, batch: int) -> tuple[State, Step]:

@@ -27,6 +27,7 @@ from .adversarial import AdversarialPolicy
 from .base import Policy, core_env
 from .cbf import CBFBaseline
 from .nearest import NearestTaskPolicy
+from .oracle import OraclePolicy
 from .random_policy import RandomPolicy
 
 __all__ = ["POLICIES", "PolicyError", "make_policy", "policy_action_mode", "unknown_policy"]
@@ -41,6 +42,7 @@ POLICIES: dict[str, tuple[Callable[[Any], Policy], str]] = {
     "nearest": (NearestTaskPolicy, "velocity"),
     "random": (lambda env: RandomPolicy(0), "coverage"),
     "adversarial": (AdversarialPolicy, "velocity"),
+    "oracle": (OraclePolicy, "velocity"),
 }
 """Built-in policies: name -> (factory taking the env, the action mode it needs)."""
 
@@ -132,7 +134,10 @@ def make_policy(spec: str, env: Any, trust_model: bool = False) -> Policy:
     an SB3 model with pickled policy keywords; ``--trust-model``).
     """
     if spec in POLICIES:
-        return POLICIES[spec][0](env)
+        try:
+            return POLICIES[spec][0](env)
+        except ValueError as exc:  # a built-in that cannot run this env (e.g. its action mode)
+            raise PolicyError(f"--policy {spec}: {exc}") from None
     if ":" in spec and not Path(spec).exists():
         return _user_class(spec, env)
     if Path(spec).exists():

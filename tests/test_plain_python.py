@@ -1,6 +1,6 @@
 """The kernels run as plain Python (``NUMBA_DISABLE_JIT=1``, the debugging mode) and give the
 pinned results: env episodes (single integrators, unicycles, failures under limited
-communication) and ``simulate``."""
+communication), ``simulate`` and a ``SafetyFilter`` call."""
 
 import json
 import os
@@ -27,6 +27,14 @@ for name in ("paper_s1", "failure_comm", "paper_s1_unicycle"):
 traj, _ = tp.simulate(tp.CASES["paper_s1"]())
 ref = np.load(tp.REF / "paper_s1.npz")
 worst["simulate"] = max(float(np.max(np.abs(traj.arrays()[k] - ref[k]))) for k in ("x", "alpha"))
+from splitcbf_env import SafetyFilter
+kernels, engine = SafetyFilter("paper_s1"), SafetyFilter("paper_s1")
+engine._kernels = False  # the numpy engine
+x, u = kernels.world.x0, np.full((5, 2), 10.0)
+for f in (kernels, engine):
+    f.reset(x)
+a, b = (f(x + 0.5, u, 0.05) for f in (kernels, engine))
+worst["filter"] = max(float(np.max(np.abs(a.u - b.u))), float(np.max(np.abs(a.alpha - b.alpha))))
 print(json.dumps(worst))
 """
 
@@ -44,5 +52,5 @@ def test_plain_python_mode_reproduces_the_pinned_outputs(tmp_path):
     )
     assert done.returncode == 0, done.stderr[-3000:]
     worst = json.loads(done.stdout.strip().splitlines()[-1])
-    assert set(worst) == {"paper_s1", "failure_comm", "paper_s1_unicycle", "simulate"}
+    assert set(worst) == {"paper_s1", "failure_comm", "paper_s1_unicycle", "simulate", "filter"}
     assert all(value <= 1e-6 for value in worst.values()), worst

@@ -76,6 +76,9 @@ class Entry:
         if self._entry is not None:
             return self._entry(*args)
         result = self.dispatcher(*args)
+        if not hasattr(self.dispatcher, "overloads"):  # a plain function (NUMBA_DISABLE_JIT=1)
+            self._entry = self.dispatcher
+            return result
         types = tuple(self.dispatcher.typeof_pyval(a) for a in args)
         self._entry = self.dispatcher.overloads[types].entry_point
         return result

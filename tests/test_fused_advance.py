@@ -231,3 +231,13 @@ def test_the_clearance_beyond_every_near_pair_is_the_exact_minimum():
         assert _robot_clearance(x, radius, radius.max(), reach, True) == np.min(gap)
         x[3, 1] = np.nan
         assert np.isnan(_robot_clearance(x, radius, radius.max(), reach, False))
+
+
+def test_kernel_state_fields_follow_world_state():
+    """``layout.to_world_state`` passes the kernel arrays to ``WorldState`` by position."""
+    from dataclasses import fields
+
+    from splitcbf_env.core.world import WorldState
+    from splitcbf_env.fused.layout import State
+
+    assert State._fields == tuple(f.name for f in fields(WorldState))

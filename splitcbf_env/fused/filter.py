@@ -246,7 +246,7 @@ def _context(
     return pending, p, h_task, unit, obs, rank
 
 
-@kernel(error_model="numpy")
+@kernel(error_model="numpy", inline="always")
 def robot_rows(
     c: Consts,
     s: State,
@@ -269,9 +269,8 @@ def robot_rows(
 
     In ``assemble``'s order (docs/model.md §4, §9): sensed obstacles, sensed robots,
     connectivity, the unicycle input polygon, pending deadlines with alpha > 0. A failed robot
-    has none (§9.1). The context comes from :func:`_context`. The rows are built in this
-    function's own loop: a helper taking the named tuples would pay their reference counts at
-    every call.
+    has none (§9.1). The context comes from :func:`_context`. Inlined into its caller: a call
+    taking the named tuples would pay their reference counts for every robot.
     """
     if s.failed[e, i]:
         return 0

@@ -83,13 +83,16 @@ def test_the_off_backend_agrees_over_whole_episodes(name: str) -> None:
 
 
 @pytest.mark.parametrize(("name", "mode"), [("search", "coverage"), ("crossing", "velocity")])
-def test_the_qpsolvers_backend_agrees_over_whole_episodes(name: str, mode: str) -> None:
-    """The compiled rows solved by qpsolvers equal the assembled rows solved by it.
+def test_the_qpsolvers_backend_agrees(name: str, mode: str) -> None:
+    """The compiled rows solved by qpsolvers equal the assembled rows solved by it (80 steps:
+    one OSQP call per robot and step is slow).
 
     To qpsolvers' verification tolerance (1e-6 relative to v_max, ``qp_backend``); the same
     solver on rows equal to 1e-12 agrees far closer in practice.
     """
-    _episodes(name, copies=1, backend="qpsolvers", action_mode=mode, randomize=5.0, tol=1e-6)
+    _episodes(
+        name, copies=1, steps=80, backend="qpsolvers", action_mode=mode, randomize=5.0, tol=1e-6
+    )
 
 
 FAMILY_CASES = {

@@ -57,7 +57,9 @@ def test_one_mappo_iteration_writes_the_ppo_outputs(mappo):
     assert config["timesteps_done"] == 2400 and config["seed"] == 0
     assert len((mappo / "progress.csv").read_text().splitlines()) == 2
     assert [p.name for p in (mappo / "checkpoints").iterdir()] == ["step_000000002400"]
-    assert any((mappo / "tb").rglob("events.out.tfevents.*")), sorted(map(str, mappo.rglob("*")))
+    assert any((mappo / "tb" / "rllib_mappo").rglob("events.out.tfevents.*")), sorted(
+        map(str, mappo.rglob("*"))
+    )
     assert (mappo / "model").is_dir()
 
 

@@ -113,7 +113,7 @@ def test_one_iteration_writes_what_the_sb3_path_writes(trained):
     curve = (trained / "progress.csv").read_text().splitlines()
     assert curve[0] == ",".join(CURVE_FIELDS)  # the same columns as the sb3 path
     assert curve[1].startswith("2400.0,") and len(curve) == 2
-    assert any((trained / "tb").rglob("events.out.tfevents.*"))
+    assert any((trained / "tb" / "rllib_ppo").rglob("events.out.tfevents.*"))
     assert [p.name for p in (trained / "checkpoints").iterdir()] == ["step_000000002400"]
     assert (trained / "model").is_dir()
 

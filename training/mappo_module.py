@@ -46,10 +46,12 @@ class MAPPOModule(TorchRLModule, ValueFunctionAPI, InferenceOnlyAPI):
 
     def setup(self) -> None:
         """Build the actor and the critic (RLlib drops the critic of an inference-only module)."""
-        hidden = list(self.model_config["fcnet_hiddens"])
-        activation = self.model_config["fcnet_activation"]
-        obs, state = self.observation_space["obs"], self.observation_space["state"]
-        outputs = 2 * self.action_space.shape[0]
+        config: Any = self.model_config  # RLlib types it loosely; the trainer fills both keys
+        hidden, activation = list(config["fcnet_hiddens"]), config["fcnet_activation"]
+        spaces: Any = self.observation_space
+        obs, state = spaces["obs"], spaces["state"]
+        action: Any = self.action_space
+        outputs = 2 * action.shape[0]
         self.actor = mlp(obs.shape[0], hidden, outputs, activation)
         self.critic = mlp(state.shape[0], hidden, 1, activation)
 

@@ -292,16 +292,16 @@ def train_rllib(
     episodes = int(rows[-1]["episodes"]) if rows else 0
     window: list[dict[str, float]] = []
     with ray_session(address):
-        algo = config.build_algo()
+        trainer = config.build_algo()
         if start_from is not None:
-            algo.restore_from_path(str(start_from[0].resolve()))
+            trainer.restore_from_path(str(start_from[0].resolve()))
         writer = SummaryWriter(str(out / "tb" / f"rllib_{algo}"), purge_step=done or None)
         bar = tqdm(total=timesteps, initial=done, unit="step", disable=quiet)
         start = time.perf_counter() - (rows[-1]["wall_s"] if rows else 0.0)
         session_start, env_s = time.perf_counter(), 0.0
         next_checkpoint = done + every
         while done < timesteps:
-            result = algo.train()
+            result = trainer.train()
             runners = result["env_runners"]
             steps = int(runners["num_module_steps_sampled"][MODULE_ID])
             done += steps
@@ -320,18 +320,18 @@ def train_rllib(
             for key, value in scalars.items():
                 writer.add_scalar(key, value, done)
             if done >= next_checkpoint or done >= timesteps:
-                _save_checkpoint(algo, folder, done)
+                _save_checkpoint(trainer, folder, done)
                 next_checkpoint = done + every
         bar.close()
         if done > timesteps:
             print(f"trained {done} robot-steps: RLlib samples whole train batches ({steps} last)")
         writer.close()
         model = out / "model"
-        module = algo.get_module(MODULE_ID)
+        module = trainer.get_module(MODULE_ID)
         assert module is not None
         with atomic_path(model) as partial:
             module.save_to_path(str(partial.resolve()))
-        algo.stop()
+        trainer.stop()
     wall = time.perf_counter() - session_start
     runners_n = max(num_env_runners, 1)
     settings.update(

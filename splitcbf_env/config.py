@@ -20,6 +20,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+from .core.classk import CLASS_K
 from .core.unicycle import point_speed
 
 __all__ = [
@@ -50,7 +51,6 @@ __all__ = [
     "scenario_to_toml",
 ]
 
-CLASS_K_NAMES = ("linear", "quadratic", "cubic")
 PROTOCOLS = ("handover", "paper")
 DYNAMICS = ("single_integrator", "unicycle")
 BUILTIN_SCENARIOS = (
@@ -420,8 +420,8 @@ class ControllerConfig:
         _set(self, "p3", _number("p3", self.p3, "weight"))
         _set(self, "beta", _number("beta", self.beta, "beta"))
         _set(self, "gain", _number("gain", self.gain, "gain"))
-        if self.class_k not in CLASS_K_NAMES:
-            raise ScenarioError(f"class_k must be one of {CLASS_K_NAMES}, got {self.class_k!r}")
+        if self.class_k not in CLASS_K:
+            raise ScenarioError(f"class_k must be one of {CLASS_K}, got {self.class_k!r}")
         if self.protocol not in PROTOCOLS:
             raise ScenarioError(f"protocol must be one of {PROTOCOLS}, got {self.protocol!r}")
         _set(self, "floor_share", _number("floor_share", self.floor_share, "floor_share"))

@@ -17,6 +17,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from ..core.classk import kappa as class_k
 from ..core.compiled import kernel
 from ..safety.exact import candidates, solve_robot
 from ..safety.problem import FilterProblem, FilterStatus, RowKind
@@ -35,6 +36,8 @@ __all__ = [
     "robot_rows",
     "row_buffers",
 ]
+
+_kappa = kernel(error_model="numpy")(class_k)  # the class-K function (core/classk.py)
 
 _OBSTACLE, _ROBOT = int(RowKind.OBSTACLE), int(RowKind.ROBOT)
 _CONNECTIVITY, _DEADLINE, _INPUT = (
@@ -119,16 +122,6 @@ def as_problem(rows: Rows, u_ref: FloatArray, failed: BoolArray, disc: FloatArra
         weight=flat(rows.weight),
         level=flat(rows.level),
     )
-
-
-@kernel(error_model="numpy")
-def _kappa(code: int, gain: float, r: float) -> float:
-    """Extended class-K function (docs/model.md §3): g r, g r|r| or g r^3 (``layout.CLASS_K``)."""
-    if code == 0:
-        return gain * r
-    if code == 1:
-        return gain * r * abs(r)
-    return gain * math.pow(r, 3.0)
 
 
 @kernel(error_model="numpy")

@@ -13,16 +13,14 @@ from typing import NamedTuple
 
 import numpy as np
 
+from ..core.classk import CLASS_K
 from ..core.observations import ObservationConfig, ObservationLayout, world_frame
 from ..core.rewards import RewardConfig
 from ..core.unicycle import turn_bound
 from ..core.world import World, WorldState
 from ..safety.problem import RowKind
 
-__all__ = ["CLASS_K", "Consts", "State", "Step", "allocate", "pack", "to_state", "to_world_state"]
-
-CLASS_K = ("linear", "quadratic", "cubic")
-"""Codes of the class-K functions: :attr:`Consts.class_k` is an index into this tuple."""
+__all__ = ["Consts", "State", "Step", "allocate", "pack", "to_state", "to_world_state"]
 
 
 class Consts(NamedTuple):
@@ -49,7 +47,7 @@ class Consts(NamedTuple):
     sense: float  # sensing range
     detect: float  # detection radius
     sigma: float  # coverage footprint
-    class_k: int  # index into CLASS_K
+    class_k: int  # index into core.classk.CLASS_K
     gain: float
     margin: float  # deadline margin
     beta: float

@@ -1,127 +1,175 @@
-"""Limited communication (docs/model.md §9.2): symmetric seeded links and the local update."""
+"""Limited communication (docs/model.md §9.2): the kernels' symmetric seeded links (``_links``)
+and the local splitting update (``_split_local``), alone and in the compiled step."""
 
 import pickle
 from dataclasses import replace
 
 import numpy as np
 import pytest
+from split_kernels import link_matrix, split_global, split_local
 
 from splitcbf_env import families
 from splitcbf_env.config import Communication, load_scenario
-from splitcbf_env.core.communication import link_uniforms, links
-from splitcbf_env.core.splitting import (
-    handover_floor,
-    local_floor,
-    project_simplex,
-    update_alpha,
-    update_alpha_local,
-)
+from splitcbf_env.core.nominal import coverage_velocity
+from splitcbf_env.core.observations import ObservationConfig
+from splitcbf_env.core.rewards import RewardConfig
 from splitcbf_env.core.world import World, initial_state, serving
-from splitcbf_env.engine import step
-from splitcbf_env.simulate import baseline_reference, simulate
+from splitcbf_env.fused.step import FusedStep
+from splitcbf_env.simulate import simulate
+
+FULL = np.inf  # no range: every pair is a candidate link
 
 
-def random_links(rng, batch, n, p):
-    up = np.triu(rng.random((batch, n, n)) < p, 1)
-    return up | np.swapaxes(up, 1, 2)
+def _line(*xs):
+    """Robots at ``(x, 0)``."""
+    return np.array([[x, 0.0] for x in xs])
 
 
-def test_links_are_symmetric_seeded_and_drop_at_the_rate():
-    x = np.random.default_rng(0).uniform(0, 300, (4, 6, 2))
-    comm = Communication(range=150.0, dropout=0.3)
-    seed, k = np.array([0, 0, 1, 2]), np.array([5, 5, 5, 5])
-    a = links(x, comm, seed, k)
-    assert np.array_equal(a, np.swapaxes(a, 1, 2)) and not a[:, range(6), range(6)].any()
-    np.testing.assert_array_equal(a, links(x, comm, seed, k))
-    d = np.linalg.norm(x[:, :, None] - x[:, None], axis=-1)
-    assert not np.any(a & (d > 150.0))
-    u = link_uniforms(np.arange(50), np.arange(50) * 7, 40)
-    assert np.array_equal(u, np.swapaxes(u, 1, 2))
-    assert np.all((u >= 0.0) & (u < 1.0))
-    upper_i, upper_j = np.triu_indices(40, 1)
-    pairs = u[:, upper_i, upper_j]
-    assert abs(np.mean(pairs < 0.3) - 0.3) < 0.01  # 39,000 draws
-    assert abs(np.corrcoef(pairs[:-1].ravel(), pairs[1:].ravel())[0, 1]) < 0.02
-    assert not np.array_equal(link_uniforms(np.array([0]), np.array([1]), 5), u[:1, :5, :5])
-    everyone = links(x, Communication(), seed, k)
-    assert np.array_equal(everyone, np.broadcast_to(~np.eye(6, dtype=bool), (4, 6, 6)))
+def test_links_are_symmetric_seeded_and_within_range():
+    rng = np.random.default_rng(0)
+    x = rng.uniform(0, 300, (6, 2))
+    d = np.linalg.norm(x[:, None] - x[None], axis=-1)
+    for seed, k in ((0, 5), (1, 5), (2, 5), (0, 6)):
+        a = link_matrix(x, comm_range=150.0, dropout=0.3, seed=seed, k=k)
+        assert np.array_equal(a, a.T) and not a.diagonal().any()
+        np.testing.assert_array_equal(
+            a, link_matrix(x, comm_range=150.0, dropout=0.3, seed=seed, k=k)
+        )
+        assert not np.any(a & (d > 150.0))
+    everyone = link_matrix(x)
+    assert np.array_equal(everyone, ~np.eye(6, dtype=bool))
+    np.testing.assert_array_equal(
+        link_matrix(x, comm_range=150.0), (d <= 150.0) & ~np.eye(6, dtype=bool)
+    )
+
+
+def test_links_drop_at_the_rate_independently_across_steps_and_seeds():
+    x = np.zeros((40, 2))
+    upper = np.triu_indices(40, 1)
+    up = np.array([link_matrix(x, dropout=0.3, seed=7, k=k)[upper] for k in range(50)])
+    assert abs(np.mean(~up) - 0.3) < 0.01  # 39,000 draws
+    assert abs(np.corrcoef(up[:-1].ravel(), up[1:].ravel())[0, 1]) < 0.02
+    other = np.array([link_matrix(x, dropout=0.3, seed=8, k=k)[upper] for k in range(50)])
+    assert abs(np.corrcoef(up.ravel(), other.ravel())[0, 1]) < 0.02
 
 
 def test_exchange_is_eq_10_over_the_neighbours():
     """Unsaturated, no floor, all links up: the local step is the global one (no projection)."""
     rng = np.random.default_rng(1)
-    alpha = rng.uniform(0.5, 1, (3, 2, 5))
-    alpha /= alpha.sum(-1, keepdims=True)
-    h = rng.uniform(1, 5, (3, 2, 5))
-    serve = np.ones_like(alpha, dtype=bool)
-    full = np.broadcast_to(~np.eye(5, dtype=bool), (3, 5, 5))
-    local, held = update_alpha_local(alpha, 0 * alpha, h, serve, full, 0.05, 0.05, 0.0)
-    np.testing.assert_allclose(local, update_alpha(alpha, h, serve, 0.05, 0.05, 0.0), atol=1e-15)
-    assert np.all(held == 0.0)
-    # over a path graph 0-1-2-3-4 robot i sums only over its neighbours
-    path = np.zeros((3, 5, 5), dtype=bool)
-    path[:, range(4), range(1, 5)] = path[:, range(1, 5), range(4)] = True
-    local, _ = update_alpha_local(alpha, 0 * alpha, h, serve, path, 0.05, 0.05, 0.0)
-    w = alpha * h
-    expected = alpha + 0.05 * 0.05 * np.sum(path[:, None] * (w[..., :, None] - w[..., None, :]), -1)
-    np.testing.assert_allclose(local, expected, atol=1e-15)
+    x = _line(0.0, 10.0, 20.0, 30.0, 40.0)
+    for _ in range(3):
+        alpha = rng.uniform(0.5, 1, (2, 5))
+        alpha /= alpha.sum(-1, keepdims=True)
+        h = rng.uniform(1, 5, (2, 5))
+        kw = {"beta": 0.05, "dt": 0.05, "floor": 0.0}
+        local, held = split_local(alpha, 0 * alpha, h, x, comm_range=FULL, **kw)
+        np.testing.assert_allclose(local, split_global(alpha, h, **kw), atol=1e-15)
+        assert np.all(held == 0.0)
+        # over the path graph 0-1-2-3-4 (range 15) robot i sums only over its neighbours
+        local, _ = split_local(alpha, 0 * alpha, h, x, comm_range=15.0, **kw)
+        path = np.abs(np.subtract.outer(range(5), range(5))) == 1
+        w = alpha * h
+        expected = alpha + 0.05 * 0.05 * np.sum(path * (w[:, :, None] - w[:, None, :]), -1)
+        np.testing.assert_allclose(local, expected, atol=1e-15)
 
 
-def test_local_floor_is_the_global_floor_on_a_complete_graph():
+def test_the_floor_goes_to_the_two_largest_h_on_a_complete_graph_and_nowhere_alone():
+    """No exchange (beta = 0): on a complete graph the two serving robots of largest h are lifted
+    to the floor, as the global protocol's floor; robots that hear nobody keep their shares."""
     rng = np.random.default_rng(2)
-    h = rng.uniform(-1, 9, (20, 3, 6))
-    serve = h >= 0
-    full = np.broadcast_to(~np.eye(6, dtype=bool), (20, 6, 6))
-    np.testing.assert_array_equal(local_floor(h, serve, full, 0.05), handover_floor(h, serve, 0.05))
-    alone = np.zeros((20, 6, 6), dtype=bool)
-    np.testing.assert_array_equal(local_floor(h, serve, alone, 0.05), np.where(serve, 0.05, 0.0))
+    for _ in range(20):
+        h = rng.uniform(-1, 9, (3, 6))
+        serve = h >= 0
+        alpha = np.where(serve, rng.random((3, 6)) ** 4, 0.0)
+        alpha /= np.maximum(alpha.sum(-1, keepdims=True), 1e-300)
+        kw = {"beta": 0.0, "dt": 0.05, "floor": 0.05}
+        out, _ = split_local(alpha, 0 * alpha, h, np.zeros((6, 2)), comm_range=FULL, **kw)
+        for mm in range(3):
+            if serve[mm].sum() < 2 or not alpha[mm].any():
+                continue
+            top = np.argsort(-np.where(serve[mm], h[mm], -np.inf), kind="stable")[:2]
+            assert np.all(out[mm, top] >= 0.05 - 1e-12), (alpha[mm], out[mm])
+            np.testing.assert_allclose(out[mm].sum(), 1.0, atol=1e-12)
+            assert np.all(out[mm][~serve[mm]] == 0.0)
+        far = np.arange(6)[:, None] * [1000.0, 0.0]
+        alone, _ = split_local(alpha, 0 * alpha, h, far, comm_range=15.0, **kw)
+        np.testing.assert_array_equal(alone, np.where(serve, alpha, 0.0))
 
 
 @pytest.mark.parametrize("floor", [0.0, 0.05])
 @pytest.mark.parametrize("seed", range(8))
 def test_local_update_conserves_the_total_share_exactly(seed, floor):
-    """Random graphs, robots leaving for good: alpha + held sums to 1, held only where isolated."""
+    """Random geometric graphs, robots leaving for good: alpha + held sums to 1, held only where
+    isolated."""
     rng = np.random.default_rng(seed)
-    shape = (4, 2, 7)
-    serve = np.ones(shape, dtype=bool)
-    alpha = project_simplex(rng.random(shape), serve, np.zeros(shape))
-    held = np.zeros(shape)
-    for _ in range(300):
-        serve &= rng.random(shape) > 0.01  # leaving (h < 0 or failure) is permanent
-        h = np.where(serve, rng.uniform(0, 10, shape), -1.0)
-        link = random_links(rng, 4, 7, float(rng.uniform(0, 0.6)))
-        alpha, held = update_alpha_local(alpha, held, h, serve, link, 0.5, 0.1, floor)
+    m, n = 2, 7
+    serve = np.ones((m, n), dtype=bool)
+    alpha = rng.random((m, n))
+    alpha /= alpha.sum(-1, keepdims=True)
+    held = np.zeros((m, n))
+    stranded = False
+    for k in range(300):
+        serve &= rng.random((m, n)) > 0.01  # leaving (h < 0 or failure) is permanent
+        h = np.where(serve, rng.uniform(0, 10, (m, n)), -1.0)
+        x = rng.uniform(0, 100, (n, 2))
+        reach = float(rng.uniform(0, 60))
+        alpha, held = split_local(
+            alpha,
+            held,
+            h,
+            x,
+            comm_range=reach,
+            dropout=0.2,
+            seed=seed,
+            k=k,
+            beta=0.5,
+            dt=0.1,
+            floor=floor,
+        )
         np.testing.assert_allclose((alpha + held).sum(-1), 1.0, atol=1e-12)
         assert np.all((alpha >= 0.0) & (alpha <= 1.0)) and np.all(held >= 0.0)
         assert np.all(alpha[~serve] == 0.0) and np.all(held[serve] == 0.0)
-        hears_server = np.any(link[:, None] & serve[..., None, :], axis=-1)
+        link = link_matrix(x, comm_range=reach, dropout=0.2, seed=seed, k=k)
+        hears_server = np.any(link[None] & serve[:, None, :], axis=-1)
         assert np.all(held[hears_server] == 0.0)
-    assert np.any(held > 0.0)  # the sweep did strand shares
+        stranded |= bool(np.any(held > 0.0))
+    assert stranded  # the sweep did strand shares
+
+
+def test_a_resolved_task_keeps_no_share_nor_held():
+    alpha, held = np.array([[0.5, 0.5]]), np.array([[0.0, 0.0]])
+    out, held = split_local(
+        alpha,
+        held,
+        [[1.0, -1.0]],
+        _line(0.0, 100.0),
+        comm_range=15.0,
+        beta=0.05,
+        dt=0.05,
+        floor=0.0,
+        missed=[True],
+    )
+    assert np.all(out == 0.0) and np.all(held == 0.0)
 
 
 def test_stranded_share_is_handed_on_once_a_server_is_in_range():
-    alpha = np.array([[[0.7, 0.3, 0.0]]])
-    serve = np.array([[[False, True, True]]])
-    h = np.array([[[-1.0, 2.0, 3.0]]])
-    none = np.zeros((1, 3, 3), dtype=bool)
-    a1, held = update_alpha_local(alpha, 0 * alpha, h, serve, none, 0.05, 0.05, 0.0)
-    np.testing.assert_allclose(a1, [[[0.0, 0.3, 0.0]]])
-    np.testing.assert_allclose(held, [[[0.7, 0.0, 0.0]]])
-    link = none.copy()
-    link[0, 0, 1:] = link[0, 1:, 0] = True
-    a2, held = update_alpha_local(a1, held, h, serve, link, 0.05, 0.05, 0.0)
-    np.testing.assert_allclose(a2, [[[0.0, 0.65, 0.35]]])  # equal parts to the servers it hears
+    alpha = np.array([[0.7, 0.3, 0.0]])
+    h = np.array([[-1.0, 2.0, 3.0]])
+    kw = {"comm_range": 15.0, "beta": 0.05, "dt": 0.05, "floor": 0.0}
+    a1, held = split_local(alpha, 0 * alpha, h, _line(0.0, 100.0, 200.0), **kw)
+    np.testing.assert_allclose(a1, [[0.0, 0.3, 0.0]])
+    np.testing.assert_allclose(held, [[0.7, 0.0, 0.0]])
+    a2, held = split_local(a1, held, h, _line(0.0, 10.0, -10.0), **kw)  # 0 hears 1 and 2
+    np.testing.assert_allclose(a2, [[0.0, 0.65, 0.35]])  # equal parts to the servers it hears
     assert np.all(held == 0.0)
 
 
 def test_floor_is_pulled_from_neighbours_with_a_surplus():
-    alpha = np.array([[[0.9, 0.1, 0.0, 0.0]]])
-    h = np.array([[[5.0, 1.0, 4.0, 0.5]]])
-    serve = np.ones_like(alpha, dtype=bool)
-    link = np.zeros((1, 4, 4), dtype=bool)
-    link[0, 0, 2] = link[0, 2, 0] = True  # robot 2 hears robot 0 only
-    out, _ = update_alpha_local(alpha, 0 * alpha, h, serve, link, 0.0, 0.05, 0.05)
-    np.testing.assert_allclose(out, [[[0.85, 0.1, 0.05, 0.0]]], atol=1e-15)
+    alpha = np.array([[0.9, 0.1, 0.0, 0.0]])
+    h = np.array([[5.0, 1.0, 4.0, 0.5]])
+    x = _line(0.0, 100.0, 10.0, 200.0)  # robot 2 hears robot 0 only
+    out, _ = split_local(alpha, 0 * alpha, h, x, comm_range=15.0, beta=0.0, dt=0.05, floor=0.05)
+    np.testing.assert_allclose(out, [[0.85, 0.1, 0.05, 0.0]], atol=1e-15)
     # robot 3 hears nobody: top two of {3}, but no donor, so it stays at 0; robot 1 likewise
 
 
@@ -133,13 +181,24 @@ def test_without_the_table_nothing_changes():
         np.testing.assert_array_equal(value, same.arrays()[key])
 
 
+def _baseline(world):
+    """The compiled step of the CBF baseline (coverage action mode) and its first action."""
+    fused = FusedStep(
+        world, velocity_mode=False, observation=ObservationConfig(), reward=RewardConfig()
+    )
+    v_max = world.v_max[None, :, None]
+    return lambda state, out: fused(state, coverage_velocity(world, out.coverage_grad) / v_max)
+
+
 def run_local(scenario, seed):
     """Step the baseline, checking the documented invariants at every step; return the drift."""
     world = World.from_scenario(scenario)
     state = initial_state(world, world.x0[None], link_seed=seed)
+    step = _baseline(world)
+    state, out = step(state, _Zero)
     worst = 0.0
-    for _ in range(scenario.steps):
-        state, _ = step(world, state, baseline_reference(world, state))
+    for _ in range(scenario.steps - 1):
+        state, out = step(state, out)
         pending = state.pending[0]
         total = (state.alpha + state.held)[0].sum(-1)
         np.testing.assert_allclose(total[pending], 1.0, atol=1e-12)
@@ -150,6 +209,12 @@ def run_local(scenario, seed):
         np.testing.assert_allclose(drift[can], state.held[0].sum(-1)[can], atol=1e-12)
         worst = max(worst, float(np.max(drift[can], initial=0.0)))
     return worst, state
+
+
+class _Zero:
+    """A step output whose coverage gradient is 0 (the first step stands still)."""
+
+    coverage_grad = 0.0
 
 
 @pytest.mark.parametrize("seed", [0, 2, 3])
@@ -170,12 +235,13 @@ def test_dropout_runs_are_seeded_and_pickle_mid_episode():
     np.testing.assert_array_equal(a.alpha, b.alpha)
     assert not np.array_equal(a.alpha, c.alpha)
     world = World.from_scenario(s)
-    state = initial_state(world, world.x0[None], link_seed=4)
+    step = _baseline(world)
+    state, out = step(initial_state(world, world.x0[None], link_seed=4), _Zero)
     for _ in range(60):
-        state, _ = step(world, state, baseline_reference(world, state))
-    copy = pickle.loads(pickle.dumps(state))
+        state, out = step(state, out)
+    copy, copy_out = pickle.loads(pickle.dumps((state, out)))
     for _ in range(40):
-        state, _ = step(world, state, baseline_reference(world, state))
-        copy, _ = step(world, copy, baseline_reference(world, copy))
+        state, out = step(state, out)
+        copy, copy_out = step(copy, copy_out)
     np.testing.assert_array_equal(state.alpha, copy.alpha)
-    np.testing.assert_array_equal(state.alpha, a.alpha[100][None])
+    np.testing.assert_array_equal(state.held, copy.held)

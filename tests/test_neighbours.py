@@ -1,9 +1,8 @@
-"""The grid's near pairs, and the grid path of the pairwise work equal to the dense path.
-
-The dense formulas are the reference: robot-robot rows, contacts and clearances, and the
-teammate slots must come out the same (bit for bit) through the grid, on the built-ins, the
-seeded families and random large swarms with failures, limited communication, moving obstacles
-and unicycles.
+"""The kernels' pairwise work over the grid (``fused/grid.py``): the grid's neighbours equal
+brute force (exact ties, duplicates, non-finite positions, very wide teams), and the contacts and
+smallest gaps of the compiled events (``advance_at``) equal the pairwise minimum computed here,
+on the built-ins, the seeded families and large swarms, at the step's own positions and at
+positions placed by hand (overlaps, teams spread far beyond the sensing range).
 """
 
 import math
@@ -11,7 +10,6 @@ import math
 import numpy as np
 import pytest
 
-import splitcbf_env.core.neighbours as nb
 from splitcbf_env import families
 from splitcbf_env.config import (
     Communication,
@@ -22,10 +20,15 @@ from splitcbf_env.config import (
     Sensing,
     Target,
     Task,
+    load_scenario,
 )
-from splitcbf_env.core.neighbours import near_pairs
+from splitcbf_env.core.observations import ObservationConfig
+from splitcbf_env.core.rewards import RewardConfig
 from splitcbf_env.core.world import World, initial_state
 from splitcbf_env.envs.batched import BatchedEnv
+from splitcbf_env.fused.advance import advance_at
+from splitcbf_env.fused.grid import neighbours
+from splitcbf_env.fused.layout import allocate, pack, to_state
 
 BUILT_INS = (
     "paper_s1",
@@ -39,30 +42,34 @@ BUILT_INS = (
 
 
 def _brute(x, cutoff):
-    d = np.sqrt(np.sum((x[:, :, None] - x[:, None]) ** 2, axis=-1))
-    return np.nonzero((d <= cutoff) & ~np.eye(x.shape[1], dtype=bool))
+    """Per robot, the others within ``cutoff`` (ascending)."""
+    with np.errstate(invalid="ignore"):
+        d = np.sqrt(np.sum((x[:, None] - x[None]) ** 2, axis=-1))
+    return [np.flatnonzero((d[i] <= cutoff) & (np.arange(len(x)) != i)) for i in range(len(x))]
+
+
+def _assert_neighbours(x, cutoff):
+    start, nbr = neighbours(x, cutoff)
+    for i, want in enumerate(_brute(x, cutoff)):
+        np.testing.assert_array_equal(nbr[start[i] : start[i + 1]], want, err_msg=f"robot {i}")
+    return start, nbr
 
 
 @pytest.mark.parametrize(
-    ("batch", "n", "side", "cutoff"),
-    [(1, 300, 1000.0, 65.0), (3, 120, 200.0, 30.0), (2, 1, 10.0, 5.0), (1, 70, 50.0, 1e6)],
+    ("n", "side", "cutoff"),
+    [(300, 1000.0, 65.0), (120, 200.0, 30.0), (1, 10.0, 5.0), (70, 50.0, 1e6), (2, 1.0, 0.0)],
 )
-def test_near_pairs_equal_brute_force(batch, n, side, cutoff):
-    x = np.random.default_rng(n).uniform(-side, side, (batch, n, 2))
-    got = near_pairs(x, cutoff)
-    want = _brute(x, cutoff)
-    for g, w in zip(got, want, strict=True):
-        np.testing.assert_array_equal(g, w)
+def test_grid_neighbours_equal_brute_force(n, side, cutoff):
+    _assert_neighbours(np.random.default_rng(n).uniform(-side, side, (n, 2)), cutoff)
 
 
-def test_near_pairs_keep_exact_ties_and_duplicates():
+def test_grid_neighbours_keep_exact_ties_and_duplicates():
     """A lattice at exactly the cutoff spacing, and robots on top of each other."""
-    grid = np.stack(np.meshgrid(np.arange(8.0), np.arange(8.0)), -1).reshape(1, -1, 2) * 30.0
-    x = np.concatenate([grid, grid[:, :5]], axis=1)  # five duplicates
-    env, i, j = near_pairs(x, 30.0)
-    want = _brute(x, 30.0)
-    assert env.size == want[0].size and np.array_equal(i, want[1]) and np.array_equal(j, want[2])
-    assert np.any((i == 0) & (j == 64))  # a duplicate pair at distance 0
+    grid = np.stack(np.meshgrid(np.arange(8.0), np.arange(8.0)), -1).reshape(-1, 2) * 30.0
+    x = np.concatenate([grid, grid[:5]])  # five duplicates
+    start, nbr = _assert_neighbours(x, 30.0)
+    assert 64 in nbr[start[0] : start[1]]  # a duplicate pair at distance 0
+    assert start[10] - start[9] == 5  # an inner lattice point: four at exactly 30, one duplicate
 
 
 def _ring(n, seed, **extra):
@@ -101,42 +108,55 @@ def _ring(n, seed, **extra):
     )
 
 
-def _rollout(scenario, grid, monkeypatch, steps=12, batch=2, mode="velocity"):
-    monkeypatch.setattr(nb, "GRID_MIN_ROBOTS", 2 if grid else 10**9)
-    env = BatchedEnv(scenario, batch, action_mode=mode, randomize=20.0, engine="reference")
-    first = env.reset(seed=3)
-    rng = np.random.default_rng(7)
-    out = [first.obs]
-    for _ in range(steps):
-        tr = env.step(rng.uniform(-1.0, 1.0, (batch, env.n_robots, 2)))
-        res = tr.output.result
-        ev = tr.output.events
-        rows = [
-            np.concatenate([res.problem.G[p], res.problem.b[p, :, None]], -1)[res.problem.valid[p]]
-            for p in range(res.problem.size)
-        ]
-        out += [tr.obs, tr.reward, tr.state.x, tr.state.alpha, tr.state.held, tr.output.u]
-        out += [res.status, ev.robot_collision, ev.robot_clearance, ev.obstacle_clearance]
-        out += [np.concatenate(rows), res.slack[res.problem.valid]]
-        out += [res.problem.kind[res.problem.valid], res.problem.index[res.problem.valid]]
+def _events_at(world, x, t=0.0):
+    """The compiled events of copies at centres ``x`` ``(B, N, 2)`` at time ``t``."""
+    c = pack(world, velocity_mode=True, observation=ObservationConfig(), reward=RewardConfig())
+    b = x.shape[0]
+    state = initial_state(world, np.broadcast_to(world.x0, x.shape).copy())
+    new, out = allocate(c, b)
+    times = np.full(b, float(t))
+    advance_at(c, to_state(state), x, state.heading.copy(), times, np.full(b, world.dt), out, new)
     return out
 
 
-def _assert_same(scenario, monkeypatch, **kwargs):
-    dense = _rollout(scenario, False, monkeypatch, **kwargs)
-    grid = _rollout(scenario, True, monkeypatch, **kwargs)
-    assert len(dense) == len(grid)
-    for k, (a, b) in enumerate(zip(dense, grid, strict=True)):
-        np.testing.assert_array_equal(a, b, err_msg=f"entry {k}")
+def _assert_events(world, x, t, out):
+    """Contacts and smallest gaps of ``out`` against every pair and obstacle, computed here."""
+    r = world.radius
+    for e in range(x.shape[0]):
+        d = np.sqrt(np.sum((x[e][:, None] - x[e][None]) ** 2, axis=-1))
+        gap = d - (r[:, None] + r[None]) + np.diag(np.full(len(r), np.inf))
+        np.testing.assert_array_equal(out.robot_collision[e], np.any(gap < 0.0, axis=-1))
+        assert out.robot_clearance[e] == np.min(gap)
+        if world.obstacle_radius.size:
+            centre = world.obstacle_centers(np.array([t]))[0]
+            og = np.sqrt(np.sum((x[e][:, None] - centre[None]) ** 2, axis=-1))
+            og = og - (r[:, None] + world.obstacle_radius[None])
+            np.testing.assert_array_equal(out.obstacle_collision[e], np.any(og < 0.0, axis=-1))
+            assert out.obstacle_clearance[e] == np.min(og)
+        hit = out.robot_collision[e] | out.obstacle_collision[e]
+        np.testing.assert_array_equal(out.collision[e], hit)
+
+
+def _rollout(scenario, steps=12, batch=2, mode="velocity"):
+    """Random actions; every step's contacts and gaps checked; the contacts seen."""
+    env = BatchedEnv(scenario, batch, action_mode=mode, randomize=20.0)
+    env.reset(seed=3)
+    rng = np.random.default_rng(7)
+    for _ in range(steps):
+        tr = env.step(rng.uniform(-1.0, 1.0, (batch, env.n_robots, 2)))
+        _assert_events(env.world, tr.state.x, float(tr.state.t[0]), tr.step)
+        shaken = tr.state.x + rng.normal(0.0, 8.0, tr.state.x.shape)  # contacts too
+        t = float(tr.state.t[0])
+        _assert_events(env.world, shaken, t, _events_at(env.world, shaken, t))
 
 
 @pytest.mark.parametrize("name", BUILT_INS)
-def test_grid_path_equals_dense_on_built_ins(name, monkeypatch):
-    _assert_same(name, monkeypatch)
+def test_contacts_and_gaps_on_built_ins(name):
+    _rollout(name)
 
 
 @pytest.mark.parametrize("seed", range(3))
-def test_grid_path_equals_dense_on_seeded_families(seed, monkeypatch):
+def test_contacts_and_gaps_on_seeded_families(seed):
     for scenario in (
         families.blocked(seed),
         families.unblocked(seed),
@@ -144,7 +164,7 @@ def test_grid_path_equals_dense_on_seeded_families(seed, monkeypatch):
         families.crossing_paths(seed),
         families.as_unicycles(families.unblocked(seed), seed),
     ):
-        _assert_same(scenario, monkeypatch, steps=8)
+        _rollout(scenario, steps=8)
 
 
 @pytest.mark.parametrize(
@@ -156,52 +176,31 @@ def test_grid_path_equals_dense_on_seeded_families(seed, monkeypatch):
     ],
     ids=["plain", "failures+range", "dropout+unicycles"],
 )
-def test_grid_path_equals_dense_on_large_swarms(extra, monkeypatch):
-    """N = 90 > GRID_MIN_ROBOTS: clustered and isolated robots (the dense fallbacks run)."""
-    _assert_same(_ring(90, 11, **extra), monkeypatch, steps=6, batch=2)
+def test_contacts_and_gaps_on_large_swarms(extra):
+    """N = 90: clustered and isolated robots (the ring search beyond the near pairs runs)."""
+    _rollout(_ring(90, 11, **extra), steps=6, batch=2)
 
 
-def test_robot_contacts_match_clearances_when_no_pair_is_near(monkeypatch):
-    """Robots farther apart than the cutoff: the smallest gap comes from the dense fallback."""
-    monkeypatch.setattr(nb, "GRID_MIN_ROBOTS", 2)
+def test_contacts_and_gaps_when_no_pair_is_near():
+    """Robots 500 apart (no pair within the sensing range) and a copy with overlapping robots."""
     world = World.from_scenario(_ring(70, 0))
     x = np.stack(np.meshgrid(np.arange(10.0), np.arange(7.0)), -1).reshape(1, -1, 2) * 500.0
     x = np.concatenate([x, x + np.array([0.0, 9.0])])  # second copy: overlapping robots
     x[1, 1] = x[1, 0]
-    contact, smallest = world.robot_contacts(x)
-    gap_rr, _ = world.clearances(x, np.zeros(2))
-    np.testing.assert_array_equal(contact, np.any(gap_rr < 0.0, axis=-1))
-    np.testing.assert_array_equal(smallest, np.min(gap_rr, axis=(1, 2)))
-    assert not contact[0].any() and contact[1, 0] and contact[1, 1]
+    out = _events_at(world, x)
+    _assert_events(world, x, 0.0, out)
+    assert not out.robot_collision[0].any() and out.robot_collision[1, :2].all()
+    assert out.robot_clearance[1] == -(world.radius[0] + world.radius[1])
 
 
-def test_grid_is_used_above_the_threshold():
-    world = World.from_scenario(_ring(nb.GRID_MIN_ROBOTS, 1))
-    state = initial_state(world, world.x0[None])
-    assert world.near_gaps(state.x, 50.0) is not None
-    assert world.near_gaps(state.x[:, : nb.GRID_MIN_ROBOTS - 1], 50.0) is None
-    bad = state.x.copy()
-    bad[0, 0] = np.nan
-    assert world.near_gaps(bad, 50.0) is None
-
-
-@pytest.mark.parametrize("k", [0, 2, 4, 7])
-def test_nearest_slots_follow_distance_then_index(k):
-    """The observation slots: k nearest valid entries by (distance, index), padded with zeros."""
-    from splitcbf_env.core.observations import _nearest
-
-    rng = np.random.default_rng(k)
-    feat = rng.normal(size=(3, 4, 6, 2))
-    dist = rng.integers(0, 3, size=(3, 4, 6)).astype(float)  # many ties
-    ok = rng.uniform(size=(3, 4, 6)) < 0.7
-    got = _nearest(feat, dist, ok, k).reshape(3, 4, k, 3)
-    for b in range(3):
-        for i in range(4):
-            keep = sorted((dist[b, i, e], e) for e in range(6) if ok[b, i, e])[:k]
-            want = np.zeros((k, 3))
-            for s, (_, e) in enumerate(keep):
-                want[s] = (*feat[b, i, e], 1.0)
-            np.testing.assert_array_equal(got[b, i], want)
+def test_a_built_in_contact_by_hand():
+    """paper_s1 with robot 1 moved onto robot 0: both collide, the gap is minus their radii."""
+    world = World.from_scenario(load_scenario("paper_s1"))
+    x = world.x0[None].copy()
+    x[0, 1] = x[0, 0]
+    out = _events_at(world, x)
+    assert out.robot_collision[0, :2].all() and not out.robot_collision[0, 2:].any()
+    assert out.robot_clearance[0] == -(world.radius[0] + world.radius[1])
 
 
 def test_grid_neighbours_leave_out_non_finite_robots_and_coarsen_wide_teams():

@@ -1,4 +1,10 @@
-"""The compiled motion/events/coefficient stage equals the numpy ``move`` + ``engine.advance``."""
+"""The compiled motion, events and coefficient stage (``advance_copy``) against the model's rules
+computed here: the exact motion of single integrators and unicycles (docs/model.md §1, §9.4),
+eq. 6's h, the outcome rules and failures (§8, §9.1), and the splitting invariants (sum of
+alpha with hand-over, alpha + held under limited communication, §3, §9.2), at every step of
+seeded rollouts of the env and at inputs off the filter's output (clipped unicycles, large
+steps). The recorded episodes (``tests/test_pinned.py``) guard the numbers themselves.
+"""
 
 import math
 from dataclasses import replace
@@ -22,14 +28,9 @@ from splitcbf_env.config import (
 )
 from splitcbf_env.core.observations import ObservationConfig
 from splitcbf_env.core.rewards import RewardConfig
-from splitcbf_env.core.world import move
-from splitcbf_env.engine import advance
 from splitcbf_env.fused.advance import advance_copy
 from splitcbf_env.fused.layout import allocate, pack, to_state
 from splitcbf_env.fused.sums import np_sum
-
-FLOAT_FIELDS = ("t", "x", "alpha", "satisfied_at", "h", "heading", "fail_at", "held")
-EXACT_FIELDS = ("k", "satisfied", "satisfied_by", "missed", "detected", "warning", "failed")
 
 
 @njit  # not cached: a cached caller does not see changes in the kernels it calls
@@ -50,55 +51,105 @@ def _kernel(consts, state, u):
     return new, out
 
 
-def _check(world, consts, state, u, ref=None, ref_out=None, where=""):
-    """The kernel on (state, u) against the numpy stage (or the env's own step ``ref``)."""
-    motion = move(world, state, u)
-    if ref is None:
-        t_new = np.asarray((state.k + 1) * world.dt, dtype=np.float64)
-        ref, events = advance(world, state, motion.x, motion.heading, t_new)
+def _check_motion(world, state, u, new, out):
+    """x + dt u for single integrators; a clipped exact arc for unicycles."""
+    dt, uni = world.dt, world.unicycle
+    si = ~uni
+    np.testing.assert_array_equal(new.x[:, si], state.x[:, si] + dt * u[:, si])
+    np.testing.assert_array_equal(out.u[:, si], u[:, si])
+    np.testing.assert_array_equal(new.heading[:, si], state.heading[:, si])
+    assert np.all(np.isnan(out.u_unicycle[:, si]))
+    if not uni.any():
+        return
+    v, omega = out.u_unicycle[:, uni, 0], out.u_unicycle[:, uni, 1]
+    assert np.all(np.abs(v) <= world.v_max[uni]) and np.all(np.abs(omega) <= world.omega_max[uni])
+    turned = state.heading[:, uni] + omega * dt
+    np.testing.assert_allclose(np.cos(new.heading[:, uni]), np.cos(turned), 0, 1e-12)
+    np.testing.assert_allclose(np.sin(new.heading[:, uni]), np.sin(turned), 0, 1e-12)
+    arc = np.hypot(*np.moveaxis(new.x[:, uni] - state.x[:, uni], -1, 0))
+    np.testing.assert_allclose(arc, np.abs(v * dt * np.sinc(omega * dt / (2 * np.pi))), 0, 1e-9)
+    look = world.lookahead[uni]
+
+    def point(x, th):
+        return x[:, uni] + look[..., None] * np.stack([np.cos(th), np.sin(th)], -1)
+
+    moved = point(new.x, new.heading[:, uni]) - point(state.x, state.heading[:, uni])
+    np.testing.assert_allclose(moved, dt * out.u[:, uni], 0, 1e-9)
+    free = (np.abs(v) < world.v_max[uni] - 1e-9) & (np.abs(omega) < world.omega_max[uni] - 1e-9)
+    np.testing.assert_allclose(out.u[:, uni][free], u[:, uni][free], 0, 1e-9)  # the exact arc
+
+
+def _check_events(world, state, new, out):
+    """k, t, failures, eq. 6's h, satisfied/missed/warning and detections, by the rules."""
+    t = (state.k + 1) * world.dt
+    np.testing.assert_array_equal(new.k, state.k + 1)
+    np.testing.assert_array_equal(new.t, t)
+    failed = state.failed | (state.fail_at <= t[:, None])
+    np.testing.assert_array_equal(new.failed, failed)
+    np.testing.assert_array_equal(out.failed_now, failed & ~state.failed)
+    look = world.lookahead
+    p = new.x + look[..., None] * np.stack([np.cos(new.heading), np.sin(new.heading)], -1)
+    p = np.where(world.unicycle[..., None], p, new.x)
+    dist = np.linalg.norm(p[:, None] - world.task_center[None, :, None], axis=-1)
+    reach = world.task_radius[:, None] - look
+    h = (world.deadline[None, :, None] - t[:, None, None]) - (dist - reach) / world.speed
+    np.testing.assert_allclose(new.h, h, 0, 1e-9)
+    pending = ~(state.satisfied | state.missed)
+    centre_d = np.linalg.norm(new.x[:, None] - world.task_center[None, :, None], axis=-1)
+    inside = (centre_d < world.task_radius[:, None]) & ~failed[:, None]
+    in_time = t[:, None] <= world.deadline
+    sat = pending & inside.any(-1) & in_time
+    miss = pending & ~sat & ~in_time
+    np.testing.assert_array_equal(out.satisfied, sat)
+    np.testing.assert_array_equal(out.missed, miss)
+    np.testing.assert_array_equal(new.satisfied, state.satisfied | sat)
+    np.testing.assert_array_equal(new.missed, state.missed | miss)
+    first = np.argmax(inside, axis=-1)  # ties to the lowest index
+    np.testing.assert_array_equal(new.satisfied_by, np.where(sat, first, state.satisfied_by))
+    live = np.where(failed[:, None], -np.inf, new.h).max(-1) if world.n_robots else 0
+    np.testing.assert_array_equal(new.warning, pending & ~sat & ~miss & (live < 0.0))
+    if world.targets.size:
+        td = np.sum((new.x[:, :, None] - world.targets[None, None]) ** 2, axis=-1)
+        near = np.any(td <= world.scenario.sensing.detection_radius**2, axis=1)
+        np.testing.assert_array_equal(out.detected, near & ~state.detected)
+        np.testing.assert_array_equal(new.detected, state.detected | near)
+    return sat, miss
+
+
+def _check_shares(world, state, new):
+    """Eq. 9-10's invariants: shares in [0, 1], none off the robots that serve, none for resolved
+    tasks; they sum to 1 (alpha + held under limited communication) while a task is pending and
+    someone serves it (with the global protocol)."""
+    alpha, held = new.alpha, new.held
+    pending = ~(new.satisfied | new.missed)
+    serve = pending[..., None] & (new.h >= 0.0) & ~new.failed[:, None]
+    assert np.all((alpha >= 0.0) & (alpha <= 1.0)) and np.all(held >= 0.0)
+    assert np.all(alpha[~serve] == 0.0)
+    assert np.all(alpha[~pending] == 0.0) and np.all(held[~pending] == 0.0)
+    if world.scenario.communication is not None:
+        was = (state.alpha + state.held).sum(-1)
+        np.testing.assert_allclose((alpha + held).sum(-1)[pending], was[pending], 0, 1e-12)
     else:
-        events = ref_out.events
-        np.testing.assert_array_equal(motion.u, ref_out.u)
+        assert np.all(held == 0.0)
+        has = serve.any(-1)
+        np.testing.assert_allclose(alpha.sum(-1)[has], 1.0, 0, 1e-12)
+
+
+def _check(world, consts, state, u):
     new, out = _kernel(consts, state, u)
-    # single integrators: bit for bit (+ - * / sqrt, sorts and sums in numpy's order); unicycles
-    # to 1e-12: numpy's SIMD arctan2 and tan differ from libm's by an ulp, and a unicycle's u is
-    # (p[k+1] - p[k]) / dt, which turns an ulp of p into ulp(p) / dt (1e-12 at |p| ~ 300);
-    # the local protocol's shares to 1e-12: a robot's sum over its links is sequential, numpy's
-    # over the dense row pairwise (an ulp apart, far below eq. 10's switch tolerance)
-    uni = bool(np.any(world.unicycle))
-    atol, rtol = (1e-12, 1e-12) if uni else (0.0, 0.0)
-    local = 1e-12 if world.scenario.communication is not None else atol
-    for f in FLOAT_FIELDS:
-        tol = max(atol, local) if f in ("alpha", "held") else atol
-        np.testing.assert_allclose(getattr(new, f), getattr(ref, f), 0, tol, err_msg=where + f)
-    for f in (*EXACT_FIELDS, "link_seed"):
-        np.testing.assert_array_equal(getattr(new, f), getattr(ref, f), err_msg=where + f)
-    np.testing.assert_allclose(out.u, motion.u, rtol, atol, err_msg=where + "u")
-    np.testing.assert_allclose(out.u_unicycle, motion.u_unicycle, 0, atol, err_msg=where + "uv")
-    for f in ("satisfied", "missed", "detected"):
-        np.testing.assert_array_equal(getattr(out, f), getattr(events, f), err_msg=where + f)
-    hit = events.robot_collision | events.obstacle_collision
-    np.testing.assert_array_equal(out.collision, hit, err_msg=where + "collision")
-    for f in ("robot_collision", "obstacle_collision", "connectivity_lost"):
-        np.testing.assert_array_equal(getattr(out, f), getattr(events, f), err_msg=where + f)
-    np.testing.assert_array_equal(out.failed_now, events.failed, err_msg=where + "failed_now")
-    for f in ("robot_clearance", "obstacle_clearance"):
-        np.testing.assert_allclose(getattr(out, f), getattr(events, f), 0, atol, err_msg=where + f)
-    return events
+    _check_motion(world, state, u, new, out)
+    sat, miss = _check_events(world, state, new, out)
+    _check_shares(world, state, new)
+    return sat, miss, out
 
 
 def _sweep(scenario, *, seed, mode, steps=None, failure_rate=0.0, randomize=15.0, batch=4):
-    """Roll out the numpy env with random actions; check the kernel at every step.
+    """Roll out the env with random actions; check the kernel at every step against the rules.
 
     Returns how many task satisfactions, misses, failures and collisions the rollout saw.
     """
     env = BatchedEnv(
-        scenario,
-        batch,
-        action_mode=mode,
-        randomize=randomize,
-        failure_rate=failure_rate,
-        engine="reference",
+        scenario, batch, action_mode=mode, randomize=randomize, failure_rate=failure_rate
     )
     consts = pack(
         env.world,
@@ -112,10 +163,13 @@ def _sweep(scenario, *, seed, mode, steps=None, failure_rate=0.0, randomize=15.0
     for k in range(steps or env.max_cycles):
         state = env.state
         tr = env.step(rng.uniform(-1.2, 1.2, (batch, env.n_robots, 2)))
-        u = np.where(state.failed[..., None], 0.0, tr.output.result.u.reshape(state.x.shape))
-        ev = _check(env.world, consts, state, u, tr.state, tr.output, f"{scenario} step {k}: ")
-        hit = ev.robot_collision | ev.obstacle_collision
-        seen += [ev.satisfied.sum(), ev.missed.sum(), ev.failed.sum(), hit.sum()]
+        u = np.asarray(tr.step.u_filter)
+        sat, miss, out = _check(env.world, consts, state, u)
+        for f in ("x", "alpha", "held", "failed", "satisfied", "h"):  # the env took the same step
+            np.testing.assert_array_equal(
+                getattr(tr.state, f), getattr(_kernel(consts, state, u)[0], f)
+            )
+        seen += [sat.sum(), miss.sum(), out.failed_now.sum(), out.collision.sum()]
         if k % 7 == 0:  # off the filter's output: clipped unicycle inputs, large steps
             wild = 1.5 * u + rng.normal(0.0, 3.0, u.shape)
             _check(env.world, consts, state, np.where(state.failed[..., None], 0.0, wild))
@@ -210,7 +264,7 @@ def test_random_failures_without_communication():
     ],
     ids=["grid", "range+dropout", "dropout+unicycles"],
 )
-def test_a_team_of_70_against_the_grid_path(extra):
+def test_a_team_of_70_on_the_grid_path(extra):
     _sweep(_team(70, 0, **extra), seed=0, mode="velocity", steps=40, batch=2, randomize=6.0)
 
 

@@ -98,6 +98,25 @@ def _rewards_by_hand(env, state, u, step):
     return out
 
 
+def _check_coverage(env, state, grad):
+    """dH/dx (eq. 12's coverage term) against central differences of H over the targets each
+    robot senses and nobody has detected."""
+    world, sensing = env.world, env.scenario.sensing
+    diff = state.x[:, :, None] - world.targets[None, None]
+    seen = (np.sum(diff**2, axis=-1) <= sensing.range**2) & ~state.detected[:, None]
+
+    def coverage(x):
+        d = x[:, :, None] - world.targets[None, None]
+        return np.sum(np.exp(-np.sum(d**2, axis=-1) / (2.0 * sensing.sigma**2)) * seen, axis=-1)
+
+    eps = 1e-5 * sensing.sigma
+    for axis in range(2):
+        step = np.zeros(2)
+        step[axis] = eps
+        fd = (coverage(state.x + step) - coverage(state.x - step)) / (2.0 * eps)
+        np.testing.assert_allclose(grad[..., axis], fd, rtol=1e-5, atol=1e-9 / sensing.sigma)
+
+
 def _rollout(env, steps, seed, seek=False):
     """Seeded random actions in [-1.2, 1.2]; every transition checked; event counts.
 
@@ -119,6 +138,7 @@ def _rollout(env, steps, seed, seek=False):
         u = np.asarray(tr.step.u)
         np.testing.assert_allclose(tr.obs, _by_hand(env, tr.state, u), 0, 1e-6)
         np.testing.assert_allclose(tr.reward, _rewards_by_hand(env, tr.state, u, tr.step), 0, 1e-12)
+        _check_coverage(env, tr.state, tr.info["coverage_grad"])
         ev = tr.step
         counts += [ev.satisfied.sum(), ev.missed.sum(), ev.detected.sum()]
     return counts

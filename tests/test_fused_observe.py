@@ -11,7 +11,16 @@ import numpy as np
 import pytest
 
 from splitcbf_env import families
-from splitcbf_env.config import BUILTIN_SCENARIOS, Communication
+from splitcbf_env.config import (
+    BUILTIN_SCENARIOS,
+    Communication,
+    Obstacle,
+    Robot,
+    Scenario,
+    Sensing,
+    Target,
+    Task,
+)
 from splitcbf_env.core.observations import ObservationConfig, ObservationLayout, world_frame
 from splitcbf_env.core.rewards import RewardConfig
 from splitcbf_env.envs.batched import BatchedEnv
@@ -50,8 +59,8 @@ def _by_hand(env, state, u_prev):
             mates = []
             for j in range(n):
                 if j != i:
-                    rel = (state.x[e, j] - x) / scale
-                    mates.append((rel @ rel, j, rel))
+                    d = state.x[e, j] - x  # ties by distance in world units, then index
+                    mates.append((d @ d, j, d / scale))
             parts.append(_slots(mates, cfg.teammates, 2))
             obstacles = []
             for q, r in enumerate(world.obstacle_radius):
@@ -182,6 +191,40 @@ def test_rewards_by_hand_over_whole_episodes(scenario, team, failure_rate):
     env = BatchedEnv(scenario, 2, randomize=5.0, failure_rate=failure_rate, reward=reward)
     counts = _rollout(env, env.max_cycles, seed=11, seek=True)
     assert counts[0] > 0 and (counts[1] > 0 or counts[2] > 0)
+
+
+def _lattice_team(rows=7, cols=10, spacing=25.0):
+    """70 robots on a lattice (exact distance ties), targets, a moving and a still obstacle."""
+    robots = tuple(
+        Robot((spacing * (q % cols), spacing * (q // cols)), 5.0, 10.0) for q in range(rows * cols)
+    )
+    centre = (spacing * (cols - 1) / 2.0, spacing * (rows - 1) / 2.0)
+    return Scenario(
+        name="lattice_70",
+        robots=robots,
+        tasks=(Task(centre, 20.0, 25.0), Task((-60.0, centre[1]), 15.0, 30.0)),
+        sensing=Sensing(range=60.0, detection_radius=20.0),
+        obstacles=(
+            Obstacle((centre[0], -80.0), 10.0, velocity=(2.0, 3.0)),
+            Obstacle((cols * spacing + 40.0, 0.0), 8.0),
+        ),
+        targets=tuple(Target((spacing * q + 7.0, 11.0 * (q % 5))) for q in range(9)),
+    )
+
+
+@pytest.mark.parametrize("observation", [ObservationConfig(), ObservationConfig(teammates=9)])
+def test_a_large_team_with_exact_ties(observation):
+    """N = 70 on a lattice: the teammate slots by distance, then index, over the grid."""
+    env = BatchedEnv(_lattice_team(), 2, action_mode="velocity", observation=observation)
+    tr = env.reset(seed=0)
+    layout = ObservationLayout.of(env.world, observation)
+    present = layout.field(tr.obs, "teammates", "present")
+    assert np.all(present == 1.0)
+    # robot 0 at a corner: its nearest are robots 1 and 10 (tied at 25, lower index first)
+    dx = layout.field(tr.obs, "teammates", "dx")[0, 0]
+    dy = layout.field(tr.obs, "teammates", "dy")[0, 0]
+    assert dx[0] > 0 and dy[0] == 0 and dx[1] == 0 and dy[1] > 0
+    _rollout(env, 4, seed=1)
 
 
 def test_pairwise_sum_is_numpys_sum():

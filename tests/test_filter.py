@@ -10,7 +10,11 @@ import pytest
 
 from splitcbf_env import FilterBackend, FilterStatus, SafetyFilter, load_scenario
 from splitcbf_env.config import Communication
-from splitcbf_env.engine import advance
+from splitcbf_env.core.observations import ObservationConfig
+from splitcbf_env.core.rewards import RewardConfig
+from splitcbf_env.fused.advance import advance_at
+from splitcbf_env.fused.layout import allocate, pack, to_state
+from splitcbf_env.safety.qp_backend import POLYGON_BOUND
 from splitcbf_env.simulate import baseline_reference, simulate
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -212,9 +216,13 @@ def test_explicit_step_length():
     short = h(x, u, 0.5, dt=0.05).alpha
     start = SafetyFilter("paper_s1")
     start.reset(x)
-    state = start.state
-    expected, _ = advance(start.world, state, x[None], state.heading, np.array([0.5]), 0.05)
-    np.testing.assert_array_equal(short, expected.alpha[0])
+    consts = pack(
+        start.world, velocity_mode=True, observation=ObservationConfig(), reward=RewardConfig()
+    )
+    new, out = allocate(consts, 1)  # the kernels' update with one Euler step of 0.05
+    state = to_state(start.state)
+    advance_at(consts, state, x[None], state.heading, np.array([0.5]), np.array([0.05]), out, new)
+    np.testing.assert_array_equal(short, new.alpha[0])
     assert not np.allclose(short, g(x, u, 0.5).alpha)
     np.testing.assert_array_equal(h(x, u, 0.5, dt=1.0).alpha, short)  # same t: no update
     for bad, message in ((0.0, "dt must be > 0"), (-0.05, "dt must be > 0"), (np.nan, "finite")):
@@ -256,20 +264,20 @@ def _failure_with_links():
     ],
     ids=["paper_s1", "paper_s1_unicycle", "failure+communication"],
 )
-def test_compiled_calls_equal_the_numpy_engine(make):
+def test_batched_calls_equal_calls_per_copy(make):
     """100 calls on a user's irregular clock (repeated times, explicit dt, two copies with their
-    own times): the compiled call gives the numpy engine's answer and state, copy by copy (the
-    numpy engine's coefficient update under [communication] takes one copy at a time)."""
+    own times): the two-copy call gives each one-copy filter's answer and state, and the
+    qpsolvers backend's answer within its polygon's documented bound."""
     scenario = make()
     fast, slow = SafetyFilter(scenario), [SafetyFilter(scenario) for _ in range(2)]
+    qp = [SafetyFilter(scenario, "qpsolvers") for _ in range(2)]
     rng = np.random.default_rng(7)
     x0 = fast.world.x0
     x = np.stack([x0, x0 + rng.normal(0.0, 2.0, x0.shape)])
     heading, t = np.stack([fast.world.heading0] * 2), np.zeros(2)
     fast.reset(x, t, heading)
-    for e, filt in enumerate(slow):
-        filt._kernels = False  # the numpy engine with the exact backend
-        filt.reset(x[e], t[e], heading[e])
+    for e, filt in enumerate(slow + qp):
+        filt.reset(x[e % 2], t[e % 2], heading[e % 2])
     v_max = fast.world.v_max[:, None]
     seen = np.zeros(3, dtype=int)  # live robots the filter moved off u_nom, satisfied, failed
     for k in range(100):
@@ -283,6 +291,10 @@ def test_compiled_calls_equal_the_numpy_engine(make):
         a = fast(x, u_nom, t, heading, dt)
         for e, filt in enumerate(slow):
             b = filt(x[e], u_nom[e], t[e], heading[e], None if dt is None else dt[e])
+            c = qp[e](x[e], u_nom[e], t[e], heading[e], None if dt is None else dt[e])
+            bound = POLYGON_BOUND * v_max[:, 0] + 1e-6
+            assert np.all(np.linalg.norm(c.u - b.u, axis=-1) <= bound)
+            np.testing.assert_allclose(c.alpha, b.alpha, 0, 1e-9)
             for name in ("u", "u_unicycle", "slack", "alpha", "h"):
                 got, want = getattr(a, name)[e], getattr(b, name)
                 np.testing.assert_allclose(got, want, 0, 1e-9, err_msg=name)

@@ -1,7 +1,7 @@
 """Measurement 1: per-robot filter QP time and accuracy, the exact solver against qpsolvers.
 
-Problems are assembled from random world states of the built-in scenarios: starts perturbed as
-the env's ``randomize`` does, times drawn so that some robot can still make every deadline, the
+Problems are the compiled filter's rows (``FusedStep.filter(..., full=True)``) at random world
+states of the built-in scenarios: starts perturbed as the env's ``randomize`` does, times drawn so that some robot can still make every deadline, the
 splitting coefficients re-split by eq. 11 among the robots that can (as the hand-over protocol
 keeps them), and random reference velocities of magnitude up to 2 v_max.
 """
@@ -18,10 +18,12 @@ import numpy as np
 import qpsolvers
 
 from splitcbf_env.config import load_scenario
+from splitcbf_env.core.observations import ObservationConfig
+from splitcbf_env.core.rewards import RewardConfig
 from splitcbf_env.core.splitting import init_alpha
 from splitcbf_env.core.starts import random_start
 from splitcbf_env.core.world import World, WorldState, initial_state
-from splitcbf_env.safety.assemble import assemble
+from splitcbf_env.fused.step import FusedStep
 from splitcbf_env.safety.exact import normalise_rows, project, solve_exact
 from splitcbf_env.safety.problem import FilterProblem, FilterStatus
 from splitcbf_env.safety.qp_backend import POLYGON_BOUND, solve_qpsolvers
@@ -82,7 +84,10 @@ def realistic_problems(count: int, rng: np.random.Generator) -> FilterProblem:
         angle = rng.uniform(0.0, 2.0 * np.pi, (batch, n))
         speed = rng.uniform(0.0, 2.0, (batch, n)) * world.v_max
         u_ref = speed[..., None] * np.stack([np.cos(angle), np.sin(angle)], axis=-1)
-        parts.append(assemble(world, _states(world, batch, rng), u_ref))
+        step = FusedStep(
+            world, velocity_mode=True, observation=ObservationConfig(), reward=RewardConfig()
+        )
+        parts.append(step.filter(_states(world, batch, rng), u_ref, full=True).problem)
     problem = _concat(parts)
     return _take(problem, rng.permutation(problem.size)[:count])
 

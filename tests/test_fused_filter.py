@@ -1,8 +1,8 @@
-"""The compiled reference + filter of one copy equals the numpy reference + exact filter.
-
-``fused.filter.filter_copy`` is compared, on the states of numpy rollouts, with
-``envs/actions.py: reference`` and ``engine.filter_velocities`` (``assemble`` + ``solve_exact``):
-reference and filtered velocities, statuses, slacks and the relaxed kinds and tasks.
+"""The compiled reference + filter of one copy (``fused.filter.filter_copy``), on the states of
+rollouts of the compiled step: the reference velocity against eq. 13 written out here, the
+filtered velocities, statuses, slacks and relaxed kinds and tasks against ``solve_exact`` on the
+same state's full rows (``FusedStep.filter(..., full=True)``, whose rows tests/test_fused_rows.py
+checks against finite differences), and every kept row holding where the status is ``ok``.
 """
 
 import math
@@ -27,12 +27,11 @@ from splitcbf_env.config import (
 from splitcbf_env.core.neighbours import GRID_MIN_ROBOTS
 from splitcbf_env.core.observations import ObservationConfig
 from splitcbf_env.core.rewards import RewardConfig
-from splitcbf_env.engine import filter_velocities
-from splitcbf_env.envs.actions import clip_actions, reference
+from splitcbf_env.envs.actions import clip_actions
 from splitcbf_env.envs.batched import BatchedEnv
 from splitcbf_env.fused.filter import SOLVE, _ranks, filter_copy, row_buffers
 from splitcbf_env.fused.layout import allocate, pack, to_state
-from splitcbf_env.safety.assemble import assemble
+from splitcbf_env.fused.step import FusedStep
 from splitcbf_env.safety.exact import solve_exact
 from splitcbf_env.safety.problem import FilterStatus, RowKind
 
@@ -56,42 +55,63 @@ def _fused(env, state, action):
     return out
 
 
-def _numpy(world, state, action, mode, *, raising=True):
-    """The numpy stage: reference, filtered velocities and the result's per-robot fields."""
-    u_ref = reference(world, state, action, mode)
-    if raising:
-        u, res = filter_velocities(world, state, u_ref, "exact")
-    else:  # filter_velocities raises on non-finite input: solve as it does
-        res = solve_exact(assemble(world, state, np.where(state.failed[..., None], 0.0, u_ref)))
-        u = np.where(state.failed[..., None], 0.0, res.u.reshape(u_ref.shape))
+def _reference(world, state, action, mode, p1, p2):
+    """Eq. 13 (docs/model.md §5): u_ref = v_max a - p2 sum_m alpha_m n_m / (2 p1 v) over the
+    pending tasks, n_m the unit vector from the task centre to the filtered point; in velocity
+    mode u_ref = v_max a."""
+    u_ref = world.v_max[None, :, None] * action
+    if mode == "velocity":
+        return u_ref
+    heading = state.heading
+    p = state.x + world.lookahead[None, :, None] * np.stack([np.cos(heading), np.sin(heading)], -1)
+    diff = p[:, None] - world.task_center[None, :, None]
+    dist = np.linalg.norm(diff, axis=-1, keepdims=True)
+    unit = diff / np.where(dist > 0.0, dist, 1.0)
+    pending = ~(state.satisfied | state.missed)
+    pull = np.sum(np.where(pending[..., None, None], state.alpha[..., None], 0.0) * unit, axis=1)
+    return u_ref - p2 * pull / world.speed[None, :, None] / (2.0 * p1)
+
+
+def _compare(env, state, action, *, atol=1e-12):
+    """Assert the fused stage equals eq. 13 and the exact solve of its rows; return the statuses."""
+    ctrl = env.world.scenario.controller
+    out = _fused(env, state, action)
+    want = _reference(env.world, state, action, env.action_mode, ctrl.p1, ctrl.p2)
+    np.testing.assert_allclose(out.u_ref, want, rtol=1e-12, atol=1e-12, err_msg="u_ref")
+    full = FusedStep(
+        env.world,
+        backend="exact",
+        velocity_mode=env.action_mode == "velocity",
+        observation=ObservationConfig(),
+        reward=RewardConfig(),
+    ).filter(state, out.u_ref, full=True)
+    res = solve_exact(full.problem)
     shape = state.failed.shape
-    return (
-        u_ref,
+    u = np.where(state.failed[..., None], 0.0, res.u.reshape(*shape, 2))
+    got = (out.u_filter, out.status, out.slack, out.relaxed, out.deadline_relaxed)
+    ref = (
         u,
         res.status.reshape(shape),
         res.max_slack().reshape(shape),
         res.relaxed_kinds().reshape(*shape, len(RowKind)),
-        res.relaxed_tasks(world.n_tasks).reshape(*shape, world.n_tasks),
+        res.relaxed_tasks(env.world.n_tasks).reshape(*shape, env.world.n_tasks),
     )
-
-
-def _compare(env, state, action, *, raising=True, atol=1e-12):
-    """Assert the fused stage equals the numpy one; return the numpy statuses."""
-    ref = _numpy(env.world, state, action, env.action_mode, raising=raising)
-    out = _fused(env, state, action)
-    got = (out.u_ref, out.u_filter, out.status, out.slack, out.relaxed, out.deadline_relaxed)
-    for name, a, b in zip(
-        ("u_ref", "u", "status", "slack", "relaxed", "tasks"), got, ref, strict=True
-    ):
+    for name, a, b in zip(("u", "status", "slack", "relaxed", "tasks"), got, ref, strict=True):
         if a.dtype.kind == "f":
             np.testing.assert_allclose(a, b, rtol=0, atol=atol, err_msg=name)
         else:
             np.testing.assert_array_equal(a, b, err_msg=name)
-    return ref[2]
+    problem, ok = full.problem, res.status == FilterStatus.OK
+    flat = out.u_filter.reshape(-1, 2)
+    lhs = np.einsum("prk,pk->pr", problem.G, flat)
+    tol = 1e-9 * (1.0 + np.abs(problem.b))
+    assert np.all(((lhs <= problem.b + tol) | ~problem.valid)[ok])
+    assert np.all(np.linalg.norm(flat[ok], axis=-1) <= problem.v_max[ok] * (1 + 1e-12))
+    return ref[1]
 
 
 def _sweep(scenario, steps=30, *, failure_rate=0.0, batch=4, randomize=15.0, atol=1e-12):
-    """Roll out the numpy env in both action modes; compare the stage at every state."""
+    """Roll out the compiled env in both action modes; check the stage at every state."""
     statuses = []
     for mode in ("coverage", "velocity"):
         env = BatchedEnv(
@@ -100,7 +120,6 @@ def _sweep(scenario, steps=30, *, failure_rate=0.0, batch=4, randomize=15.0, ato
             action_mode=mode,
             randomize=randomize,
             failure_rate=failure_rate,
-            engine="reference",
         )
         tr = env.reset(seed=1)
         rng = np.random.default_rng(2)
@@ -143,8 +162,7 @@ def test_limited_communication_and_random_failures():
 def test_other_class_k(class_k):
     s = load_scenario("paper_s2")
     s = replace(s, controller=replace(s.controller, class_k=class_k))
-    # numpy's array power differs from libm's pow in the last bit: cubic agrees to rounding
-    _sweep(s, steps=20, atol=1e-12 if class_k == "quadratic" else 1e-9)
+    _sweep(s, steps=20)
 
 
 def _team(n):
@@ -170,13 +188,13 @@ def _team(n):
 
 def test_large_team_against_the_grid_path():
     scenario = _team(70)
-    assert len(scenario.robots) >= GRID_MIN_ROBOTS  # numpy takes the grid path
+    assert len(scenario.robots) >= GRID_MIN_ROBOTS  # a team the old numpy path put on its grid
     status = _sweep(scenario, steps=12, batch=2, failure_rate=0.05, randomize=2.0)
     assert np.any(status == FilterStatus.RELAXED)
 
 
 def test_nan_position_is_invalid_input_for_that_robot_only():
-    env = BatchedEnv("multi_task", 2, engine="reference")
+    env = BatchedEnv("multi_task", 2)
     tr = env.reset(seed=0)
     for _ in range(5):
         tr = env.step(np.zeros((2, env.n_robots, 2)))
@@ -184,7 +202,7 @@ def test_nan_position_is_invalid_input_for_that_robot_only():
     x[1, 2] = np.nan
     state = replace(tr.state, x=x)
     action = np.random.default_rng(0).uniform(-1.0, 1.0, (2, env.n_robots, 2))
-    status = _compare(env, state, action, raising=False)
+    status = _compare(env, state, action)
     assert status[1, 2] == FilterStatus.INVALID_INPUT
     assert np.all(np.delete(status.reshape(-1), env.n_robots + 2) != FilterStatus.INVALID_INPUT)
     out = _fused(env, state, action)
@@ -192,7 +210,7 @@ def test_nan_position_is_invalid_input_for_that_robot_only():
 
 
 def test_deadline_ranks_are_numpys_stable_double_argsort():
-    """Ties keep the task order and NaN goes last, as assemble's rank by share."""
+    """Ties keep the task order and NaN goes last (the rank by share, docs/model.md §6)."""
     rng = np.random.default_rng(3)
     for m in (0, 1, 2, 5, 9):
         for _ in range(20):
@@ -207,7 +225,7 @@ def test_deadline_ranks_are_numpys_stable_double_argsort():
 def test_crowded_states_relax_every_level(name):
     """Overlapping robots (two at one spot, one at a task centre), some far outside: the
     obstacle, robot and connectivity rows relax too, and zero-normal rows count as slack."""
-    env = BatchedEnv(name, 8, engine="reference")
+    env = BatchedEnv(name, 8)
     tr = env.reset(seed=0)
     rng = np.random.default_rng(4)
     b, n = 8, env.n_robots
@@ -226,6 +244,6 @@ def test_crowded_states_relax_every_level(name):
         for _ in range(3):
             action = rng.uniform(-1.0, 1.0, (b, n, 2))
             _compare(env, state, action)
-            kinds |= _numpy(env.world, state, action, mode)[4].any(axis=(0, 1))
+            kinds |= _fused(env, state, action).relaxed.any(axis=(0, 1))
     assert kinds[RowKind.ROBOT] and kinds[RowKind.DEADLINE]
     assert kinds[RowKind.OBSTACLE] or not len(env.world.obstacle_radius)

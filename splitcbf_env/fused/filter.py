@@ -2,9 +2,8 @@
 
 Rows are data: :func:`robot_rows` is the one kernel that writes a robot's filter rows G u <= b
 (eq. 17; normal, rhs, :class:`~splitcbf_env.safety.problem.RowKind`, relaxation level, object
-index, weight; docs/model.md §4-6, §9) into buffers, in the order ``safety/assemble.py``
-makes them. :func:`filter_copy` runs it for every robot of copy ``e`` and then, per
-``solver``, solves the rows with the one exact solver
+index, weight; docs/model.md §4-6, §9) into buffers. :func:`filter_copy` runs it for every
+robot of copy ``e`` and then, per ``solver``, solves the rows with the one exact solver
 (:func:`~splitcbf_env.safety.exact.solve_robot`, docs/model.md §6), only keeps them in
 :class:`Rows` buffers (for the ``qpsolvers`` backend or a full filter result), or applies the
 reference clipped to the speed disc (the ``off`` backend: no rows).
@@ -266,7 +265,7 @@ def robot_rows(
 ) -> int:
     """Write robot ``i``'s rows G u <= b (eq. 17) of copy ``e``; return how many.
 
-    In ``assemble``'s order (docs/model.md §4, §9): sensed obstacles, sensed robots,
+    In this order (docs/model.md §4, §9): sensed obstacles, sensed robots,
     connectivity, the unicycle input polygon, pending deadlines with alpha > 0. A failed robot
     has none (§9.1). The context comes from :func:`_context`. Inlined into its caller: a call
     taking the named tuples would pay their reference counts for every robot.

@@ -1,4 +1,4 @@
-"""Eq. 6's barrier and the class-K functions as the kernels compute them; the coverage utility.
+"""Eq. 6's barrier as the kernels compute it; the coverage utility (class-K: tests/test_classk.py).
 
 Every row kind's normal and right-hand side is checked against finite differences of its
 barrier in tests/test_fused_rows.py; this file checks the kernels' own pieces directly.
@@ -7,10 +7,8 @@ barrier in tests/test_fused_rows.py; this file checks the kernels' own pieces di
 import numpy as np
 import pytest
 
-from splitcbf_env.config import ControllerConfig, ScenarioError
 from splitcbf_env.core.coverage import coverage
-from splitcbf_env.fused.filter import _deadline, _kappa
-from splitcbf_env.fused.layout import CLASS_K
+from splitcbf_env.fused.filter import _deadline
 
 EPS = 1e-5
 
@@ -93,19 +91,3 @@ def test_coverage_gradient(seed):
 def test_coverage_ignores_unweighted_targets():
     h, g = coverage(np.zeros((1, 1, 2)), np.ones((2, 2)), np.zeros((1, 1, 2), dtype=bool), 10.0)
     assert h[0, 0] == 0 and np.all(g == 0)
-
-
-@pytest.mark.parametrize("name", CLASS_K)
-def test_class_k_is_extended_class_k(name):
-    r = np.linspace(-5, 5, 101)
-    k = np.array([_kappa(CLASS_K.index(name), 2.0, x) for x in r])
-    assert k[50] == 0.0
-    assert np.all(np.diff(k) > 0)
-    np.testing.assert_allclose(k, -k[::-1])
-    hand = {"linear": 2.0 * r, "quadratic": 2.0 * r * np.abs(r), "cubic": 2.0 * r**3}[name]
-    np.testing.assert_allclose(k, hand, rtol=1e-15)
-
-
-def test_class_k_rejects_unknown():
-    with pytest.raises(ScenarioError, match="square"):
-        ControllerConfig(class_k="square")

@@ -24,6 +24,7 @@ from .safety.problem import FilterStatus, RowKind
 __all__ = [
     "BatchedEnv",
     "FilterBackend",
+    "FilterInputError",
     "FilterStatus",
     "RowKind",
     "SafetyFilter",
@@ -40,6 +41,7 @@ __version__ = "0.2.0"
 
 _LAZY = {
     "FilterBackend": "splitcbf_env.safety.backend",
+    "FilterInputError": "splitcbf_env.fused.layout",
     "SafetyFilter": "splitcbf_env.filter",
     "BatchedEnv": "splitcbf_env.envs.batched",
     "parallel_env": "splitcbf_env.envs.parallel_env",

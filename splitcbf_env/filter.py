@@ -9,9 +9,10 @@ refused. Each call takes the positions the robots are actually at (your dynamics
 disturbances) and the time, updates the task outcomes and the splitting coefficients from them
 (eq. 9-10 with the elapsed time as the Euler step, exactly the scenario's dt when the call comes
 one dt, to rounding, after the previous one; or the call's ``dt``), then solves every robot's QP
-(eq. 19) for ``u_nominal``. With the exact and ``off`` backends a call is one compiled call of the
-env step's own kernels (:mod:`splitcbf_env.fused.user`); the full filter result (every robot's
-rows, :attr:`FilterOutput.result`) is built only when it is read (``FusedStep.filter``).
+(eq. 19) for ``u_nominal``. A call runs the env step's own kernels (:mod:`splitcbf_env.fused.user`):
+one compiled call with the exact and ``off`` backends; with ``qpsolvers`` the compiled rows are
+solved outside between two. The full filter result (every robot's rows,
+:attr:`FilterOutput.result`) is built only when it is read (``FusedStep.filter``).
 """
 
 from __future__ import annotations
@@ -27,10 +28,9 @@ from .config import Scenario, load_scenario
 from .core.compiled import notify_first_compile
 from .core.observations import ObservationConfig
 from .core.rewards import RewardConfig
-from .core.world import World, WorldState, initial_state, move
-from .engine import StepOutput, advance, check_input, filter_velocities, step
+from .core.world import World, WorldState, initial_state
 from .errors import UsageError
-from .fused.layout import State, Step, allocate, pack, to_state, to_world_state
+from .fused.layout import State, Step, allocate, check_input, pack, to_state, to_world_state
 from .safety.backend import FilterBackend
 from .safety.problem import FilterResult
 from .types import FloatArray, IntArray
@@ -147,12 +147,7 @@ class SafetyFilter:
         self.world = World.from_scenario(load_scenario(scenario))
         self.backend = FilterBackend.coerce(backend)
         self.state: WorldState | None = None
-        self._kernels = self.backend.name != "qpsolvers"  # qpsolvers: the numpy engine
         self._compiled: _Compiled | None = None
-
-    def step(self, state: WorldState, u_ref: FloatArray) -> tuple[WorldState, StepOutput]:
-        """One env step from ``state`` (filter, x + dt u, events, coefficients); pure."""
-        return step(self.world, state, u_ref, self.backend)
 
     def reset(
         self,
@@ -252,23 +247,7 @@ class SafetyFilter:
         u_nom: FloatArray,
     ) -> FilterOutput:
         """The call's answer at ``(x, theta, times)`` (advanced with Euler steps ``euler``, or
-        not at all if None): through the compiled kernels (:func:`.fused.user.filter_at`), or
-        the numpy engine for the ``qpsolvers`` backend."""
-        if not self._kernels:
-            if euler is not None:
-                state, _ = advance(self.world, state, x, theta, times, euler[:, None, None])
-            u, result = filter_velocities(self.world, state, u_nom, self.backend)
-            shape = x.shape[:2]
-            return FilterOutput(
-                u=u,
-                u_unicycle=move(self.world, state, u).u_unicycle,
-                status=result.status.reshape(shape),
-                slack=result.max_slack().reshape(shape),
-                alpha=state.alpha,
-                h=state.h,
-                state=state,
-                _full=lambda: result,
-            )
+        not at all if None): through the compiled kernels (:func:`.fused.user.filter_at`)."""
         if self._compiled is None:
             self._compiled = _Compiled(self.world, self.backend)
         compiled = self._compiled
@@ -299,12 +278,12 @@ def _once(compute: Callable[[], FilterResult]) -> Callable[[], FilterResult]:
 
 
 class _Compiled:
-    """The compiled call of one world and backend (``exact`` or ``off``): its constants, and the
-    state arrays it last returned."""
+    """The compiled call of one world and backend: its constants, and the state arrays it last
+    returned."""
 
     def __init__(self, world: World, backend: FilterBackend) -> None:
         """Pack the world (the env's options do not matter to the filter)."""
-        from .fused.filter import OFF, SOLVE, row_buffers  # compiled (or loaded) on first use
+        from .fused.filter import NO_SOLVE, OFF, ROWS, SOLVE, row_buffers  # compiled on first use
         from .fused.user import COMPILING, Entry, filter_at
 
         notify_first_compile(filter_at, COMPILING)
@@ -312,7 +291,9 @@ class _Compiled:
         self.consts = pack(
             world, velocity_mode=True, observation=ObservationConfig(), reward=RewardConfig()
         )
-        self.solver = OFF if backend.name == "off" else SOLVE
+        self.solver = {"exact": SOLVE, "qpsolvers": ROWS, "off": OFF}[backend.name]
+        self.outside = self.solver == ROWS  # qpsolvers: the rows are solved outside the kernel
+        self.no_solve, self.row_buffers = NO_SOLVE, row_buffers
         self.rows = row_buffers(self.consts, 0)  # none kept: the velocities only
         self.entry = Entry(filter_at)
         self.typed = filter_at
@@ -322,6 +303,10 @@ class _Compiled:
 
     def result(self, state: WorldState, u_nom: FloatArray) -> FilterResult:
         """The full filter result (every robot's rows) at ``state`` for ``u_nom``."""
+        return self.step().filter(state, u_nom, full=True)
+
+    def step(self) -> FusedStep:
+        """The env's compiled step of this world and backend (built on first use)."""
         if self.fused is None:
             from .fused.step import FusedStep
 
@@ -332,7 +317,7 @@ class _Compiled:
                 observation=ObservationConfig(),
                 reward=RewardConfig(),
             )
-        return self.fused.filter(state, u_nom, full=True)
+        return self.fused
 
     def __call__(
         self,
@@ -362,8 +347,12 @@ class _Compiled:
             times,
             np.zeros(batch) if euler is None else euler,
         )
-        call(self.consts, s, *args, advance, self.solver, out, new, self.rows, self.scratch)
+        rows = self.row_buffers(self.consts, batch) if self.outside else self.rows
+        call(self.consts, s, *args, advance, self.solver, out, new, rows, self.scratch)
         if advance:
             state, s = to_world_state(new), new
+        if self.outside:  # the backend solves the rows, then the same motion kernel runs
+            self.step().solve_rows(state, out, rows)
+            self.typed(self.consts, s, *args, False, self.no_solve, out, new, rows, self.scratch)
         self.mine = (state, s)
         return state, out

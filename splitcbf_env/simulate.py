@@ -18,10 +18,8 @@ from .core.observations import ObservationConfig
 from .core.rewards import RewardConfig
 from .core.starts import random_start
 from .core.world import World, WorldState, initial_state
-from .engine import step
-from .envs.options import EnvOptions
 from .errors import UsageError
-from .fused.layout import Consts, Step, allocate, pack
+from .fused.layout import Step
 from .safety.backend import FilterBackend
 from .safety.problem import FilterStatus, RowKind
 from .types import BoolArray, FloatArray
@@ -140,7 +138,7 @@ class Recorder:
         c["relaxed_steps"] += int(np.any(status == FilterStatus.RELAXED))
         c["qp_failures"] += int(np.sum(status == FilterStatus.FALLBACK))
         for kind in np.flatnonzero(np.any(out.relaxed[0], axis=0)):
-            c["relaxed_by_kind"][RowKind(kind).label] += 1
+            c["relaxed_by_kind"][RowKind(int(kind)).label] += 1
         for m in np.flatnonzero(np.any(out.deadline_relaxed[0], axis=0)):
             c["deadline_relaxed_steps"][m] += 1
         for m in np.flatnonzero(state.warning[0]):
@@ -236,56 +234,21 @@ def simulate(
     state = initial_state(world, np.asarray(x0, dtype=np.float64)[None], link_seed=seed)
     rec = Recorder(world)
     rec.start(state)
-    advance = _stepper(world, backend)
+    from .fused.step import FusedStep  # compiled (or loaded) on first use
+
+    fused = FusedStep(  # the env's step in coverage action mode, as the CBF baseline drives it
+        world,
+        backend=backend,
+        velocity_mode=False,
+        observation=ObservationConfig(),
+        reward=RewardConfig(),
+    )
+    v_max = world.v_max[None, :, None]
     grad = coverage_gradient(world, state)
     for _ in range(scenario.steps):
-        state, out = advance(state, grad)
+        state, out = fused(state, coverage_velocity(world, grad) / v_max)
         grad = out.coverage_grad
         rec.add(state, out)
         if progress is not None:
             progress(1)
     return rec.trajectory(), rec.summary(state, seed, backend.name, randomize)
-
-
-_Stepper = Callable[[WorldState, FloatArray], tuple[WorldState, Step]]
-
-
-def _stepper(world: World, backend: FilterBackend) -> _Stepper:
-    """One baseline step from a state and its coverage gradient dH/dx: the compiled env step in
-    ``coverage`` action mode (the env's own, as the CBF baseline policy drives it), or the numpy
-    engine where the env takes it (large teams)."""
-    observation, reward = ObservationConfig(), RewardConfig()
-    if not EnvOptions(backend=backend).fused():
-        consts = pack(world, velocity_mode=False, observation=observation, reward=reward)
-        return lambda state, _: _numpy_step(world, consts, backend, state)
-    from .fused.step import FusedStep  # compiled (or loaded) on first use
-
-    fused = FusedStep(
-        world, backend=backend, velocity_mode=False, observation=observation, reward=reward
-    )
-    v_max = world.v_max[None, :, None]
-    return lambda state, grad: fused(state, coverage_velocity(world, grad) / v_max)
-
-
-def _numpy_step(
-    world: World, consts: Consts, backend: FilterBackend, state: WorldState
-) -> tuple[WorldState, Step]:
-    """A numpy engine step of the baseline, in the compiled step's :class:`Step` fields (those
-    :class:`Recorder` reads)."""
-    new, out = step(world, state, baseline_reference(world, state), backend)
-    ev, res, shape = out.events, out.result, state.failed.shape
-    fields = {
-        "u_ref": out.u_ref,
-        "u": out.u,
-        "u_unicycle": out.u_unicycle,
-        "status": res.status.reshape(shape),
-        "relaxed": res.relaxed_kinds().reshape(*shape, len(RowKind)),
-        "deadline_relaxed": res.relaxed_tasks(world.n_tasks).reshape(*shape, world.n_tasks),
-        "detected": ev.detected,
-        "robot_collision": ev.robot_collision,
-        "obstacle_collision": ev.obstacle_collision,
-        "robot_clearance": ev.robot_clearance,
-        "obstacle_clearance": ev.obstacle_clearance,
-        "connectivity_lost": ev.connectivity_lost,
-    }
-    return new, allocate(consts, state.x.shape[0])[1]._replace(**fields)

@@ -12,19 +12,15 @@ from splitcbf_env.envs.infos import INFO_KEYS
 from splitcbf_env.envs.inputs import EnvInputError
 
 
-@pytest.mark.parametrize("engine", ["reference", "fused"])
-def test_transition_shapes_and_types(engine):
-    env = BatchedEnv("multi_task", 3, randomize=10.0, engine=engine)
+def test_transition_shapes_and_types():
+    env = BatchedEnv("multi_task", 3, randomize=10.0)
     tr = env.reset(seed=0)
     b, n, m = 3, env.n_robots, env.world.n_tasks
     assert tr.obs.shape == (b, n, env.obs_dim) and tr.obs.dtype == np.float32
     assert tr.reward.shape == (b, n) and tr.terminated.shape == tr.truncated.shape == (b,)
-    assert tr.output is None
+    assert tr.step is None
     tr = env.step(np.zeros((b, n, 2)))
-    if engine == "reference":
-        assert tr.output is not None and tr.output.u.shape == (b, n, 2)
-    else:  # the fused engine's infos carry the numbers
-        assert tr.output is None and tr.info["u_safe"].shape == (b, n, 2)
+    assert tr.step is not None and tr.step.u.shape == tr.info["u_safe"].shape == (b, n, 2)
     with pytest.raises(dataclasses.FrozenInstanceError):
         tr.reward = None
     assert tr.info["relaxed"].shape == (b, n, len(RowKind))

@@ -5,14 +5,15 @@ import warnings
 
 import numpy as np
 import pytest
+from stepping import step
 
-from splitcbf_env import families, load_scenario
+from splitcbf_env import BatchedEnv, families, load_scenario
+from splitcbf_env.agents import CBFBaseline
 from splitcbf_env.config import FastObstacleWarning, Obstacle, Robot, Scenario, Task
 from splitcbf_env.core.barriers import obstacle_barrier
 from splitcbf_env.core.observations import (
     ObservationConfig,
     ObservationLayout,
-    observe,
     world_frame,
 )
 from splitcbf_env.core.starts import random_start
@@ -24,10 +25,8 @@ from splitcbf_env.core.unicycle import (
     point_speed,
 )
 from splitcbf_env.core.world import World, initial_state
-from splitcbf_env.engine import step
-from splitcbf_env.safety.backend import FilterBackend
 from splitcbf_env.safety.problem import FilterStatus
-from splitcbf_env.simulate import baseline_reference, simulate
+from splitcbf_env.simulate import simulate
 
 DT = 0.05
 
@@ -157,14 +156,14 @@ def test_unicycle_inputs_within_bounds_at_every_step_under_random_references(bac
     for _ in range(150):
         u_ref = rng.normal(0, 25, (4, 5, 2))
         p_old = world.control_points(state.x, state.heading)
-        new, out = step(world, state, u_ref, FilterBackend(backend))
+        new, out = step(world, state, u_ref, backend)
         v, w = out.u_unicycle[..., 0], out.u_unicycle[..., 1]
         assert np.all(np.abs(v) <= world.v_max) and np.all(np.abs(w) <= world.omega_max)
         p_new = world.control_points(new.x, new.heading)
         np.testing.assert_allclose(p_new, p_old + DT * out.u, atol=1e-9)
         if backend == "exact":
-            assert np.all(out.result.status != FilterStatus.INVALID_INPUT)
-            np.testing.assert_allclose(out.u.reshape(-1, 2), out.result.u, atol=1e-7)
+            assert np.all(out.status != FilterStatus.INVALID_INPUT)
+            np.testing.assert_allclose(out.u, out.u_filter, atol=1e-7)
         state = new
 
 
@@ -223,10 +222,11 @@ def test_observations_follow_the_moving_obstacle():
     s = obstacle_chase(12.0)
     world = World.from_scenario(s)
     cfg = ObservationConfig()
-    state = initial_state(world, world.x0[None])
+    env = BatchedEnv(s, 1, observation=cfg)
+    policy, tr = CBFBaseline(env), env.reset()
     for _ in range(60):
-        state, out = step(world, state, baseline_reference(world, state))
-    obs = observe(world, state, out.u, cfg)
+        tr = env.step(policy(tr.obs, tr.info))
+    state, obs = tr.state, tr.obs
     _, scale = world_frame(world)
     centre = world.obstacle_centers(state.t)[0, 0]
     assert centre[0] == pytest.approx(-150.0 + 12.0 * 3.0)

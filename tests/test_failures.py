@@ -5,6 +5,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from stepping import step
 from test_families import family_run
 
 from splitcbf_env import families
@@ -13,10 +14,9 @@ from splitcbf_env.config import Failure, Robot, Scenario, Task, load_scenario
 from splitcbf_env.core.barriers import robot_barrier
 from splitcbf_env.core.failures import draw_failure_times
 from splitcbf_env.core.world import World, detect_events, early_warning, initial_state
-from splitcbf_env.engine import step
 from splitcbf_env.safety.assemble import assemble
 from splitcbf_env.safety.problem import RowKind
-from splitcbf_env.simulate import baseline_reference, simulate
+from splitcbf_env.simulate import simulate
 
 
 @pytest.fixture(scope="module")
@@ -112,7 +112,7 @@ def test_no_one_can_push_into_a_failed_robot():
             frozen.append(state.x[0, 1])
     assert len(frozen) == 120 - 5 and np.all(np.array(frozen) == frozen[0])
     assert gap < 1.0  # it really pressed against the failed robot
-    assert np.all(out.u_ref[0, 1] == 0.0) and out.result.status[1] == 0
+    assert np.all(out.u[0, 1] == 0.0) and out.status[0, 1] == 0
 
 
 def test_failed_robot_stands_still_with_the_qpsolvers_backend():
@@ -229,7 +229,7 @@ def test_random_failures_in_a_batch_match_single_runs():
         state = initial_state(world, x0, fail_at=fail_at)
         xs, failed = [], []
         for _ in range(200):
-            state, _ = step(world, state, baseline_reference(world, state))
+            state, _ = step(world, state, np.zeros((len(fail_at), 5, 2)))
             xs.append(state.x)
             failed.append(state.failed)
         return np.array(xs), np.array(failed)

@@ -42,9 +42,11 @@ def test_clopper_pearson_against_known_values():
         clopper_pearson_upper(3, 2)
 
 
-def _recount(seed):
-    """Serial recount of one blocked-family episode from the per-robot infos alone."""
-    env = BatchedEnv(families.blocked(seed), 1, engine="reference")
+def _recount(seed, scenario=None, randomize=0.0):
+    """Serial recount of one episode (the blocked family's by default) from the per-robot infos
+    alone."""
+    sc = families.blocked(seed) if scenario is None else scenario
+    env = BatchedEnv(sc, 1, randomize=randomize)
     steps = rollout(env, CBFBaseline(env), seed)[1:]
     info = {k: np.stack([tr.info[k][0] for tr in steps]) for k in steps[0].info}
     status = info["filter_status"]
@@ -86,7 +88,7 @@ def test_sweep_counts_equal_a_serial_recount(tmp_path):
 
 
 def test_invariant_breaks_are_counted():
-    env = BatchedEnv("paper_s1", 1, engine="reference")
+    env = BatchedEnv("paper_s1", 1)
     steps = rollout(env, CBFBaseline(env), 0)
     assert episode_events(steps, env.world.v_max, "exact")["invariant_break"] == 0
     tr = steps[5]
@@ -100,7 +102,7 @@ def test_shares_held_under_limited_communication_are_no_invariant_break():
     from splitcbf_env.config import Communication
 
     scenario = dataclasses.replace(families.failure(0), communication=Communication(range=100.0))
-    env = BatchedEnv(scenario, 1, engine="reference")
+    env = BatchedEnv(scenario, 1)
     steps = rollout(env, CBFBaseline(env), 0)
     assert max(float(tr.state.held.max()) for tr in steps) > 0.1  # shares were held
     assert episode_events(steps, env.world.v_max, "exact")["invariant_break"] == 0
@@ -155,16 +157,15 @@ def test_failure_family_sweep(tmp_path):
 
 
 @pytest.mark.parametrize("scenario", ["blocked", "paper_s2"])
-def test_episode_events_equal_on_both_engines(scenario):
-    """The compiled step's events (``Transition.step``) count what the numpy events count."""
+def test_episode_events_equal_a_recount_of_the_infos(scenario):
+    """The compiled step's events (``Transition.step``) count what the per-robot infos show."""
     sc = families.blocked(3) if scenario == "blocked" else load_scenario(scenario)
-    counts = []
-    for engine in ("fused", "reference"):
-        env = BatchedEnv(sc, 1, randomize=20.0, engine=engine)
-        steps = rollout(env, CBFBaseline(env), 1)
-        assert (steps[1].step is None) == (engine == "reference")
-        counts.append(episode_events(steps, env.world.v_max, "exact"))
-    assert counts[0] == counts[1]
+    env = BatchedEnv(sc, 1, randomize=20.0)
+    steps = rollout(env, CBFBaseline(env), 1)
+    events = episode_events(steps, env.world.v_max, "exact")
+    expected = _recount(1, sc, randomize=20.0)
+    assert events["collision"] + events["obstacle_overlap"] == expected.pop("contacts")
+    assert {k: events[k] for k in expected} == expected
     with pytest.raises(ValueError, match="transitions of steps"):
         episode_events(steps[:1] * 2, env.world.v_max, "exact")
 

@@ -100,7 +100,7 @@ def _speed_tolerance(backend: str) -> float:
 
 def _contacts(tr: Transition) -> tuple[int, int]:
     """Robot-robot and robot-obstacle contacts of copy 0 in a step's transition."""
-    ev = tr.output.events if tr.step is None and tr.output is not None else tr.step
+    ev = tr.step
     if ev is None:
         raise ValueError("episode_events needs the transitions of steps, not of a reset")
     return int(np.sum(ev.robot_collision[0])), int(np.sum(ev.obstacle_collision[0]))
@@ -109,8 +109,7 @@ def _contacts(tr: Transition) -> tuple[int, int]:
 def episode_events(steps: list[Transition], v_max: np.ndarray, backend: str) -> dict[str, int]:
     """Counts of every event of :data:`EVENTS` in copy 0's episode (a rollout, reset first).
 
-    The contacts come from the compiled step's outputs (``Transition.step``), or the numpy
-    step's events (``Transition.output``) where the env runs the reference engine.
+    The contacts come from the compiled step's outputs (``Transition.step``).
     """
     moves = steps[1:]
     status = np.stack([tr.info["filter_status"][0] for tr in moves])

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass, fields
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import numpy as np
 from gymnasium.utils import seeding
@@ -24,21 +23,16 @@ from gymnasium.utils import seeding
 from ..config import Scenario, load_scenario
 from ..core.failures import draw_failure_times
 from ..core.observations import ObservationConfig, ObservationLayout, observe
-from ..core.rewards import RewardConfig, rewards
+from ..core.rewards import RewardConfig
 from ..core.starts import random_start
-from ..core.world import WorldState, initial_state, pick_envs, select_envs
-from ..engine import StepOutput
-from ..filter import SafetyFilter
+from ..core.world import World, WorldState, initial_state, pick_envs, select_envs
 from ..fused.layout import Step
 from ..safety.backend import FilterBackend
 from ..types import BoolArray, FloatArray
-from .actions import clip_actions, reference
-from .infos import fused_infos, step_infos
+from .actions import clip_actions
+from .infos import fused_infos, reset_infos
 from .inputs import EnvInputError, as_actions, check_mask, check_seed
 from .options import EnvOptions, check_max_cycles
-
-if TYPE_CHECKING:
-    from ..fused.step import FusedStep
 
 __all__ = ["BatchedEnv", "Transition"]
 
@@ -62,10 +56,9 @@ class Transition:
         truncated: ``max_cycles`` reached without termination ``(B,)``.
         info: numeric infos, every value ``(B, N, ...)`` (:mod:`splitcbf_env.envs.infos`).
         state: the world state after the step.
-        output: the step's filter result and events (``None`` after a reset, and with the fused
-            engine: its infos carry the same numbers).
         step: the compiled step's outputs, events included (:class:`~splitcbf_env.fused.layout.Step`,
-            read-only views; ``None`` after a reset and with the reference engine).
+            read-only views; ``None`` after a reset). The full filter result of a state (every
+            robot's rows) is ``FusedStep.filter(state, u_ref, full=True)``.
     """
 
     obs: np.ndarray
@@ -74,7 +67,6 @@ class Transition:
     truncated: BoolArray
     info: dict[str, np.ndarray]
     state: WorldState
-    output: StepOutput | None
     _step: Step | None = None
 
     @property
@@ -115,9 +107,6 @@ class BatchedEnv:
             copy's seeded generator and combined with the scenario's ``[[failures]]``
             (docs/model.md §9.1); 0 draws none.
         observation: neighbour slot counts; reward: reward weights.
-        engine: ``"auto"`` (default), ``"fused"`` (the compiled step, any backend) or
-            ``"reference"`` (the numpy step); both give the same numbers (docs/model.md §10).
-            ``Transition.output`` (the full filter result) comes from the reference engine only.
     """
 
     def __init__(
@@ -132,7 +121,6 @@ class BatchedEnv:
         failure_rate: float = 0.0,
         observation: ObservationConfig | None = None,
         reward: RewardConfig | None = None,
-        engine: str = "auto",
     ) -> None:
         """Validate everything once (errors name the option)."""
         if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
@@ -145,10 +133,8 @@ class BatchedEnv:
             failure_rate,
             observation or ObservationConfig(),
             reward or RewardConfig(),
-            engine,
         )
-        self.filter = SafetyFilter(self.scenario, self.options.backend)
-        self.world = self.filter.world
+        self.world = World.from_scenario(self.scenario)
         self.num_envs, self.n_robots = num_envs, self.world.n_robots
         self.action_mode = self.options.action_mode
         self.layout = ObservationLayout.of(self.world, self.options.observation)
@@ -159,22 +145,15 @@ class BatchedEnv:
         self._u: FloatArray = np.zeros((num_envs, self.n_robots, 2))
         self._cycles: np.ndarray = np.zeros(num_envs, dtype=np.int64)
         self._info: dict[str, np.ndarray] = {}
-        self._fused: FusedStep | None = None
-        if self.options.fused():
-            from ..fused.step import FusedStep  # compiles (or loads from the cache) on first use
+        from ..fused.step import FusedStep  # compiles (or loads from the cache) on first use
 
-            self._fused = FusedStep(
-                self.world,
-                backend=self.options.backend,
-                velocity_mode=self.action_mode == "velocity",
-                observation=self.options.observation,
-                reward=self.options.reward,
-            )
-
-    @property
-    def engine(self) -> str:
-        """The step's implementation in use: ``"fused"`` or ``"reference"``."""
-        return "reference" if self._fused is None else "fused"
+        self._fused = FusedStep(
+            self.world,
+            backend=self.options.backend,
+            velocity_mode=self.action_mode == "velocity",
+            observation=self.options.observation,
+            reward=self.options.reward,
+        )
 
     @property
     def max_cycles(self) -> int:
@@ -228,13 +207,13 @@ class BatchedEnv:
         self._state = fresh
         self._u = pick_envs(mask, np.zeros((b, n, 2)), self._u)
         self._cycles = pick_envs(mask, np.zeros(b, dtype=np.int64), self._cycles)
-        infos = step_infos(self.world, fresh, np.zeros((b, n, 2)), np.zeros((b, n), bool), None)
+        infos = reset_infos(self.world, fresh)
         if self._info:
             infos = {k: pick_envs(mask, v, self._info[k]) for k, v in infos.items()}
         self._info = infos
         none = np.zeros(b, dtype=bool)
         obs = self._observe(fresh)
-        self._last = Transition(obs, np.zeros((b, n)), none, none, infos, fresh, None)
+        self._last = Transition(obs, np.zeros((b, n)), none, none, infos, fresh)
         return self._last
 
     def _observe(self, state: WorldState) -> np.ndarray:
@@ -255,23 +234,13 @@ class BatchedEnv:
             raise RuntimeError("call reset() before using the environment")
         state = self._state
         action, clipped = self._decode(actions)
-        if self._fused is not None:
-            new_state, fused = self._fused(state, action)
-            self._state, self._u = new_state, fused.u
-            obs, reward, out, compiled = fused.obs, fused.reward, None, fused
-            self._info = fused_infos(new_state, fused, clipped)
-        else:
-            compiled = None
-            u_ref = reference(self.world, state, action, self.action_mode)
-            new_state, out = self.filter.step(state, u_ref)
-            self._state, self._u = new_state, out.u
-            reward = rewards(self.world, new_state, out.u, out.events, self.options.reward)
-            obs = self._observe(new_state)
-            self._info = step_infos(self.world, new_state, u_ref, clipped, out)
+        new_state, out = self._fused(state, action)
+        self._state, self._u = new_state, out.u
+        self._info = fused_infos(new_state, out, clipped)
         self._cycles = self._cycles + 1
         terminated = new_state.finished
         truncated = (self._cycles >= self.max_cycles) & ~terminated
         self._last = Transition(
-            obs, reward, terminated, truncated, self._info, new_state, out, compiled
+            out.obs, out.reward, terminated, truncated, self._info, new_state, out
         )
         return self._last

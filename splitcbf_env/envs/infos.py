@@ -25,12 +25,11 @@ import numpy as np
 
 from ..core.nominal import coverage_gradient
 from ..core.world import World, WorldState
-from ..engine import StepOutput
 from ..fused.layout import Step
 from ..safety.problem import FilterStatus, RowKind
 from ..types import BoolArray, FloatArray
 
-__all__ = ["INFO_KEYS", "fused_infos", "robot_dicts", "step_infos"]
+__all__ = ["INFO_KEYS", "fused_infos", "reset_infos", "robot_dicts"]
 
 INFO_KEYS = (
     "tasks_satisfied",
@@ -57,46 +56,25 @@ def _per_robot(team: np.ndarray, n: int) -> np.ndarray:
     return np.repeat(team[:, None], n, axis=1)
 
 
-def step_infos(
-    world: World,
-    state: WorldState,
-    u_ref: FloatArray,
-    clipped: BoolArray,
-    out: StepOutput | None,
-) -> dict[str, np.ndarray]:
-    """The infos after a reference-path step (``out``) or a reset (``out`` None: no filter data)."""
+def reset_infos(world: World, state: WorldState) -> dict[str, np.ndarray]:
+    """The infos after a reset: the state's values, no filter data yet."""
     batch, n = state.x.shape[:2]
-    m = world.n_tasks
-    if out is None:
-        return _infos(
-            state,
-            u_ref,
-            np.zeros((batch, n, 2)),
-            np.full((batch, n), int(FilterStatus.OK)),
-            np.zeros((batch, n)),
-            np.zeros((batch, n, len(RowKind)), dtype=bool),
-            np.zeros((batch, n, m), dtype=bool),
-            np.zeros((batch, n), dtype=bool),
-            clipped,
-            coverage_gradient(world, state),
-        )
-    res = out.result
     return _infos(
         state,
-        u_ref,
-        out.u,
-        res.status.reshape(batch, n),
-        res.max_slack().reshape(batch, n),
-        res.relaxed_kinds().reshape(batch, n, len(RowKind)),
-        res.relaxed_tasks(m).reshape(batch, n, m),
-        out.events.robot_collision | out.events.obstacle_collision,
-        clipped,
+        np.zeros((batch, n, 2)),
+        np.zeros((batch, n, 2)),
+        np.full((batch, n), int(FilterStatus.OK)),
+        np.zeros((batch, n)),
+        np.zeros((batch, n, len(RowKind)), dtype=bool),
+        np.zeros((batch, n, world.n_tasks), dtype=bool),
+        np.zeros((batch, n), dtype=bool),
+        np.zeros((batch, n), dtype=bool),
         coverage_gradient(world, state),
     )
 
 
 def fused_infos(state: WorldState, out: Step, clipped: BoolArray) -> dict[str, np.ndarray]:
-    """The infos after a fused step (:mod:`splitcbf_env.fused`): the same keys and values."""
+    """The infos after a step (the compiled step's outputs, :mod:`splitcbf_env.fused`)."""
     return _infos(
         state,
         out.u_ref,

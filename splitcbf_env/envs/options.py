@@ -11,10 +11,7 @@ from ..core.rewards import RewardConfig
 from ..safety.backend import FilterBackend
 from .actions import ACTION_MODES
 
-__all__ = ["ENGINES", "EnvOptions", "check_max_cycles"]
-
-ENGINES = ("auto", "fused", "reference")
-"""Step implementations: ``fused`` (compiled, :mod:`splitcbf_env.fused`), ``reference`` (numpy)."""
+__all__ = ["EnvOptions", "check_max_cycles"]
 
 
 def check_max_cycles(value: object) -> int:
@@ -29,8 +26,7 @@ class EnvOptions:
     """Everything but the scenario, the batch size, the horizon and rendering.
 
     ``backend`` may be given as a name (``"exact"``, ``"qpsolvers"``, ``"off"``); it is stored
-    as a :class:`~splitcbf_env.safety.backend.FilterBackend`. ``engine`` picks the step's
-    implementation (:data:`ENGINES`); both give the same numbers (docs/model.md §10).
+    as a :class:`~splitcbf_env.safety.backend.FilterBackend`.
     """
 
     action_mode: str = "coverage"
@@ -39,7 +35,6 @@ class EnvOptions:
     failure_rate: float = 0.0
     observation: ObservationConfig = field(default_factory=ObservationConfig)
     reward: RewardConfig = field(default_factory=RewardConfig)
-    engine: str = "auto"
 
     def __post_init__(self) -> None:
         if self.action_mode not in ACTION_MODES:
@@ -53,13 +48,3 @@ class EnvOptions:
             raise TypeError("observation must be an ObservationConfig")
         if not isinstance(self.reward, RewardConfig):
             raise TypeError("reward must be a RewardConfig")
-        if self.engine not in ENGINES:
-            raise ValueError(f"engine must be one of {ENGINES}, got {self.engine!r}")
-
-    def fused(self) -> bool:
-        """Whether the env steps through the fused engine.
-
-        ``auto``: always, whatever the backend and the team size (the compiled step's pairwise
-        work goes through its grid, :mod:`splitcbf_env.fused.grid`).
-        """
-        return self.engine in ("auto", "fused")

@@ -82,8 +82,6 @@ class SplitCBFParallelEnv(ParallelEnv):
             RNG at each reset (with the scenario's ``[[failures]]``); a failed robot's agent
             terminates once and leaves ``agents``.
         observation: neighbour slot counts; reward: reward weights.
-        engine: ``"auto"``, ``"fused"`` or ``"reference"``
-            (:class:`~splitcbf_env.envs.batched.BatchedEnv`; the same numbers either way).
     """
 
     metadata: ClassVar[dict[str, Any]] = {
@@ -104,7 +102,6 @@ class SplitCBFParallelEnv(ParallelEnv):
         failure_rate: float = 0.0,
         observation: ObservationConfig | None = None,
         reward: RewardConfig | None = None,
-        engine: str = "auto",
     ) -> None:
         """Validate the options and build the spaces (see class docstring)."""
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
@@ -122,7 +119,6 @@ class SplitCBFParallelEnv(ParallelEnv):
             failure_rate=failure_rate,
             observation=observation,
             reward=reward,
-            engine=engine,
         )
         self.render_mode = render_mode
         self.possible_agents = [f"robot_{i}" for i in range(self.core.n_robots)]

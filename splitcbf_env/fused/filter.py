@@ -63,11 +63,11 @@ class Rows(NamedTuple):
     b: np.ndarray  # (B, N, R) right-hand sides
     kind: np.ndarray  # (B, N, R) int64 RowKind codes
     level: np.ndarray  # (B, N, R) int64 relaxation levels
-    index: np.ndarray  # (B, N, R) int64 obstacle, robot or task index
+    index: np.ndarray  # type: ignore[assignment]  # (B, N, R) obstacle, robot or task index
     weight: np.ndarray  # (B, N, R) relaxation weights
     slack: np.ndarray  # (B, N, R)
     relaxed: np.ndarray  # (B, N, R) bool
-    count: np.ndarray  # (B, N) int64 rows used
+    count: np.ndarray  # type: ignore[assignment]  # (B, N) int64 rows used
 
 
 def row_width(c: Consts) -> int:

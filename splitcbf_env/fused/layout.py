@@ -17,12 +17,43 @@ from ..core.observations import ObservationConfig, ObservationLayout, world_fram
 from ..core.rewards import RewardConfig
 from ..core.unicycle import turn_bound
 from ..core.world import World, WorldState
-from ..safety.problem import RowKind
+from ..safety.problem import FilterStatus, RowKind
+from ..types import IntArray
 
-__all__ = ["CLASS_K", "Consts", "State", "Step", "allocate", "pack", "to_state", "to_world_state"]
+__all__ = [
+    "CLASS_K",
+    "Consts",
+    "FilterInputError",
+    "State",
+    "Step",
+    "allocate",
+    "check_input",
+    "pack",
+    "to_state",
+    "to_world_state",
+]
 
 CLASS_K = ("linear", "quadratic", "cubic")
 """Codes of the class-K functions: :attr:`Consts.class_k` is an index into this tuple."""
+
+
+class FilterInputError(ValueError):
+    """The filter received non-finite data; the message names the robots and their state."""
+
+
+def check_input(status: IntArray, u_ref: np.ndarray, state: WorldState) -> None:
+    """Raise :class:`FilterInputError` naming the first robot whose status is ``invalid_input``.
+
+    ``status`` is ``(B, N)`` or flat; ``u_ref`` the references the filter saw ``(B, N, 2)``.
+    """
+    n = state.x.shape[1]
+    bad = np.flatnonzero(status == FilterStatus.INVALID_INPUT)
+    if bad.size:
+        env, robot = divmod(int(bad[0]), n)
+        raise FilterInputError(
+            f"non-finite filter input for robot {robot} of env {env} at step {state.k[env]}: "
+            f"u_ref={u_ref[env, robot].tolist()}, x={state.x[env, robot].tolist()}"
+        )
 
 
 class Consts(NamedTuple):

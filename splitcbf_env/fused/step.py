@@ -4,14 +4,14 @@ Per copy e, in Algorithm 1's order: reference and filter (:func:`.filter.filter_
 events and coefficients (:func:`.advance.advance_copy`), then observations, rewards and the
 coverage gradient at the new state (:mod:`.observe`). With the exact or the ``off`` backend that
 is one compiled call; with ``qpsolvers`` the rows of every copy are solved outside between the
-two phases of the same kernel. The numpy path (:mod:`splitcbf_env.engine` and the env's rewards
-and observations) agrees to 1e-9 over whole episodes (tests/test_fused.py).
+two phases of the same kernel. The recorded episodes of tests/test_pinned.py guard its numbers.
 """
 
 from __future__ import annotations
 
 import itertools
 import os
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import replace
 from typing import Any
@@ -23,13 +23,12 @@ from ..core.compiled import kernel, notify_first_compile
 from ..core.observations import ObservationConfig
 from ..core.rewards import RewardConfig
 from ..core.world import World, WorldState
-from ..engine import check_input
 from ..safety.backend import FilterBackend
 from ..safety.problem import FilterProblem, FilterResult, RowKind
 from ..types import FloatArray
 from .advance import advance_copy
 from .filter import NO_SOLVE, OFF, ROWS, SOLVE, Rows, as_problem, filter_copy, row_buffers
-from .layout import Consts, State, Step, allocate, pack, to_state, to_world_state
+from .layout import Consts, State, Step, allocate, check_input, pack, to_state, to_world_state
 from .observe import coverage_copy, observe_copy, reward_copy
 
 __all__ = ["PARALLEL_MIN_COPIES", "FusedStep"]
@@ -119,20 +118,21 @@ class FusedStep:
     def _launch(self, args: tuple[Any, ...], batch: int, *phases: Any) -> None:
         """``_run`` over every copy, in threads for large batches (``phases``: its last args)."""
         notify_first_compile(_run, COMPILING)
+        run: Callable[..., None] = _run  # its arguments come as tuples of any length
         chunks = min(THREADS, batch // PARALLEL_MIN_COPIES)
         if chunks < 2:
-            _run(*args, 0, batch, *phases)
+            run(*args, 0, batch, *phases)
             return
         bounds = [batch * i // chunks for i in range(chunks + 1)]
         pool = _pool()
         jobs = [
-            pool.submit(_run, *args, lo, hi, *phases) for lo, hi in itertools.pairwise(bounds[1:])
+            pool.submit(run, *args, lo, hi, *phases) for lo, hi in itertools.pairwise(bounds[1:])
         ]
-        _run(*args, 0, bounds[1], *phases)  # the first chunk in this thread
+        run(*args, 0, bounds[1], *phases)  # the first chunk in this thread
         for job in jobs:
             job.result()
 
-    def _solve_rows(self, state: WorldState, out: Step, rows: Rows) -> FilterResult:
+    def solve_rows(self, state: WorldState, out: Step, rows: Rows) -> FilterResult:
         """The kept rows as a :class:`FilterProblem`, solved by the backend; fills ``out``."""
         result = self.backend.solve(as_problem(rows, out.u_ref, state.failed, self.world.disc))
         batch, n = state.failed.shape
@@ -154,7 +154,7 @@ class FusedStep:
         if self._solver == ROWS:
             rows = row_buffers(self.consts, batch)
             self._launch((*args, rows), batch, True, ROWS, False)
-            self._solve_rows(state, out, rows)
+            self.solve_rows(state, out, rows)
             self._launch((*args, self._no_rows), batch, False, NO_SOLVE, True)
         else:
             self._launch((*args, self._no_rows), batch, True, self._solver, True)
@@ -181,7 +181,7 @@ class FusedStep:
             (self.consts, to_state(state), out, new, rows), batch, False, self._solver, False
         )
         if self._solver == ROWS:
-            return self._solve_rows(state, out, rows)
+            return self.solve_rows(state, out, rows)
         u, status = out.u_filter.reshape(-1, 2), out.status.reshape(-1)
         disc = np.broadcast_to(self.world.disc, state.failed.shape).reshape(-1)
         if self._solver == OFF:

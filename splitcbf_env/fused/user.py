@@ -47,8 +47,10 @@ def filter_at(
 
     Writes ``new`` (when ``advance``) with the events of :func:`.advance.update_copy`, and
     ``out.u_filter``, ``status``, ``slack``, ``relaxed``, ``deadline_relaxed``, ``u`` and
-    ``u_unicycle``; ``solver`` is :func:`.filter.filter_copy`'s (``SOLVE`` or ``OFF``), ``rows``
-    its row buffers, ``scratch`` receives the motion's centres and headings (not read back).
+    ``u_unicycle``; ``solver`` is :func:`.filter.filter_copy`'s (``SOLVE`` or ``OFF``; ``ROWS``
+    fills ``rows`` for a backend outside, then ``NO_SOLVE`` moves with the ``out.u_filter`` it
+    wrote), ``rows`` its row buffers, ``scratch`` receives the motion's centres and headings
+    (not read back).
     """
     if advance:
         advance_at(c, s, x, heading, t, dt, out, new)

@@ -71,21 +71,16 @@ def ours_batch(envs: int) -> tuple[Any, np.ndarray]:
     return env, np.zeros((envs * ROBOTS, 2), np.float32)
 
 
-def core_batch(envs: int, engine: str = "auto") -> tuple[Any, np.ndarray]:
-    """``BatchedEnv("paper_s1", envs, engine=engine)`` after reset, zero actions ``(envs, 5, 2)``.
+def core_batch(envs: int) -> tuple[Any, np.ndarray]:
+    """``BatchedEnv("paper_s1", envs)`` after reset, zero actions ``(envs, 5, 2)``.
 
     The batched env itself, without the SB3 adapter (so without torch).
     """
     from splitcbf_env.envs.batched import BatchedEnv
 
-    env = BatchedEnv(SCENARIO, envs, engine=engine)
+    env = BatchedEnv(SCENARIO, envs)
     env.reset(seed=0)
     return env, np.zeros((envs, ROBOTS, 2))
-
-
-def reference_batch(envs: int) -> tuple[Any, np.ndarray]:
-    """:func:`core_batch` on the numpy reference engine (the baseline of the fused one)."""
-    return core_batch(envs, "reference")
 
 
 def vmas_batch(envs: int) -> tuple[Any, list[Any]]:

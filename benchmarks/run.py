@@ -30,7 +30,6 @@ from .envs import (
     mpe2_single,
     ours_batch,
     ours_single,
-    reference_batch,
     vec_rate,
     vmas_batch,
 )
@@ -61,10 +60,10 @@ NOTES = {
     "single_env": "zero actions, reset when env.agents is empty; MPE2 gets max_cycles equal to "
     "ours so both reset equally often.",
     "vec_env": "ours (make_vec_env, the SB3 adapter) auto-resets ended copies; core is the "
-    "BatchedEnv itself (default engine: fused), reference the same with engine='reference'; "
+    "BatchedEnv itself (the compiled step); "
     "VMAS navigation (no max_steps) never ends. env-steps/s = envs x steps / s.",
     "scaling": "same positions and reference velocities for both at every step; ours is the "
-    "full engine.step (assembly, filter, integration, events, alpha update), the baseline "
+    "env's compiled step (rows, filter, integration, events, alpha update), the baseline "
     "assembles and solves one QP over 2N velocities with all N(N-1)/2 pair rows, a box "
     "|u_k| <= v_max, d_s = 30, gamma = the scenario's class-K gain, solver defaults through "
     "qpsolvers (OSQP eps 1e-3, no polishing: looser than ours).",
@@ -73,7 +72,7 @@ NOTES = {
     "(the BatchedEnv alone) imports no torch.",
     "targets": "velocity: parallel_env paper_s1 action_mode=velocity, zero actions; ppo: SB3 "
     "PPO n_steps=128 batch_size=2048 on make_vec_env('search', 32), share of learn() inside "
-    "reset/step_wait; ring: BatchedEnv B=1 velocity mode (the default engine: fused at every N), "
+    "reset/step_wait; ring: BatchedEnv B=1 velocity mode (the compiled step at every N), "
     "robots 30 apart on a ring around one task, sensing 60, full env step; startup: fresh process, import to first step, empty "
     "NUMBA_CACHE_DIR then the same directory again.",
 }
@@ -120,7 +119,6 @@ def run(sizes: Sizes, seed: int, torch_threads: int) -> dict[str, Any]:
         str(b): {
             "ours": _try(vec_rate, ours_batch, b, sizes.seconds),
             "core": _try(vec_rate, core_batch, b, sizes.seconds),
-            "reference": _try(vec_rate, reference_batch, b, sizes.seconds),
             "vmas": _try(vec_rate, vmas_batch, b, sizes.seconds),
         }
         for b in sizes.vec_envs
@@ -363,10 +361,6 @@ def table(out: dict[str, Any]) -> list[Row]:
         )
         core = _value(pair.get("core", {"unavailable": "not run"}), "env_steps_per_second")
         rows.append(_row(f"env-steps/s: BatchedEnv B={b} vs VMAS", core, vmas, "higher"))
-        ref = _value(pair.get("reference", {"unavailable": "not run"}), "env_steps_per_second")
-        rows.append(
-            _row(f"env-steps/s: BatchedEnv B={b}, fused vs reference engine", core, ref, "higher")
-        )
     for n, res in out["scaling"].items():
         for solver in BASELINE_SOLVERS:
             base = res["baseline_ms"].get(solver, {"unavailable": solver})
@@ -375,7 +369,7 @@ def table(out: dict[str, Any]) -> list[Row]:
                 target, met = f"< {STEP_TARGET_MS:g} ms", res["ours_ms"] < STEP_TARGET_MS
             rows.append(
                 _row(
-                    f"ms/step N={n}: engine.step vs Robotarium cert. ({solver})",
+                    f"ms/step N={n}: env step vs Robotarium cert. ({solver})",
                     res["ours_ms"],
                     base,
                     "lower",

@@ -1,8 +1,9 @@
 """Measurement 4: one world step of one env with N robots against a Robotarium-style certificate.
 
 Both sides get the same positions and the same reference velocities (the pure CBF baseline's
-eq. 13 reference) at every timed step; ours runs :func:`splitcbf_env.engine.step` (assembly, the
-filter, integration, events and the coefficient update), the baseline assembles and solves its
+eq. 13 reference) at every timed step; ours runs the env's compiled step
+(:class:`splitcbf_env.fused.step.FusedStep` in velocity mode: the rows, the filter, integration,
+events, the coefficient update, observations and rewards), the baseline assembles and solves its
 one centralized QP.
 """
 
@@ -17,8 +18,10 @@ import numpy as np
 import qpsolvers
 
 from splitcbf_env.config import Connectivity, Obstacle, Robot, Scenario, Sensing, Task
+from splitcbf_env.core.observations import ObservationConfig
+from splitcbf_env.core.rewards import RewardConfig
 from splitcbf_env.core.world import World, initial_state
-from splitcbf_env.engine import step
+from splitcbf_env.fused.step import FusedStep
 from splitcbf_env.safety.problem import FilterStatus
 from splitcbf_env.simulate import baseline_reference
 
@@ -71,6 +74,10 @@ def measure_scaling(n: int, steps: int) -> dict[str, Any]:
     world = World.from_scenario(grid_scenario(n))
     state = initial_state(world, world.x0[None])
     gain = world.scenario.controller.gain
+    fused = FusedStep(
+        world, velocity_mode=True, observation=ObservationConfig(), reward=RewardConfig()
+    )
+    v_max = world.v_max[None, :, None]
     solvers = [s for s in BASELINE_SOLVERS if s in qpsolvers.available_solvers]
     ours: list[float] = []
     baseline: dict[str, list[float]] = {s: [] for s in solvers}
@@ -82,11 +89,12 @@ def measure_scaling(n: int, steps: int) -> dict[str, Any]:
                 si_barrier_certificate, state.x[0], u_ref[0], 2.0 * RADIUS, gain, V_MAX, solver
             )
             baseline[solver].append(elapsed)
-        (state, out), elapsed = _timed(step, world, state, u_ref)
+        problem = fused.filter(state, u_ref, full=True).problem  # untimed: the rows' count
+        rows = max(rows, int(np.max(np.sum(problem.valid, axis=-1))))
+        (state, out), elapsed = _timed(fused, state, np.clip(u_ref / v_max, -1.0, 1.0))
         ours.append(elapsed)
-        rows = max(rows, int(np.max(np.sum(out.result.problem.valid, axis=-1))))
-        relaxed += int(np.sum(out.result.status != FilterStatus.OK))
-        clearance = min(clearance, float(out.events.robot_clearance[0]))
+        relaxed += int(np.sum(out.status != FilterStatus.OK))
+        clearance = min(clearance, float(out.robot_clearance[0]))
     return {
         "robots": n,
         "steps": steps,

@@ -40,7 +40,8 @@ def _cold_then_warm(code: str, tmp_path: Path) -> tuple[str, str]:
 
 def test_no_writable_cache_compiles_in_memory_with_a_notice(tmp_path):
     """A copy of the package with no writable __pycache__, NUMBA_CACHE_DIR, HOME or XDG cache
-    imports and steps an env (numba alone fails: "cannot cache function ...: no locator")."""
+    imports and builds an env, decorating every kernel (numba alone fails: "cannot cache function
+    ...: no locator"); the env is not stepped, which would compile the whole step in memory."""
     site = tmp_path / "site"
     shutil.copytree(
         ROOT / "splitcbf_env", site / "splitcbf_env", ignore=shutil.ignore_patterns("__pycache__")
@@ -53,8 +54,7 @@ def test_no_writable_cache_compiles_in_memory_with_a_notice(tmp_path):
     code = (
         "import numpy as np, splitcbf_env\n"
         "from splitcbf_env.core import compiled\n"
-        "env = splitcbf_env.BatchedEnv('paper_s1', 1, engine='reference'); env.reset(seed=0)\n"
-        "env.step(np.zeros((1, 5, 2)))\n"
+        "env = splitcbf_env.BatchedEnv('paper_s1', 1); env.reset(seed=0)\n"
         "print(splitcbf_env.__file__, compiled.CACHE)\n"
     )
     proc = _run(

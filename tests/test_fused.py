@@ -1,8 +1,8 @@
-"""The fused compiled step equals the numpy reference step over whole episodes (issue 11).
+"""The compiled step's own behaviour: threads, pickling, forks, large teams, bad state, and the
+qpsolvers backend on the compiled rows.
 
-Two batched envs, one per engine, start from the same seeds and take the same seeded random
-actions (some outside [-1, 1], so clipping is exercised); every transition must agree: the state
-to 1e-9, rewards and infos to 1e-9, observations to one float32 rounding, flags exactly.
+Its numbers over whole episodes are guarded by the recorded outputs of tests/test_pinned.py (and
+tests/test_plain_python.py runs the same kernels as plain Python against them).
 """
 
 from __future__ import annotations
@@ -12,11 +12,14 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from splitcbf_env import families
-from splitcbf_env.config import BUILTIN_SCENARIOS, Communication, Scenario, load_scenario
+from splitcbf_env import FilterInputError
+from splitcbf_env.config import Communication, Scenario, load_scenario
+from splitcbf_env.core.observations import ObservationConfig
+from splitcbf_env.core.rewards import RewardConfig
 from splitcbf_env.core.world import WorldState
 from splitcbf_env.envs.batched import BatchedEnv, Transition
 from splitcbf_env.envs.infos import INFO_KEYS
+from splitcbf_env.fused.step import FusedStep
 
 TOL = 1e-9
 
@@ -45,112 +48,39 @@ def _agree(ref: Transition, fused: Transition, where: str, tol: float = TOL) -> 
             np.testing.assert_array_equal(b, a, err_msg=f"{where}: info[{key!r}]")
 
 
-def _episodes(
-    scenario: str | Scenario,
-    *,
-    copies: int = 3,
-    steps: int | None = None,
-    seed: int = 0,
-    tol: float = TOL,
-    **options: object,
-) -> int:
-    """Step both engines side by side (auto-resetting ended copies); returns the steps run."""
-    ref = BatchedEnv(scenario, copies, engine="reference", **options)  # type: ignore[arg-type]
-    fused = BatchedEnv(scenario, copies, engine="fused", **options)  # type: ignore[arg-type]
-    assert (ref.engine, fused.engine) == ("reference", "fused")
-    _agree(ref.reset(seed=seed), fused.reset(seed=seed), "reset", tol)
+def _run(scenario: str | Scenario, copies: int, steps: int, seed: int = 0, **options: object):
+    """Every transition of seeded random actions (some outside [-1, 1]), auto-resetting."""
+    env = BatchedEnv(scenario, copies, **options)  # type: ignore[arg-type]
+    out = [env.reset(seed=seed)]
     rng = np.random.default_rng(seed)
-    total = ref.max_cycles + 5 if steps is None else steps
-    for k in range(total):
-        act = rng.uniform(-1.2, 1.2, (copies, ref.n_robots, 2))
-        a, b = ref.step(act), fused.step(act)
-        _agree(a, b, f"{ref.scenario.name} step {k}", tol)
-        if np.any(a.done):
-            _agree(ref.reset(mask=a.done), fused.reset(mask=b.done), f"reset at {k}", tol)
-    return total
+    for _ in range(steps):
+        out.append(env.step(rng.uniform(-1.2, 1.2, (copies, env.n_robots, 2))))
+        if np.any(out[-1].done):
+            out.append(env.reset(mask=out[-1].done))
+    return out
 
 
-@pytest.mark.parametrize("mode", ["coverage", "velocity"])
-@pytest.mark.parametrize("name", BUILTIN_SCENARIOS)
-def test_builtins_agree_over_whole_episodes(name: str, mode: str) -> None:
-    assert _episodes(name, action_mode=mode, randomize=5.0) > 100
+def test_the_qpsolvers_backend_solves_the_compiled_rows_as_the_exact_solver_does() -> None:
+    """At the states of an episode, the compiled rows solved by qpsolvers (OSQP) give the exact
+    solver's velocities and statuses, to qpsolvers' verification tolerance (1e-6 of v_max)."""
+    env = BatchedEnv("crossing", 2, randomize=5.0)
+    cfg = {"velocity_mode": True, "observation": ObservationConfig(), "reward": RewardConfig()}
+    exact = FusedStep(env.world, backend="exact", **cfg)
+    osqp = FusedStep(env.world, backend="qpsolvers", **cfg)
+    rng = np.random.default_rng(0)
+    env.reset(seed=0)
+    for _ in range(25):
+        u_ref = rng.uniform(-1.0, 1.0, (2, env.n_robots, 2)) * env.world.v_max[None, :, None]
+        a, b = exact.filter(env.state, u_ref), osqp.filter(env.state, u_ref)
+        np.testing.assert_array_equal(b.status, a.status)
+        np.testing.assert_allclose(b.u, a.u, rtol=0, atol=1e-6 * float(env.world.v_max.max()))
+        env.step(u_ref / env.world.v_max[None, :, None])
 
 
-@pytest.mark.parametrize("name", ["paper_s2", "paper_s1_unicycle", "failure", "crossing"])
-def test_the_off_backend_agrees_over_whole_episodes(name: str) -> None:
-    """No rows, the reference clipped to the speed disc: the same numbers as numpy's."""
-    assert _episodes(name, copies=2, backend="off", randomize=5.0) > 100
-
-
-@pytest.mark.parametrize(("name", "mode"), [("search", "coverage"), ("crossing", "velocity")])
-def test_the_qpsolvers_backend_agrees(name: str, mode: str) -> None:
-    """The compiled rows solved by qpsolvers equal the assembled rows solved by it (80 steps:
-    one OSQP call per robot and step is slow).
-
-    To qpsolvers' verification tolerance (1e-6 relative to v_max, ``qp_backend``); the same
-    solver on rows equal to 1e-12 agrees far closer in practice.
-    """
-    _episodes(
-        name, copies=1, steps=80, backend="qpsolvers", action_mode=mode, randomize=5.0, tol=1e-6
-    )
-
-
-FAMILY_CASES = {
-    "unblocked": lambda s: families.unblocked(s),
-    "blocked": lambda s: families.blocked(s),
-    "blocked_paper": lambda s: families.blocked(s, protocol="paper"),
-    "failure": lambda s: families.failure(s),
-    "crossing_moving": lambda s: families.crossing_paths(s, moving=True),
-    "unicycles": lambda s: families.as_unicycles(load_scenario("paper_s2"), s),
-    "unicycle_crossing": lambda s: families.as_unicycles(families.crossing_paths(s), s),
-    "limited_comm": lambda s: replace(
-        families.failure(s), communication=Communication(range=100.0, dropout=0.1)
-    ),
-    "comm_range_only": lambda s: replace(
-        load_scenario("multi_task"), communication=Communication(range=150.0)
-    ),
-}
-
-
-@pytest.mark.parametrize("seed", [1, 2])
-@pytest.mark.parametrize("case", sorted(FAMILY_CASES))
-def test_seeded_families_agree(case: str, seed: int) -> None:
-    _episodes(FAMILY_CASES[case](seed), seed=seed, randomize=3.0, action_mode="velocity")
-
-
-@pytest.mark.parametrize("rate", [0.05, 0.5])
-def test_random_failures_agree(rate: float) -> None:
-    _episodes("paper_s2", copies=4, failure_rate=rate, seed=7)
-
-
-def test_team_rewards_and_observation_slots_agree() -> None:
-    from splitcbf_env.core.observations import ObservationConfig
-    from splitcbf_env.core.rewards import RewardConfig
-
-    _episodes(
-        "search",
-        steps=120,
-        reward=RewardConfig(team=False, energy=0.3),
-        observation=ObservationConfig(teammates=9, obstacles=0, targets=7),
-    )
-
-
-def test_large_team_agrees_with_the_grid_path() -> None:
-    """70 robots: the compiled step's grid against the reference path's grid."""
-    base = load_scenario("paper_s1")
-    robots = tuple(
-        replace(base.robots[0], position=(60.0 * (i % 10) - 270.0, 60.0 * (i // 10) - 200.0))
-        for i in range(70)
-    )
-    big = replace(base, robots=robots, connectivity=None)
-    assert BatchedEnv(big, 1).engine == "fused"  # auto: any team size
-    _episodes(big, copies=2, steps=40, action_mode="velocity")
-
-
-def test_a_team_of_250_with_limited_communication_agrees() -> None:
+def test_a_team_of_250_with_limited_communication_steps_safely() -> None:
     """250 robots (a lattice wider than the sensing range, three far outliers) with range and
-    dropout: sparse links, robot rows, contacts and teammate slots (rings and the dense
-    fallback) through the compiled grid against the numpy engine."""
+    dropout: sparse links, robot rows and teammate slots through the compiled grid keep every
+    robot apart, every value finite and each task's shares (alpha + held) summing to one."""
     base = load_scenario("paper_s1")
     spots = [(45.0 * (i % 25) - 300.0, 45.0 * (i // 25) - 100.0) for i in range(247)]
     spots += [(3000.0, 0.0), (-2500.0, 1800.0), (3000.0, 30.0)]
@@ -162,49 +92,45 @@ def test_a_team_of_250_with_limited_communication_agrees() -> None:
         sensing=replace(base.sensing, range=40.0),
         communication=Communication(range=110.0, dropout=0.2),
     )
-    assert BatchedEnv(big, 1).engine == "fused"
-    _episodes(big, copies=2, steps=15, randomize=8.0, action_mode="velocity")
+    for tr in _run(big, 2, 15, randomize=8.0, action_mode="velocity")[1:]:
+        assert np.all(np.isfinite(tr.obs)) and np.all(np.isfinite(tr.state.x))
+        assert tr.step is not None and not np.any(tr.step.robot_collision)
+        shares = np.sum(tr.state.alpha + tr.state.held, axis=-1)
+        pending = tr.state.pending
+        np.testing.assert_allclose(shares[pending], 1.0, atol=1e-9)
 
 
-def test_threaded_batches_agree(monkeypatch: pytest.MonkeyPatch) -> None:
+def test_threaded_batches_step_as_one_thread(monkeypatch: pytest.MonkeyPatch) -> None:
     """Copies split over worker threads (three chunks of 2-3 copies) step as one thread does."""
     from splitcbf_env.fused import step
 
+    one = _run("multi_task", 7, 60, randomize=10.0)
     monkeypatch.setattr(step, "THREADS", 3)
     monkeypatch.setattr(step, "PARALLEL_MIN_COPIES", 2)
     monkeypatch.setattr(step, "_POOL", None)
-    _episodes("multi_task", copies=7, steps=60, randomize=10.0)
+    for k, (a, b) in enumerate(zip(one, _run("multi_task", 7, 60, randomize=10.0), strict=True)):
+        _agree(a, b, f"transition {k}", tol=0.0)
 
 
-def test_engine_option_is_validated() -> None:
-    with pytest.raises(ValueError, match="engine must be one of"):
-        BatchedEnv("paper_s1", engine="numba")
-    assert BatchedEnv("paper_s1", engine="fused", backend="off").engine == "fused"
-    assert BatchedEnv("paper_s1", backend="off").engine == "fused"
-    assert BatchedEnv("paper_s1").engine == "fused"
+def test_the_engine_option_is_gone() -> None:
     import splitcbf_env
 
-    with pytest.raises(ValueError, match="engine must be one of"):
-        splitcbf_env.parallel_env("paper_s1", engine="numba")
-    with pytest.raises(ValueError, match="engine must be one of"):
-        splitcbf_env.make_vec_env("paper_s1", 2, engine="numba")
-    assert splitcbf_env.parallel_env("paper_s1", engine="reference").core.engine == "reference"
+    with pytest.raises(TypeError, match="engine"):
+        BatchedEnv("paper_s1", engine="fused")  # type: ignore[call-arg]
+    with pytest.raises(TypeError, match="engine"):
+        splitcbf_env.parallel_env("paper_s1", engine="fused")
 
 
-def test_non_finite_state_raises_the_same_error_in_both_engines() -> None:
-    from splitcbf_env.engine import FilterInputError
-
-    messages = []
-    for engine in ("reference", "fused"):
-        env = BatchedEnv("paper_s1", 2, engine=engine)
-        env.reset(seed=0)
-        x = env.state.x.copy()
-        x[1, 3] = np.nan
-        env._state = replace(env.state, x=x)
-        with pytest.raises(FilterInputError, match="robot 3 of env 1") as err:
-            env.step(np.zeros((2, env.n_robots, 2)))
-        messages.append(str(err.value))
-    assert messages[0] == messages[1]
+def test_non_finite_state_raises_a_filter_input_error_naming_the_robot() -> None:
+    env = BatchedEnv("paper_s1", 2)
+    env.reset(seed=0)
+    x = env.state.x.copy()
+    x[1, 3] = np.nan
+    env._state = replace(env.state, x=x)
+    with pytest.raises(
+        FilterInputError, match=r"robot 3 of env 1 at step 0: u_ref=.*x=\[nan, nan\]"
+    ):
+        env.step(np.zeros((2, env.n_robots, 2)))
 
 
 def test_a_pickled_fused_env_continues_identically() -> None:
@@ -245,17 +171,3 @@ def test_a_forked_child_steps_threaded_batches(monkeypatch: pytest.MonkeyPatch) 
         child.kill()
     assert child.exitcode == 0
     assert child_queue.get(timeout=5) == parent.get(timeout=5)
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("case", sorted(FAMILY_CASES))
-def test_seeded_family_sweep_agrees(case: str) -> None:
-    """Five more seeds per family, alternating action modes, some with random failures."""
-    for seed in range(3, 8):
-        _episodes(
-            FAMILY_CASES[case](seed),
-            seed=seed,
-            randomize=3.0,
-            action_mode=("velocity", "coverage")[seed % 2],
-            failure_rate=0.1 if seed % 3 == 0 else 0.0,
-        )

@@ -1,12 +1,14 @@
 """The kernels run as plain Python (``NUMBA_DISABLE_JIT=1``, the debugging mode) and give the
 pinned results: env episodes (single integrators, unicycles, failures under limited
-communication), ``simulate`` and a ``SafetyFilter`` call."""
+communication), ``simulate``, and the compiled ``SafetyFilter``'s answer to a call."""
 
 import json
 import os
 import subprocess
 import sys
 from pathlib import Path
+
+import numpy as np
 
 TESTS = Path(__file__).resolve().parent
 
@@ -27,16 +29,19 @@ for name in ("paper_s1", "failure_comm", "paper_s1_unicycle"):
 traj, _ = tp.simulate(tp.CASES["paper_s1"]())
 ref = np.load(tp.REF / "paper_s1.npz")
 worst["simulate"] = max(float(np.max(np.abs(traj.arrays()[k] - ref[k]))) for k in ("x", "alpha"))
-from splitcbf_env import SafetyFilter
-kernels, engine = SafetyFilter("paper_s1"), SafetyFilter("paper_s1")
-engine._kernels = False  # the numpy engine
-x, u = kernels.world.x0, np.full((5, 2), 10.0)
-for f in (kernels, engine):
-    f.reset(x)
-a, b = (f(x + 0.5, u, 0.05) for f in (kernels, engine))
-worst["filter"] = max(float(np.max(np.abs(a.u - b.u))), float(np.max(np.abs(a.alpha - b.alpha))))
-print(json.dumps(worst))
+from test_plain_python import filter_call
+out = filter_call()
+print(json.dumps({**worst, "filter": [out.u.tolist(), out.alpha.tolist()]}))
 """
+
+
+def filter_call():
+    """A ``SafetyFilter`` call one step after a reset at paper_s1's starts."""
+    from splitcbf_env import SafetyFilter
+
+    f = SafetyFilter("paper_s1")
+    f.reset(f.world.x0)
+    return f(f.world.x0 + 0.5, np.full((5, 2), 10.0), 0.05)
 
 
 def test_plain_python_mode_reproduces_the_pinned_outputs(tmp_path):
@@ -52,5 +57,9 @@ def test_plain_python_mode_reproduces_the_pinned_outputs(tmp_path):
     )
     assert done.returncode == 0, done.stderr[-3000:]
     worst = json.loads(done.stdout.strip().splitlines()[-1])
-    assert set(worst) == {"paper_s1", "failure_comm", "paper_s1_unicycle", "simulate", "filter"}
+    u, alpha = (np.array(v) for v in worst.pop("filter"))
+    assert set(worst) == {"paper_s1", "failure_comm", "paper_s1_unicycle", "simulate"}
     assert all(value <= 1e-6 for value in worst.values()), worst
+    compiled = filter_call()
+    np.testing.assert_allclose(u, compiled.u, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(alpha, compiled.alpha, rtol=0, atol=1e-9)

@@ -244,7 +244,7 @@ def simulate(
         reward=RewardConfig(),
     )
     v_max = world.v_max[None, :, None]
-    grad = coverage_gradient(world, state)
+    grad = fused.observe(state, np.zeros_like(state.x)).coverage_grad
     for _ in range(scenario.steps):
         state, out = fused(state, coverage_velocity(world, grad) / v_max)
         grad = out.coverage_grad

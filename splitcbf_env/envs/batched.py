@@ -22,7 +22,7 @@ from gymnasium.utils import seeding
 
 from ..config import Scenario, load_scenario
 from ..core.failures import draw_failure_times
-from ..core.observations import ObservationConfig, ObservationLayout, observe
+from ..core.observations import ObservationConfig, ObservationLayout
 from ..core.rewards import RewardConfig
 from ..core.starts import random_start
 from ..core.world import World, WorldState, initial_state, pick_envs, select_envs
@@ -207,17 +207,14 @@ class BatchedEnv:
         self._state = fresh
         self._u = pick_envs(mask, np.zeros((b, n, 2)), self._u)
         self._cycles = pick_envs(mask, np.zeros(b, dtype=np.int64), self._cycles)
-        infos = reset_infos(self.world, fresh)
+        start = self._fused.observe(fresh, self._u)
+        infos = reset_infos(fresh, np.array(start.coverage_grad))
         if self._info:
             infos = {k: pick_envs(mask, v, self._info[k]) for k, v in infos.items()}
         self._info = infos
         none = np.zeros(b, dtype=bool)
-        obs = self._observe(fresh)
-        self._last = Transition(obs, np.zeros((b, n)), none, none, infos, fresh)
+        self._last = Transition(start.obs, np.zeros((b, n)), none, none, infos, fresh)
         return self._last
-
-    def _observe(self, state: WorldState) -> np.ndarray:
-        return observe(self.world, state, self._u, self.options.observation)
 
     def _decode(self, actions: object) -> tuple[FloatArray, BoolArray]:
         """Validate actions ``(B, N, 2)``: clipped actions and which were clipped ``(B, N)``."""

@@ -23,8 +23,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from ..core.nominal import coverage_gradient
-from ..core.world import World, WorldState
+from ..core.world import WorldState
 from ..fused.layout import Step
 from ..safety.problem import FilterStatus, RowKind
 from ..types import BoolArray, FloatArray
@@ -56,9 +55,10 @@ def _per_robot(team: np.ndarray, n: int) -> np.ndarray:
     return np.repeat(team[:, None], n, axis=1)
 
 
-def reset_infos(world: World, state: WorldState) -> dict[str, np.ndarray]:
-    """The infos after a reset: the state's values, no filter data yet."""
+def reset_infos(state: WorldState, coverage_grad: FloatArray) -> dict[str, np.ndarray]:
+    """The infos after a reset: the state's values and dH/dx ``(B, N, 2)``, no filter data yet."""
     batch, n = state.x.shape[:2]
+    m = state.satisfied.shape[1]
     return _infos(
         state,
         np.zeros((batch, n, 2)),
@@ -66,10 +66,10 @@ def reset_infos(world: World, state: WorldState) -> dict[str, np.ndarray]:
         np.full((batch, n), int(FilterStatus.OK)),
         np.zeros((batch, n)),
         np.zeros((batch, n, len(RowKind)), dtype=bool),
-        np.zeros((batch, n, world.n_tasks), dtype=bool),
+        np.zeros((batch, n, m), dtype=bool),
         np.zeros((batch, n), dtype=bool),
         np.zeros((batch, n), dtype=bool),
-        coverage_gradient(world, state),
+        coverage_grad,
     )
 
 

@@ -35,7 +35,7 @@ from .grid import DENSE_MAX, Grid, build, ring
 from .layout import Consts, State, Step
 from .sums import pairwise_sum
 
-__all__ = ["coverage_copy", "observe_copy", "reward_copy"]
+__all__ = ["coverage_copy", "observe_at", "observe_copy", "reward_copy"]
 
 
 @kernel(inline="always", error_model="numpy")
@@ -445,3 +445,12 @@ def coverage_copy(c: Consts, s: State, e: int, out: Step) -> None:
             gy += kernel * dy
         grad[i, 0] = -gx / var
         grad[i, 1] = -gy / var
+
+
+@kernel(error_model="numpy")
+def observe_at(c: Consts, s: State, out: Step) -> None:
+    """Every copy's ``out.obs`` and ``out.coverage_grad`` at state ``s`` (a reset's) with
+    ``out.u`` as the last velocities: :func:`observe_copy` and :func:`coverage_copy`."""
+    for e in range(s.x.shape[0]):
+        observe_copy(c, s, e, out)
+        coverage_copy(c, s, e, out)

@@ -29,7 +29,7 @@ from ..types import FloatArray
 from .advance import advance_copy
 from .filter import NO_SOLVE, OFF, ROWS, SOLVE, Rows, as_problem, filter_copy, row_buffers
 from .layout import Consts, State, Step, allocate, check_input, pack, to_state, to_world_state
-from .observe import coverage_copy, observe_copy, reward_copy
+from .observe import coverage_copy, observe_at, observe_copy, reward_copy
 
 __all__ = ["PARALLEL_MIN_COPIES", "FusedStep"]
 
@@ -160,6 +160,15 @@ class FusedStep:
             self._launch((*args, self._no_rows), batch, True, self._solver, True)
         check_input(out.status, out.u_ref, state)  # a failed robot is never invalid input
         return to_world_state(new), out
+
+    def observe(self, state: WorldState, u: FloatArray) -> Step:
+        """Observations and coverage gradients at ``state`` (a reset's, nothing moves) with ``u``
+        ``(B, N, 2)`` as the last velocities: the outputs' ``obs``, ``coverage_grad`` and ``u``."""
+        out = allocate(self.consts, state.x.shape[0])[1]
+        out.u[...] = u
+        notify_first_compile(observe_at, COMPILING)
+        observe_at(self.consts, State(*(np.array(a, order="C") for a in to_state(state))), out)
+        return out
 
     def filter(self, state: WorldState, u_ref: FloatArray, full: bool = False) -> FilterResult:
         """The filter alone at ``state`` for reference velocities ``u_ref`` ``(B, N, 2)``.

@@ -1,14 +1,13 @@
-"""Motion, events and the coefficient update of one copy: the compiled twin of ``move`` + ``advance``.
+"""Motion, events and the coefficient update of one copy (Algorithm 1's second half).
 
-:func:`advance_copy` (:func:`move_copy` then :func:`update_copy`) computes, for copy e of a
-batch, what :func:`~splitcbf_env.core.world.move` and :func:`~splitcbf_env.engine.advance`
-compute for the whole batch; :func:`advance_at` runs :func:`update_copy` at positions, headings,
+:func:`advance_copy` (:func:`move_copy` then :func:`update_copy`) computes them for copy e of a
+batch; :func:`advance_at` runs :func:`update_copy` at positions, headings,
 times and Euler steps a caller gives (a user's own clock). They compute the exact step of single
 integrators and unicycles (docs/model.md §1, §9.4), the outcome rules and events (§8, §9.1, §9.3)
 and one step of the splitting protocol, global (eq. 9-10, §3) or over the links of the step
-(§9.2). Every operation follows the numpy path's order, so the numbers agree bit for bit (both
-engines take the unicycles' ``tan`` and ``atan2`` from the C library, ``core/libm.py``), except
-the local protocol's sums over a robot's links (sequential, :func:`_split_local`). Sums over
+(§9.2). Every operation follows the numpy functions' order (the unicycles' ``tan`` and ``atan2``
+come from the C library, ``core/libm.py``), except the local protocol's sums over a robot's
+links (sequential, :func:`_split_local`). Sums over
 robots replicate ``np.sum``'s pairwise summation (:func:`.sums.np_sum`), sums over the
 second-to-last axis are sequential, as numpy's are. Pairwise work (contacts, links) runs over
 the grid's neighbours (:mod:`.grid`).
@@ -449,7 +448,7 @@ def _split_local(
 ) -> None:
     """The splitting protocol over the links of step k (docs/model.md §9.2), as
     ``core.splitting.update_alpha_local`` (exchange, hand-off, floor) for one copy, then alpha
-    and held zeroed for tasks no longer pending (``engine._update_coefficients``).
+    and held zeroed for tasks no longer pending.
 
     Every pass runs over the links (:func:`_links`), so a step costs about N times the robots
     a robot hears. Column sums add in robot order, as numpy's; a robot's sum over its links is
@@ -539,7 +538,7 @@ def _split_local(
 
 @kernel(error_model="numpy")
 def update_copy(c: Consts, s: State, e: int, t: float, dt: float, out: Step, new: State) -> None:
-    """Copy e's events and coefficient update at the new centres and headings: ``engine.advance``.
+    """Copy e's events and coefficient update (eq. 9-10) at the new centres and headings.
 
     Reads the old state ``s`` and ``new.x[e]``, ``new.heading[e]`` (written by the caller); writes
     the other fields of ``new`` at e (k + 1, time ``t``) and the events of ``out`` at e:
@@ -587,7 +586,7 @@ def update_copy(c: Consts, s: State, e: int, t: float, dt: float, out: Step, new
 
 @kernel(error_model="numpy")
 def advance_copy(c: Consts, s: State, e: int, out: Step, new: State) -> None:
-    """Copy e's motion, events and coefficient update: ``move`` then ``engine.advance``.
+    """Copy e's motion, events and coefficient update: :func:`move_copy`, :func:`update_copy`.
 
     Reads the old state ``s`` and the filter's velocities ``out.u_filter[e]``; writes every field
     of ``new`` at e, ``out.u``, ``u_unicycle`` and the events of :func:`update_copy` at e. The

@@ -399,7 +399,7 @@ def filter_copy(
         v = c.disc[i]
         out.relaxed[e, i, :] = False
         out.deadline_relaxed[e, i, :] = False
-        if solver == OFF:  # u_ref * min(1, v / |u_ref|), as engine.filter_velocities clips
+        if solver == OFF:  # u_ref * min(1, v / |u_ref|): clipped to the speed disc
             speed = np.sqrt(ux * ux + uy * uy)
             scale = min(1.0, v / (speed if speed > 0.0 else 1.0))
             finite = np.isfinite(ux) and np.isfinite(uy)

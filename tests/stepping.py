@@ -10,7 +10,8 @@ from splitcbf_env.fused.step import FusedStep
 
 
 @cache
-def _fused(world, backend):
+def fused(world, backend):
+    """The env's compiled step of ``world`` in velocity mode (built once per world and backend)."""
     return FusedStep(
         world,
         backend=backend,
@@ -25,4 +26,4 @@ def step(world, state, u_ref, backend="exact"):
     each component clipped to +-v_max as the env clips actions: the new state and the
     compiled step's outputs (:class:`~splitcbf_env.fused.layout.Step`)."""
     action = np.clip(np.asarray(u_ref, dtype=np.float64) / world.v_max[None, :, None], -1.0, 1.0)
-    return _fused(world, backend)(state, action)
+    return fused(world, backend)(state, action)

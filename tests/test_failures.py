@@ -5,16 +5,14 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from stepping import step
+from stepping import fused, step
 from test_families import family_run
 
-from splitcbf_env import families
+from splitcbf_env import SafetyFilter, families
 from splitcbf_env.cli import main
 from splitcbf_env.config import Failure, Robot, Scenario, Task, load_scenario
-from splitcbf_env.core.barriers import robot_barrier
 from splitcbf_env.core.failures import draw_failure_times
-from splitcbf_env.core.world import World, detect_events, early_warning, initial_state
-from splitcbf_env.safety.assemble import assemble
+from splitcbf_env.core.world import World, early_warning, initial_state
 from splitcbf_env.safety.problem import RowKind
 from splitcbf_env.simulate import simulate
 
@@ -67,15 +65,15 @@ def test_failed_robot_has_no_rows_and_others_take_the_full_row():
     state = initial_state(world, world.x0[None])
     assert state.failed.tolist() == [[False, True]]
     np.testing.assert_allclose(state.alpha[0, 0], [1.0, 0.0])  # eq. 11 over the live robot
-    p = assemble(world, state, np.zeros((1, 2, 2)))
+    rows = fused(world, "exact").filter
+    p = rows(state, np.zeros((1, 2, 2)), full=True).problem
     assert not p.valid[1].any()
     row = np.flatnonzero(p.valid[0] & (p.kind[0] == RowKind.ROBOT))
-    h_r, _ = robot_barrier(state.x, world.radius)
-    np.testing.assert_allclose(p.b[0, row], h_r[0, 0, 1])  # kappa(h), not kappa(h) / 2
     live = replace(state, failed=np.zeros_like(state.failed))
-    p_live = assemble(world, live, np.zeros((1, 2, 2)))
-    row = np.flatnonzero(p_live.valid[0] & (p_live.kind[0] == RowKind.ROBOT))
-    np.testing.assert_allclose(p_live.b[0, row], h_r[0, 0, 1] / 2.0)
+    p_live = rows(live, np.zeros((1, 2, 2)), full=True).problem
+    row_live = np.flatnonzero(p_live.valid[0] & (p_live.kind[0] == RowKind.ROBOT))
+    assert row.size == row_live.size == 1
+    np.testing.assert_allclose(p.b[0, row], 2.0 * p_live.b[0, row_live])  # kappa(h), not half
 
 
 def ram_world():
@@ -130,15 +128,13 @@ def test_failed_robot_never_satisfies_a_task():
         tasks=(Task((40.0, 0.0), 20.0, 30.0),),
         failures=(Failure(0, 0.05),),
     )
-    world = World.from_scenario(s)
-    state = initial_state(world, world.x0[None])
-    inside = np.array([[[35.0, 0.0], [0.0, 200.0]]])
-    t1 = np.array([0.05])
-    new, events = detect_events(world, state, inside, state.heading, t1)
-    assert new.failed[0, 0] and events.failed[0, 0] and not new.satisfied[0, 0]
-    live = replace(state, fail_at=np.full((1, 2), np.inf))
-    new_live, _ = detect_events(world, live, inside, state.heading, t1)
-    assert new_live.satisfied[0, 0] and new_live.satisfied_by[0, 0] == 0
+    inside = np.array([[35.0, 0.0], [0.0, 200.0]])
+    for scenario, fails in ((s, True), (replace(s, failures=()), False)):
+        f = SafetyFilter(scenario)
+        f.reset()
+        new = f(inside, np.zeros((2, 2)), 0.05).state
+        assert new.failed[0, 0] == fails and new.satisfied[0, 0] == (not fails)
+        assert new.satisfied_by[0, 0] == (-1 if fails else 0)
 
 
 def test_early_warning_ignores_failed_robots():

@@ -20,6 +20,7 @@ from splitcbf_env.core.world import WorldState
 from splitcbf_env.envs.batched import BatchedEnv, Transition
 from splitcbf_env.envs.infos import INFO_KEYS
 from splitcbf_env.fused.step import FusedStep
+from splitcbf_env.safety.problem import FilterStatus
 
 TOL = 1e-9
 
@@ -60,9 +61,17 @@ def _run(scenario: str | Scenario, copies: int, steps: int, seed: int = 0, **opt
     return out
 
 
+def _same_answer(exact: np.ndarray, osqp: np.ndarray) -> None:
+    """qpsolvers' statuses for the exact solver's: ``ok`` where it is, and where the exact solver
+    relaxed, ``relaxed`` or ``fallback`` (an infeasible set: the exact answer was used)."""
+    ok = exact == FilterStatus.OK
+    np.testing.assert_array_equal(osqp[ok], FilterStatus.OK)
+    assert np.all(np.isin(osqp[~ok], (FilterStatus.RELAXED, FilterStatus.FALLBACK)))
+
+
 def test_the_qpsolvers_backend_solves_the_compiled_rows_as_the_exact_solver_does() -> None:
     """At the states of an episode, the compiled rows solved by qpsolvers (OSQP) give the exact
-    solver's velocities and statuses, to qpsolvers' verification tolerance (1e-6 of v_max)."""
+    solver's velocities, to qpsolvers' verification tolerance (1e-6 of v_max)."""
     env = BatchedEnv("crossing", 2, randomize=5.0)
     cfg = {"velocity_mode": True, "observation": ObservationConfig(), "reward": RewardConfig()}
     exact = FusedStep(env.world, backend="exact", **cfg)
@@ -72,9 +81,33 @@ def test_the_qpsolvers_backend_solves_the_compiled_rows_as_the_exact_solver_does
     for _ in range(25):
         u_ref = rng.uniform(-1.0, 1.0, (2, env.n_robots, 2)) * env.world.v_max[None, :, None]
         a, b = exact.filter(env.state, u_ref), osqp.filter(env.state, u_ref)
-        np.testing.assert_array_equal(b.status, a.status)
+        _same_answer(a.status, b.status)
         np.testing.assert_allclose(b.u, a.u, rtol=0, atol=1e-6 * float(env.world.v_max.max()))
         env.step(u_ref / env.world.v_max[None, :, None])
+
+
+@pytest.mark.parametrize("name", ["paper_s2", "paper_s1_unicycle"])
+def test_safety_filter_with_qpsolvers_answers_as_the_exact_backend(name: str) -> None:
+    """``SafetyFilter`` with qpsolvers (the compiled rows solved outside, then the same motion
+    kernel): the exact backend's velocities, unicycle inputs, statuses and coefficients."""
+    from splitcbf_env import SafetyFilter
+
+    filters = [SafetyFilter(name, backend) for backend in ("exact", "qpsolvers")]
+    for f in filters:
+        f.reset()
+    world, rng = filters[0].world, np.random.default_rng(1)
+    x, heading = world.x0.copy(), world.heading0.copy()
+    tol = 1e-6 * float(world.v_max.max())
+    for k in range(1, 6):
+        u_nom = rng.uniform(-20.0, 20.0, x.shape)
+        a, b = (f(x, u_nom, 0.05 * k, heading=heading) for f in filters)
+        _same_answer(a.status, b.status)
+        np.testing.assert_allclose(b.u, a.u, rtol=0, atol=tol)
+        np.testing.assert_allclose(b.u_unicycle, a.u_unicycle, rtol=0, atol=10 * tol)
+        np.testing.assert_allclose(b.alpha, a.alpha, rtol=0, atol=1e-9)
+        assert b.result.problem is not None and b.result.u.shape == (world.n_robots, 2)
+        x = x + 0.05 * a.u
+        heading = heading + 0.05 * np.nan_to_num(a.u_unicycle[:, 1])
 
 
 def test_a_team_of_250_with_limited_communication_steps_safely() -> None:

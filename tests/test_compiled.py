@@ -67,7 +67,9 @@ def test_no_writable_cache_compiles_in_memory_with_a_notice(tmp_path):
     )
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert proc.stdout.split() == [str(site / "splitcbf_env" / "__init__.py"), "False"]
-    assert [line for line in proc.stderr.splitlines() if NO_CACHE in line] == [proc.stderr.strip()]
+    lines = proc.stderr.strip().splitlines()  # the notice, then the reset's compile notice
+    assert [line for line in lines if NO_CACHE in line] == lines[:1]
+    assert all("splitcbf-env: compiling" in line for line in lines[1:])
 
 
 def test_a_writable_cache_is_used():

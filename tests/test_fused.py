@@ -21,6 +21,7 @@ from splitcbf_env.envs.batched import BatchedEnv, Transition
 from splitcbf_env.envs.infos import INFO_KEYS
 from splitcbf_env.fused.step import FusedStep
 from splitcbf_env.safety.problem import FilterStatus
+from splitcbf_env.safety.qp_backend import POLYGON_ERROR
 
 TOL = 1e-9
 
@@ -61,6 +62,11 @@ def _run(scenario: str | Scenario, copies: int, steps: int, seed: int = 0, **opt
     return out
 
 
+TOL_QP = float(np.sqrt(2.0 * POLYGON_ERROR))
+"""qpsolvers' speed disc is a 128-gon: where a row cuts the disc near an edge, the optimum moves
+along the row by up to this times v_max (the half-chord of a radial gap of ``POLYGON_ERROR``)."""
+
+
 def _same_answer(exact: np.ndarray, osqp: np.ndarray) -> None:
     """qpsolvers' statuses for the exact solver's: ``ok`` where it is, and where the exact solver
     relaxed, ``relaxed`` or ``fallback`` (an infeasible set: the exact answer was used)."""
@@ -71,7 +77,7 @@ def _same_answer(exact: np.ndarray, osqp: np.ndarray) -> None:
 
 def test_the_qpsolvers_backend_solves_the_compiled_rows_as_the_exact_solver_does() -> None:
     """At the states of an episode, the compiled rows solved by qpsolvers (OSQP) give the exact
-    solver's velocities, to qpsolvers' verification tolerance (1e-6 of v_max)."""
+    solver's velocities, to the error of qpsolvers' 128-gon speed disc (:data:`TOL_QP`)."""
     env = BatchedEnv("crossing", 2, randomize=5.0)
     cfg = {"velocity_mode": True, "observation": ObservationConfig(), "reward": RewardConfig()}
     exact = FusedStep(env.world, backend="exact", **cfg)
@@ -82,7 +88,7 @@ def test_the_qpsolvers_backend_solves_the_compiled_rows_as_the_exact_solver_does
         u_ref = rng.uniform(-1.0, 1.0, (2, env.n_robots, 2)) * env.world.v_max[None, :, None]
         a, b = exact.filter(env.state, u_ref), osqp.filter(env.state, u_ref)
         _same_answer(a.status, b.status)
-        np.testing.assert_allclose(b.u, a.u, rtol=0, atol=1e-6 * float(env.world.v_max.max()))
+        np.testing.assert_allclose(b.u, a.u, rtol=0, atol=TOL_QP * float(env.world.v_max.max()))
         env.step(u_ref / env.world.v_max[None, :, None])
 
 
@@ -97,7 +103,7 @@ def test_safety_filter_with_qpsolvers_answers_as_the_exact_backend(name: str) ->
         f.reset()
     world, rng = filters[0].world, np.random.default_rng(1)
     x, heading = world.x0.copy(), world.heading0.copy()
-    tol = 1e-6 * float(world.v_max.max())
+    tol = TOL_QP * float(world.v_max.max())
     for k in range(1, 6):
         u_nom = rng.uniform(-20.0, 20.0, x.shape)
         a, b = (f(x, u_nom, 0.05 * k, heading=heading) for f in filters)

@@ -65,11 +65,11 @@ class Rows(NamedTuple):
     b: np.ndarray  # (B, N, R) right-hand sides
     kind: np.ndarray  # (B, N, R) int64 RowKind codes
     level: np.ndarray  # (B, N, R) int64 relaxation levels
-    index: np.ndarray  # (B, N, R) int64 obstacle, robot or task index
+    index: np.ndarray  # type: ignore[assignment]  # (B, N, R) obstacle, robot or task index
     weight: np.ndarray  # (B, N, R) relaxation weights
     slack: np.ndarray  # (B, N, R)
     relaxed: np.ndarray  # (B, N, R) bool
-    count: np.ndarray  # (B, N) int64 rows used
+    count: np.ndarray  # type: ignore[assignment]  # (B, N) int64 rows used
 
 
 def row_width(c: Consts) -> int:
@@ -391,7 +391,7 @@ def filter_copy(
         v = c.disc[i]
         out.relaxed[e, i, :] = False
         out.deadline_relaxed[e, i, :] = False
-        if solver == OFF:  # u_ref * min(1, v / |u_ref|), as engine.filter_velocities clips
+        if solver == OFF:  # u_ref * min(1, v / |u_ref|): clipped to the speed disc
             speed = np.sqrt(ux * ux + uy * uy)
             scale = min(1.0, v / (speed if speed > 0.0 else 1.0))
             finite = np.isfinite(ux) and np.isfinite(uy)

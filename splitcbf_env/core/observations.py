@@ -12,6 +12,9 @@ Layout of one robot's vector (float32, every entry clipped to [-1, 1]); L is the
 | per teammate slot (3 each, K nearest) | relative position / L, present (1) or padding (0) |
 | per obstacle slot (4 each, sensed, nearest) | relative centre o(t) - x / L, radius / L, present |
 | per target slot (3 each, sensed and not detected, nearest) | relative position / L, present |
+| per uncovered-cell slot (3 each, ``coverage_memory`` nearest) | relative cell centre / L, present |
+
+The uncovered-cell slots (docs/model.md §7.1) come from the compiled engine only (:mod:`.fused`).
 """
 
 from __future__ import annotations
@@ -29,14 +32,19 @@ __all__ = ["FIELDS", "ObservationConfig", "ObservationLayout", "observe", "world
 
 @dataclass(frozen=True, slots=True)
 class ObservationConfig:
-    """How many neighbours of each kind a robot observes (padded slots)."""
+    """How many neighbours of each kind a robot observes (padded slots).
+
+    ``coverage_memory``: slots for the nearest cells its coverage grid has not covered yet
+    (docs/model.md §7.1); 0 (the default) leaves the observation without them.
+    """
 
     teammates: int = 4
     obstacles: int = 3
     targets: int = 4
+    coverage_memory: int = 0
 
     def __post_init__(self) -> None:
-        for name in ("teammates", "obstacles", "targets"):
+        for name in ("teammates", "obstacles", "targets", "coverage_memory"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 0:
                 raise ValueError(f"ObservationConfig.{name} must be an int >= 0, got {value!r}")
@@ -70,6 +78,7 @@ FIELDS: dict[str, tuple[str, ...]] = {
     "teammates": ("dx", "dy", "present"),
     "obstacles": ("dx", "dy", "radius", "present"),
     "targets": ("dx", "dy", "present"),
+    "uncovered": ("dx", "dy", "present"),
 }
 """Field names of each group of the observation vector, in order (module docstring)."""
 
@@ -89,6 +98,7 @@ class ObservationLayout:
         """The layout of ``world``'s observations with ``cfg``'s neighbour slots."""
         counts = {"position": 1, "velocity": 1, "time_left": 1, "tasks": world.n_tasks}
         counts |= {"teammates": cfg.teammates, "obstacles": cfg.obstacles, "targets": cfg.targets}
+        counts["uncovered"] = cfg.coverage_memory
         return cls(counts)
 
     @property

@@ -238,6 +238,11 @@ class WorldState:
         held: shares of robots that can no longer serve and had no serving neighbour to hand
         them to ``(B, M, N)``; always 0 without limited communication (docs/model.md §9.2).
         link_seed: seed of the link dropout draws ``(B,)``.
+        targets: every copy's target positions ``(B, T, 2)`` (the scenario's unless the env
+            draws them at reset, docs/model.md §7.1).
+        covered: each robot's coverage grid ``(B, N, G)`` (cells of
+            :func:`~splitcbf_env.core.search.cell_centers`; kept by the compiled engine, G = 0
+            elsewhere; docs/model.md §7.1).
     """
 
     k: IntArray
@@ -256,6 +261,8 @@ class WorldState:
     fail_at: FloatArray
     held: FloatArray
     link_seed: IntArray
+    targets: FloatArray
+    covered: BoolArray
 
     @property
     def pending(self) -> BoolArray:
@@ -275,6 +282,8 @@ def initial_state(
     heading: FloatArray | None = None,
     fail_at: FloatArray | None = None,
     link_seed: IntArray | int = 0,
+    targets: FloatArray | None = None,
+    cells: int = 0,
 ) -> WorldState:
     """State for positions ``(B, N, 2)`` at times ``t``; alpha by eq. 11 over the live robots.
 
@@ -285,12 +294,16 @@ def initial_state(
         fail_at: failure times ``(B, N)`` or ``(N,)`` (s, inf = never); the scenario's
             ``[[failures]]`` by default. Combine them with random ones by ``np.minimum``.
         link_seed: seed of the link dropout draws, ``(B,)`` or one for all.
+        targets: target positions ``(B, T, 2)``; the scenario's by default.
+        cells: coverage grid cells G (the grid starts empty).
     """
     batch = x.shape[0]
     t = np.zeros(batch) if t is None else np.asarray(t, dtype=np.float64)
     theta = np.broadcast_to(world.heading0 if heading is None else heading, x.shape[:2])
     h, _ = world.deadline_h(world.control_points(x, theta), t)
-    m, n_targets = world.n_tasks, world.targets.shape[0]
+    m, n = world.n_tasks, world.n_robots
+    where = world.targets if targets is None else targets
+    where = np.array(np.broadcast_to(where, (batch, *world.targets.shape)), dtype=np.float64)
     times = np.broadcast_to(world.fail_at if fail_at is None else fail_at, (batch, world.n_robots))
     failed = times <= t[:, None]
     return WorldState(
@@ -302,19 +315,21 @@ def initial_state(
         satisfied_at=np.full((batch, m), np.nan),
         satisfied_by=np.full((batch, m), -1, dtype=np.int64),
         missed=np.zeros((batch, m), dtype=bool),
-        detected=_detections(world, x, np.zeros((batch, n_targets), dtype=bool)),
+        detected=_detections(world, x, where, np.zeros((batch, len(world.targets)), dtype=bool)),
         h=h,
         warning=early_warning(np.ones((batch, m), dtype=bool), h, failed),
         heading=np.array(theta, dtype=np.float64),
         failed=failed,
         fail_at=np.array(times, dtype=np.float64),
-        held=np.zeros((batch, m, world.n_robots)),
+        held=np.zeros((batch, m, n)),
         link_seed=np.array(np.broadcast_to(link_seed, (batch,)), dtype=np.int64),
+        targets=where,
+        covered=np.zeros((batch, n, cells), dtype=bool),
     )
 
 
-def _detections(world: World, x: FloatArray, detected: BoolArray) -> BoolArray:
-    diff = x[:, :, None, :] - world.targets[None, None, :, :]
+def _detections(world: World, x: FloatArray, targets: FloatArray, detected: BoolArray) -> BoolArray:
+    diff = x[:, :, None, :] - targets[:, None, :, :]
     near = sq_norm(diff) <= world.scenario.sensing.detection_radius**2
     return detected | np.any(near, axis=1)
 
@@ -390,7 +405,7 @@ def detect_events(
     lost = np.zeros(x_new.shape[:2], dtype=bool)
     if conn is not None:
         lost = sq_norm(x_new - np.asarray(conn.center)) > conn.radius**2
-    detected = _detections(world, x_new, state.detected)
+    detected = _detections(world, x_new, state.targets, state.detected)
     events = Events(
         satisfied=new_sat,
         missed=new_miss,

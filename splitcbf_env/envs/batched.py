@@ -25,6 +25,7 @@ from ..config import Scenario, load_scenario
 from ..core.failures import draw_failure_times
 from ..core.observations import ObservationConfig, ObservationLayout, observe
 from ..core.rewards import RewardConfig, rewards
+from ..core.search import draw_targets
 from ..core.starts import random_start
 from ..core.world import WorldState, initial_state, pick_envs, select_envs
 from ..engine import StepOutput
@@ -103,10 +104,13 @@ class BatchedEnv:
         failure_rate: random robot failures per robot per second, drawn at every reset from the
             copy's seeded generator and combined with the scenario's ``[[failures]]``
             (docs/model.md §9.1); 0 draws none.
-        observation: neighbour slot counts; reward: reward weights.
+        observation: neighbour slot counts and the coverage memory; reward: reward weights.
         engine: ``"auto"`` (default), ``"fused"`` (the compiled step, exact backend only) or
             ``"reference"`` (the numpy step); both give the same numbers (docs/model.md §10).
             ``Transition.output`` (the full filter result) comes from the reference engine only.
+        randomize_targets: draw every copy's targets uniformly over the map (outside obstacles
+            and task discs) at each reset, from the copy's seeded generator after its other
+            draws (docs/model.md §7.1); fused engine only.
     """
 
     def __init__(
@@ -122,6 +126,7 @@ class BatchedEnv:
         observation: ObservationConfig | None = None,
         reward: RewardConfig | None = None,
         engine: str = "auto",
+        randomize_targets: bool = False,
     ) -> None:
         """Validate everything once (errors name the option)."""
         if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
@@ -135,6 +140,7 @@ class BatchedEnv:
             observation or ObservationConfig(),
             reward or RewardConfig(),
             engine,
+            randomize_targets,
         )
         self.filter = SafetyFilter(self.scenario, self.options.backend)
         self.world = self.filter.world
@@ -203,6 +209,7 @@ class BatchedEnv:
         x = np.broadcast_to(self.world.x0, (b, n, 2)).copy()
         fail_at = np.broadcast_to(self.world.fail_at, (b, n)).copy()
         link_seed = np.zeros(b, dtype=np.int64)
+        targets = np.broadcast_to(self.world.targets, (b, *self.world.targets.shape)).copy()
         horizon, rate = self.scenario.horizon, self.options.failure_rate
         for e in copies:
             rng = self._rngs[e]
@@ -210,7 +217,14 @@ class BatchedEnv:
             fail_at[e] = np.minimum(fail_at[e], draw_failure_times(rng, n, rate, horizon))
             if self.scenario.communication is not None:
                 link_seed[e] = rng.integers(2**62)
-        fresh = initial_state(self.world, x, fail_at=fail_at, link_seed=link_seed)
+            if self.options.randomize_targets:
+                targets[e] = draw_targets(self.world, rng)
+        cells = 0 if self._fused is None else self._fused.cells
+        fresh = initial_state(
+            self.world, x, fail_at=fail_at, link_seed=link_seed, targets=targets, cells=cells
+        )
+        if self._fused is not None:
+            fresh = self._fused.start(fresh)
         if self._state is not None:  # the copies outside mask go on as they were
             fresh = select_envs(mask, fresh, self._state)
         self._state = fresh
@@ -221,7 +235,10 @@ class BatchedEnv:
             infos = {k: pick_envs(mask, v, self._info[k]) for k, v in infos.items()}
         self._info = infos
         none = np.zeros(b, dtype=bool)
-        obs = self._observe(fresh)
+        if self._fused is not None and self.options.searching:
+            obs, infos["coverage_grad"] = self._fused.observe(fresh, self._u)
+        else:
+            obs = self._observe(fresh)
         self._last = Transition(obs, np.zeros((b, n)), none, none, infos, fresh, None)
         return self._last
 

@@ -32,6 +32,8 @@ class EnvOptions:
     ``backend`` may be given as a name (``"exact"``, ``"qpsolvers"``, ``"off"``); it is stored
     as a :class:`~splitcbf_env.safety.backend.FilterBackend`. ``engine`` picks the step's
     implementation (:data:`ENGINES`); both give the same numbers (docs/model.md §10).
+    ``randomize_targets`` draws every copy's targets at each reset (docs/model.md §7.1); it and
+    ``observation.coverage_memory`` need the fused engine.
     """
 
     action_mode: str = "coverage"
@@ -41,6 +43,7 @@ class EnvOptions:
     observation: ObservationConfig = field(default_factory=ObservationConfig)
     reward: RewardConfig = field(default_factory=RewardConfig)
     engine: str = "auto"
+    randomize_targets: bool = False
 
     def __post_init__(self) -> None:
         if self.action_mode not in ACTION_MODES:
@@ -56,6 +59,8 @@ class EnvOptions:
             raise TypeError("reward must be a RewardConfig")
         if self.engine not in ENGINES:
             raise ValueError(f"engine must be one of {ENGINES}, got {self.engine!r}")
+        if not isinstance(self.randomize_targets, bool):
+            raise TypeError(f"randomize_targets must be a bool, got {self.randomize_targets!r}")
         if self.engine == "fused" and self.backend.name != "exact":
             raise ValueError(
                 f"engine='fused' runs the exact solver only, got backend {self.backend.name!r}"
@@ -67,8 +72,21 @@ class EnvOptions:
 
         ``auto``: with the exact backend and fewer than
         :data:`~splitcbf_env.core.neighbours.GRID_MIN_ROBOTS` robots (larger teams take the
-        reference path, whose pairwise work goes through the grid).
+        reference path, whose pairwise work goes through the grid). A ``ValueError`` where a
+        search option (:attr:`searching`) is set and the team would take the reference path.
         """
         if self.engine == "auto":
-            return self.backend.name == "exact" and n_robots < GRID_MIN_ROBOTS
-        return self.engine == "fused"
+            chosen = self.backend.name == "exact" and n_robots < GRID_MIN_ROBOTS
+        else:
+            chosen = self.engine == "fused"
+        if not chosen and self.searching:
+            raise ValueError(
+                "coverage_memory and randomize_targets need the fused engine (the exact backend,"
+                f" fewer than {GRID_MIN_ROBOTS} robots, engine 'auto' or 'fused')"
+            )
+        return chosen
+
+    @property
+    def searching(self) -> bool:
+        """Whether a search option is set (coverage memory or random target layouts)."""
+        return self.randomize_targets or self.observation.coverage_memory > 0

@@ -155,7 +155,7 @@ def _events(c: Consts, s: State, e: int, t: float, out: Step, new: State) -> Non
         new.satisfied_at[e, mm] = t if sat else sat_at[mm]
         new.warning[e, mm] = pending and not sat and not miss and best < 0.0
     r2 = c.detect * c.detect
-    targets, was_detected = c.targets, s.detected[e]
+    targets, was_detected = s.targets[e], s.detected[e]
     for q in range(targets.shape[0]):
         near = False
         for i in range(n):

@@ -15,6 +15,7 @@ import numpy as np
 
 from ..core.observations import ObservationConfig, ObservationLayout, world_frame
 from ..core.rewards import RewardConfig
+from ..core.search import cell_centers
 from ..core.unicycle import turn_bound
 from ..core.world import World, WorldState
 from ..safety.problem import RowKind
@@ -76,6 +77,8 @@ class Consts(NamedTuple):
     r_team: bool
     turn_half: np.ndarray  # (N,) the input polygon's h_m (core/unicycle.py: turn_bound)
     turn_ymax: np.ndarray  # (N,) the input polygon's Y_max
+    cell_center: np.ndarray  # (G, 2) the coverage grid's cells (core/search.py)
+    memory_slots: int  # uncovered-cell observation slots (ObservationConfig.coverage_memory)
 
 
 class State(NamedTuple):
@@ -97,6 +100,8 @@ class State(NamedTuple):
     fail_at: np.ndarray  # (B, N)
     held: np.ndarray  # (B, M, N)
     link_seed: np.ndarray  # (B,) int64
+    targets: np.ndarray  # (B, T, 2)
+    covered: np.ndarray  # (B, N, G) bool
 
 
 class Step(NamedTuple):
@@ -183,6 +188,8 @@ def pack(
         r_team=bool(reward.team),
         turn_half=np.ascontiguousarray(turn_half, dtype=np.float64),
         turn_ymax=np.ascontiguousarray(turn_ymax, dtype=np.float64),
+        cell_center=cell_centers(world),
+        memory_slots=observation.coverage_memory,
     )
 
 
@@ -217,6 +224,8 @@ def allocate(c: Consts, batch: int) -> tuple[State, Step]:
         fail_at=np.empty((batch, n), f8),
         held=np.empty((batch, m, n), f8),
         link_seed=np.empty(batch, i8),
+        targets=np.empty((batch, t, 2), f8),
+        covered=np.empty((batch, n, c.cell_center.shape[0]), b1),
     )
     step = Step(
         action=np.empty((batch, n, 2), f8),

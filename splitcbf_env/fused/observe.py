@@ -222,10 +222,11 @@ def _observe(
     satisfied: np.ndarray,
     warning: np.ndarray,
     detected: np.ndarray,
+    targets: FloatArray,
     obs: np.ndarray,
 ) -> None:
     """:func:`observe_copy` on one copy's arrays (``c``'s fields read once, not per robot)."""
-    scale, sense, targets = c.frame_scale, c.sense, c.targets
+    scale, sense = c.frame_scale, c.sense
     centre, velocity, radius = c.obstacle_center, c.obstacle_velocity, c.obstacle_radius
     k_mates, k_obstacles, k_targets = c.teammates, c.obstacles, c.targets_slots
     col = _own(x, u, c.v_max, c.frame_center, scale, (c.horizon - t) / c.horizon, obs)
@@ -264,6 +265,7 @@ def observe_copy(c: Consts, s: State, e: int, out: Step) -> None:
         s.satisfied[e],
         s.warning[e],
         s.detected[e],
+        s.targets[e],
         out.obs[e],
     )
 
@@ -365,7 +367,7 @@ def reward_copy(c: Consts, s: State, e: int, out: Step) -> None:
     detections, tasks and misses less the mean energy; otherwise each robot its own detections
     (within its detection radius) and tasks, less its energy and every miss.
     """
-    robot = (s.x[e], c.targets, c.detect * c.detect, s.satisfied_by[e])
+    robot = (s.x[e], s.targets[e], c.detect * c.detect, s.satisfied_by[e])
     events = (out.detected[e], out.satisfied[e], out.missed[e])
     weights = (c.r_target, c.r_task, c.r_energy, c.r_miss)
     _rewards(c.r_team, out.u[e], c.v_max, c.dt, robot, events, weights, out.reward[e])
@@ -377,7 +379,7 @@ def coverage_copy(c: Consts, s: State, e: int, out: Step) -> None:
 
     dH/dx = -sum_p w_p (x - p) exp(-|x - p|^2 / (2 sigma^2)) / sigma^2 (docs/model.md §5).
     """
-    x, targets, detected, grad = s.x[e], c.targets, s.detected[e], out.coverage_grad[e]
+    x, targets, detected, grad = s.x[e], s.targets[e], s.detected[e], out.coverage_grad[e]
     reach = c.sense * c.sense
     var = c.sigma * c.sigma
     for i in range(x.shape[0]):

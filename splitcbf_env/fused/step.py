@@ -14,6 +14,7 @@ import os
 from concurrent.futures import ThreadPoolExecutor
 
 import numba
+import numpy as np
 
 from ..core.compiled import kernel, notify_first_compile
 from ..core.observations import ObservationConfig
@@ -24,6 +25,7 @@ from ..types import FloatArray
 from .advance import advance_copy
 from .filter import filter_copy
 from .layout import Consts, State, Step, allocate, pack, to_state, to_world_state
+from .memory import mark_copy, mark_start, memory_observe_copy, observe_all
 from .observe import coverage_copy, observe_copy, reward_copy
 
 __all__ = ["PARALLEL_MIN_COPIES", "FusedStep"]
@@ -54,7 +56,9 @@ def _run(c: Consts, s: State, out: Step, new: State, start: int, stop: int) -> N
     for e in range(start, stop):
         filter_copy(c, s, e, out)
         advance_copy(c, s, e, out, new)
+        mark_copy(c, s, e, new)
         observe_copy(c, new, e, out)
+        memory_observe_copy(c, new, e, out)
         reward_copy(c, new, e, out)
         coverage_copy(c, new, e, out)
 
@@ -100,3 +104,21 @@ class FusedStep:
                 job.result()
         check_input(out.status, out.u_ref, state)  # a failed robot is never invalid input
         return to_world_state(new), out
+
+    @property
+    def cells(self) -> int:
+        """G, the coverage grid's cells (:mod:`.memory`)."""
+        return int(self.consts.cell_center.shape[0])
+
+    def start(self, state: WorldState) -> WorldState:
+        """Mark the coverage grids of a fresh state (its own arrays, written in place)."""
+        mark_start(self.consts, to_state(state))
+        return state
+
+    def observe(self, state: WorldState, u: FloatArray) -> tuple[np.ndarray, FloatArray]:
+        """Observations ``(B, N, D)`` and coverage gradients ``(B, N, 2)`` at ``state`` with last
+        velocities ``u`` (a reset's)."""
+        _, out = allocate(self.consts, state.x.shape[0])
+        out.u[...] = u
+        observe_all(self.consts, to_state(state), out)
+        return out.obs, out.coverage_grad

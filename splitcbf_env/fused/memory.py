@@ -1,0 +1,97 @@
+"""The team's coverage memory, compiled (docs/model.md §7.1).
+
+Every robot keeps a coverage grid (the cells of :func:`~splitcbf_env.core.search.cell_centers`):
+a cell is marked once a sensing disc covers its centre. At each step (and at a reset) robot i
+marks the cells its own disc covers at its new centre, then merges the grids of the robots it
+hears at that step: without ``[communication]`` every robot hears every teammate (one team
+grid), with it only its links of the step (``core.communication.links``), so news travel one
+hop a step. Failed robots keep sensing and talking, as they keep detecting.
+
+- :func:`mark_copy`: ``new.covered[e]`` from ``s.covered[e]`` at the new centres (and
+  ``new.targets[e]``, which a step does not change);
+- :func:`mark_start`: the grids of a fresh state, in place;
+- :func:`memory_observe_copy`: the uncovered-cell slots of ``out.obs[e]`` (the last
+  ``3 * memory_slots`` columns): each robot's nearest unmarked cell centres of its own grid,
+  relative to it over L, with a present flag, padded with zeros;
+- :func:`observe_all`: a reset's observations and coverage gradients, every copy.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..core.compiled import kernel
+from ..types import BoolArray, FloatArray
+from .advance import _links
+from .layout import Consts, State, Step
+from .observe import _DIST, _nearest, coverage_copy, observe_copy
+
+__all__ = ["mark_copy", "mark_start", "memory_observe_copy", "observe_all"]
+
+
+@kernel(error_model="numpy")
+def _share(c: Consts, x: FloatArray, seed: int, k: int, old: BoolArray, new: BoolArray) -> None:
+    """``new[i]`` = robot i's grid ``old[i]`` plus its disc at ``x[i]``, merged with the same of
+    every robot it hears at step k (``new`` may be ``old``)."""
+    cells = c.cell_center
+    n, g = x.shape[0], cells.shape[0]
+    if g == 0:
+        return
+    link = np.ones((n, n), np.bool_)
+    if c.has_comm:
+        _links(x, seed, k, c.comm_range, c.dropout, link)
+    reach = c.sense * c.sense
+    own = np.empty((n, g), np.bool_)
+    for i in range(n):
+        for q in range(g):
+            d0, d1 = cells[q, 0] - x[i, 0], cells[q, 1] - x[i, 1]
+            own[i, q] = old[i, q] or d0 * d0 + d1 * d1 <= reach
+    for i in range(n):
+        for q in range(g):
+            hit = own[i, q]
+            for j in range(n):
+                hit = hit or (link[i, j] and own[j, q])
+            new[i, q] = hit
+
+
+@kernel(error_model="numpy")
+def mark_copy(c: Consts, s: State, e: int, new: State) -> None:
+    """Copy e's grids after the step (module docstring); reads ``new.x``, ``k`` and ``link_seed``."""
+    new.targets[e] = s.targets[e]
+    _share(c, new.x[e], new.link_seed[e], new.k[e], s.covered[e], new.covered[e])
+
+
+@kernel(error_model="numpy")
+def mark_start(c: Consts, s: State) -> None:
+    """Every copy's grids at its state (a reset's: the grids are empty), in place."""
+    for e in range(s.x.shape[0]):
+        _share(c, s.x[e], s.link_seed[e], s.k[e], s.covered[e], s.covered[e])
+
+
+@kernel(error_model="numpy")
+def memory_observe_copy(c: Consts, s: State, e: int, out: Step) -> None:
+    """The uncovered-cell slots of ``out.obs[e]`` at state ``s`` (none without memory slots)."""
+    slots = c.memory_slots
+    if slots == 0:
+        return
+    cells, scale, x, covered, obs = c.cell_center, c.frame_scale, s.x[e], s.covered[e], out.obs[e]
+    g = cells.shape[0]
+    rows = np.empty((g, 4))
+    best = np.empty((slots, 2))
+    for i in range(x.shape[0]):
+        for q in range(g):
+            rows[q, 0] = (cells[q, 0] - x[i, 0]) / scale
+            rows[q, 1] = (cells[q, 1] - x[i, 1]) / scale
+            d2 = rows[q, 0] * rows[q, 0] + rows[q, 1] * rows[q, 1]
+            rows[q, _DIST] = np.inf if covered[i, q] else d2
+        _nearest(rows, g, 2, slots, obs, i, c.obs_dim - 3 * slots, best)
+
+
+@kernel(error_model="numpy")
+def observe_all(c: Consts, s: State, out: Step) -> None:
+    """``out.obs`` and ``out.coverage_grad`` of every copy at ``s`` with ``out.u`` as the last
+    velocities (zero at a reset)."""
+    for e in range(s.x.shape[0]):
+        observe_copy(c, s, e, out)
+        memory_observe_copy(c, s, e, out)
+        coverage_copy(c, s, e, out)

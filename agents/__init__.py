@@ -9,6 +9,7 @@ path or ``module:Class``; :func:`rollout` is the one episode loop.
 from .adversarial import AdversarialPolicy
 from .base import DictPolicy, EnvPolicy, Policy, core_env, rollout
 from .cbf import CBFBaseline
+from .frontier import FrontierPolicy
 from .nearest import NearestTaskPolicy
 from .oracle import OraclePolicy
 from .random_policy import RandomPolicy
@@ -20,6 +21,7 @@ __all__ = [
     "CBFBaseline",
     "DictPolicy",
     "EnvPolicy",
+    "FrontierPolicy",
     "NearestTaskPolicy",
     "OraclePolicy",
     "Policy",

@@ -26,6 +26,7 @@ from splitcbf_env.errors import UsageError
 from .adversarial import AdversarialPolicy
 from .base import Policy, core_env
 from .cbf import CBFBaseline
+from .frontier import FrontierPolicy
 from .nearest import NearestTaskPolicy
 from .oracle import OraclePolicy
 from .random_policy import RandomPolicy
@@ -43,6 +44,7 @@ POLICIES: dict[str, tuple[Callable[[Any], Policy], str]] = {
     "random": (lambda env: RandomPolicy(0), "coverage"),
     "adversarial": (AdversarialPolicy, "velocity"),
     "oracle": (OraclePolicy, "velocity"),
+    "frontier": (FrontierPolicy, "velocity"),
 }
 """Built-in policies: name -> (factory taking the env, the action mode it needs)."""
 

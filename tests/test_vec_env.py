@@ -9,13 +9,24 @@ from gymnasium.utils.env_checker import data_equivalence
 
 import splitcbf_env
 from splitcbf_env.agents import RandomPolicy
+from splitcbf_env.core.observations import ObservationConfig
 
 
 @pytest.mark.parametrize("scenario", ["paper_s1", "paper_s2", "multi_task"])
 @pytest.mark.parametrize("mode", ["coverage", "velocity"])
 def test_vec_env_equals_pettingzoo_env(scenario, mode):
+    _equal_to_pettingzoo(scenario, {"action_mode": mode})
+
+
+def test_vec_env_equals_pettingzoo_env_with_coverage_memory_and_random_targets():
+    memory = ObservationConfig(coverage_memory=3)
+    _equal_to_pettingzoo("search", {"observation": memory, "randomize_targets": True})
+
+
+def _equal_to_pettingzoo(scenario, extra):
+    """The vec env's steps, resets and infos equal those of one PettingZoo env per copy."""
     copies, seed, cycles = 3, 11, 60
-    options = {"action_mode": mode, "randomize": 15.0, "max_cycles": cycles}
+    options = {"randomize": 15.0, "max_cycles": cycles, **extra}
     vec = splitcbf_env.make_vec_env(scenario, copies, full_infos=True, **options)
     envs = [splitcbf_env.parallel_env(scenario, **options) for _ in range(copies)]
     vec.seed(seed)

@@ -43,6 +43,7 @@ from splitcbf_env.safety.problem import FilterStatus
 
 from .curve import WINDOW
 from .distributed import run_jobs
+from .search_options import NO_SEARCH, Search, add_search_args
 
 __all__ = [
     "DEFAULT_RANDOMIZE",
@@ -163,13 +164,23 @@ class EpisodeJob:
     backend: str
     randomize: float
     trust_model: bool = False
+    search: Search = NO_SEARCH
+
+    def env(self) -> BatchedEnv:
+        """A fresh env of this job's settings."""
+        return BatchedEnv(
+            self.scenario,
+            1,
+            action_mode=self.action_mode,
+            backend=self.backend,
+            randomize=self.randomize,
+            **self.search.env_options(),
+        )
 
 
 def run_episode(job: EpisodeJob) -> dict[str, float]:
     """A fresh env and policy, one episode with ``job.seed``: its metrics."""
-    env = BatchedEnv(
-        job.scenario, 1, action_mode=job.action_mode, backend=job.backend, randomize=job.randomize
-    )
+    env = job.env()
     steps = rollout(env, make_policy(job.policy, env, job.trust_model), job.seed)
     return episode_metrics(steps, env.world.dt, env.world.v_max)
 
@@ -186,13 +197,14 @@ def evaluate(
     address: str | None = None,
     trust_model: bool = False,
     quiet: bool = False,
+    search: Search = NO_SEARCH,
 ) -> dict[str, Any]:
     """Run ``episodes`` episodes; return per-episode metrics and their summary.
 
     ``scenario`` None takes the trained policy's (:func:`policy_settings`); ``workers`` > 1 or
     ``address`` runs the episodes as Ray tasks (:func:`run_episode`); ``trust_model`` allows a
     model whose loading runs code (an RLlib checkpoint); a progress bar over the episodes goes
-    to stderr unless ``quiet``.
+    to stderr unless ``quiet``; ``search``: coverage memory and random target layouts.
     """
     from tqdm import tqdm
 
@@ -202,15 +214,15 @@ def evaluate(
     progress = partial(
         tqdm, total=episodes, desc=label, unit="episode", disable=quiet, file=sys.stderr
     )
+    jobs = [
+        EpisodeJob(sc, policy, seed + e, mode, backend, radius, trust_model, search)
+        for e in range(episodes)
+    ]
     if workers > 1 or address is not None:
-        jobs = [
-            EpisodeJob(sc, policy, seed + e, mode, backend, radius, trust_model)
-            for e in range(episodes)
-        ]
         with progress() as bar:
             rows = run_jobs(run_episode, jobs, workers, address, on_result=lambda *_: bar.update())
     else:
-        env = BatchedEnv(sc, 1, action_mode=mode, backend=backend, randomize=radius)
+        env = jobs[0].env()
         agent = make_policy(policy, env, trust_model)  # its errors before the bar
         rows = []
         with progress() as bar:
@@ -226,6 +238,7 @@ def evaluate(
         "safety_filter": safety_filter,
         "action_mode": mode,
         "randomize": radius,
+        **search.config(),
         "per_episode": rows,
         "summary": summarize(rows),
     }
@@ -261,11 +274,12 @@ def compare(
     out: Path,
     trust_model: bool = False,
     quiet: bool = False,
+    search: Search = NO_SEARCH,
 ) -> dict[str, Any]:
     """Learned policy with and without the filter, the CBF baseline and random, same seeds.
 
     Every policy runs on the learned policy's start randomization (its ``config.json``);
-    ``trust_model`` and ``quiet`` as for :func:`evaluate`.
+    ``trust_model``, ``quiet`` and ``search`` as for :func:`evaluate`.
     """
     from .trained import training_config
 
@@ -286,6 +300,7 @@ def compare(
             randomize=radius,
             trust_model=trust_model,
             quiet=quiet,
+            search=search,
         )
         for _, pol, filt in runs
     ]
@@ -413,7 +428,7 @@ def add_evaluate_args(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
         "--policy",
         default="cbf",
         help="cbf (the paper's controller), random, nearest, adversarial, oracle (knows every "
-        "target: an upper reference), a training output "
+        "target: an upper reference), frontier (heads for the team's uncovered cells), a training output "
         "folder of either engine or a model in it, or module:Class / path/to/file.py:Class "
         "(a class built as Class(env)); default cbf",
     )
@@ -437,6 +452,7 @@ def add_evaluate_args(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
         help=f"radius of the seeded start perturbation, the same for every policy (default "
         f"{DEFAULT_RANDOMIZE:g}, the training default)",
     )
+    add_search_args(p)
     outputs.add_out_args(p, "runs/evaluate/<scenario>")
     add_ray_args(p)
     add_trust_args(p)
@@ -491,6 +507,7 @@ def add_compare_args(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
         help="model.zip written by splitcbf train (its config.json and progress.csv beside it)",
     )
     add_episodes_args(p)
+    add_search_args(p)
     outputs.add_out_args(p, "runs/compare/<scenario>")
     add_trust_args(p)
     return p
@@ -515,6 +532,7 @@ def run_evaluate(args: argparse.Namespace) -> int:
             args.address,
             args.trust_model,
             args.quiet,
+            Search.of(args),
         )
         out = run.write_json("evaluation.json", res).parent
     label = policy_label(args.policy) + ("" if not args.no_filter else " (no filter)")
@@ -539,6 +557,7 @@ def run_compare(args: argparse.Namespace) -> int:
             run.path,
             args.trust_model,
             args.quiet,
+            Search.of(args),
         )
     print(f"wrote {', '.join(report['files'])}")
     return 0

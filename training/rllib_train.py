@@ -41,6 +41,7 @@ from .curve import WINDOW, EpisodeTally, curve_row, read_curve, write_curve
 from .distributed import ray_session
 from .mappo_module import MAPPOModule
 from .rllib_policy import MODULE_ID
+from .search_options import NO_SEARCH, Search
 
 __all__ = [
     "RLLIB_ALGOS",
@@ -120,6 +121,7 @@ def ppo_config(
     envs_per_runner: int,
     hyper: dict[str, Any],
     algo: str = "ppo",
+    search: Search = NO_SEARCH,
 ) -> tuple[PPOConfig, dict[str, Any]]:
     """The PPO config of ``algo`` and the resolved hyperparameters (PPO's ``training()`` keywords).
 
@@ -153,6 +155,7 @@ def ppo_config(
         "action_mode": action_mode,
         "randomize": randomize,
         "global_state": algo == "mappo",
+        **search.env_options(),
     }
     module = RLModuleSpec(model_config=params["model_config"])
     if algo == "mappo":
@@ -239,12 +242,14 @@ def train_rllib(
     hyper: dict[str, Any] | None = None,
     torch_threads: int = 1,
     algo: str = "ppo",
+    search: Search = NO_SEARCH,
 ) -> Path:
     """Train ``algo`` (:data:`RLLIB_ALGOS`); return the folder of the saved shared module (see
     the module docstring).
 
     ``torch_threads`` is this process's torch thread count (learner, and sampling when
-    ``num_env_runners`` = 0); Ray's env runners use one thread each.
+    ``num_env_runners`` = 0); Ray's env runners use one thread each. ``search``: coverage
+    memory and random target layouts of the env.
     """
     import torch
     from torch.utils.tensorboard import SummaryWriter
@@ -262,7 +267,15 @@ def train_rllib(
     done = 0 if start_from is None else start_from[1]
     every = checkpoint_every or max(timesteps // 5, 1)
     config, params = ppo_config(
-        sc, seed, action_mode, randomize, num_env_runners, envs_per_runner, dict(hyper or {}), algo
+        sc,
+        seed,
+        action_mode,
+        randomize,
+        num_env_runners,
+        envs_per_runner,
+        dict(hyper or {}),
+        algo,
+        search,
     )
     settings: dict[str, Any] = {
         "engine": "rllib",
@@ -276,6 +289,7 @@ def train_rllib(
         "seed": seed,
         "action_mode": action_mode,
         "randomize": randomize,
+        **search.config(),
         "hyperparameters": params,
         "robots": len(sc.robots),
         "checkpoint_every": checkpoint_every,
@@ -362,6 +376,7 @@ def run_rllib(args: argparse.Namespace, out: Path, hyper: dict[str, Any]) -> int
         hyper=hyper,
         torch_threads=args.torch_threads,
         algo=args.algo,
+        search=Search.of(args),
     )
     print(f"saved {path}")
     return 0

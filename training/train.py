@@ -63,6 +63,7 @@ from splitcbf_env.outputs import (
 )
 
 from .curve import EpisodeTally, curve_row, read_curve, write_curve
+from .search_options import NO_SEARCH, Search, add_search_args
 
 __all__ = ["build_parser", "check_hyperparameters", "check_values", "main", "train"]
 
@@ -265,6 +266,7 @@ def train(
     *,
     resume: bool = False,
     checkpoint_every: int = 1_000_000,
+    search: Search = NO_SEARCH,
     **hyper: Any,
 ) -> Path:
     """Train and save; return the model path (see module docstring for the outputs).
@@ -274,8 +276,8 @@ def train(
     checkpoint in ``out/checkpoints`` (if any) up to that total (weights, optimizer and step
     count; SAC's replay buffer is not kept, it refills); every file is written atomically
     (:mod:`splitcbf_env.outputs`); a checkpoint is saved every ``checkpoint_every`` robot-steps
-    (0: none); ``hyper`` overrides the algorithm's constructor arguments
-    (:func:`check_hyperparameters`).
+    (0: none); ``search``: coverage memory and random target layouts; ``hyper`` overrides the
+    algorithm's constructor arguments (:func:`check_hyperparameters`).
     """
     import torch
 
@@ -289,7 +291,9 @@ def train(
             raise UsageError(f"{name} must be >= {low}, got {value}")
     torch.manual_seed(seed)
     sc = load_scenario(scenario)
-    venv = EpisodeStats(sc, num_envs, action_mode=action_mode, randomize=randomize)
+    venv = EpisodeStats(
+        sc, num_envs, action_mode=action_mode, randomize=randomize, **search.env_options()
+    )
     all_defaults: dict[str, dict[str, Any]] = {
         "ppo": {
             "n_steps": 256,
@@ -354,6 +358,7 @@ def train(
         "seed": seed,
         "action_mode": action_mode,
         "randomize": randomize,
+        **search.config(),
         "hyperparameters": params,
         "robots": venv.n,
         "resumed_from": done if start_from is not None else None,
@@ -462,6 +467,7 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
         default=30.0,
         help="radius of the seeded start perturbation at every reset (default 30)",
     )
+    add_search_args(p)
     p.add_argument(
         "--set",
         action="append",
@@ -536,6 +542,8 @@ def resume_settings(args: argparse.Namespace, out: Path) -> None:
     args.scenario = str(out / "scenario.toml")
     for key in ("algo", "seed", "action_mode", "randomize"):
         setattr(args, key, config[key])
+    for key, value in Search.of(config).config().items():
+        setattr(args, key, value)
     args.checkpoint_every = config.get("checkpoint_every", args.checkpoint_every)
     args.set = [f"{k}={json.dumps(v)}" for k, v in config["hyperparameters"].items()]
     if args.engine == "sb3":
@@ -593,6 +601,7 @@ def run(args: argparse.Namespace) -> int:
             args.quiet,
             resume=args.resume,
             checkpoint_every=args.checkpoint_every,
+            search=Search.of(args),
             **hyper,
         )
     written = [name for name in OUTPUTS if (path.parent / name).exists()]

@@ -44,7 +44,8 @@ class SplitCBFGymEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         scenario: built-in name, TOML path or :class:`~splitcbf_env.config.Scenario`.
         render_mode: ``None`` or ``"rgb_array"``.
         options: :class:`~splitcbf_env.envs.batched.BatchedEnv` keywords (action_mode, backend,
-            max_cycles, randomize, failure_rate, observation, reward, engine).
+            max_cycles, randomize, failure_rate, observation, reward, engine,
+            randomize_targets).
     """
 
     metadata: dict[str, Any] = {"render_modes": ["rgb_array"], "render_fps": 20}  # noqa: RUF012 (gymnasium.Env declares it an instance variable)

@@ -81,9 +81,11 @@ class SplitCBFParallelEnv(ParallelEnv):
         failure_rate: random robot failures per robot per second, drawn from the env's seeded
             RNG at each reset (with the scenario's ``[[failures]]``); a failed robot's agent
             terminates once and leaves ``agents``.
-        observation: neighbour slot counts; reward: reward weights.
+        observation: neighbour slot counts and the coverage memory; reward: reward weights.
         engine: ``"auto"``, ``"fused"`` or ``"reference"``
             (:class:`~splitcbf_env.envs.batched.BatchedEnv`; the same numbers either way).
+        randomize_targets: draw the targets at each reset from the env's seeded RNG
+            (docs/model.md §7.1; fused engine only).
     """
 
     metadata: ClassVar[dict[str, Any]] = {
@@ -105,6 +107,7 @@ class SplitCBFParallelEnv(ParallelEnv):
         observation: ObservationConfig | None = None,
         reward: RewardConfig | None = None,
         engine: str = "auto",
+        randomize_targets: bool = False,
     ) -> None:
         """Validate the options and build the spaces (see class docstring)."""
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
@@ -123,6 +126,7 @@ class SplitCBFParallelEnv(ParallelEnv):
             observation=observation,
             reward=reward,
             engine=engine,
+            randomize_targets=randomize_targets,
         )
         self.render_mode = render_mode
         self.possible_agents = [f"robot_{i}" for i in range(self.core.n_robots)]

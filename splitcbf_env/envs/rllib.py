@@ -59,7 +59,8 @@ class SplitCBFMultiAgentEnv(MultiAgentEnv):
             (copies E, default 1), ``full_infos`` (default False), ``global_state`` (default
             False: see the module docstring) and any
             :class:`~splitcbf_env.envs.batched.BatchedEnv` keyword (action_mode, backend,
-            max_cycles, randomize, failure_rate, observation, reward, engine).
+            max_cycles, randomize, failure_rate, observation, reward, engine,
+            randomize_targets).
     """
 
     def __init__(self, config: Mapping[str, Any] | None = None) -> None:

@@ -43,7 +43,8 @@ class SplitCBFVecEnv(VecEnv):
             otherwise infos are empty except for SB3's keys at episode ends.
         render_mode: ``None`` or ``"rgb_array"``.
         options: :class:`~splitcbf_env.envs.batched.BatchedEnv` keywords (action_mode, backend,
-            max_cycles, randomize, failure_rate, observation, reward, engine).
+            max_cycles, randomize, failure_rate, observation, reward, engine,
+            randomize_targets).
     """
 
     def __init__(

@@ -1,0 +1,153 @@
+"""Coverage memory and random target layouts (docs/model.md §7.1), and the frontier baseline."""
+
+import warnings
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from pettingzoo.test import parallel_api_test
+
+import splitcbf_env
+from splitcbf_env import BatchedEnv, load_scenario
+from splitcbf_env.agents import make_policy
+from splitcbf_env.config import Communication
+from splitcbf_env.core.observations import ObservationConfig
+from splitcbf_env.core.search import cell_centers, map_bounds
+
+MEMORY = ObservationConfig(coverage_memory=3)
+
+
+def _disc_cells(world, x):
+    """Cells whose centre lies within the sensing range of each point of ``x`` ``(N, 2)``."""
+    cells = cell_centers(world)
+    d2 = np.sum((cells[None] - x[:, None]) ** 2, axis=-1)
+    return d2 <= world.scenario.sensing.range**2
+
+
+def test_memory_appends_its_slots_and_leaves_the_rest_unchanged():
+    plain = BatchedEnv("search", 2, randomize=30.0)
+    memo = BatchedEnv("search", 2, randomize=30.0, observation=MEMORY)
+    assert memo.layout.slices["uncovered"] == slice(plain.obs_dim, plain.obs_dim + 9)
+    a, b = plain.reset(seed=4), memo.reset(seed=4)
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        np.testing.assert_array_equal(b.obs[..., : plain.obs_dim], a.obs)
+        np.testing.assert_array_equal(b.reward, a.reward)
+        act = rng.uniform(-1, 1, (2, 4, 2))
+        a, b = plain.step(act), memo.step(act)
+    assert np.all(memo.layout.field(b.obs, "uncovered", "present") == 1.0)
+
+
+def test_team_grid_marks_the_cells_under_every_sensing_disc():
+    env = BatchedEnv("search", 1, action_mode="velocity", observation=MEMORY)
+    tr = env.reset(seed=0)
+    team = np.any(_disc_cells(env.world, tr.state.x[0]), axis=0)
+    assert 0 < team.sum() < team.size
+    np.testing.assert_array_equal(tr.state.covered[0], np.broadcast_to(team, (4, team.size)))
+    for _ in range(10):
+        tr = env.step(np.tile([0.0, 1.0], (1, 4, 1)))
+        team |= np.any(_disc_cells(env.world, tr.state.x[0]), axis=0)
+    np.testing.assert_array_equal(tr.state.covered[0, 2], team)
+    # the slots: the nearest unmarked centres relative to the robot, over L
+    cells, x = cell_centers(env.world), tr.state.x[0, 0]
+    free = cells[~team]
+    near = free[np.argsort(np.linalg.norm(free - x, axis=-1), kind="stable")[:3]]
+    got = env.layout.group(tr.obs, "uncovered")[0, 0]
+    scale = env._fused.consts.frame_scale
+    np.testing.assert_allclose(got[:, :2], (near - x) / scale, atol=1e-6)
+
+
+@pytest.mark.parametrize(("reach", "hears"), [(50.0, [[0], [1]]), (150.0, [[0, 1], [0, 1, 2]])])
+def test_grids_merge_only_over_links(reach, hears):
+    """Starts 100 apart: range 50 links nobody, range 150 each robot to its neighbours."""
+    sc = replace(load_scenario("search"), communication=Communication(range=reach))
+    env = BatchedEnv(sc, 1, observation=MEMORY)
+    tr = env.reset(seed=0)
+    own = _disc_cells(env.world, tr.state.x[0])
+    for i, group in enumerate(hears):
+        np.testing.assert_array_equal(tr.state.covered[0, i], np.any(own[group], axis=0))
+
+
+def test_random_layouts_are_seeded_free_and_differ_between_resets():
+    env = BatchedEnv("search", 3, randomize_targets=True)
+    world = env.world
+    first = np.array(env.reset(seed=9).state.targets)
+    again = np.array(BatchedEnv("search", 3, randomize_targets=True).reset(seed=9).state.targets)
+    np.testing.assert_array_equal(first, again)
+    later = np.array(env.reset().state.targets)
+    assert not np.any(np.all(first == later, axis=-1))
+    assert not np.any(np.all(first[0] == first[1], axis=-1))
+    lo, hi = map_bounds(world)
+    for layout in (first, later):
+        assert np.all((layout >= lo) & (layout <= hi))
+        for centre, radius in (
+            (world.obstacle_center, world.obstacle_radius),
+            (world.task_center, world.task_radius),
+        ):
+            gap = np.linalg.norm(layout[:, :, None] - centre[None, None], axis=-1) - radius
+            assert np.all(gap > 0.0)
+    # the fixed layout stays the scenario's, and the random one leaves the starts as they were
+    fixed = BatchedEnv("search", 3, randomize=30.0).reset(seed=9).state
+    np.testing.assert_array_equal(fixed.targets, np.broadcast_to(world.targets, first.shape))
+    moved = BatchedEnv("search", 3, randomize=30.0, randomize_targets=True).reset(seed=9).state
+    np.testing.assert_array_equal(moved.x, fixed.x)
+
+
+def test_detection_uses_each_copys_targets():
+    env = BatchedEnv("search", 2, action_mode="velocity", randomize_targets=True)
+    steps = splitcbf_env.agents.rollout(env, make_policy("oracle", env), seed=3)
+    final = steps[-1].state
+    assert final.detected.sum() > 4
+    r = env.scenario.sensing.detection_radius
+    for e in range(2):
+        xs = np.stack([tr.state.x[e] for tr in steps])  # (K, N, 2)
+        near = np.linalg.norm(xs[:, :, None] - final.targets[e][None, None], axis=-1) <= r
+        np.testing.assert_array_equal(np.any(near, axis=(0, 1)), final.detected[e])
+
+
+def test_the_reference_engine_refuses_the_search_options():
+    with pytest.raises(ValueError, match="need the fused engine"):
+        BatchedEnv("search", engine="reference", randomize_targets=True)
+    with pytest.raises(ValueError, match="need the fused engine"):
+        BatchedEnv("search", backend="off", observation=MEMORY)
+    with pytest.raises(ValueError, match="coverage_memory"):
+        ObservationConfig(coverage_memory=-1)
+
+
+def test_frontier_heads_for_distinct_uncovered_cells():
+    env = BatchedEnv("search", 1, action_mode="velocity")
+    tr = env.reset(seed=0)
+    act = make_policy("frontier", env)(tr.obs, tr.info)[0]
+    np.testing.assert_allclose(np.linalg.norm(act, axis=-1), 1.0)
+    cells, x = cell_centers(env.world), tr.state.x[0]
+    for i in range(4):
+        rel = cells[~tr.state.covered[0, i]] - x[i]
+        unit = rel / np.linalg.norm(rel, axis=-1, keepdims=True)
+        assert np.max(unit @ act[i]) > 1.0 - 1e-9  # towards one uncovered centre
+    with pytest.raises(ValueError, match="fused engine"):
+        make_policy("frontier", BatchedEnv("search", action_mode="velocity", engine="reference"))
+
+
+def test_pettingzoo_and_torchrl_checks_with_the_search_options():
+    def make(**kw):
+        return splitcbf_env.parallel_env(
+            "search", observation=MEMORY, randomize_targets=True, max_cycles=60, **kw
+        )
+
+    parallel_api_test(make(), num_cycles=60)
+    torchrl_pettingzoo = pytest.importorskip("torchrl.envs.libs.pettingzoo")
+    from torchrl.envs.utils import check_env_specs
+
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="PettingZoo in TorchRL is tested")
+        env = torchrl_pettingzoo.PettingZooWrapper(
+            env=make(),
+            group_map=None,
+            use_mask=False,
+            done_on_any=False,
+            categorical_actions=False,
+            seed=0,
+            return_state=True,
+        )
+    check_env_specs(env)
+    assert env.observation_spec["robot", "observation"].shape[-1] == make().core.obs_dim

@@ -1,0 +1,68 @@
+"""The env's search options on the command line: ``--coverage-memory`` and ``--randomize-targets``.
+
+``train``, ``evaluate`` and ``compare`` take both, ``sweep`` the second (docs/model.md §7.1); a
+training run records them in ``config.json``. A model trained with coverage memory observes
+more than one trained without, so it refuses an env without the same memory slots.
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+from splitcbf_env.core.observations import ObservationConfig
+from splitcbf_env.errors import non_negative_int
+
+__all__ = ["NO_SEARCH", "Search", "add_search_args"]
+
+
+@dataclass(frozen=True, slots=True)
+class Search:
+    """Coverage memory slots (0: none) and random target layouts."""
+
+    coverage_memory: int = 0
+    randomize_targets: bool = False
+
+    @classmethod
+    def of(cls, values: Mapping[str, Any] | argparse.Namespace) -> Search:
+        """From parsed arguments or a ``config.json`` (missing entries: off)."""
+        get = values.get if isinstance(values, Mapping) else vars(values).get
+        return cls(int(get("coverage_memory", 0) or 0), bool(get("randomize_targets", False)))
+
+    def env_options(self) -> dict[str, Any]:
+        """The matching :class:`~splitcbf_env.envs.batched.BatchedEnv` keywords."""
+        return {
+            "observation": ObservationConfig(coverage_memory=self.coverage_memory),
+            "randomize_targets": self.randomize_targets,
+        }
+
+    def config(self) -> dict[str, Any]:
+        """The entries of a run's ``config.json``."""
+        return {
+            "coverage_memory": self.coverage_memory,
+            "randomize_targets": self.randomize_targets,
+        }
+
+
+NO_SEARCH = Search()
+"""Both options off (the default)."""
+
+
+def add_search_args(p: argparse.ArgumentParser, memory: bool = True) -> None:
+    """``--randomize-targets`` and (with ``memory``) ``--coverage-memory K``."""
+    if memory:
+        p.add_argument(
+            "--coverage-memory",
+            type=non_negative_int,
+            default=0,
+            metavar="K",
+            help="observe the K nearest cells the team's coverage grid has not covered "
+            "(docs/model.md §7.1; default 0: no coverage memory)",
+        )
+    p.add_argument(
+        "--randomize-targets",
+        action="store_true",
+        help="draw the targets uniformly over the map at every reset from the episode's seed",
+    )

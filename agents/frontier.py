@@ -16,7 +16,7 @@ __all__ = ["FrontierPolicy"]
 
 
 class FrontierPolicy(EnvPolicy):
-    """A ``velocity``-mode search baseline over the team's coverage memory (docs/model.md §7.1).
+    """A ``velocity``-mode search baseline over the team's coverage memory (docs/model.md §9.5).
 
     It reads each robot's coverage grid from the env's state (``WorldState.covered``: what it
     and the teammates it hears have sensed), never the targets: each robot heads at full speed

@@ -23,6 +23,8 @@ TOL = 1e-9
 
 def _agree(ref: Transition, fused: Transition, where: str) -> None:
     for field in WorldState.__slots__:
+        if field == "covered":  # the coverage grids: the fused engine's alone (docs/model.md §9.5)
+            continue
         a, b = getattr(ref.state, field), getattr(fused.state, field)
         assert a.dtype == b.dtype, f"{where}: state.{field} dtype"
         if a.dtype.kind == "f":

@@ -1,4 +1,4 @@
-"""Coverage memory and random target layouts (docs/model.md §7.1), and the frontier baseline."""
+"""Coverage memory and random target layouts (docs/model.md §9.5), and the frontier baseline."""
 
 import warnings
 from dataclasses import replace

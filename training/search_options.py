@@ -1,6 +1,6 @@
 """The env's search options on the command line: ``--coverage-memory`` and ``--randomize-targets``.
 
-``train``, ``evaluate`` and ``compare`` take both, ``sweep`` the second (docs/model.md §7.1); a
+``train``, ``evaluate`` and ``compare`` take both, ``sweep`` the second (docs/model.md §9.5); a
 training run records them in ``config.json``. A model trained with coverage memory observes
 more than one trained without, so it refuses an env without the same memory slots.
 """
@@ -59,7 +59,7 @@ def add_search_args(p: argparse.ArgumentParser, memory: bool = True) -> None:
             default=0,
             metavar="K",
             help="observe the K nearest cells the team's coverage grid has not covered "
-            "(docs/model.md §7.1; default 0: no coverage memory)",
+            "(docs/model.md §9.5; default 0: no coverage memory)",
         )
     p.add_argument(
         "--randomize-targets",

@@ -14,7 +14,7 @@ Layout of one robot's vector (float32, every entry clipped to [-1, 1]); L is the
 | per target slot (3 each, sensed and not detected, nearest) | relative position / L, present |
 | per uncovered-cell slot (3 each, ``coverage_memory`` nearest) | relative cell centre / L, present |
 
-The uncovered-cell slots (docs/model.md §7.1) come from the compiled engine only (:mod:`.fused`).
+The uncovered-cell slots (docs/model.md §9.5) come from the compiled engine only (:mod:`.fused`).
 """
 
 from __future__ import annotations
@@ -35,7 +35,7 @@ class ObservationConfig:
     """How many neighbours of each kind a robot observes (padded slots).
 
     ``coverage_memory``: slots for the nearest cells its coverage grid has not covered yet
-    (docs/model.md §7.1); 0 (the default) leaves the observation without them.
+    (docs/model.md §9.5); 0 (the default) leaves the observation without them.
     """
 
     teammates: int = 4

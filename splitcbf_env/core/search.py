@@ -1,4 +1,4 @@
-"""The search map: its bounds, the coverage grid's cells and random target layouts (docs/model.md §7.1).
+"""The search map: its bounds, the coverage grid's cells and random target layouts (docs/model.md §9.5).
 
 The map is the smallest axis-aligned box holding every start, task disc, obstacle disc (at
 t = 0) and target of the scenario. The coverage grid splits it into ``ceil(width / range)`` by

@@ -239,10 +239,10 @@ class WorldState:
         them to ``(B, M, N)``; always 0 without limited communication (docs/model.md §9.2).
         link_seed: seed of the link dropout draws ``(B,)``.
         targets: every copy's target positions ``(B, T, 2)`` (the scenario's unless the env
-            draws them at reset, docs/model.md §7.1).
+            draws them at reset, docs/model.md §9.5).
         covered: each robot's coverage grid ``(B, N, G)`` (cells of
             :func:`~splitcbf_env.core.search.cell_centers`; kept by the compiled engine, G = 0
-            elsewhere; docs/model.md §7.1).
+            elsewhere; docs/model.md §9.5).
     """
 
     k: IntArray

@@ -110,7 +110,7 @@ class BatchedEnv:
             ``Transition.output`` (the full filter result) comes from the reference engine only.
         randomize_targets: draw every copy's targets uniformly over the map (outside obstacles
             and task discs) at each reset, from the copy's seeded generator after its other
-            draws (docs/model.md §7.1); fused engine only.
+            draws (docs/model.md §9.5); fused engine only.
     """
 
     def __init__(

@@ -32,7 +32,7 @@ class EnvOptions:
     ``backend`` may be given as a name (``"exact"``, ``"qpsolvers"``, ``"off"``); it is stored
     as a :class:`~splitcbf_env.safety.backend.FilterBackend`. ``engine`` picks the step's
     implementation (:data:`ENGINES`); both give the same numbers (docs/model.md §10).
-    ``randomize_targets`` draws every copy's targets at each reset (docs/model.md §7.1); it and
+    ``randomize_targets`` draws every copy's targets at each reset (docs/model.md §9.5); it and
     ``observation.coverage_memory`` need the fused engine.
     """
 

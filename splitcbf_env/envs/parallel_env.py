@@ -85,7 +85,7 @@ class SplitCBFParallelEnv(ParallelEnv):
         engine: ``"auto"``, ``"fused"`` or ``"reference"``
             (:class:`~splitcbf_env.envs.batched.BatchedEnv`; the same numbers either way).
         randomize_targets: draw the targets at each reset from the env's seeded RNG
-            (docs/model.md §7.1; fused engine only).
+            (docs/model.md §9.5; fused engine only).
     """
 
     metadata: ClassVar[dict[str, Any]] = {

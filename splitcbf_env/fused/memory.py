@@ -1,4 +1,4 @@
-"""The team's coverage memory, compiled (docs/model.md §7.1).
+"""The team's coverage memory, compiled (docs/model.md §9.5).
 
 Every robot keeps a coverage grid (the cells of :func:`~splitcbf_env.core.search.cell_centers`):
 a cell is marked once a sensing disc covers its centre. At each step (and at a reset) robot i

@@ -1,6 +1,6 @@
 """Coverage memory and random target layouts (docs/model.md §9.5), and the frontier baseline."""
 
-import warnings
+import json
 from dataclasses import replace
 
 import numpy as np
@@ -10,6 +10,7 @@ from pettingzoo.test import parallel_api_test
 import splitcbf_env
 from splitcbf_env import BatchedEnv, load_scenario
 from splitcbf_env.agents import make_policy
+from splitcbf_env.cli import main
 from splitcbf_env.config import Communication
 from splitcbf_env.core.observations import ObservationConfig
 from splitcbf_env.core.search import cell_centers, map_bounds
@@ -128,26 +129,20 @@ def test_frontier_heads_for_distinct_uncovered_cells():
         make_policy("frontier", BatchedEnv("search", action_mode="velocity", engine="reference"))
 
 
-def test_pettingzoo_and_torchrl_checks_with_the_search_options():
-    def make(**kw):
-        return splitcbf_env.parallel_env(
-            "search", observation=MEMORY, randomize_targets=True, max_cycles=60, **kw
-        )
+def test_pettingzoo_checks_with_the_search_options():
+    """The SB3 and TorchRL checks: tests/test_vec_env.py and tests/test_torchrl.py."""
+    env = splitcbf_env.parallel_env(
+        "search", observation=MEMORY, randomize_targets=True, max_cycles=60
+    )
+    parallel_api_test(env, num_cycles=60)
 
-    parallel_api_test(make(), num_cycles=60)
-    torchrl_pettingzoo = pytest.importorskip("torchrl.envs.libs.pettingzoo")
-    from torchrl.envs.utils import check_env_specs
 
-    with warnings.catch_warnings():
-        warnings.filterwarnings("ignore", message="PettingZoo in TorchRL is tested")
-        env = torchrl_pettingzoo.PettingZooWrapper(
-            env=make(),
-            group_map=None,
-            use_mask=False,
-            done_on_any=False,
-            categorical_actions=False,
-            seed=0,
-            return_state=True,
-        )
-    check_env_specs(env)
-    assert env.observation_spec["robot", "observation"].shape[-1] == make().core.obs_dim
+def test_evaluate_takes_the_search_options(tmp_path, capsys):
+    out = tmp_path / "ev"
+    argv = ["evaluate", "--scenario", "search", "--policy", "frontier", "--episodes", "1"]
+    argv += ["--randomize-targets", "--coverage-memory", "2", "--quiet", "--out", str(out)]
+    assert main(argv) == 0
+    res = json.loads((out / "evaluation.json").read_text())
+    assert res["randomize_targets"] is True and res["coverage_memory"] == 2
+    assert main(["evaluate", "--coverage-memory", "-1"]) == 2
+    assert "--coverage-memory" in capsys.readouterr().err

@@ -11,13 +11,22 @@ from torchrl.data import Bounded
 from torchrl.envs.utils import check_env_specs
 
 import splitcbf_env
+from splitcbf_env.core.observations import ObservationConfig
+
+SEARCH = {"observation": ObservationConfig(coverage_memory=3), "randomize_targets": True}
+"""The search options (docs/model.md §9.5): the uncovered-cell slots and random layouts."""
 
 
-def test_torchrl_pettingzoo_wrapper_checks_and_rolls_out_an_episode():
+@pytest.mark.parametrize(
+    ("scenario", "options"), [("paper_s2", {}), ("search", SEARCH)], ids=["paper_s2", "search"]
+)
+def test_torchrl_pettingzoo_wrapper_checks_and_rolls_out_an_episode(scenario, options):
+    pz = splitcbf_env.parallel_env(scenario=scenario, **options)
+    robots = len(pz.possible_agents)
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", message="PettingZoo in TorchRL is tested")
         env = torchrl_pettingzoo.PettingZooWrapper(
-            env=splitcbf_env.parallel_env(scenario="paper_s2"),
+            env=pz,
             group_map=None,
             use_mask=False,
             done_on_any=False,
@@ -26,14 +35,13 @@ def test_torchrl_pettingzoo_wrapper_checks_and_rolls_out_an_episode():
             return_state=True,
         )
     check_env_specs(env)
+    assert env.observation_spec["robot", "observation"].shape[-1] == pz.core.obs_dim
     state = env.observation_spec["state"]  # from the env's state_space: bounded, not unbounded
-    assert isinstance(state, Bounded) and state.shape == (
-        5 * env.observation_spec["robot", "observation"].shape[-1],
-    )
+    assert isinstance(state, Bounded) and state.shape == (robots * pz.core.obs_dim,)
     assert state.space.low.min() == -1.0 and state.space.high.max() == 1.0
     td = env.rollout(max_steps=1000)
     assert td["next", "done"][-1].all() and not td["next", "done"][:-1].any()
-    assert td["next", "robot", "info", "filter_status"].shape[-1:] == (5,)
+    assert td["next", "robot", "info", "filter_status"].shape[-1:] == (robots,)
 
 
 @pytest.mark.parametrize("kwargs", [{"scenario": "failure"}, {"failure_rate": 0.5}])

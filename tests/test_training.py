@@ -14,6 +14,7 @@ pytest.importorskip("stable_baselines3")
 
 from splitcbf_env.cli import main
 from splitcbf_env.envs.batched import BatchedEnv
+from splitcbf_env.errors import UsageError
 from splitcbf_env.training.evaluate import (
     DEFAULT_RANDOMIZE,
     comparison_figure,
@@ -22,6 +23,7 @@ from splitcbf_env.training.evaluate import (
     learning_curve_figure,
     policy_settings,
 )
+from splitcbf_env.training.search_options import Search
 
 
 @pytest.fixture(scope="module")
@@ -55,9 +57,15 @@ def trained(tmp_path_factory):
     return out
 
 
+def test_a_model_refuses_an_env_with_coverage_memory(trained):
+    with pytest.raises(UsageError, match="observations of shape"):
+        evaluate("search", str(trained / "model.zip"), 1, 0, quiet=True, search=Search(2))
+
+
 def test_train_writes_model_config_and_curve(trained):
     config = json.loads((trained / "config.json").read_text())
     assert config["algo"] == "ppo" and config["action_mode"] == "coverage"
+    assert config["coverage_memory"] == 0 and config["randomize_targets"] is False
     assert config["hyperparameters"]["n_epochs"] == 2  # --set reached the algorithm
     assert 0 < config["env_share"] < 1
     assert config["scenario"] == "search" and "[[robots]]" in config["scenario_toml"]

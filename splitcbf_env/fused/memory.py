@@ -37,15 +37,22 @@ def _share(c: Consts, x: FloatArray, seed: int, k: int, old: BoolArray, new: Boo
     n, g = x.shape[0], cells.shape[0]
     if g == 0:
         return
-    link = np.ones((n, n), np.bool_)
-    if c.has_comm:
-        _links(x, seed, k, c.comm_range, c.dropout, link)
     reach = c.sense * c.sense
     own = np.empty((n, g), np.bool_)
     for i in range(n):
         for q in range(g):
             d0, d1 = cells[q, 0] - x[i, 0], cells[q, 1] - x[i, 1]
             own[i, q] = old[i, q] or d0 * d0 + d1 * d1 <= reach
+    if not c.has_comm:  # one team grid
+        for q in range(g):
+            hit = False
+            for i in range(n):
+                hit = hit or own[i, q]
+            for i in range(n):
+                new[i, q] = hit
+        return
+    link = np.empty((n, n), np.bool_)
+    _links(x, seed, k, c.comm_range, c.dropout, link)
     for i in range(n):
         for q in range(g):
             hit = own[i, q]

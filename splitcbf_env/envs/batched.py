@@ -24,6 +24,7 @@ from ..config import Scenario, load_scenario
 from ..core.failures import draw_failure_times
 from ..core.observations import ObservationConfig, ObservationLayout
 from ..core.rewards import RewardConfig
+from ..core.search import draw_targets
 from ..core.starts import random_start
 from ..core.world import World, WorldState, initial_state, pick_envs, select_envs
 from ..fused.layout import Step
@@ -106,7 +107,10 @@ class BatchedEnv:
         failure_rate: random robot failures per robot per second, drawn at every reset from the
             copy's seeded generator and combined with the scenario's ``[[failures]]``
             (docs/model.md §9.1); 0 draws none.
-        observation: neighbour slot counts; reward: reward weights.
+        observation: neighbour slot counts and the coverage memory; reward: reward weights.
+        randomize_targets: draw every copy's targets uniformly over the map (outside obstacles
+            and task discs) at each reset, from the copy's seeded generator after its other
+            draws (docs/model.md §9.5).
     """
 
     def __init__(
@@ -121,6 +125,7 @@ class BatchedEnv:
         failure_rate: float = 0.0,
         observation: ObservationConfig | None = None,
         reward: RewardConfig | None = None,
+        randomize_targets: bool = False,
     ) -> None:
         """Validate everything once (errors name the option)."""
         if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
@@ -133,6 +138,7 @@ class BatchedEnv:
             failure_rate,
             observation or ObservationConfig(),
             reward or RewardConfig(),
+            randomize_targets,
         )
         self.world = World.from_scenario(self.scenario)
         self.num_envs, self.n_robots = num_envs, self.world.n_robots
@@ -194,6 +200,7 @@ class BatchedEnv:
         x = np.broadcast_to(self.world.x0, (b, n, 2)).copy()
         fail_at = np.broadcast_to(self.world.fail_at, (b, n)).copy()
         link_seed = np.zeros(b, dtype=np.int64)
+        targets = np.broadcast_to(self.world.targets, (b, *self.world.targets.shape)).copy()
         horizon, rate = self.scenario.horizon, self.options.failure_rate
         for e in copies:
             rng = self._rngs[e]
@@ -201,7 +208,17 @@ class BatchedEnv:
             fail_at[e] = np.minimum(fail_at[e], draw_failure_times(rng, n, rate, horizon))
             if self.scenario.communication is not None:
                 link_seed[e] = rng.integers(2**62)
-        fresh = initial_state(self.world, x, fail_at=fail_at, link_seed=link_seed)
+            if self.options.randomize_targets:
+                targets[e] = draw_targets(self.world, rng)
+        fresh = initial_state(
+            self.world,
+            x,
+            fail_at=fail_at,
+            link_seed=link_seed,
+            targets=targets,
+            cells=self._fused.cells,
+        )
+        fresh = self._fused.start(fresh)
         if self._state is not None:  # the copies outside mask go on as they were
             fresh = select_envs(mask, fresh, self._state)
         self._state = fresh

@@ -27,6 +27,7 @@ class EnvOptions:
 
     ``backend`` may be given as a name (``"exact"``, ``"qpsolvers"``, ``"off"``); it is stored
     as a :class:`~splitcbf_env.safety.backend.FilterBackend`.
+    ``randomize_targets`` draws every copy's targets at each reset (docs/model.md §9.5).
     """
 
     action_mode: str = "coverage"
@@ -35,6 +36,7 @@ class EnvOptions:
     failure_rate: float = 0.0
     observation: ObservationConfig = field(default_factory=ObservationConfig)
     reward: RewardConfig = field(default_factory=RewardConfig)
+    randomize_targets: bool = False
 
     def __post_init__(self) -> None:
         if self.action_mode not in ACTION_MODES:
@@ -48,3 +50,5 @@ class EnvOptions:
             raise TypeError("observation must be an ObservationConfig")
         if not isinstance(self.reward, RewardConfig):
             raise TypeError("reward must be a RewardConfig")
+        if not isinstance(self.randomize_targets, bool):
+            raise TypeError(f"randomize_targets must be a bool, got {self.randomize_targets!r}")

@@ -81,7 +81,9 @@ class SplitCBFParallelEnv(ParallelEnv):
         failure_rate: random robot failures per robot per second, drawn from the env's seeded
             RNG at each reset (with the scenario's ``[[failures]]``); a failed robot's agent
             terminates once and leaves ``agents``.
-        observation: neighbour slot counts; reward: reward weights.
+        observation: neighbour slot counts and the coverage memory; reward: reward weights.
+        randomize_targets: draw the targets at each reset from the env's seeded RNG
+            (docs/model.md §9.5).
     """
 
     metadata: ClassVar[dict[str, Any]] = {
@@ -102,6 +104,7 @@ class SplitCBFParallelEnv(ParallelEnv):
         failure_rate: float = 0.0,
         observation: ObservationConfig | None = None,
         reward: RewardConfig | None = None,
+        randomize_targets: bool = False,
     ) -> None:
         """Validate the options and build the spaces (see class docstring)."""
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
@@ -119,6 +122,7 @@ class SplitCBFParallelEnv(ParallelEnv):
             failure_rate=failure_rate,
             observation=observation,
             reward=reward,
+            randomize_targets=randomize_targets,
         )
         self.render_mode = render_mode
         self.possible_agents = [f"robot_{i}" for i in range(self.core.n_robots)]

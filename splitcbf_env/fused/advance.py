@@ -166,6 +166,8 @@ def _events(c: Consts, s: State, e: int, t: float, out: Step, new: State) -> Non
     x, heading, h = new.x[e], new.heading[e], new.h[e]
     failed, fail_at, was_failed = new.failed[e], s.fail_at[e], s.failed[e]
     new.k[e], new.t[e], new.link_seed[e] = s.k[e] + 1, t, s.link_seed[e]
+    new.targets[e] = s.targets[e]  # per-copy layouts and grids carry over (§9.5)
+    new.covered[e] = s.covered[e]
     for i in range(n):
         new.fail_at[e, i] = fail_at[i]
         failed[i] = was_failed[i] or fail_at[i] <= t
@@ -206,7 +208,7 @@ def _events(c: Consts, s: State, e: int, t: float, out: Step, new: State) -> Non
         new.satisfied_at[e, mm] = t if sat else sat_at[mm]
         new.warning[e, mm] = pending and not sat and not miss and best < 0.0
     r2 = c.detect * c.detect
-    targets, was_detected = c.targets, s.detected[e]
+    targets, was_detected = s.targets[e], s.detected[e]
     for q in range(targets.shape[0]):
         near = False
         for i in range(n):

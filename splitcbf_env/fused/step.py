@@ -29,7 +29,8 @@ from ..types import FloatArray
 from .advance import advance_copy
 from .filter import NO_SOLVE, OFF, ROWS, SOLVE, Rows, as_problem, filter_copy, row_buffers
 from .layout import Consts, State, Step, allocate, check_input, pack, to_state, to_world_state
-from .observe import coverage_copy, observe_at, observe_copy, reward_copy
+from .memory import mark_copy, mark_start, memory_observe_copy, observe_all
+from .observe import coverage_copy, observe_copy, reward_copy
 
 __all__ = ["PARALLEL_MIN_COPIES", "FusedStep"]
 
@@ -77,7 +78,9 @@ def _run(
         filter_copy(c, s, e, out, rows, reference, solver)
         if finish:
             advance_copy(c, s, e, out, new)
+            mark_copy(c, s, e, new)
             observe_copy(c, new, e, out)
+            memory_observe_copy(c, new, e, out)
             reward_copy(c, new, e, out)
             coverage_copy(c, new, e, out)
 
@@ -161,13 +164,23 @@ class FusedStep:
         check_input(out.status, out.u_ref, state)  # a failed robot is never invalid input
         return to_world_state(new), out
 
+    @property
+    def cells(self) -> int:
+        """G, the coverage grid's cells (:mod:`.memory`)."""
+        return int(self.consts.cell_center.shape[0])
+
+    def start(self, state: WorldState) -> WorldState:
+        """Mark the coverage grids of a fresh state (its own arrays, written in place)."""
+        mark_start(self.consts, to_state(state))
+        return state
+
     def observe(self, state: WorldState, u: FloatArray) -> Step:
         """Observations and coverage gradients at ``state`` (a reset's, nothing moves) with ``u``
         ``(B, N, 2)`` as the last velocities: the outputs' ``obs``, ``coverage_grad`` and ``u``."""
         out = allocate(self.consts, state.x.shape[0])[1]
         out.u[...] = u
-        notify_first_compile(observe_at, COMPILING)
-        observe_at(self.consts, State(*(np.array(a, order="C") for a in to_state(state))), out)
+        notify_first_compile(observe_all, COMPILING)
+        observe_all(self.consts, State(*(np.array(a, order="C") for a in to_state(state))), out)
         return out
 
     def filter(self, state: WorldState, u_ref: FloatArray, full: bool = False) -> FilterResult:

@@ -283,7 +283,6 @@ def initial_state(
     fail_at: FloatArray | None = None,
     link_seed: IntArray | int = 0,
     targets: FloatArray | None = None,
-    cells: int = 0,
 ) -> WorldState:
     """State for positions ``(B, N, 2)`` at times ``t``; alpha by eq. 11 over the live robots.
 
@@ -295,9 +294,13 @@ def initial_state(
             ``[[failures]]`` by default. Combine them with random ones by ``np.minimum``.
         link_seed: seed of the link dropout draws, ``(B,)`` or one for all.
         targets: target positions ``(B, T, 2)``; the scenario's by default.
-        cells: coverage grid cells G (the grid starts empty).
+
+    The coverage grids (``covered``, docs/model.md §9.5) start empty.
     """
+    from .search import cell_centers  # core.search builds on World
+
     batch = x.shape[0]
+    cells = cell_centers(world).shape[0]
     t = np.zeros(batch) if t is None else np.asarray(t, dtype=np.float64)
     theta = np.broadcast_to(world.heading0 if heading is None else heading, x.shape[:2])
     h, _ = world.deadline_h(world.control_points(x, theta), t)

@@ -216,7 +216,6 @@ class BatchedEnv:
             fail_at=fail_at,
             link_seed=link_seed,
             targets=targets,
-            cells=self._fused.cells,
         )
         fresh = self._fused.start(fresh)
         if self._state is not None:  # the copies outside mask go on as they were

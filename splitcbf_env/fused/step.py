@@ -164,11 +164,6 @@ class FusedStep:
         check_input(out.status, out.u_ref, state)  # a failed robot is never invalid input
         return to_world_state(new), out
 
-    @property
-    def cells(self) -> int:
-        """G, the coverage grid's cells (:mod:`.memory`)."""
-        return int(self.consts.cell_center.shape[0])
-
     def start(self, state: WorldState) -> WorldState:
         """Mark the coverage grids of a fresh state (its own arrays, written in place)."""
         mark_start(self.consts, to_state(state))

@@ -131,9 +131,11 @@ def test_a_team_of_250_with_limited_communication_steps_safely() -> None:
         sensing=replace(base.sensing, range=40.0),
         communication=Communication(range=110.0, dropout=0.2),
     )
-    for tr in _run(big, 2, 15, randomize=8.0, action_mode="velocity")[1:]:
+    steps = [tr for tr in _run(big, 2, 15, randomize=8.0, action_mode="velocity") if tr.step]
+    assert len(steps) == 15
+    for tr in steps:
         assert np.all(np.isfinite(tr.obs)) and np.all(np.isfinite(tr.state.x))
-        assert tr.step is not None and not np.any(tr.step.robot_collision)
+        assert not np.any(tr.step.robot_collision)
         shares = np.sum(tr.state.alpha + tr.state.held, axis=-1)
         pending = tr.state.pending
         np.testing.assert_allclose(shares[pending], 1.0, atol=1e-9)

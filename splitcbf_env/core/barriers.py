@@ -1,4 +1,4 @@
-"""Barrier functions, their gradients and the class-K functions (paper eq. 6, 15-16; docs/model.md §2, §4).
+"""The barrier values that reset-time checks and tests read (paper eq. 6, 15; docs/model.md §2, §4).
 
 Shapes are batch-first: positions ``x`` are ``(B, N, 2)``, times ``t`` are ``(B,)``. Every barrier
 returns its value ``h`` and its gradient with respect to the robot's own position.
@@ -11,28 +11,10 @@ import numpy as np
 from ..types import FloatArray
 
 __all__ = [
-    "class_k",
-    "connectivity_barrier",
     "deadline_barrier",
     "obstacle_barrier",
-    "robot_barrier",
     "sq_norm",
-    "unit_and_norm",
 ]
-
-
-def class_k(name: str, gain: float, r: FloatArray) -> FloatArray:
-    """Extended class-K function kappa(r): ``linear`` g r, ``quadratic`` g r|r|, ``cubic`` g r^3.
-
-    The paper's r^2 is not extended class-K (it is not increasing for r < 0), hence r|r| (docs/model.md §3).
-    """
-    if name == "linear":
-        return gain * r
-    if name == "quadratic":
-        return gain * r * np.abs(r)
-    if name == "cubic":
-        return gain * r**3
-    raise ValueError(f"unknown class_k {name!r}")
 
 
 def sq_norm(v: FloatArray) -> FloatArray:
@@ -75,17 +57,6 @@ def deadline_barrier(
     return h, n, -n / v_max[:, None]
 
 
-def connectivity_barrier(
-    x: FloatArray, center: FloatArray, radius: float | FloatArray
-) -> tuple[FloatArray, FloatArray]:
-    """Paper III-C-1: h_0 = r_0^2 - |x - x_0|^2 ``(B, N)`` and dh_0/dx = -2 (x - x_0).
-
-    ``radius`` is r_0, or one radius per robot ``(N,)``.
-    """
-    diff = x - center
-    return radius**2 - sq_norm(diff), -2.0 * diff
-
-
 def obstacle_barrier(
     x: FloatArray,
     robot_radius: FloatArray,
@@ -109,13 +80,3 @@ def obstacle_barrier(
     reach = robot_radius[:, None] + radii[None, :]
     h_t = -(grad[..., 0] * velocities[:, 0] + grad[..., 1] * velocities[:, 1])
     return sq_norm(diff) - reach**2, grad, h_t
-
-
-def robot_barrier(x: FloatArray, robot_radius: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """docs/model.md §4: h_ij = |x_i - x_j|^2 - (rho_i + rho_j)^2 ``(B, N, N)`` and 2 (x_i - x_j).
-
-    The diagonal is meaningless (``h_ii = -(2 rho_i)^2``); callers mask it.
-    """
-    diff = x[:, :, None, :] - x[:, None, :, :]
-    reach = robot_radius[:, None] + robot_radius[None, :]
-    return sq_norm(diff) - reach**2, 2.0 * diff

@@ -6,7 +6,7 @@ immutable state. A single environment is the batch of one.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -16,22 +16,16 @@ from .barriers import deadline_barrier, sq_norm
 from .neighbours import near_pairs, use_grid
 from .splitting import init_alpha
 from .unicycle import (
-    arc_step,
     heading_vector,
-    inputs_for_step,
     point_speed,
     polygon_radius,
 )
 
 __all__ = [
-    "Events",
-    "Motion",
     "World",
     "WorldState",
-    "detect_events",
     "early_warning",
     "initial_state",
-    "move",
     "pick_envs",
     "select_envs",
     "serving",
@@ -337,32 +331,6 @@ def _detections(world: World, x: FloatArray, targets: FloatArray, detected: Bool
     return detected | np.any(near, axis=1)
 
 
-@dataclass(frozen=True, slots=True, eq=False)
-class Events:
-    """What happened in one step (docs/model.md §8), batched.
-
-    Attributes:
-        satisfied, missed: tasks satisfied or missed this step ``(B, M)``.
-        warning: pending tasks no robot can still make, even at full speed ``(B, M)``.
-        robot_collision, obstacle_collision: robots in contact ``(B, N)``.
-        robot_clearance, obstacle_clearance: smallest surface gap ``(B,)`` (inf if none).
-        connectivity_lost: robots outside the connectivity disc ``(B, N)``.
-        detected: targets detected this step ``(B, T)``.
-        failed: robots that failed this step ``(B, N)`` (docs/model.md §9.1).
-    """
-
-    satisfied: BoolArray
-    missed: BoolArray
-    warning: BoolArray
-    robot_collision: BoolArray
-    obstacle_collision: BoolArray
-    robot_clearance: FloatArray
-    obstacle_clearance: FloatArray
-    connectivity_lost: BoolArray
-    detected: BoolArray
-    failed: BoolArray
-
-
 def early_warning(pending: BoolArray, h: FloatArray, failed: BoolArray | None = None) -> BoolArray:
     """Pending tasks that no live robot can still reach in time, even at full speed ``(B, M)``.
 
@@ -375,112 +343,6 @@ def early_warning(pending: BoolArray, h: FloatArray, failed: BoolArray | None = 
 def serving(state: WorldState, h: FloatArray) -> BoolArray:
     """Robots that can still serve each task ``(B, M, N)``: pending, h >= 0 and not failed."""
     return state.pending[:, :, None] & (h >= 0.0) & ~state.failed[:, None, :]
-
-
-def detect_events(
-    world: World, state: WorldState, x_new: FloatArray, heading_new: FloatArray, t_new: FloatArray
-) -> tuple[WorldState, Events]:
-    """Apply the outcome rules at the new positions and headings, at times ``t_new`` ``(B,)``.
-
-    A task is satisfied at the first step at which a robot's centre is strictly inside its disc
-    and t <= t_m (ties go to the lowest robot index); it is missed once t > t_m unsatisfied.
-    Satisfied and missed tasks drop their coefficients (done by the splitting update). A robot
-    fails at the first step with t >= its failure time; a failed robot never satisfies a task,
-    not even at the step it fails.
-    """
-    t = np.asarray(t_new, dtype=np.float64)
-    h, _ = world.deadline_h(world.control_points(x_new, heading_new), t)
-    failed = state.failed | (state.fail_at <= t[:, None])
-    dist = np.sqrt(sq_norm(x_new[:, None, :, :] - world.task_center[None, :, None, :]))
-    inside = (dist < world.task_radius[None, :, None]) & ~failed[:, None, :]
-    in_time = t[:, None] <= world.deadline[None, :]
-    new_sat = state.pending & np.any(inside, axis=-1) & in_time
-    new_miss = state.pending & ~new_sat & ~in_time
-    satisfied = state.satisfied | new_sat
-    missed = state.missed | new_miss
-    by = np.where(new_sat, np.argmax(inside, axis=-1), state.satisfied_by)
-    at = np.where(new_sat, t[:, None], state.satisfied_at)
-    pending = ~(satisfied | missed)
-    warning = early_warning(pending, h, failed)
-    contact, clearance = world.robot_contacts(x_new)
-    gap_ro = world.obstacle_gaps(x_new, t, world.radius)
-    conn = world.scenario.connectivity
-    lost = np.zeros(x_new.shape[:2], dtype=bool)
-    if conn is not None:
-        lost = sq_norm(x_new - np.asarray(conn.center)) > conn.radius**2
-    detected = _detections(world, x_new, state.targets, state.detected)
-    events = Events(
-        satisfied=new_sat,
-        missed=new_miss,
-        warning=warning,
-        robot_collision=contact,
-        obstacle_collision=np.any(gap_ro < 0.0, axis=-1),
-        robot_clearance=clearance,
-        obstacle_clearance=np.min(gap_ro, axis=(1, 2), initial=np.inf),
-        connectivity_lost=lost,
-        detected=detected & ~state.detected,
-        failed=failed & ~state.failed,
-    )
-    new_state = replace(
-        state,
-        k=state.k + 1,
-        t=t,
-        x=x_new,
-        satisfied=satisfied,
-        missed=missed,
-        satisfied_by=by.astype(np.int64),
-        satisfied_at=at,
-        detected=detected,
-        h=h,
-        warning=warning,
-        heading=heading_new,
-        failed=failed,
-    )
-    return new_state, events
-
-
-@dataclass(frozen=True, slots=True, eq=False)
-class Motion:
-    """One step's motion of every robot.
-
-    Attributes:
-        x, heading: centres ``(B, N, 2)`` and headings ``(B, N)`` after the step.
-        u: mean velocity of each filtered point over the step ``(B, N, 2)``, so
-            p[k+1] = p[k] + dt u (for single integrators p = x and u is the applied velocity).
-        u_unicycle: the constant unicycle inputs (v, omega) ``(B, N, 2)``, NaN for single
-            integrators.
-    """
-
-    x: FloatArray
-    heading: FloatArray
-    u: FloatArray
-    u_unicycle: FloatArray
-
-
-def move(world: World, state: WorldState, u: FloatArray) -> Motion:
-    """Move every robot for one step with filtered-point velocities ``u`` ``(B, N, 2)``.
-
-    Single integrators: x + dt u. Unicycles: the constant (v, omega) whose exact step moves the
-    look-ahead point by dt u (docs/dynamics.md), clipped to the input bounds (a no-op up to the
-    solver's tolerance when u satisfies the input polygon), then the exact arc.
-    """
-    dt, uni = world.dt, world.unicycle
-    x_new = state.x + dt * u
-    heading = state.heading.copy()
-    u_out = np.array(u, dtype=np.float64)
-    inputs = np.full(u.shape, np.nan)
-    if np.any(uni):
-        look, v_max, w_max = world.lookahead[uni], world.v_max[uni], world.omega_max[uni]
-        theta = state.heading[:, uni]
-        v, omega = inputs_for_step(u[:, uni], theta, look, dt)
-        v, omega = np.clip(v, -v_max, v_max), np.clip(omega, -w_max, w_max)
-        x_uni, heading[:, uni] = arc_step(state.x[:, uni], theta, v, omega, dt)
-        x_new[:, uni] = x_uni
-        p_old = state.x[:, uni] + look[:, None] * heading_vector(theta)
-        p_new = x_uni + look[:, None] * heading_vector(heading[:, uni])
-        u_out[:, uni] = (p_new - p_old) / dt
-        inputs[:, uni] = np.stack([v, omega], axis=-1)
-    return Motion(x=x_new, heading=heading, u=u_out, u_unicycle=inputs)
 
 
 def pick_envs(mask: BoolArray, new: np.ndarray, old: np.ndarray) -> np.ndarray:

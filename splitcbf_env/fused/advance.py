@@ -17,7 +17,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..core.communication import _GOLDEN, _MUL1, _MUL2  # the link draws' splitmix64 constants
+from ..core.communication import GOLDEN as _GOLDEN
+from ..core.communication import MUL1 as _MUL1
+from ..core.communication import MUL2 as _MUL2
 from ..core.compiled import kernel
 from ..core.splitting import SHARE_TOL
 from ..types import BoolArray, FloatArray, IntArray
@@ -326,7 +328,7 @@ def _split_global(
 ) -> None:
     """Eq. 9-10 with gamma-only sums, the projection with the hand-over floor, residues dropped.
 
-    ``core.splitting.update_alpha`` (docs/model.md §3) for one copy: ``(M, N)`` arrays, ``h``,
+    eq. 9-10 (docs/model.md §3) for one copy: ``(M, N)`` arrays, ``h``,
     ``failed``, ``satisfied`` and ``missed`` of the new state; writes ``alpha`` and ``held``
     (= ``held_old``).
     """
@@ -380,7 +382,7 @@ def _links(
     x: FloatArray, seed: int, k: int, comm_range: float, dropout: float
 ) -> tuple[IntArray, IntArray]:
     """Who hears whom at centres ``x`` at step k (docs/model.md §9.2), as
-    ``core.communication.links``: within range, and the pair's counter-based draw (splitmix64
+    within range, and the pair's counter-based draw (splitmix64
     of seed, step and pair i * N + j, i < j) at least the dropout; symmetric, no self link.
 
     Returns CSR ``start`` ``(N + 1,)`` and ``nbr``: robot i hears ``nbr[start[i]:start[i + 1]]``
@@ -449,7 +451,7 @@ def _split_local(
     held: FloatArray,
 ) -> None:
     """The splitting protocol over the links of step k (docs/model.md §9.2), as
-    ``core.splitting.update_alpha_local`` (exchange, hand-off, floor) for one copy, then alpha
+    the local protocol of docs/model.md §9.2 (exchange, hand-off, floor) for one copy, then alpha
     and held zeroed for tasks no longer pending.
 
     Every pass runs over the links (:func:`_links`), so a step costs about N times the robots

@@ -4,7 +4,7 @@ Every robot keeps a coverage grid (the cells of :func:`~splitcbf_env.core.search
 a cell is marked once a sensing disc covers its centre. At each step (and at a reset) robot i
 marks the cells its own disc covers at its new centre, then merges the grids of the robots it
 hears at that step: without ``[communication]`` every robot hears every teammate (one team
-grid), with it only its links of the step (``core.communication.links``), so news travel one
+grid), with it only its links of the step (``fused/advance.py: _links``), so news travel one
 hop a step. Failed robots keep sensing and talking, as they keep detecting.
 
 - :func:`mark_copy`: ``new.covered[e]`` from ``s.covered[e]`` at the new centres;

@@ -377,6 +377,7 @@ class Renderer:
         satisfied_at: FloatArray | None = None,
         heading: FloatArray | None = None,
         failed: BoolArray | None = None,
+        targets: FloatArray | None = None,
     ) -> np.ndarray:
         """Draw one state and return it as an ``(H, W, 3)`` uint8 array.
 
@@ -384,7 +385,8 @@ class Renderer:
         ``satisfied_at`` (s, per task) adds the time to "done"; ``u_nominal`` ``None`` draws the
         nominal arrow equal to ``u_safe``; ``heading`` ``(N,)`` draws each unicycle's heading
         (omitted: none drawn); ``failed`` ``(N,)`` marks failed robots (dashed black rim, "failed"
-        in the label).
+        in the label); ``targets`` ``(T, 2)``: where the targets are (a random layout, docs/model.md
+        §9.5; the scenario's if omitted).
         """
         deadlines = np.array([task.deadline for task in self.scenario.tasks])
         if missed is None:
@@ -418,6 +420,8 @@ class Renderer:
             else:
                 state = f"{left:.1f} s left"
             self.countdown[m].set_text(f"task {m}\n{state}")
+        if targets is not None and len(targets):
+            self.targets.set_offsets(np.asarray(targets, dtype=np.float64))
         if len(detected):
             found = np.asarray(detected, dtype=bool)
             self.targets.set_color([DETECTED_COLOR if d else "k" for d in found])

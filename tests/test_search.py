@@ -142,3 +142,15 @@ def test_evaluate_takes_the_search_options(tmp_path, capsys):
     assert res["randomize_targets"] is True and res["coverage_memory"] == 2
     assert main(["evaluate", "--coverage-memory", "-1"]) == 2
     assert "--coverage-memory" in capsys.readouterr().err
+
+
+def test_frames_draw_each_copys_random_layout():
+    """render() draws the targets where this reset put them, not the scenario's."""
+    env = splitcbf_env.parallel_env("search", render_mode="rgb_array", randomize_targets=True)
+    env.reset(seed=4)
+    env.render()
+    renderer = env._renderer
+    drawn = np.asarray(renderer.targets.get_offsets())
+    np.testing.assert_array_equal(drawn, env.core.state.targets[0])
+    assert not np.array_equal(drawn, env.core.world.targets)
+    env.close()

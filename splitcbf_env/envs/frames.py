@@ -29,4 +29,5 @@ def copy_frame(renderer: Renderer, core: BatchedEnv, e: int) -> np.ndarray:
         satisfied_at=st.satisfied_at[e],
         heading=st.heading[e],
         failed=st.failed[e],
+        targets=st.targets[e],
     )

@@ -194,3 +194,24 @@ def test_sweep_default_folders_are_fresh_per_family(tmp_path, monkeypatch, capsy
     capsys.readouterr()
     assert main([*argv, "--resume"]) == 2
     assert "--out is required with --resume" in capsys.readouterr().err
+
+
+def test_sweep_with_random_target_layouts(tmp_path, monkeypatch):
+    """--randomize-targets: each episode's env draws its layout, the setting is recorded in
+    sweep.json and a resume without it is refused."""
+    from splitcbf_env.training import sweep as sweep_module
+
+    made = []
+
+    class Recording(BatchedEnv):
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            made.append(self.options.randomize_targets)
+
+    monkeypatch.setattr(sweep_module, "BatchedEnv", Recording)
+    argv = ["sweep", "--scenario", "search", "--episodes", "1", "--quiet", "--out", str(tmp_path)]
+    assert main([*argv, "--randomize-targets"]) == 0
+    report = json.loads((tmp_path / "sweep.json").read_text())
+    assert report["settings"]["randomize_targets"] is True and made == [True]
+    with pytest.raises(UsageError, match="other settings \\(randomize_targets: True, now False\\)"):
+        sweep(scenario="search", episodes=1, out=tmp_path, resume=True, quiet=True)

@@ -49,6 +49,7 @@ from splitcbf_env.safety.qp_backend import POLYGON_ERROR
 
 from .distributed import run_jobs
 from .evaluate import add_episodes_args, add_ray_args, add_trust_args, policy_settings
+from .search_options import add_search_args
 
 __all__ = [
     "EVENTS",
@@ -151,6 +152,7 @@ class SweepJob:
     family: str | None = None
     scenario: Scenario | None = None
     trust_model: bool = False
+    randomize_targets: bool = False
 
 
 def run_sweep_episode(job: SweepJob) -> dict[str, Any]:
@@ -165,7 +167,12 @@ def run_sweep_episode(job: SweepJob) -> dict[str, Any]:
         return {"episode": job.episode, "seed": job.seed, "invalid": str(exc)}
     assert sc is not None
     env = BatchedEnv(
-        sc, 1, action_mode=job.action_mode, backend=job.backend, randomize=job.randomize
+        sc,
+        1,
+        action_mode=job.action_mode,
+        backend=job.backend,
+        randomize=job.randomize,
+        randomize_targets=job.randomize_targets,
     )
     steps = rollout(env, make_policy(job.policy, env, job.trust_model), job.seed)
     return {
@@ -238,11 +245,13 @@ def sweep(
     resume: bool = False,
     quiet: bool = False,
     trust_model: bool = False,
+    randomize_targets: bool = False,
 ) -> dict[str, Any]:
     """Run the sweep (see the module docstring); return ``sweep.json``'s content.
 
     ``out`` None: a fresh ``runs/sweep/<family or scenario>`` folder (``-2``, ... if it exists);
-    ``trust_model`` allows a policy model whose loading runs code (``--trust-model``).
+    ``trust_model`` allows a policy model whose loading runs code (``--trust-model``);
+    ``randomize_targets`` draws every episode's targets from its seed (docs/model.md §9.5).
     """
     from tqdm import tqdm
 
@@ -264,6 +273,7 @@ def sweep(
         "randomize": radius,
         "action_mode": mode,
         "backend": backend,
+        "randomize_targets": randomize_targets,
     }
     if out is None:
         out = fresh_folder(default_folder("sweep", family or sc.name))
@@ -284,7 +294,16 @@ def sweep(
     atomic_write_json(settings_file, {"settings": settings})
     jobs = [
         SweepJob(
-            e, seed + e, policy, mode, backend, radius, family, None if family else sc, trust_model
+            e,
+            seed + e,
+            policy,
+            mode,
+            backend,
+            radius,
+            family,
+            None if family else sc,
+            trust_model,
+            randomize_targets,
         )
         for e in range(episodes)
         if e not in done
@@ -340,6 +359,7 @@ def add_sweep_args(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
         "--resume", action="store_true", help="continue the sweep in OUT: skip its episodes"
     )
     add_trust_args(p)
+    add_search_args(p, memory=False)
     add_ray_args(p)
     return p
 
@@ -363,6 +383,7 @@ def run_sweep(args: argparse.Namespace) -> int:
             args.resume,
             args.quiet,
             args.trust_model,
+            args.randomize_targets,
         )
     print(format_events(report["summary"], report["episodes"]))
     for seed, error in report["invalid_scenarios"].items():

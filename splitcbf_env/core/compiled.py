@@ -141,10 +141,17 @@ def _cached(dispatcher: Any) -> bool:
 def notify_first_compile(dispatcher: Any, what: str) -> None:
     """One line on stderr before ``dispatcher``'s first call compiles it (nothing when cached).
 
-    ``what``: what is compiled and about how long it takes. Checked only while the process has
-    not compiled or loaded the kernel yet, by reading numba's cache index (cheap).
+    ``what``: what is compiled and about how long it takes; each ``what`` is said at most once
+    per process (a reset's and a step's entries compile the same kernels). Checked only while
+    the process has not compiled or loaded the kernel yet, by reading numba's cache index (cheap).
     """
-    if not hasattr(dispatcher, "signatures") or dispatcher.signatures or _cached(dispatcher):
-        return  # plain Python (NUMBA_DISABLE_JIT=1), compiled already, or cached
+    if what in _NOTIFIED or not hasattr(dispatcher, "signatures") or dispatcher.signatures:
+        return  # said already, plain Python (NUMBA_DISABLE_JIT=1) or compiled already
+    if _cached(dispatcher):
+        return
+    _NOTIFIED.add(what)
     where = "once per install" if CACHE else "in every process: no writable cache"
     print(f"splitcbf-env: compiling {what} ({where})", file=sys.stderr)
+
+
+_NOTIFIED: set[str] = set()  # the notices this process printed

@@ -168,8 +168,7 @@ def _events(c: Consts, s: State, e: int, t: float, out: Step, new: State) -> Non
     x, heading, h = new.x[e], new.heading[e], new.h[e]
     failed, fail_at, was_failed = new.failed[e], s.fail_at[e], s.failed[e]
     new.k[e], new.t[e], new.link_seed[e] = s.k[e] + 1, t, s.link_seed[e]
-    new.targets[e] = s.targets[e]  # per-copy layouts and grids carry over (§9.5)
-    new.covered[e] = s.covered[e]
+    new.targets[e] = s.targets[e]  # a copy's layout carries over (§9.5)
     for i in range(n):
         new.fail_at[e, i] = fail_at[i]
         failed[i] = was_failed[i] or fail_at[i] <= t
@@ -617,4 +616,5 @@ def advance_at(
     for e in range(x.shape[0]):
         new.x[e] = x[e]
         new.heading[e] = heading[e]
+        new.covered[e] = s.covered[e]  # no sensing step here: the grids carry over (§9.5)
         update_copy(c, s, e, t[e], dt[e], out, new)

@@ -4,11 +4,13 @@ Every row kind's normal and right-hand side is checked against finite difference
 barrier in tests/test_fused_rows.py; this file checks the kernels' own pieces directly.
 """
 
+from typing import NamedTuple
+
 import numpy as np
 import pytest
 
 from splitcbf_env.core.coverage import coverage
-from splitcbf_env.fused.filter import _deadline
+from splitcbf_env.fused.barriers import deadline_value
 
 EPS = 1e-5
 
@@ -23,15 +25,27 @@ def fd_grad(fn, x):
     return grads
 
 
+class Tasks(NamedTuple):
+    """The fields of ``Consts`` that eq. 6 reads."""
+
+    task_center: np.ndarray
+    task_radius: np.ndarray
+    deadline: np.ndarray
+    lookahead: np.ndarray
+    speed: np.ndarray
+
+
 def deadline(p, t, centers, radii, deadlines, speed, lookahead=None):
     """The kernel's eq. 6 at points p (N, 2): h (M, N) and the unit n (M, N, 2)."""
-    centers, radii, deadlines, speed = (
-        np.asarray(a, float) for a in (centers, radii, deadlines, speed)
-    )
     m, n = len(deadlines), len(p)
-    h, unit = np.empty((m, n)), np.empty((m, n, 2))
     look = np.zeros(n) if lookahead is None else lookahead
-    _deadline(centers, radii, deadlines, look, speed, float(t), p, h, unit)
+    c = Tasks(*(np.asarray(a, float) for a in (centers, radii, deadlines, look, speed)))
+    h, unit = np.empty((m, n)), np.empty((m, n, 2))
+    for k in range(m):
+        for i in range(n):
+            h[k, i], unit[k, i, 0], unit[k, i, 1] = deadline_value(
+                c, k, i, float(t), float(p[i, 0]), float(p[i, 1])
+            )
     return h, unit
 
 

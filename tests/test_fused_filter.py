@@ -29,7 +29,8 @@ from splitcbf_env.core.observations import ObservationConfig
 from splitcbf_env.core.rewards import RewardConfig
 from splitcbf_env.envs.actions import clip_actions
 from splitcbf_env.envs.batched import BatchedEnv
-from splitcbf_env.fused.filter import SOLVE, _ranks, filter_copy, row_buffers
+from splitcbf_env.fused.barriers import _ranks
+from splitcbf_env.fused.filter import SOLVE, filter_copy, row_buffers
 from splitcbf_env.fused.layout import allocate, pack, to_state
 from splitcbf_env.fused.step import FusedStep
 from splitcbf_env.safety.exact import solve_exact

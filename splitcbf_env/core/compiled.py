@@ -37,7 +37,7 @@ __all__ = [
 
 F = TypeVar("F", bound=Callable[..., Any])
 
-KERNEL_FOLDERS = ("core", "fused", "safety")
+KERNEL_FOLDERS = ("core", "fused", "fused/models", "safety")
 """The package folders whose modules define kernels (a test checks no other module does)."""
 
 STAMP = "splitcbf-sources"

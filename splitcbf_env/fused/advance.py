@@ -23,84 +23,29 @@ from ..core.communication import MUL2 as _MUL2
 from ..core.compiled import kernel
 from ..core.splitting import SHARE_TOL
 from ..types import BoolArray, FloatArray, IntArray
+from . import models
+from .barriers import deadline_value
 from .grid import DENSE_MAX, build, neighbours, ring
 from .layout import Consts, State, Step
+from .scalars import clip, maximum, minimum
 from .sums import np_sum
 
 __all__ = ["advance_at", "advance_copy", "move_copy", "update_copy"]
 
-_EPS = float(np.finfo(np.float64).eps)  # np.sinc's stand-in for 0
-
-
-@kernel(error_model="numpy")
-def _maximum(a: float, b: float) -> float:
-    """``np.maximum`` of two floats (NaN propagates)."""
-    return a if a >= b or np.isnan(a) else b
-
-
-@kernel(error_model="numpy")
-def _minimum(a: float, b: float) -> float:
-    """``np.minimum`` of two floats (NaN propagates)."""
-    return a if a <= b or np.isnan(a) else b
-
-
-@kernel(error_model="numpy")
-def _clip(a: float, lo: float, hi: float) -> float:
-    """``np.clip`` of a float."""
-    return _minimum(_maximum(a, lo), hi)
-
-
-@kernel(error_model="numpy")
-def _x_over_tan(z: float) -> float:
-    """z / tan(z), 1 at z = 0."""
-    return 1.0 if z == 0.0 else z / np.tan(z)
-
-
-@kernel(error_model="numpy")
-def _sinc(z: float) -> float:
-    """``np.sinc``: sin(pi z) / (pi z), with numpy's eps stand-in at 0."""
-    y = np.pi * z
-    if y == 0.0:
-        y = _EPS
-    return np.sin(y) / y
-
 
 @kernel(error_model="numpy")
 def move_copy(c: Consts, s: State, e: int, out: Step, new: State) -> None:
-    """One step of motion (docs/model.md §1, §9.4): new centres, headings and applied velocities.
-
-    Single integrators: x + dt u. Unicycles: the (v, omega) whose exact arc moves the look-ahead
-    point by dt u, clipped to the input bounds, the arc, and the point's mean velocity.
-    """
-    dt = c.dt
-    unicycle, lookahead, v_max, omega_max = c.unicycle, c.lookahead, c.v_max, c.omega_max
-    u_in, x, theta_old = out.u_filter[e], s.x[e], s.heading[e]
+    """One step of motion (docs/model.md §1, §9.4): each robot's model moves it under
+    ``out.u_filter[e]`` (:func:`.models.move`): new centres, headings, applied velocities (the
+    control point's mean velocity) and the model's inputs (a unicycle's (v, omega))."""
+    u_in, x, theta = out.u_filter[e], s.x[e], s.heading[e]
     x_new, theta_new, u_out, inputs = new.x[e], new.heading[e], out.u[e], out.u_unicycle[e]
     for i in range(x.shape[0]):
-        ux, uy = u_in[i, 0], u_in[i, 1]
-        x0, x1, theta = x[i, 0], x[i, 1], theta_old[i]
-        if not unicycle[i]:
-            x_new[i, 0], x_new[i, 1], theta_new[i] = x0 + dt * ux, x1 + dt * uy, theta
-            u_out[i, 0], u_out[i, 1] = ux, uy
-            inputs[i, 0], inputs[i, 1] = np.nan, np.nan
-            continue
-        look = lookahead[i]
-        cos, sin = np.cos(theta), np.sin(theta)
-        fwd = cos * ux + sin * uy
-        left = -sin * ux + cos * uy
-        half = np.arctan2(left, 2.0 * look / dt + fwd)
-        v = _clip(fwd * _x_over_tan(half) + left * half, -v_max[i], v_max[i])
-        omega = _clip(2.0 * half / dt, -omega_max[i], omega_max[i])
-        arc = 0.5 * omega * dt
-        step = v * dt * _sinc(arc / np.pi)
-        n0, n1 = x0 + step * np.cos(theta + arc), x1 + step * np.sin(theta + arc)
-        turned = theta + omega * dt
-        heading = np.arctan2(np.sin(turned), np.cos(turned))
-        p0, p1 = x0 + look * cos, x1 + look * sin
-        q0, q1 = n0 + look * np.cos(heading), n1 + look * np.sin(heading)
+        n0, n1, heading, u0, u1, in0, in1 = models.move(
+            c, i, x[i, 0], x[i, 1], theta[i], u_in[i, 0], u_in[i, 1]
+        )
         x_new[i, 0], x_new[i, 1], theta_new[i] = n0, n1, heading
-        u_out[i, 0], u_out[i, 1] = (q0 - p0) / dt, (q1 - p1) / dt
-        inputs[i, 0], inputs[i, 1] = v, omega
+        u_out[i, 0], u_out[i, 1], inputs[i, 0], inputs[i, 1] = u0, u1, in0, in1
 
 
 @kernel(inline="always", error_model="numpy")
@@ -144,7 +89,7 @@ def _robot_clearance(
     for i in range(n):
         for j in range(n):
             if j != i:
-                best = _minimum(best, _gap(x, radius, i, j))
+                best = minimum(best, _gap(x, radius, i, j))
     return best
 
 
@@ -157,15 +102,12 @@ def _events(c: Consts, s: State, e: int, t: float, out: Step, new: State) -> Non
     of :class:`~splitcbf_env.core.world.Events`: contacts and smallest surface gaps of the bodies
     (robots and obstacles at o(t)), robots outside the connectivity disc, new failures.
     """
-    radius, look, speed, task_radius, deadline = (
-        c.radius,
-        c.lookahead,
-        c.speed,
-        c.task_radius,
-        c.deadline,
-    )
+    radius, task_radius, deadline = c.radius, c.task_radius, c.deadline
     n, m = radius.shape[0], deadline.shape[0]
     x, heading, h = new.x[e], new.heading[e], new.h[e]
+    p = np.empty((n, 2))  # the filtered points
+    for i in range(n):
+        p[i, 0], p[i, 1] = models.control_point(c, x, heading, i)
     failed, fail_at, was_failed = new.failed[e], s.fail_at[e], s.failed[e]
     new.k[e], new.t[e], new.link_seed[e] = s.k[e] + 1, t, s.link_seed[e]
     new.targets[e] = s.targets[e]  # a copy's layout carries over (§9.5)
@@ -184,13 +126,7 @@ def _events(c: Consts, s: State, e: int, t: float, out: Step, new: State) -> Non
         first = -1
         best = -np.inf
         for i in range(n):
-            p0, p1 = x[i, 0], x[i, 1]  # the filtered point
-            if c.any_unicycle:
-                p0 = x[i, 0] + look[i] * np.cos(heading[i])
-                p1 = x[i, 1] + look[i] * np.sin(heading[i])
-            d0, d1 = p0 - cx, p1 - cy
-            reach = task_radius[mm] - look[i]
-            hi = (deadline[mm] - t) - (np.sqrt(d0 * d0 + d1 * d1) - reach) / speed[i]
+            hi = deadline_value(c, mm, i, t, p[i, 0], p[i, 1])[0]
             h[mm, i] = hi
             live = -np.inf if failed[i] else hi
             if not np.isnan(best) and (live > best or np.isnan(live)):  # np.max: NaN propagates
@@ -230,13 +166,13 @@ def _events(c: Consts, s: State, e: int, t: float, out: Step, new: State) -> Non
         for q in range(start[i], start[i + 1]):
             gap = _gap(x, radius, i, nbr[q])
             robot = robot or gap < 0.0
-            gap_robot = _minimum(gap_robot, gap)
+            gap_robot = minimum(gap_robot, gap)
         for k in range(o_radius.shape[0]):
             d0 = x0 - (o_centre[k, 0] + o_velocity[k, 0] * t)
             d1 = x1 - (o_centre[k, 1] + o_velocity[k, 1] * t)
             gap = np.sqrt(d0 * d0 + d1 * d1) - (radius[i] + o_radius[k])
             obstacle = obstacle or gap < 0.0
-            gap_obstacle = _minimum(gap_obstacle, gap)
+            gap_obstacle = minimum(gap_obstacle, gap)
         out.robot_collision[e, i], out.obstacle_collision[e, i] = robot, obstacle
         out.collision[e, i] = robot or obstacle
         d0, d1 = x0 - c.conn_center[0], x1 - c.conn_center[1]
@@ -308,7 +244,7 @@ def _project_simplex(
         csum += top if np.isfinite(top) else 0.0
     theta = (csum - mass) / count
     for i in range(n):
-        out[i] = _maximum(y[i] - theta, 0.0) + lower[i] if mask[i] and anyone else 0.0
+        out[i] = maximum(y[i] - theta, 0.0) + lower[i] if mask[i] and anyone else 0.0
 
 
 @kernel(error_model="numpy")
@@ -486,10 +422,10 @@ def _split_local(
             for q in range(start[i], start[i + 1]):
                 j = nbr[q]
                 flow[q] = rate * (weight[i] - weight[j]) if gamma[i] and gamma[j] else 0.0
-                outflow[j] += _maximum(flow[q], 0.0)
+                outflow[j] += maximum(flow[q], 0.0)
         for j in range(n):
-            spare = _maximum(alpha_old[mm, j] - floor[j], 0.0)
-            scale[j] = _minimum(1.0, spare / outflow[j] if outflow[j] > 0.0 else 1.0)
+            spare = maximum(alpha_old[mm, j] - floor[j], 0.0)
+            scale[j] = minimum(1.0, spare / outflow[j] if outflow[j] > 0.0 else 1.0)
         for i in range(n):
             total = 0.0
             for q in range(start[i], start[i + 1]):
@@ -513,19 +449,19 @@ def _split_local(
             alpha[i] = (alpha[i] if serve[i] else 0.0) + col[i]
             held[mm, i] = 0.0 if count[i] > 0 else give[i]
         for i in range(n):  # 3. floor requests
-            surplus[i] = _maximum(alpha[i] - floor[i], 0.0) if serve[i] else 0.0
+            surplus[i] = maximum(alpha[i] - floor[i], 0.0) if serve[i] else 0.0
         for i in range(n):
-            deficit = _maximum(floor[i] - alpha[i], 0.0)
+            deficit = maximum(floor[i] - alpha[i], 0.0)
             total = 0.0
             for q in range(start[i], start[i + 1]):
                 flow[q] = surplus[nbr[q]]
                 total += flow[q]
-            share = _minimum(1.0, deficit / total if total > 0.0 else 0.0)
+            share = minimum(1.0, deficit / total if total > 0.0 else 0.0)
             for q in range(start[i], start[i + 1]):
                 flow[q] = flow[q] * share
         _column_sums(start, nbr, flow, col)
         for j in range(n):  # each robot's grant of its surplus, kept in ``scale``
-            scale[j] = _minimum(1.0, surplus[j] / col[j] if col[j] > 0.0 else 1.0)
+            scale[j] = minimum(1.0, surplus[j] / col[j] if col[j] > 0.0 else 1.0)
         for q in range(nbr.shape[0]):
             flow[q] = flow[q] * scale[nbr[q]]
         _column_sums(start, nbr, flow, col)
@@ -533,7 +469,7 @@ def _split_local(
             total = 0.0
             for q in range(start[i], start[i + 1]):
                 total += flow[q]
-            a = _clip(alpha[i] + total - col[i], 0.0, 1.0)
+            a = clip(alpha[i] + total - col[i], 0.0, 1.0)
             alpha_new[mm, i] = a if pending else 0.0
             if not pending:
                 held[mm, i] = 0.0

@@ -1,8 +1,9 @@
 """The reference velocity and the safety filter of one copy, compiled (paper eq. 13, 17, 19).
 
-Rows are data: :func:`robot_rows` is the one kernel that writes a robot's filter rows G u <= b
-(eq. 17; normal, rhs, :class:`~splitcbf_env.safety.problem.RowKind`, relaxation level, object
-index, weight; docs/model.md §4-6, §9) into buffers. :func:`filter_copy` runs it for every
+Rows are data: :func:`.barriers.robot_rows` is the one kernel that writes a robot's filter rows
+G u <= b (eq. 17; normal, rhs, :class:`~splitcbf_env.safety.problem.RowKind`, relaxation level,
+object index, weight; docs/model.md §4-6, §9) into buffers, from the barrier-kind and
+robot-model tables. :func:`filter_copy` runs it for every
 robot of copy ``e`` and then, per ``solver``, solves the rows with the one exact solver
 (:func:`~splitcbf_env.safety.exact.solve_robot`, docs/model.md §6), only keeps them in
 :class:`Rows` buffers (for the ``qpsolvers`` backend or a full filter result), or applies the
@@ -11,18 +12,17 @@ reference clipped to the speed disc (the ``off`` backend: no rows).
 
 from __future__ import annotations
 
-import math
 from typing import NamedTuple
 
 import numpy as np
 
-from ..core.classk import kappa as class_k
 from ..core.compiled import kernel
 from ..safety.exact import candidates, solve_robot
 from ..safety.problem import FilterProblem, FilterStatus, RowKind
-from ..types import BoolArray, FloatArray, IntArray
-from .grid import neighbours
+from ..types import BoolArray, FloatArray
+from .barriers import context, robot_rows
 from .layout import Consts, State, Step
+from .models import MODELS
 
 __all__ = [
     "NO_SOLVE",
@@ -32,21 +32,10 @@ __all__ = [
     "Rows",
     "as_problem",
     "filter_copy",
-    "robot_rows",
     "row_buffers",
 ]
 
-_kappa = kernel(error_model="numpy")(class_k)  # the class-K function (core/classk.py)
-
-_OBSTACLE, _ROBOT = int(RowKind.OBSTACLE), int(RowKind.ROBOT)
-_CONNECTIVITY, _DEADLINE, _INPUT = (
-    int(RowKind.CONNECTIVITY),
-    int(RowKind.DEADLINE),
-    int(RowKind.INPUT),
-)
-_LEVEL_OBSTACLE, _LEVEL_ROBOT = RowKind.OBSTACLE.level, RowKind.ROBOT.level
-_LEVEL_CONNECTIVITY, _LEVEL_DEADLINE = RowKind.CONNECTIVITY.level, RowKind.DEADLINE.level
-_LEVEL_INPUT = RowKind.INPUT.level
+_DEADLINE = int(RowKind.DEADLINE)
 _INVALID, _OFF = int(FilterStatus.INVALID_INPUT), int(FilterStatus.OFF)
 
 NO_SOLVE, SOLVE, ROWS, OFF = 0, 1, 2, 3
@@ -73,13 +62,14 @@ class Rows(NamedTuple):
 
 
 def row_width(c: Consts) -> int:
-    """The most rows a robot can have: obstacles, other robots, connectivity, input, tasks."""
+    """The most rows a robot can have: obstacles, other robots, connectivity, its model's input
+    rows, tasks."""
     n = c.radius.shape[0]
     return (
         c.obstacle_radius.shape[0]
         + max(n - 1, 0)
         + int(c.has_conn)
-        + 6 * int(c.any_unicycle)
+        + max((MODELS[code].inputs for code in set(c.model.tolist())), default=0)
         + c.deadline.shape[0]
     )
 
@@ -124,63 +114,6 @@ def as_problem(rows: Rows, u_ref: FloatArray, failed: BoolArray, disc: FloatArra
 
 
 @kernel(error_model="numpy")
-def _before(a: float, b: float) -> bool:
-    """numpy's sort order of floats: a < b, NaN last."""
-    return a < b or (math.isnan(b) and not math.isnan(a))
-
-
-@kernel(error_model="numpy")
-def _ranks(key: FloatArray, order: IntArray, rank: IntArray) -> None:
-    """``rank`` of each entry of ``key`` in its stable ascending order (ties by index)."""
-    for m in range(key.shape[0]):
-        q = m
-        while q > 0 and _before(key[m], key[order[q - 1]]):
-            order[q] = order[q - 1]
-            q -= 1
-        order[q] = m
-    for q in range(key.shape[0]):
-        rank[order[q]] = q
-
-
-@kernel(error_model="numpy")
-def _control_points(
-    x: FloatArray, heading: FloatArray, lookahead: FloatArray, unicycles: bool, p: FloatArray
-) -> None:
-    """p = x + l e(theta) (docs/model.md §9.4); p = x without unicycles."""
-    for i in range(x.shape[0]):
-        if unicycles:
-            p[i, 0] = x[i, 0] + lookahead[i] * math.cos(heading[i])
-            p[i, 1] = x[i, 1] + lookahead[i] * math.sin(heading[i])
-        else:
-            p[i, 0], p[i, 1] = x[i, 0], x[i, 1]
-
-
-@kernel(error_model="numpy")
-def _deadline(
-    center: FloatArray,
-    radius: FloatArray,
-    deadline: FloatArray,
-    lookahead: FloatArray,
-    speed: FloatArray,
-    t: float,
-    p: FloatArray,
-    h: FloatArray,
-    unit: FloatArray,
-) -> None:
-    """Eq. 6 at the filtered points (docs/model.md §2): h ``(M, N)`` and the unit n ``(M, N, 2)``.
-
-    A unicycle's task disc shrinks by its look-ahead l (docs/model.md §9.4).
-    """
-    for m in range(deadline.shape[0]):
-        for i in range(p.shape[0]):
-            dx, dy = p[i, 0] - center[m, 0], p[i, 1] - center[m, 1]
-            dist = np.sqrt(dx * dx + dy * dy)
-            safe = dist if dist > 0.0 else 1.0
-            unit[m, i, 0], unit[m, i, 1] = dx / safe, dy / safe
-            h[m, i] = (deadline[m] - t) - (dist - (radius[m] - lookahead[i])) / speed[i]
-
-
-@kernel(error_model="numpy")
 def _reference(
     v_max: FloatArray,
     speed: FloatArray,
@@ -210,135 +143,6 @@ def _reference(
 
 
 @kernel(error_model="numpy")
-def _context(
-    c: Consts, s: State, e: int
-) -> tuple[BoolArray, FloatArray, FloatArray, FloatArray, FloatArray, IntArray, IntArray, IntArray]:
-    """What every robot's rows of copy ``e`` read: pending tasks ``(M,)``, control points
-    ``(N, 2)``, eq. 6's h ``(M, N)`` and unit n ``(M, N, 2)``, the obstacles at t ``(K, 2)``
-    (o_k(t) = o_k + v_k t, docs/model.md §9.3), each robot's deadline ranks ``(N, M)``
-    (by (-alpha, deadline), stable) and the robots near each (CSR ``start`` ``(N + 1,)`` and
-    ``near``: the grid's neighbours within the sensing range plus the largest radius, in
-    ascending order, :func:`.grid.neighbours`)."""
-    n, n_tasks, n_obs = c.radius.shape[0], c.deadline.shape[0], c.obstacle_radius.shape[0]
-    t, alpha = s.t[e], s.alpha[e]
-    pending = np.empty(n_tasks, dtype=np.bool_)
-    for m in range(n_tasks):
-        pending[m] = not (s.satisfied[e, m] or s.missed[e, m])
-    p = np.empty((n, 2))
-    h_task, unit = np.empty((n_tasks, n)), np.empty((n_tasks, n, 2))
-    _control_points(s.x[e], s.heading[e], c.lookahead, c.any_unicycle, p)
-    _deadline(c.task_center, c.task_radius, c.deadline, c.lookahead, c.speed, t, p, h_task, unit)
-    obs = np.empty((n_obs, 2))
-    for k in range(n_obs):
-        obs[k, 0] = c.obstacle_center[k, 0] + c.obstacle_velocity[k, 0] * t
-        obs[k, 1] = c.obstacle_center[k, 1] + c.obstacle_velocity[k, 1] * t
-    key, order = np.empty(n_tasks), np.empty(n_tasks, dtype=np.int64)
-    rank = np.empty((n, n_tasks), dtype=np.int64)
-    for i in range(n):
-        for m in range(n_tasks):
-            key[m] = -alpha[m, i] + c.deadline_key[m]
-        _ranks(key, order, rank[i])
-    start, near = neighbours(s.x[e], c.sense + np.max(c.radius))
-    return pending, p, h_task, unit, obs, rank, start, near
-
-
-@kernel(error_model="numpy", inline="always")
-def robot_rows(
-    c: Consts,
-    s: State,
-    e: int,
-    i: int,
-    pending: BoolArray,
-    p: FloatArray,
-    h_task: FloatArray,
-    unit: FloatArray,
-    obs: FloatArray,
-    rank: IntArray,
-    start: IntArray,
-    near: IntArray,
-    G: FloatArray,
-    b: FloatArray,
-    kind: IntArray,
-    level: IntArray,
-    index: IntArray,
-    weight: FloatArray,
-) -> int:
-    """Write robot ``i``'s rows G u <= b (eq. 17) of copy ``e``; return how many.
-
-    In this order (docs/model.md §4, §9): sensed obstacles, sensed robots,
-    connectivity, the unicycle input polygon, pending deadlines with alpha > 0. A failed robot
-    has none (§9.1). The context comes from :func:`_context`. Inlined into its caller: a call
-    taking the named tuples would pay their reference counts for every robot.
-    """
-    if s.failed[e, i]:
-        return 0
-    n_tasks, n_obs = c.deadline.shape[0], c.obstacle_radius.shape[0]
-    x, heading, alpha, failed = s.x[e], s.heading[e], s.alpha[e], s.failed[e]
-    code, gain, sense = c.class_k, c.gain, c.sense
-    count = 0
-    rad_i, reach_i = c.radius[i], c.radius[i] + c.lookahead[i]
-    for k in range(n_obs):  # sensed from the centre; h = |p - o|^2 - (rho + l + r_k)^2
-        cx, cy = x[i, 0] - obs[k, 0], x[i, 1] - obs[k, 1]
-        gap = np.sqrt(cx * cx + cy * cy) - (rad_i + c.obstacle_radius[k])
-        if not gap + rad_i <= sense:
-            continue
-        dx, dy = p[i, 0] - obs[k, 0], p[i, 1] - obs[k, 1]
-        gx, gy = 2.0 * dx, 2.0 * dy
-        reach = reach_i + c.obstacle_radius[k]
-        h = dx * dx + dy * dy - reach * reach
-        h_t = -(gx * c.obstacle_velocity[k, 0] + gy * c.obstacle_velocity[k, 1])
-        G[count, 0], G[count, 1] = -gx, -gy
-        b[count], weight[count] = _kappa(code, gain, h) + h_t, 1.0
-        kind[count], index[count], level[count] = _OBSTACLE, k, _LEVEL_OBSTACLE
-        count += 1
-    for q in range(start[i], start[i + 1]):  # kappa(h) / 2, in full against a failed robot
-        j = near[q]  # (§9.1); the robots beyond the sensing range have no row
-        cx, cy = x[i, 0] - x[j, 0], x[i, 1] - x[j, 1]
-        gap = np.sqrt(cx * cx + cy * cy) - (rad_i + c.radius[j])
-        if not gap + rad_i <= sense:
-            continue
-        dx, dy = p[i, 0] - p[j, 0], p[i, 1] - p[j, 1]
-        reach = reach_i + (c.radius[j] + c.lookahead[j])
-        h = dx * dx + dy * dy - reach * reach
-        G[count, 0], G[count, 1] = -(2.0 * dx), -(2.0 * dy)
-        share = 1.0 if failed[j] else 0.5
-        b[count], weight[count] = _kappa(code, gain, h) * share, 1.0
-        kind[count], index[count], level[count] = _ROBOT, j, _LEVEL_ROBOT
-        count += 1
-    if c.has_conn:  # h_0 = (r_0 - l)^2 - |p - x_0|^2
-        dx, dy = p[i, 0] - c.conn_center[0], p[i, 1] - c.conn_center[1]
-        r0 = c.conn_radius - c.lookahead[i]
-        G[count, 0], G[count, 1] = -(-2.0 * dx), -(-2.0 * dy)
-        b[count] = _kappa(code, gain, r0 * r0 - (dx * dx + dy * dy))
-        weight[count] = 1.0
-        kind[count], index[count], level[count] = _CONNECTIVITY, 0, _LEVEL_CONNECTIVITY
-        count += 1
-    if c.unicycle[i]:  # core/unicycle.py: input_rows, body normals turned by theta
-        cos, sin = math.cos(heading[i]), math.sin(heading[i])
-        half = c.turn_half[i]
-        for r in range(6):
-            bx = (1.0, 1.0, -1.0, -1.0, 0.0, 0.0)[r]
-            by = (half, -half, half, -half, 1.0, -1.0)[r]
-            G[count, 0], G[count, 1] = cos * bx - sin * by, sin * bx + cos * by
-            b[count] = c.v_max[i] if r < 4 else c.turn_ymax[i]
-            weight[count] = 1.0
-            kind[count], index[count], level[count] = _INPUT, r, _LEVEL_INPUT
-            count += 1
-    for m in range(n_tasks):  # (alpha / v) n^T u <= kappa(alpha (h - eps - dt)) - alpha
-        a = alpha[m, i]
-        if not (pending[m] and a > 0.0):
-            continue
-        G[count, 0] = a * unit[m, i, 0] / c.speed[i]
-        G[count, 1] = a * unit[m, i, 1] / c.speed[i]
-        b[count] = _kappa(code, gain, a * (h_task[m, i] - c.margin - c.dt)) - a
-        weight[count] = 1.0 / a
-        kind[count], index[count] = _DEADLINE, m
-        level[count] = _LEVEL_DEADLINE + rank[i, m]
-        count += 1
-    return count
-
-
-@kernel(error_model="numpy")
 def filter_copy(
     c: Consts, s: State, e: int, out: Step, rows: Rows, reference: bool, solver: int
 ) -> None:
@@ -348,7 +152,7 @@ def filter_copy(
     zeroed for failed robots); else reads the caller's ``out.u_ref[e]``. A failed robot's
     reference counts as zero (docs/model.md §9.1). Then per ``solver``:
 
-    - ``SOLVE``: every robot's rows (:func:`robot_rows`) solved exactly; writes
+    - ``SOLVE``: every robot's rows (:func:`.barriers.robot_rows`) solved exactly; writes
       ``out.u_filter[e]`` (exactly zero for failed robots; NaN where the input is not finite),
       ``out.status[e]``, ``out.slack[e]`` (the largest row slack), ``out.relaxed[e]`` (relaxed
       row kinds) and ``out.deadline_relaxed[e]`` (tasks whose deadline row was relaxed);
@@ -360,7 +164,7 @@ def filter_copy(
     there; its row width R bounds every robot's row count either way.
     """
     n = c.radius.shape[0]
-    pending, p, h_task, unit, obs, rank, start, near = _context(c, s, e)
+    ctx = context(c, s, e)
     if reference:
         alpha = s.alpha[e]
         _reference(
@@ -370,8 +174,8 @@ def filter_copy(
             c.p1,
             c.p2,
             alpha,
-            pending,
-            unit,
+            ctx.pending,
+            ctx.unit,
             out.action[e],
             out.u_ref[e],
         )
@@ -399,26 +203,7 @@ def filter_copy(
             out.u_filter[e, i, 1] = uy * scale if finite else np.nan
             out.status[e, i], out.slack[e, i] = _OFF if finite else _INVALID, 0.0
             continue
-        count = robot_rows(
-            c,
-            s,
-            e,
-            i,
-            pending,
-            p,
-            h_task,
-            unit,
-            obs,
-            rank,
-            start,
-            near,
-            G,
-            b,
-            kind,
-            level,
-            index,
-            weight,
-        )
+        count = robot_rows(c, s, e, i, ctx, G, b, kind, level, index, weight)
         if solver == SOLVE:
             cands = candidates(count, cands)
             u0, u1, status = solve_robot(

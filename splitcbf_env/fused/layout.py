@@ -13,8 +13,9 @@ from typing import NamedTuple
 
 import numpy as np
 
+from ..config import DYNAMICS
 from ..core.classk import CLASS_K
-from ..core.observations import ObservationConfig, ObservationLayout, world_frame
+from ..core.observations import FIELDS, ObservationConfig, ObservationLayout, world_frame
 from ..core.rewards import RewardConfig
 from ..core.search import cell_centers
 from ..core.unicycle import turn_bound
@@ -63,8 +64,7 @@ class Consts(NamedTuple):
     disc: np.ndarray  # (N,) the filter's speed-disc radius
     lookahead: np.ndarray  # (N,) l (0 for single integrators)
     omega_max: np.ndarray  # (N,)
-    unicycle: np.ndarray  # (N,) bool
-    any_unicycle: bool
+    model: np.ndarray  # (N,) int64 robot-model codes (fused/models: MODELS, config.DYNAMICS)
     task_center: np.ndarray  # (M, 2)
     task_radius: np.ndarray  # (M,)
     deadline: np.ndarray  # (M,)
@@ -96,6 +96,7 @@ class Consts(NamedTuple):
     obstacles: int
     targets_slots: int
     obs_dim: int
+    obs_start: np.ndarray  # (len(FIELDS),) int64: each group's first column (ObservationLayout)
     frame_center: np.ndarray  # (2,) world_frame's c0
     frame_scale: float  # world_frame's L
     r_target: float  # reward weights
@@ -172,6 +173,7 @@ def pack(
     conn, comm = s.connectivity, s.communication
     centre, scale = world_frame(world)
     deadline_max = float(np.max(world.deadline)) if world.n_tasks else 1.0
+    layout = ObservationLayout.of(world, observation)
     turn_half, turn_ymax = turn_bound(world.v_max, world.omega_max, world.lookahead, world.dt)
     return Consts(
         radius=world.radius,
@@ -180,8 +182,7 @@ def pack(
         disc=world.disc,
         lookahead=world.lookahead,
         omega_max=world.omega_max,
-        unicycle=world.unicycle,
-        any_unicycle=bool(np.any(world.unicycle)),
+        model=np.array([DYNAMICS.index(r.dynamics) for r in s.robots], dtype=np.int64),
         task_center=world.task_center,
         task_radius=world.task_radius,
         deadline=world.deadline,
@@ -212,7 +213,8 @@ def pack(
         teammates=observation.teammates,
         obstacles=observation.obstacles,
         targets_slots=observation.targets,
-        obs_dim=ObservationLayout.of(world, observation).size,
+        obs_dim=layout.size,
+        obs_start=np.array([layout.slices[g].start for g in FIELDS], dtype=np.int64),
         frame_center=np.asarray(centre, dtype=np.float64),
         frame_scale=float(scale),
         r_target=float(reward.target),

@@ -23,7 +23,7 @@ from ..core.compiled import kernel
 from ..types import BoolArray, FloatArray
 from .advance import _links
 from .layout import Consts, State, Step
-from .observe import _DIST, _nearest, coverage_copy, observe_copy
+from .observe import _DIST, _UNCOVERED, _W_UNCOVERED, _nearest, coverage_copy, observe_copy
 
 __all__ = ["mark_copy", "mark_start", "memory_observe_copy", "observe_all"]
 
@@ -88,7 +88,7 @@ def memory_observe_copy(c: Consts, s: State, e: int, out: Step) -> None:
             rows[q, 1] = (cells[q, 1] - x[i, 1]) / scale
             d2 = rows[q, 0] * rows[q, 0] + rows[q, 1] * rows[q, 1]
             rows[q, _DIST] = np.inf if covered[i, q] else d2
-        _nearest(rows, g, 2, slots, obs, i, c.obs_dim - 3 * slots, best)
+        _nearest(rows, g, _W_UNCOVERED - 1, slots, obs, i, c.obs_start[_UNCOVERED], best)
 
 
 @kernel(error_model="numpy")

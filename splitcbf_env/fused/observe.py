@@ -30,6 +30,7 @@ import math
 import numpy as np
 
 from ..core.compiled import kernel
+from ..core.observations import FIELDS
 from ..types import FloatArray, IntArray
 from .grid import DENSE_MAX, Grid, build, ring
 from .layout import Consts, State, Step
@@ -91,16 +92,17 @@ def _own(
     centre: FloatArray,
     scale: float,
     left: float,
+    start: IntArray,
     obs: np.ndarray,
-) -> int:
-    """Columns 0:5 of every robot: (x - c0) / L, u / v_max and the time left; the next column."""
+) -> None:
+    """The groups position ((x - c0) / L), velocity (u / v_max) and time left of every robot,
+    each from its ``start`` column."""
     for i in range(x.shape[0]):
-        col = _put(obs, i, 0, (x[i, 0] - centre[0]) / scale)
-        col = _put(obs, i, col, (x[i, 1] - centre[1]) / scale)
-        col = _put(obs, i, col, u[i, 0] / v_max[i])
-        col = _put(obs, i, col, u[i, 1] / v_max[i])
-        col = _put(obs, i, col, left)
-    return 5
+        col = _put(obs, i, start[_POSITION], (x[i, 0] - centre[0]) / scale)
+        _put(obs, i, col, (x[i, 1] - centre[1]) / scale)
+        col = _put(obs, i, start[_VELOCITY], u[i, 0] / v_max[i])
+        _put(obs, i, col, u[i, 1] / v_max[i])
+        _put(obs, i, start[_TIME_LEFT], left)
 
 
 @kernel(inline="always", error_model="numpy")
@@ -115,8 +117,8 @@ def _tasks(
     scale: float,
     obs: np.ndarray,
     start: int,
-) -> int:
-    """Per task (c_m - x) / L, h / t_m, alpha, satisfied, warning; the next column."""
+) -> None:
+    """Per task (c_m - x) / L, h / t_m, alpha, satisfied, warning, from column ``start``."""
     m_tasks = deadline.shape[0]
     for i in range(x.shape[0]):
         col = start
@@ -127,10 +129,19 @@ def _tasks(
             col = _put(obs, i, col, alpha[m, i])
             col = _put(obs, i, col, 1.0 if satisfied[m] else 0.0)
             col = _put(obs, i, col, 1.0 if warning[m] else 0.0)
-    return start + 6 * m_tasks
 
 
 _DIST = 3  # the column of the distance in the scratch rows of the slot entries
+
+_GROUPS = tuple(FIELDS)
+_POSITION, _VELOCITY, _TIME_LEFT = (_GROUPS.index(g) for g in ("position", "velocity", "time_left"))
+_TASKS, _TEAMMATES = _GROUPS.index("tasks"), _GROUPS.index("teammates")
+_OBSTACLES, _TARGETS = _GROUPS.index("obstacles"), _GROUPS.index("targets")
+_UNCOVERED = _GROUPS.index("uncovered")
+_W_TEAMMATES, _W_OBSTACLES = len(FIELDS["teammates"]), len(FIELDS["obstacles"])
+_W_TARGETS, _W_UNCOVERED = len(FIELDS["targets"]), len(FIELDS["uncovered"])
+"""Group indices into ``Consts.obs_start`` and slot widths (features + present flag), from
+:data:`~splitcbf_env.core.observations.FIELDS`."""
 
 
 @kernel(inline="always", error_model="numpy")
@@ -143,12 +154,13 @@ def _nearest(
     i: int,
     start: int,
     best: FloatArray,
-) -> int:
-    """Robot i's ``slots`` nearest entries: ``width`` features each and a present flag, padded.
+) -> None:
+    """Robot i's ``slots`` nearest entries from column ``start``: ``width`` features each and a
+    present flag, padded.
 
     ``rows[:entries]`` hold each entry's features and, in column ``_DIST``, its distance (inf
     where the entry is not observable); ``best`` is scratch for ``slots`` (distance, index)
-    pairs. Returns the next column.
+    pairs.
     """
     count = 0
     if slots > 0:
@@ -162,7 +174,6 @@ def _nearest(
             col = _put(obs, i, col, rows[j, f])
         col = _put(obs, i, col, 1.0)
     _pad(obs, i, col, count, slots, width + 1)
-    return start + (width + 1) * slots
 
 
 @kernel(error_model="numpy")
@@ -213,9 +224,9 @@ def _teammates(
     start: int,
     best: FloatArray,
     cand: IntArray,
-) -> int:
-    """Robot i's ``k`` teammate slots: (x_j - x_i) / L and a present flag each, padded; the
-    next column."""
+) -> None:
+    """Robot i's ``k`` teammate slots from column ``start``: (x_j - x_i) / L and a present flag
+    each, padded."""
     count = _mates(g, x, i, scale, k, best, cand) if k > 0 else 0
     col = start
     for q in range(count):
@@ -223,8 +234,7 @@ def _teammates(
         col = _put(obs, i, col, (x[j, 0] - x[i, 0]) / scale)
         col = _put(obs, i, col, (x[j, 1] - x[i, 1]) / scale)
         col = _put(obs, i, col, 1.0)
-    _pad(obs, i, col, count, k, 3)
-    return start + 3 * k
+    _pad(obs, i, col, count, k, _W_TEAMMATES)
 
 
 @kernel(inline="always", error_model="numpy")
@@ -285,21 +295,22 @@ def _observe(
     scale, sense = c.frame_scale, c.sense
     centre, velocity, radius = c.obstacle_center, c.obstacle_velocity, c.obstacle_radius
     k_mates, k_obstacles, k_targets = c.teammates, c.obstacles, c.targets_slots
-    col = _own(x, u, c.v_max, c.frame_center, scale, (c.horizon - t) / c.horizon, obs)
-    start = _tasks(x, c.task_center, c.deadline, h, alpha, satisfied, warning, scale, obs, col)
+    start = c.obs_start
+    _own(x, u, c.v_max, c.frame_center, scale, (c.horizon - t) / c.horizon, start, obs)
+    _tasks(x, c.task_center, c.deadline, h, alpha, satisfied, warning, scale, obs, start[_TASKS])
     n, k, p = x.shape[0], radius.shape[0], targets.shape[0]
     rows = np.empty((max(k, p), 4))  # one kind's entries at a time
     best = np.empty((max(k_mates, k_obstacles, k_targets), 2))  # the nearest so far
     grid, cand = build(x, sense + np.max(c.radius)), np.empty(n, dtype=np.int64)
     for i in range(n):
         x0, x1 = x[i, 0], x[i, 1]
-        col = _teammates(x, grid, i, scale, k_mates, obs, start, best, cand)
+        _teammates(x, grid, i, scale, k_mates, obs, start[_TEAMMATES], best, cand)
         if k_obstacles:
             _obstacle_rows(centre, velocity, radius, t, x0, x1, scale, sense, rows)
-        col = _nearest(rows, k, 3, k_obstacles, obs, i, col, best)
+        _nearest(rows, k, _W_OBSTACLES - 1, k_obstacles, obs, i, start[_OBSTACLES], best)
         if k_targets:
             _target_rows(targets, detected, x0, x1, scale, sense, rows)
-        _nearest(rows, p, 2, k_targets, obs, i, col, best)
+        _nearest(rows, p, _W_TARGETS - 1, k_targets, obs, i, start[_TARGETS], best)
 
 
 @kernel(error_model="numpy")

@@ -1,0 +1,37 @@
+"""The single integrator x' = u, |u| <= v_max (paper eq. 1; docs/model.md §1): a model entry."""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from ...types import FloatArray
+from ..layout import Consts
+
+
+class SingleIntegrator(NamedTuple):
+    """Filtered at its centre, moved by x[k+1] = x[k] + dt u; no input rows (the speed disc
+    bounds u)."""
+
+    NAME = "single_integrator"  # its name in scenario files (config.DYNAMICS)
+    code: int = 0  # its index in the model table (config.DYNAMICS)
+    inputs: int = 0  # input rows per robot
+
+    def control_point(
+        model, c: Consts, x: FloatArray, heading: FloatArray, i: int
+    ) -> tuple[float, float]:
+        """p = x."""
+        return x[i, 0], x[i, 1]
+
+    def move(
+        model, c: Consts, i: int, x0: float, x1: float, theta: float, ux: float, uy: float
+    ) -> tuple[float, float, float, float, float, float, float]:
+        """x + dt u; the heading kept; u applied as is; no model inputs (NaN)."""
+        return x0 + c.dt * ux, x1 + c.dt * uy, theta, ux, uy, np.nan, np.nan
+
+    def input_row(
+        model, c: Consts, heading: FloatArray, i: int, r: int
+    ) -> tuple[float, float, float]:
+        """None (``inputs`` is 0): never called."""
+        return 0.0, 0.0, 0.0

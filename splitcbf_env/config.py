@@ -20,6 +20,8 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from .core.classk import CLASS_K
 from .core.unicycle import point_speed
 
@@ -193,6 +195,66 @@ def _warn(message: str, category: type[ScenarioWarning]) -> None:
     while frame.f_back is not None and frame.f_code.co_filename in _INTERNAL:
         frame, level = frame.f_back, level + 1
     warnings.warn(message, category, stacklevel=level)
+
+
+_ROBOT_PAIR, _OBSTACLE = 0, 1  # what :func:`_first_overlap` found
+_CELLS = 1 << 20  # cells per axis at most in :func:`_first_overlap` (coarser for spread teams)
+_BLOCK = 1 << 20  # candidate pairs checked at once by :func:`_first_overlap`
+
+
+def _first_overlap(
+    centre: Sequence[tuple[float, float]],
+    reach: Sequence[float],
+    obstacles: Sequence[tuple[tuple[float, float], float]],
+) -> tuple[int, int, int] | None:
+    """The first start overlap of the discs (``centre[i]``, ``reach[i]``), as the pairwise loop
+    "for each robot i: robots j > i (``math.dist < reach_i + reach_j``), then obstacles k" finds
+    it: ``(i, _ROBOT_PAIR, j)``, ``(i, _OBSTACLE, k)`` or None.
+
+    The robots are sorted into square cells at least twice the largest reach wide, so only
+    pairs in neighbouring cells are candidates (about N work for a spread team); candidates
+    within a relative 1e-9 of touching are decided by ``math.dist`` itself.
+    """
+    x, r = np.asarray(centre, dtype=np.float64), np.asarray(reach, dtype=np.float64)
+    n = x.shape[0]
+    o_x = np.asarray([c for c, _ in obstacles], dtype=np.float64).reshape(-1, 2)
+    o_r = np.asarray([rad for _, rad in obstacles], dtype=np.float64)
+    low = x.min(axis=0)
+    cell = max(2.0 * float(r.max()), float(np.max(x.max(axis=0) - low)) / _CELLS)
+    cells = np.minimum(np.floor((x - low) / cell), _CELLS).astype(np.int64)
+    stride = _CELLS + 3  # a neighbour's key never wraps into another column
+    key = (cells[:, 0] + 1) * stride + cells[:, 1] + 1
+    order = np.argsort(key, kind="stable")
+    ordered = key[order]
+    shifts = [dx * stride + dy for dx in (-1, 0, 1) for dy in (-1, 0, 1)]
+    first = np.stack([np.searchsorted(ordered, key + d, "left") for d in shifts], axis=1)
+    count = np.stack([np.searchsorted(ordered, key + d, "right") for d in shifts], axis=1) - first
+    cost = np.cumsum(count.sum(axis=1) + o_r.shape[0])
+    lo = 0
+    while lo < n:
+        hi = max(lo + 1, int(np.searchsorted(cost, cost[lo] + _BLOCK)))
+        i = np.repeat(np.arange(lo, hi), count[lo:hi].sum(axis=1))
+        run = count[lo:hi].ravel()
+        offset = np.arange(run.sum()) - np.repeat(np.cumsum(run) - run, run)
+        j = order[np.repeat(first[lo:hi].ravel(), run) + offset]
+        i, j = i[j > i], j[j > i]
+        near = np.hypot(*(x[i] - x[j]).T) < (r[i] + r[j]) * (1.0 + 1e-9)
+        hits = [
+            (a, _ROBOT_PAIR, b)
+            for a, b in zip(i[near].tolist(), j[near].tolist(), strict=True)
+            if math.dist(centre[a], centre[b]) < reach[a] + reach[b]
+        ]
+        gap = np.hypot(*(x[lo:hi, None] - o_x[None]).transpose(2, 0, 1))
+        a_o, k_o = np.nonzero(gap < (r[lo:hi, None] + o_r[None]) * (1.0 + 1e-9))
+        hits += [
+            (a + lo, _OBSTACLE, k)
+            for a, k in zip(a_o.tolist(), k_o.tolist(), strict=True)
+            if math.dist(centre[a + lo], obstacles[k][0]) < reach[a + lo] + obstacles[k][1]
+        ]
+        if hits:
+            return min(hits)
+        lo = hi
+    return None
 
 
 @dataclass(frozen=True, slots=True)
@@ -563,6 +625,8 @@ class Scenario:
             first[failure.robot] = f
 
     def _check_geometry(self) -> None:
+        """Refuse overlapping starts, starts inside an obstacle and starts outside the
+        connectivity region; the first offender in (robot, robots then obstacles) order is named."""
         robots = self.robots
         views = [("", [r.position for r in robots], [r.radius for r in robots])]
         if any(r.is_unicycle for r in robots):
@@ -573,16 +637,17 @@ class Scenario:
                     [r.radius + r.look for r in robots],
                 )
             )
+        obstacles = [(o.center, o.radius) for o in self.obstacles]
         for where, centre, reach in views:
-            for i in range(len(robots)):
-                for j in range(i + 1, len(robots)):
-                    if math.dist(centre[i], centre[j]) < reach[i] + reach[j]:
-                        raise ScenarioError(
-                            f"robots[{i}] and robots[{j}] overlap at the start{where}"
-                        )
-                for k, obs in enumerate(self.obstacles):
-                    if math.dist(centre[i], obs.center) < reach[i] + obs.radius:
-                        raise ScenarioError(f"robots[{i}] starts inside obstacles[{k}]{where}")
+            found = _first_overlap(centre, reach, obstacles)
+            if found is not None and found[1] == _ROBOT_PAIR:
+                raise ScenarioError(
+                    f"robots[{found[0]}] and robots[{found[2]}] overlap at the start{where}"
+                )
+            if found is not None:
+                raise ScenarioError(
+                    f"robots[{found[0]}] starts inside obstacles[{found[2]}]{where}"
+                )
         conn = self.connectivity
         for i, a in enumerate(robots):
             if conn is not None and math.dist(a.position, conn.center) >= conn.radius:

@@ -22,6 +22,7 @@ from splitcbf_env.config import (
     ControllerConfig,
     Failure,
     FastObstacleWarning,
+    Obstacle,
     Range,
     Robot,
     Scenario,
@@ -515,3 +516,62 @@ def test_scenario_warnings_share_a_class_and_name_the_callers_line(tmp_path):
             make()
         assert [w.category for w in caught] == [UnreachableTaskWarning] * len(caught) and caught
         assert all(w.filename == __file__ for w in caught)
+
+
+def _first_overlap_pairwise(
+    robots: tuple[Robot, ...], obstacles: tuple[Obstacle, ...]
+) -> str | None:
+    """The start check's answer by the definition: robot i against every robot j > i, then
+    every obstacle, in order (bodies only: the teams below have no unicycles)."""
+    for i, a in enumerate(robots):
+        for j in range(i + 1, len(robots)):
+            if math.dist(a.position, robots[j].position) < a.radius + robots[j].radius:
+                return f"robots[{i}] and robots[{j}] overlap at the start"
+        for k, obs in enumerate(obstacles):
+            if math.dist(a.position, obs.center) < a.radius + obs.radius:
+                return f"robots[{i}] starts inside obstacles[{k}]"
+    return None
+
+
+def test_start_overlaps_of_large_teams_are_found_in_pairwise_order():
+    """The cell-sorted start check names the first overlap of the pairwise loop: random teams of
+    mixed sizes with touching, coincident and overlapping pairs, across many cells."""
+    rng = random.Random(3)
+    task = (Task((0.0, 0.0), 20.0, 1e5),)
+    checked = 0
+    for trial in range(300):
+        n, width = rng.randint(2, 60), rng.choice([30.0, 300.0, 3e4])
+        xy = [(rng.uniform(-width, width), rng.uniform(-width, width)) for _ in range(n)]
+        radii = [rng.choice([1e-6, 1.0, 5.0, rng.uniform(0.1, 40.0)]) for _ in range(n)]
+        if trial % 3 == 0:  # two robots exactly touching
+            xy[1] = (xy[0][0] + radii[0] + radii[1], xy[0][1])
+        if trial % 5 == 0:
+            xy[-1] = xy[rng.randrange(n - 1)]
+        obstacles = tuple(
+            Obstacle((rng.uniform(-width, width), rng.uniform(-width, width)), rng.uniform(1, 30))
+            for _ in range(rng.randint(0, 4))
+        )
+        robots = tuple(Robot(p, r, 10.0) for p, r in zip(xy, radii, strict=True))
+        got = None
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", ScenarioWarning)
+            try:
+                Scenario(name="t", robots=robots, tasks=task, obstacles=obstacles)
+            except ScenarioError as exc:
+                got = str(exc)
+        assert got == _first_overlap_pairwise(robots, obstacles), trial
+        checked += got is not None
+    assert 50 < checked < 300  # both answers occur
+
+
+def test_start_check_of_ten_thousand_robots_names_the_one_overlap():
+    """A ring of 10,000 robots with one overlapping pair far along it (found in about N work)."""
+    n, ring = 10_000, 10_000 * 30.0 / (2.0 * math.pi)
+    xy = [
+        (ring * math.cos(2 * math.pi * k / n), ring * math.sin(2 * math.pi * k / n))
+        for k in range(n)
+    ]
+    xy[9000] = (xy[8999][0] + 3.0, xy[8999][1])
+    robots = tuple(Robot(p, 5.0, 10.0) for p in xy)
+    with pytest.raises(ScenarioError, match=r"robots\[8999\] and robots\[9000\] overlap"):
+        Scenario(name="ring", robots=robots, tasks=(Task((0.0, 0.0), 20.0, 1e4),))

@@ -3,9 +3,9 @@
 Every pairwise loop of the step (robot-robot rows, contacts, links, teammate slots) only needs
 the pairs within some reach (docs/model.md §4, §9.2): :func:`build` sorts the robots of one copy
 into square cells at least that reach wide (cell keys row-major, the robots of a cell in index
-order), :func:`neighbours` lists every robot's neighbours within the reach (a relative margin of
-1e-9: a superset, the callers test their own conditions on it) in ascending index order, the
-order of the dense loops it replaces, and :func:`ring` walks the cells at a given Chebyshev
+order), :func:`neighbours` (:func:`within` of given cells) lists every robot's neighbours within the
+reach (a relative margin of 1e-9: a superset, the callers test their own conditions on it) in
+ascending index order, the order of the dense loops it replaces, and :func:`ring` walks the cells at a given Chebyshev
 distance for searches without a reach (the nearest teammates). Robots with a non-finite position
 are in no cell: no finite reach holds a pair with one of them.
 """
@@ -20,7 +20,7 @@ import numpy as np
 from ..core.compiled import kernel
 from ..types import FloatArray, IntArray
 
-__all__ = ["DENSE_MAX", "MARGIN", "Grid", "build", "neighbours", "ring"]
+__all__ = ["DENSE_MAX", "MARGIN", "Grid", "build", "neighbours", "ring", "within"]
 
 MARGIN = 1e-9
 """Relative widening of a reach: the pairs listed are a superset of those within it."""
@@ -124,13 +124,36 @@ def ring(g: Grid, i: int, r: int, buf: IntArray, count: int) -> int:
 
 
 @kernel()
+def _sort_small(a: IntArray, lo: int, hi: int) -> None:
+    """Sort ``a[lo:hi]`` ascending in place: by insertion for a few entries (a neighbour list;
+    numba's ``sort`` of a slice costs about 2 us), else by ``sort``."""
+    if hi - lo > 32:
+        a[lo:hi].sort()
+        return
+    for p in range(lo + 1, hi):
+        v, q = a[p], p - 1
+        while q >= lo and a[q] > v:
+            a[q + 1] = a[q]
+            q -= 1
+        a[q + 1] = v
+
+
+@kernel()
 def neighbours(x: FloatArray, reach: float) -> tuple[IntArray, IntArray]:
-    """Every robot's neighbours within a finite ``reach`` of positions ``x`` ``(N, 2)``, as CSR.
+    """Every robot's neighbours within a finite ``reach`` of positions ``x`` ``(N, 2)``, as CSR:
+    :func:`within` of :func:`build`'s cells."""
+    return within(build(x, reach), x, reach)
+
+
+@kernel()
+def within(g: Grid, x: FloatArray, reach: float) -> tuple[IntArray, IntArray]:
+    """Every robot's neighbours within a finite ``reach`` of positions ``x`` ``(N, 2)``, as CSR,
+    from cells ``g`` of ``x`` at least ``reach`` wide (:func:`build`).
 
     Returns ``start`` ``(N + 1,)`` and ``nbr``: robot i's neighbours are
     ``nbr[start[i]:start[i + 1]]``, in ascending order, every j != i with
     ``|x_i - x_j|^2 <= reach^2`` and possibly some up to a relative 1e-9 beyond. Small teams
-    (up to :data:`DENSE_MAX` robots) are compared pair by pair, without cells.
+    (up to :data:`DENSE_MAX` robots) are compared pair by pair, without the cells.
     """
     n = x.shape[0]
     reach2 = reach * reach * (1.0 + MARGIN)
@@ -147,7 +170,6 @@ def neighbours(x: FloatArray, reach: float) -> tuple[IntArray, IntArray]:
                     top += 1
             start[i + 1] = top
         return start, nbr[: start[n]]
-    g = build(x, reach)
     span = reach * (1.0 + MARGIN) / g.cell  # cells a pair within reach can be apart
     w = max(1, math.ceil(span)) if span < g.nx + g.ny else g.nx + g.ny
     nbr = np.empty(8 * n, dtype=np.int64)
@@ -170,6 +192,6 @@ def neighbours(x: FloatArray, reach: float) -> tuple[IntArray, IntArray]:
             if j != i and ex * ex + ey * ey <= reach2:
                 nbr[top] = j
                 top += 1
-        nbr[start[i] : top].sort()
+        _sort_small(nbr, start[i], top)
         start[i + 1] = top
     return start, nbr[: start[n]]

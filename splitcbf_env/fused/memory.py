@@ -29,34 +29,77 @@ __all__ = ["mark_copy", "mark_start", "memory_observe_copy", "observe_all"]
 
 
 @kernel(error_model="numpy")
+def _first_above(a: FloatArray, v: float) -> int:
+    """Index of the first entry of the ascending ``a`` that is >= ``v`` (binary search)."""
+    lo, hi = 0, a.shape[0]
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if a[mid] < v:
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo
+
+
+@kernel(error_model="numpy")
+def _mark(cells: FloatArray, nx: int, x0: float, x1: float, sense: float, grid: BoolArray) -> None:
+    """Set ``grid[q]`` for every cell whose centre lies within ``sense`` of (x0, x1).
+
+    ``cells`` are the grid's centres row by row (``nx`` per row, :func:`~splitcbf_env.core.
+    search.cell_centers`); only the rows and columns within reach (and one more each side) are
+    tested, each with the test of every cell: |c_q - x|^2 <= sense^2.
+    """
+    if not (np.isfinite(x0) and np.isfinite(x1)):
+        return  # no cell is within a finite distance
+    columns, rows = cells[:nx, 0], cells[::nx, 1]
+    c0 = max(_first_above(columns, x0 - sense) - 1, 0)
+    c1 = min(_first_above(columns, x0 + sense) + 1, nx)
+    r0 = max(_first_above(rows, x1 - sense) - 1, 0)
+    r1 = min(_first_above(rows, x1 + sense) + 1, rows.shape[0])
+    reach = sense * sense
+    for row in range(r0, r1):
+        for col in range(c0, c1):
+            q = row * nx + col
+            d0, d1 = cells[q, 0] - x0, cells[q, 1] - x1
+            if d0 * d0 + d1 * d1 <= reach:
+                grid[q] = True
+
+
+@kernel(error_model="numpy")
 def _share(c: Consts, x: FloatArray, seed: int, k: int, old: BoolArray, new: BoolArray) -> None:
     """``new[i]`` = robot i's grid ``old[i]`` plus its disc at ``x[i]``, merged with the same of
-    every robot it hears at step k (``new`` may be ``old``)."""
+    every robot it hears at step k (``new`` may be ``old``).
+
+    Row by row (each robot's grid is contiguous); a disc marks only the cells near it.
+    """
     cells = c.cell_center
     n, g = x.shape[0], cells.shape[0]
     if g == 0:
         return
-    reach = c.sense * c.sense
-    own = np.empty((n, g), np.bool_)
-    for i in range(n):
-        for q in range(g):
-            d0, d1 = cells[q, 0] - x[i, 0], cells[q, 1] - x[i, 1]
-            own[i, q] = old[i, q] or d0 * d0 + d1 * d1 <= reach
+    nx = 1
+    while nx < g and cells[nx, 1] == cells[0, 1]:
+        nx += 1
     if not c.has_comm:  # one team grid
-        for q in range(g):
-            hit = False
-            for i in range(n):
-                hit = hit or own[i, q]
-            for i in range(n):
-                new[i, q] = hit
+        hit = np.zeros(g, np.bool_)
+        for i in range(n):
+            for q in range(g):
+                hit[q] = hit[q] or old[i, q]
+        for i in range(n):
+            _mark(cells, nx, x[i, 0], x[i, 1], c.sense, hit)
+        for i in range(n):
+            new[i, :] = hit
         return
+    own = old.copy()
+    for i in range(n):
+        _mark(cells, nx, x[i, 0], x[i, 1], c.sense, own[i])
     start, nbr = _links(x, seed, k, c.comm_range, c.dropout)  # CSR, as the splitting update
     for i in range(n):
-        for q in range(g):
-            hit = own[i, q]
-            for p in range(start[i], start[i + 1]):
-                hit = hit or own[nbr[p], q]
-            new[i, q] = hit
+        row = new[i]
+        row[:] = own[i]
+        for p in range(start[i], start[i + 1]):
+            heard = own[nbr[p]]
+            for q in range(g):
+                row[q] = row[q] or heard[q]
 
 
 @kernel(error_model="numpy")

@@ -15,8 +15,9 @@ pairwise summation where numpy uses it, stable ordering of equal distances: lowe
 so observations and rewards agree bit for bit. The one libm difference is ``exp`` in the
 coverage kernel (last-bit differences from numpy's). Squares of Python floats (``r**2``, which
 CPython computes with ``pow``) are written ``r * r``; they agree wherever ``pow`` rounds
-correctly. The nearest teammates come from a search of the grid's cells around each robot
-(:mod:`.grid`, :func:`_mates`), so a team's slots cost about N, not N^2.
+correctly. The nearest teammates come from each robot's neighbours within the sensing range, or
+where they are too few, a search of the grid's cells around it (:mod:`.grid`, :func:`_mates`),
+so a team's slots cost about N, not N^2.
 
 Each public kernel only unpacks the named tuples and calls one worker with plain arrays: a call
 that passes the tuples on, where LLVM does not inline it, pays a reference count for each of
@@ -31,7 +32,7 @@ import numpy as np
 
 from ..core.compiled import kernel
 from ..types import FloatArray, IntArray
-from .grid import DENSE_MAX, Grid, build, ring
+from .grid import DENSE_MAX, Grid, build, ring, within
 from .layout import Consts, State, Step
 from .sums import pairwise_sum
 
@@ -167,19 +168,42 @@ def _nearest(
 
 @kernel(error_model="numpy")
 def _mates(
-    g: Grid, x: FloatArray, i: int, scale: float, k: int, best: FloatArray, cand: IntArray
+    g: Grid,
+    near: tuple[IntArray, IntArray, float],
+    x: FloatArray,
+    i: int,
+    scale: float,
+    k: int,
+    best: FloatArray,
+    cand: IntArray,
 ) -> int:
     """Robot i's ``k`` (>= 1) nearest teammates at any distance, into ``best``; their count.
 
-    Distances are squared and over L, ties to the lower index (the dense argsort's order). The
-    grid's rings around robot i are searched until no robot not yet seen can be nearer than
-    the k-th (exact), or, past about N cells or in a team of at most
-    :data:`~splitcbf_env.fused.grid.DENSE_MAX`, every robot is compared.
+    Distances are squared and over L, ties to the lower index (the dense argsort's order).
+    Robot i's neighbours within the reach of ``near`` (:func:`.grid.within`: CSR ``start``,
+    ``nbr`` and the reach) settle it when the k-th of them lies inside the reach by a relative
+    1e-6 (every robot not listed is farther). Otherwise the grid's rings around robot i are
+    searched until no robot not yet seen can be nearer than the k-th (exact), or, past about
+    N cells or in a team of at most :data:`~splitcbf_env.fused.grid.DENSE_MAX`, every robot
+    is compared.
     """
     n = x.shape[0]
     x0, x1 = x[i, 0], x[i, 1]
     if not (math.isfinite(x0) and math.isfinite(x1)):
         return 0  # no teammate is at a finite distance
+    start, nbr, reach = near
+    count = 0
+    for q in range(start[i], start[i + 1]):
+        j = nbr[q]
+        dx, dy = (x[j, 0] - x0) / scale, (x[j, 1] - x1) / scale
+        d = dx * dx + dy * dy
+        if math.isfinite(d):
+            count = _keep(best, k, count, d, j)
+    if count == k:
+        j = int(best[k - 1, 1])
+        ex, ey = x[j, 0] - x0, x[j, 1] - x1
+        if ex * ex + ey * ey < reach * reach * (1.0 - 1e-6):
+            return count
     r, count = 0, 0
     while n > DENSE_MAX and (2 * r + 1) * (2 * r + 1) <= 4 * n:
         found = ring(g, i, r, cand, 0)
@@ -206,6 +230,7 @@ def _mates(
 def _teammates(
     x: FloatArray,
     g: Grid,
+    near: tuple[IntArray, IntArray, float],
     i: int,
     scale: float,
     k: int,
@@ -216,7 +241,7 @@ def _teammates(
 ) -> int:
     """Robot i's ``k`` teammate slots: (x_j - x_i) / L and a present flag each, padded; the
     next column."""
-    count = _mates(g, x, i, scale, k, best, cand) if k > 0 else 0
+    count = _mates(g, near, x, i, scale, k, best, cand) if k > 0 else 0
     col = start
     for q in range(count):
         j = int(best[q, 1])
@@ -290,10 +315,13 @@ def _observe(
     n, k, p = x.shape[0], radius.shape[0], targets.shape[0]
     rows = np.empty((max(k, p), 4))  # one kind's entries at a time
     best = np.empty((max(k_mates, k_obstacles, k_targets), 2))  # the nearest so far
-    grid, cand = build(x, sense + np.max(c.radius)), np.empty(n, dtype=np.int64)
+    reach = sense + np.max(c.radius)
+    grid, cand = build(x, reach), np.empty(n, dtype=np.int64)
+    first, nbr = within(grid, x, reach)
+    near = (first, nbr, reach)
     for i in range(n):
         x0, x1 = x[i, 0], x[i, 1]
-        col = _teammates(x, grid, i, scale, k_mates, obs, start, best, cand)
+        col = _teammates(x, grid, near, i, scale, k_mates, obs, start, best, cand)
         if k_obstacles:
             _obstacle_rows(centre, velocity, radius, t, x0, x1, scale, sense, rows)
         col = _nearest(rows, k, 3, k_obstacles, obs, i, col, best)

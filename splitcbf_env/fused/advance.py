@@ -23,11 +23,11 @@ from ..core.communication import MUL2 as _MUL2
 from ..core.compiled import kernel
 from ..core.splitting import SHARE_TOL
 from ..types import BoolArray, FloatArray, IntArray
-from .grid import DENSE_MAX, build, neighbours, ring
+from .grid import DENSE_MAX, Near, build, neighbourhood, neighbours, ring
 from .layout import Consts, State, Step
 from .sums import np_sum
 
-__all__ = ["advance_at", "advance_copy", "move_copy", "update_copy"]
+__all__ = ["advance_at", "advance_copy", "contact_reach", "move_copy", "update_copy"]
 
 _EPS = float(np.finfo(np.float64).eps)  # np.sinc's stand-in for 0
 
@@ -149,8 +149,17 @@ def _robot_clearance(
 
 
 @kernel(error_model="numpy")
-def _events(c: Consts, s: State, e: int, t: float, out: Step, new: State) -> None:
+def contact_reach(c: Consts) -> float:
+    """The sensing range plus twice the largest radius: every contact (|x_i - x_j| < r_i + r_j
+    <= 2 rmax) and every sensed robot is within it."""
+    return c.sense + 2.0 * np.max(c.radius)
+
+
+@kernel(error_model="numpy")
+def _events(c: Consts, s: State, e: int, t: float, out: Step, new: State, near: Near) -> None:
     """The outcome rules at the new centres and time t (docs/model.md §8, §9.1, §9.3).
+
+    ``near``: the new centres' neighbours within :func:`contact_reach`.
 
     Writes h (eq. 6 at the filtered points), failures, satisfied/missed tasks (ties to the lowest
     robot index; a failed robot never satisfies), the early warning, detections, and the events
@@ -221,8 +230,7 @@ def _events(c: Consts, s: State, e: int, t: float, out: Step, new: State) -> Non
     rmax, finite = np.max(radius), True
     for i in range(n):
         finite = finite and np.isfinite(x[i, 0]) and np.isfinite(x[i, 1])
-    cutoff = c.sense + 2.0 * rmax  # holds every contact: |x_i - x_j| < r_i + r_j <= 2 rmax
-    start, nbr = neighbours(x, cutoff)
+    cutoff, start, nbr = near.reach, near.start, near.nbr  # holds every contact
     gap_robot, gap_obstacle = np.inf, np.inf
     for i in range(n):  # contacts and clearances: one loop over the near pairs
         x0, x1 = x[i, 0], x[i, 1]
@@ -540,8 +548,9 @@ def _split_local(
 
 
 @kernel(error_model="numpy")
-def update_copy(c: Consts, s: State, e: int, t: float, dt: float, out: Step, new: State) -> None:
-    """Copy e's events and coefficient update (eq. 9-10) at the new centres and headings.
+def update_copy(c: Consts, s: State, e: int, t: float, dt: float, out: Step, new: State) -> Near:
+    """Copy e's events and coefficient update (eq. 9-10) at the new centres and headings; returns
+    the new centres' cells and neighbours within :func:`contact_reach` (for the observations).
 
     Reads the old state ``s`` and ``new.x[e]``, ``new.heading[e]`` (written by the caller); writes
     the other fields of ``new`` at e (k + 1, time ``t``) and the events of ``out`` at e:
@@ -549,7 +558,8 @@ def update_copy(c: Consts, s: State, e: int, t: float, dt: float, out: Step, new
     ``robot_collision``, ``obstacle_collision``, ``robot_clearance``, ``obstacle_clearance``,
     ``connectivity_lost`` and ``failed_now``. ``dt`` is eq. 10's Euler step.
     """
-    _events(c, s, e, t, out, new)
+    near = neighbourhood(new.x[e], contact_reach(c))
+    _events(c, s, e, t, out, new, near)
     alpha_old, held_old, h, failed = s.alpha[e], s.held[e], new.h[e], new.failed[e]
     satisfied, missed, alpha, held = new.satisfied[e], new.missed[e], new.alpha[e], new.held[e]
     if c.has_comm:
@@ -585,18 +595,20 @@ def update_copy(c: Consts, s: State, e: int, t: float, dt: float, out: Step, new
             alpha,
             held,
         )
+    return near
 
 
 @kernel(error_model="numpy")
-def advance_copy(c: Consts, s: State, e: int, out: Step, new: State) -> None:
+def advance_copy(c: Consts, s: State, e: int, out: Step, new: State) -> Near:
     """Copy e's motion, events and coefficient update: :func:`move_copy`, :func:`update_copy`.
 
     Reads the old state ``s`` and the filter's velocities ``out.u_filter[e]``; writes every field
     of ``new`` at e, ``out.u``, ``u_unicycle`` and the events of :func:`update_copy` at e. The
-    time is t = (k + 1) dt, eq. 10's step the scenario's dt.
+    time is t = (k + 1) dt, eq. 10's step the scenario's dt. Returns :func:`update_copy`'s
+    neighbourhood of the new centres.
     """
     move_copy(c, s, e, out, new)
-    update_copy(c, s, e, (s.k[e] + 1) * c.dt, c.dt, out, new)
+    return update_copy(c, s, e, (s.k[e] + 1) * c.dt, c.dt, out, new)
 
 
 @kernel(error_model="numpy")

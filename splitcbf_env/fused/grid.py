@@ -20,7 +20,17 @@ import numpy as np
 from ..core.compiled import kernel
 from ..types import FloatArray, IntArray
 
-__all__ = ["DENSE_MAX", "MARGIN", "Grid", "build", "neighbours", "ring", "within"]
+__all__ = [
+    "DENSE_MAX",
+    "MARGIN",
+    "Grid",
+    "Near",
+    "build",
+    "neighbourhood",
+    "neighbours",
+    "ring",
+    "within",
+]
 
 MARGIN = 1e-9
 """Relative widening of a reach: the pairs listed are a superset of those within it."""
@@ -41,6 +51,16 @@ class Grid(NamedTuple):
     nx: int
     ny: int
     cell: float
+
+
+class Near(NamedTuple):
+    """One copy's cells and neighbour lists within a reach (:func:`neighbourhood`), built once
+    and read by several kernels of a step."""
+
+    grid: Grid
+    start: IntArray  # (N + 1,) CSR offsets of :func:`within`
+    nbr: IntArray
+    reach: float
 
 
 @kernel()
@@ -136,6 +156,15 @@ def _sort_small(a: IntArray, lo: int, hi: int) -> None:
             a[q + 1] = a[q]
             q -= 1
         a[q + 1] = v
+
+
+@kernel()
+def neighbourhood(x: FloatArray, reach: float) -> Near:
+    """The cells of positions ``x`` ``(N, 2)`` for ``reach`` and every robot's neighbours within
+    it (:func:`build`, :func:`within`)."""
+    g = build(x, reach)
+    start, nbr = within(g, x, reach)
+    return Near(g, start, nbr, reach)
 
 
 @kernel()

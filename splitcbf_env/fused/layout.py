@@ -35,6 +35,9 @@ __all__ = [
 ]
 
 
+_INVALID = int(FilterStatus.INVALID_INPUT)  # compared as a plain int: an enum member costs more
+
+
 class FilterInputError(ValueError):
     """The filter received non-finite data; the message names the robots and their state."""
 
@@ -45,7 +48,7 @@ def check_input(status: IntArray, u_ref: np.ndarray, state: WorldState) -> None:
     ``status`` is ``(B, N)`` or flat; ``u_ref`` the references the filter saw ``(B, N, 2)``.
     """
     n = state.x.shape[1]
-    bad = np.flatnonzero(status == FilterStatus.INVALID_INPUT)
+    bad = np.flatnonzero(status == _INVALID)
     if bad.size:
         env, robot = divmod(int(bad[0]), n)
         raise FilterInputError(

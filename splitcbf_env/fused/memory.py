@@ -21,7 +21,8 @@ import numpy as np
 
 from ..core.compiled import kernel
 from ..types import BoolArray, FloatArray
-from .advance import _links
+from .advance import _links, contact_reach
+from .grid import neighbourhood
 from .layout import Consts, State, Step
 from .observe import _DIST, _nearest, coverage_copy, observe_copy
 
@@ -139,6 +140,6 @@ def observe_all(c: Consts, s: State, out: Step) -> None:
     """``out.obs`` and ``out.coverage_grad`` of every copy at ``s`` with ``out.u`` as the last
     velocities (zero at a reset)."""
     for e in range(s.x.shape[0]):
-        observe_copy(c, s, e, out)
+        observe_copy(c, s, e, out, neighbourhood(s.x[e], contact_reach(c)))
         memory_observe_copy(c, s, e, out)
         coverage_copy(c, s, e, out)

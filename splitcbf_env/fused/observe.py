@@ -15,9 +15,9 @@ pairwise summation where numpy uses it, stable ordering of equal distances: lowe
 so observations and rewards agree bit for bit. The one libm difference is ``exp`` in the
 coverage kernel (last-bit differences from numpy's). Squares of Python floats (``r**2``, which
 CPython computes with ``pow``) are written ``r * r``; they agree wherever ``pow`` rounds
-correctly. The nearest teammates come from each robot's neighbours within the sensing range, or
-where they are too few, a search of the grid's cells around it (:mod:`.grid`, :func:`_mates`),
-so a team's slots cost about N, not N^2.
+correctly. The nearest teammates come from each robot's neighbours (the step's
+:class:`~splitcbf_env.fused.grid.Near`), or where they are too few, a search of the cells around
+it (:mod:`.grid`, :func:`_mates`), so a team's slots cost about N, not N^2.
 
 Each public kernel only unpacks the named tuples and calls one worker with plain arrays: a call
 that passes the tuples on, where LLVM does not inline it, pays a reference count for each of
@@ -32,7 +32,7 @@ import numpy as np
 
 from ..core.compiled import kernel
 from ..types import FloatArray, IntArray
-from .grid import DENSE_MAX, Grid, build, ring, within
+from .grid import DENSE_MAX, Near, ring
 from .layout import Consts, State, Step
 from .sums import pairwise_sum
 
@@ -168,8 +168,7 @@ def _nearest(
 
 @kernel(error_model="numpy")
 def _mates(
-    g: Grid,
-    near: tuple[IntArray, IntArray, float],
+    near: Near,
     x: FloatArray,
     i: int,
     scale: float,
@@ -180,9 +179,9 @@ def _mates(
     """Robot i's ``k`` (>= 1) nearest teammates at any distance, into ``best``; their count.
 
     Distances are squared and over L, ties to the lower index (the dense argsort's order).
-    Robot i's neighbours within the reach of ``near`` (:func:`.grid.within`: CSR ``start``,
-    ``nbr`` and the reach) settle it when the k-th of them lies inside the reach by a relative
-    1e-6 (every robot not listed is farther). Otherwise the grid's rings around robot i are
+    Robot i's neighbours within the reach of ``near`` (:func:`.grid.neighbourhood` of ``x``)
+    settle it when the k-th of them lies inside the reach by a relative 1e-6 (every robot not
+    listed is farther). Otherwise the rings of ``near``'s cells around robot i are
     searched until no robot not yet seen can be nearer than the k-th (exact), or, past about
     N cells or in a team of at most :data:`~splitcbf_env.fused.grid.DENSE_MAX`, every robot
     is compared.
@@ -191,7 +190,7 @@ def _mates(
     x0, x1 = x[i, 0], x[i, 1]
     if not (math.isfinite(x0) and math.isfinite(x1)):
         return 0  # no teammate is at a finite distance
-    start, nbr, reach = near
+    g, start, nbr, reach = near
     count = 0
     for q in range(start[i], start[i + 1]):
         j = nbr[q]
@@ -229,8 +228,7 @@ def _mates(
 @kernel(inline="always", error_model="numpy")
 def _teammates(
     x: FloatArray,
-    g: Grid,
-    near: tuple[IntArray, IntArray, float],
+    near: Near,
     i: int,
     scale: float,
     k: int,
@@ -241,7 +239,7 @@ def _teammates(
 ) -> int:
     """Robot i's ``k`` teammate slots: (x_j - x_i) / L and a present flag each, padded; the
     next column."""
-    count = _mates(g, near, x, i, scale, k, best, cand) if k > 0 else 0
+    count = _mates(near, x, i, scale, k, best, cand) if k > 0 else 0
     col = start
     for q in range(count):
         j = int(best[q, 1])
@@ -305,6 +303,7 @@ def _observe(
     detected: np.ndarray,
     targets: FloatArray,
     obs: np.ndarray,
+    near: Near,
 ) -> None:
     """:func:`observe_copy` on one copy's arrays (``c``'s fields read once, not per robot)."""
     scale, sense = c.frame_scale, c.sense
@@ -315,13 +314,10 @@ def _observe(
     n, k, p = x.shape[0], radius.shape[0], targets.shape[0]
     rows = np.empty((max(k, p), 4))  # one kind's entries at a time
     best = np.empty((max(k_mates, k_obstacles, k_targets), 2))  # the nearest so far
-    reach = sense + np.max(c.radius)
-    grid, cand = build(x, reach), np.empty(n, dtype=np.int64)
-    first, nbr = within(grid, x, reach)
-    near = (first, nbr, reach)
+    cand = np.empty(n, dtype=np.int64)
     for i in range(n):
         x0, x1 = x[i, 0], x[i, 1]
-        col = _teammates(x, grid, near, i, scale, k_mates, obs, start, best, cand)
+        col = _teammates(x, near, i, scale, k_mates, obs, start, best, cand)
         if k_obstacles:
             _obstacle_rows(centre, velocity, radius, t, x0, x1, scale, sense, rows)
         col = _nearest(rows, k, 3, k_obstacles, obs, i, col, best)
@@ -331,12 +327,13 @@ def _observe(
 
 
 @kernel(error_model="numpy")
-def observe_copy(c: Consts, s: State, e: int, out: Step) -> None:
+def observe_copy(c: Consts, s: State, e: int, out: Step, near: Near) -> None:
     """``out.obs[e]`` ``(N, D)`` float32 at state ``s`` with ``out.u[e]`` as the last velocities.
 
     The layout of :mod:`splitcbf_env.core.observations` (own state, tasks, teammate, obstacle
     and target slots, padding zeros), clipped to [-1, 1]; the caller zeroes ``out.u[e]`` at a
-    reset.
+    reset. ``near``: the robots' cells and neighbours at ``s.x[e]`` (:func:`.grid.neighbourhood`,
+    any reach).
     """
     _observe(
         c,
@@ -350,6 +347,7 @@ def observe_copy(c: Consts, s: State, e: int, out: Step) -> None:
         s.detected[e],
         s.targets[e],
         out.obs[e],
+        near,
     )
 
 

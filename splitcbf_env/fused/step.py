@@ -77,9 +77,9 @@ def _run(
     for e in range(start, stop):
         filter_copy(c, s, e, out, rows, reference, solver)
         if finish:
-            advance_copy(c, s, e, out, new)
+            near = advance_copy(c, s, e, out, new)  # the new centres' cells, built once
             mark_copy(c, s, e, new)
-            observe_copy(c, new, e, out)
+            observe_copy(c, new, e, out, near)
             memory_observe_copy(c, new, e, out)
             reward_copy(c, new, e, out)
             coverage_copy(c, new, e, out)

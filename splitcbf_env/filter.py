@@ -17,6 +17,7 @@ solved outside between two. The full filter result (every robot's rows,
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -73,7 +74,8 @@ class FilterOutput:
 
 
 def _real(name: str, value: object) -> FloatArray:
-    """``value`` as a float64 array, refusing what is not real numbers (bools, complex, text)."""
+    """``value`` as a new float64 array, refusing what is not real numbers (bools, complex,
+    text)."""
     arr = np.asarray(value)
     if arr.dtype.kind not in "iuf":
         got = repr(value) if arr.ndim == 0 else f"an array of dtype {arr.dtype}"
@@ -89,21 +91,25 @@ def _batched(name: str, value: object, n: int) -> tuple[FloatArray, bool]:
         arr = arr[None]
     if arr.ndim != 3 or arr.shape[1:] != (n, 2):
         raise UsageError(f"{name} must have shape ({n}, 2) or (B, {n}, 2), got {arr.shape}")
-    bad = ~np.all(np.isfinite(arr), axis=-1)
-    if np.any(bad):
-        env, robot = np.argwhere(bad)[0]
+    if not np.isfinite(arr).all():
+        env, robot = np.argwhere(~np.all(np.isfinite(arr), axis=-1))[0]
         raise UsageError(f"{name} of robot {robot} (batch {env}) is not finite: {arr[env, robot]}")
     return arr, single
 
 
 def _per_copy(name: str, value: object, batch: int) -> FloatArray:
-    """``value`` as ``(batch,)`` finite float64: one number for every copy or one per copy."""
+    """``value`` as ``(batch,)`` finite float64 (a new array): one number for every copy or one
+    per copy."""
+    if type(value) is float and math.isfinite(value):  # the common case, without numpy's checks
+        return np.full(batch, value)
     arr = _real(name, value)
     if arr.shape not in ((), (batch,)):
         raise UsageError(f"{name} must be a number or have shape ({batch},), got {arr.shape}")
-    if not np.all(np.isfinite(arr)):
+    if not np.isfinite(arr).all():
         raise UsageError(f"{name} must be finite, got {arr.tolist()}")
-    return np.broadcast_to(arr, (batch,)).copy()
+    out = np.empty(batch)
+    out[...] = arr
+    return out
 
 
 def _check_no_overlap(world: World, state: WorldState) -> None:
@@ -210,58 +216,41 @@ class SafetyFilter:
         times = _per_copy("t", t, x.shape[0])
         theta = state.heading if heading is None else self._heading(heading, x)
         step_dt = None if dt is None else _per_copy("dt", dt, x.shape[0])
-        if step_dt is not None and np.any(step_dt <= 0.0):
+        if step_dt is not None and any(d <= 0.0 for d in step_dt.tolist()):
             raise UsageError(f"dt must be > 0, got {step_dt.tolist()}")
-        elapsed = times - state.t
-        if np.any(elapsed < 0.0):
+        elapsed = (times - state.t).tolist()  # a few copies: Python floats beat numpy's calls
+        if any(e < 0.0 for e in elapsed):
             raise UsageError(f"time went backwards: t={times.tolist()} after {state.t.tolist()}")
         euler = None
-        if np.any(elapsed > 0.0):
+        if any(e > 0.0 for e in elapsed):
             if step_dt is None:
                 one = self.world.dt
-                euler = np.where(np.abs(elapsed - one) <= 1e-9 * one, one, elapsed)
+                euler = np.array([one if abs(e - one) <= 1e-9 * one else e for e in elapsed])
             else:
-                euler = np.where(elapsed > 0.0, step_dt, 0.0)
-        out = self._answer(state, x, theta, times, euler, u_nom)
-        self.state = out.state
-        if not single:
-            return out
-        return FilterOutput(
-            out.u[0],
-            out.u_unicycle[0],
-            out.status[0],
-            out.slack[0],
-            out.alpha[0],
-            out.h[0],
-            out.state,
-            out._full,
-        )
-
-    def _answer(
-        self,
-        state: WorldState,
-        x: FloatArray,
-        theta: FloatArray,
-        times: FloatArray,
-        euler: FloatArray | None,
-        u_nom: FloatArray,
-    ) -> FilterOutput:
-        """The call's answer at ``(x, theta, times)`` (advanced with Euler steps ``euler``, or
-        not at all if None): through the compiled kernels (:func:`.fused.user.filter_at`)."""
+                steps = step_dt.tolist()
+                euler = np.array(
+                    [d if e > 0.0 else 0.0 for e, d in zip(elapsed, steps, strict=True)]
+                )
         if self._compiled is None:
             self._compiled = _Compiled(self.world, self.backend)
         compiled = self._compiled
         new_state, out = compiled(state, x, theta, times, euler, u_nom)
         check_input(out.status, out.u_ref, new_state)
+        self.state = new_state
+        u_ref = out.u_ref  # the call's own copy of u_nominal, for the full result
+
+        def view(a: np.ndarray) -> np.ndarray:  # without the batch axis when the call had none
+            return a[0] if single else a
+
         return FilterOutput(
-            u=out.u_filter,
-            u_unicycle=out.u_unicycle,
-            status=out.status,
-            slack=out.slack,
-            alpha=new_state.alpha,
-            h=new_state.h,
+            u=view(out.u_filter),
+            u_unicycle=view(out.u_unicycle),
+            status=view(out.status),
+            slack=view(out.slack),
+            alpha=view(new_state.alpha),
+            h=view(new_state.h),
             state=new_state,
-            _full=_once(lambda: compiled.result(new_state, u_nom)),
+            _full=_once(lambda: compiled.result(new_state, u_ref)),
         )
 
 
@@ -298,7 +287,8 @@ class _Compiled:
         self.entry = Entry(filter_at)
         self.typed = filter_at
         self.mine: tuple[WorldState, State] | None = None
-        self.scratch: State | None = None
+        self.spare: tuple[State, Step] | None = None  # scratch kept across calls (see __call__)
+        self.last: tuple[object, ...] = ()  # the last kernel call's arguments (to time it alone)
         self.fused: FusedStep | None = None
 
     def result(self, state: WorldState, u_nom: FloatArray) -> FilterResult:
@@ -329,12 +319,24 @@ class _Compiled:
         u_nom: FloatArray,
     ) -> tuple[WorldState, Step]:
         """The state after the call (``state`` itself when no copy's time advanced) and the
-        kernel's outputs."""
+        kernel's outputs.
+
+        New arrays each call for the state and the outputs a caller keeps (``u_ref``,
+        ``u_filter``, ``u_unicycle``, ``status``, ``slack``); the motion's scratch state and the
+        other outputs (events, observation buffers: no call returns them) are reused.
+        """
         batch = x.shape[0]
-        new, out = allocate(self.consts, batch)
-        if self.scratch is None or self.scratch.x.shape[0] != batch:
-            self.scratch = allocate(self.consts, batch)[0]
-        out.u_ref[...] = u_nom
+        if self.spare is None or self.spare[0].x.shape[0] != batch:
+            self.spare = allocate(self.consts, batch)
+        scratch, spare = self.spare
+        new = State(*map(np.empty_like, scratch)) if euler is not None else scratch
+        out = spare._replace(
+            u_ref=np.ascontiguousarray(u_nom),  # the call's own array (_batched copied it)
+            u_filter=np.empty_like(spare.u_filter),
+            u_unicycle=np.empty_like(spare.u_unicycle),
+            status=np.empty_like(spare.status),
+            slack=np.empty_like(spare.slack),
+        )
         call: Callable[..., None] = self.typed
         if self.mine is not None and self.mine[0] is state:  # arrays of the types entry knows
             s, call = self.mine[1], self.entry
@@ -348,11 +350,12 @@ class _Compiled:
             np.zeros(batch) if euler is None else euler,
         )
         rows = self.row_buffers(self.consts, batch) if self.outside else self.rows
-        call(self.consts, s, *args, advance, self.solver, out, new, rows, self.scratch)
+        self.last = (self.consts, s, *args, advance, self.solver, out, new, rows, scratch)
+        call(*self.last)
         if advance:
             state, s = to_world_state(new), new
         if self.outside:  # the backend solves the rows, then the same motion kernel runs
             self.step().solve_rows(state, out, rows)
-            self.typed(self.consts, s, *args, False, self.no_solve, out, new, rows, self.scratch)
+            self.typed(self.consts, s, *args, False, self.no_solve, out, new, rows, scratch)
         self.mine = (state, s)
         return state, out

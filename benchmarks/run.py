@@ -36,7 +36,7 @@ from .envs import (
 from .memory import measure_memory
 from .qp import QP_SOLVERS, measure_qp
 from .scaling import BASELINE_SOLVERS, measure_scaling
-from .targets import PPO_ENVS, ppo_share, ring_scaling, startup, velocity_single
+from .targets import PPO_ENVS, filter_call, ppo_share, ring_scaling, startup, velocity_single
 
 __all__ = ["Row", "main", "run", "table"]
 
@@ -51,6 +51,7 @@ PPO_SHARE_TARGET = 0.15  # share of PPO's wall time inside the VecEnv
 RING_TARGET = 12.0  # cost per step at 10x the robots (N=1000 over N=100, N=10000 over N=1000)
 RING_LARGE_N = 10_000
 RING_LARGE_MS = 25.0  # ms per env step of the ring with RING_LARGE_N robots
+FILTER_CALL_US = 20.0  # us per SafetyFilter call, paper_s1, B = 1
 NOTES = {
     "qp": "solve_exact on the whole batch (median of repeats / P); the qpsolvers backend "
     "(solve_qpsolvers, its defaults: OSQP eps 1e-9 + polishing) once on the first `subset` "
@@ -73,8 +74,10 @@ NOTES = {
     "targets": "velocity: parallel_env paper_s1 action_mode=velocity, zero actions; ppo: SB3 "
     "PPO n_steps=128 batch_size=2048 on make_vec_env('search', 32), share of learn() inside "
     "reset/step_wait; ring: BatchedEnv B=1 velocity mode (the compiled step at every N), "
-    "robots 30 apart on a ring around one task, sensing 60, full env step; startup: fresh process, import to first step, empty "
-    "NUMBA_CACHE_DIR then the same directory again.",
+    "robots 30 apart on a ring around one task, sensing 60, full env step; filter: "
+    "SafetyFilter('paper_s1') B=1, exact backend, zero nominal, robots moved by its answer, t + dt "
+    "per call (median), and the compiled kernel of the same call alone; startup: fresh process, "
+    "import to first step, empty NUMBA_CACHE_DIR then the same directory again.",
 }
 
 
@@ -135,6 +138,7 @@ def run(sizes: Sizes, seed: int, torch_threads: int) -> dict[str, Any]:
         "velocity_single": velocity_single(sizes.seconds),
         "ppo": _try(ppo_share, sizes.ppo_timesteps, seed),
         "ring": ring_scaling(sizes.ring_robots, sizes.ring_steps),
+        "filter": filter_call(sizes.filter_calls),
         "startup": startup(),
     }
     out["wall_seconds"] = time.perf_counter() - start
@@ -296,27 +300,40 @@ def _target_rows(targets: dict[str, Any]) -> list[Row]:
     sizes = sorted(ring, key=int)
     for a, b in itertools.pairwise(sizes):
         small, large = ring[a], ring[b]
-        ratio = large["ms_per_step"] / small["ms_per_step"]
+        measured = "unavailable" not in small and "unavailable" not in large
+        ratio = large["ms_per_step"] / small["ms_per_step"] if measured else None
         rows.append(
             Row(
                 f"ms/step ring N={large['robots']} vs N={small['robots']} (BatchedEnv, sensing 60)",
-                _num(large["ms_per_step"]),
-                _num(small["ms_per_step"]),
-                f"{ratio:.3g}x slower",
+                _cell(_value(large, "ms_per_step")),
+                _cell(_value(small, "ms_per_step")),
+                "-" if ratio is None else f"{ratio:.3g}x slower",
                 f"<= {RING_TARGET:g}x",
-                ratio <= RING_TARGET,
+                None if ratio is None else ratio <= RING_TARGET,
             )
         )
     largest = ring[sizes[-1]]
     at_target = largest["robots"] == RING_LARGE_N
+    ms = _value(largest, "ms_per_step")
     rows.append(
         Row(
             f"ms/step ring N={largest['robots']} (BatchedEnv, sensing 60)",
-            _num(largest["ms_per_step"]),
+            _cell(ms),
             "-",
             "-",
             f"<= {RING_LARGE_MS:g} ms" if at_target else "",
-            largest["ms_per_step"] <= RING_LARGE_MS if at_target else None,
+            ms <= RING_LARGE_MS if at_target and not isinstance(ms, dict) else None,
+        )
+    )
+    call = targets["filter"]
+    rows.append(
+        Row(
+            "us per SafetyFilter call, paper_s1, B=1 (bare compiled kernel as baseline)",
+            _num(call["us_per_call"]),
+            _num(call["kernel_us_per_call"]),
+            f"{call['us_per_call'] / call['kernel_us_per_call']:.3g}x the kernel",
+            f"<= {FILTER_CALL_US:g} us",
+            call["us_per_call"] <= FILTER_CALL_US,
         )
     )
     boot = targets["startup"]

@@ -9,6 +9,10 @@ start-up.
 - ``ring_scaling``: one :class:`~splitcbf_env.envs.batched.BatchedEnv` (velocity mode, zero
   actions, the full env step) with N robots evenly spaced on a ring around one task (the ring's
   circumference grows with N, so the density along it is the same), sensing range 60.
+- ``filter_call``: one :class:`~splitcbf_env.SafetyFilter` call on ``paper_s1`` at B = 1 (the
+  exact backend, zero nominal velocities, the robots moved by the filter's answer and the time
+  advanced by dt at every call, as a user's control loop does), and the bare compiled kernel of
+  the same call (:func:`splitcbf_env.fused.user.filter_at` through its compiled entry).
 - ``startup``: a fresh process from ``import splitcbf_env`` to the end of the first
   ``BatchedEnv.step``, with an empty numba cache directory (cold) and again with the cache the
   first run wrote (warm).
@@ -32,7 +36,14 @@ from splitcbf_env.config import Robot, Scenario, Sensing, Task
 from .common import median_ms, optional_import
 from .envs import SCENARIO, _parallel_rate
 
-__all__ = ["ppo_share", "ring_scaling", "ring_scenario", "startup", "velocity_single"]
+__all__ = [
+    "filter_call",
+    "ppo_share",
+    "ring_scaling",
+    "ring_scenario",
+    "startup",
+    "velocity_single",
+]
 
 RING_SPACING = 30.0  # arc length between neighbouring robots on the ring
 RING_RADIUS = 5.0
@@ -65,13 +76,18 @@ def ring_scenario(n: int) -> Scenario:
 
 
 def ring_scaling(robots: tuple[int, ...], steps: int) -> dict[str, Any]:
-    """Median ms per ``BatchedEnv.step`` (after 3 untimed steps) for each robot count."""
+    """Median ms per ``BatchedEnv.step`` (after 3 untimed steps) for each robot count (an
+    ``unavailable`` record where the env cannot hold its state)."""
     from splitcbf_env.envs.batched import BatchedEnv
 
     out: dict[str, Any] = {}
     for n in robots:
         env = BatchedEnv(ring_scenario(n), 1, action_mode="velocity")
-        env.reset(seed=0)
+        try:
+            env.reset(seed=0)
+        except MemoryError as exc:  # each robot's coverage grid (docs/model.md §9.5): N x G cells
+            out[str(n)] = {"robots": n, "unavailable": f"reset: MemoryError: {exc}"}
+            continue
         actions = np.zeros((1, n, 2))
         times = []
         for k in range(steps + 3):
@@ -81,6 +97,35 @@ def ring_scaling(robots: tuple[int, ...], steps: int) -> dict[str, Any]:
                 times.append(time.perf_counter() - start)
         out[str(n)] = {"robots": n, "steps": steps, "ms_per_step": median_ms(times)}
     return out
+
+
+def filter_call(calls: int) -> dict[str, Any]:
+    """Median us per ``SafetyFilter`` call on ``paper_s1`` (B = 1) over ``calls`` calls (after 20
+    untimed ones), and per bare kernel call (the compiled entry with the last call's arrays)."""
+    f = splitcbf_env.SafetyFilter(SCENARIO)
+    f.reset()
+    x, dt = f.world.x0.copy(), f.world.dt
+    u_nom = np.zeros_like(x)
+    times = []
+    for k in range(calls + 20):
+        start = time.perf_counter()
+        out = f(x, u_nom, (k + 1) * dt)
+        if k >= 20:
+            times.append(time.perf_counter() - start)
+        x = x + dt * out.u
+    compiled = f._compiled
+    assert compiled is not None and compiled.last is not None
+    entry, args = compiled.entry, compiled.last
+    bare = []
+    for _ in range(calls):
+        start = time.perf_counter()
+        entry(*args)
+        bare.append(time.perf_counter() - start)
+    return {
+        "calls": calls,
+        "us_per_call": 1e3 * median_ms(times),
+        "kernel_us_per_call": 1e3 * median_ms(bare),
+    }
 
 
 def ppo_share(timesteps: int, seed: int = 0) -> dict[str, Any]:

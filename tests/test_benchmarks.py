@@ -80,6 +80,9 @@ def test_smoke_benchmark_writes_expected_json(tmp_path, capsys, monkeypatch):
     assert set(targets["ring"]) == {"10", "40"}
     assert all(isinstance(r["ms_per_step"], float) for r in targets["ring"].values())
     assert {"cold_seconds", "warm_seconds"} <= set(targets["startup"])
+    assert all(
+        isinstance(targets["filter"][k], float) for k in ("us_per_call", "kernel_us_per_call")
+    )
     notice = f"splitcbf-env: compiling {COMPILING} (once per install)\n"
     assert [proc.stderr for proc in started] == [notice, ""]  # cold, then warm
 
@@ -142,12 +145,24 @@ def test_ring_rows_compare_each_size_with_the_one_before():
         "ppo": {"unavailable": "-"},
         "ring": ring,
         "startup": {"cold_seconds": 2.0, "warm_seconds": 1.0},
+        "filter": {"calls": 1, "us_per_call": 30.0, "kernel_us_per_call": 12.0},
     }
     rows = {r.measurement.split(" (")[0]: r for r in run._target_rows(targets)}
+    call = rows["us per SafetyFilter call, paper_s1, B=1"]
+    assert (call.ours, call.baseline, call.ratio, call.met) == (
+        "30",
+        "12",
+        "2.5x the kernel",
+        False,
+    )
     assert rows["ms/step ring N=1000 vs N=100"].met is True
     assert rows["ms/step ring N=10000 vs N=1000"].met is False  # 16.25x
     large = rows["ms/step ring N=10000"]
     assert (large.target, large.met) == ("<= 25 ms", False)
+    ring["10000"] = {"robots": 10_000, "unavailable": "reset: MemoryError: 23.6 GiB"}
+    rows = {r.measurement.split(" (")[0]: r for r in run._target_rows(targets)}
+    for name in ("ms/step ring N=10000 vs N=1000", "ms/step ring N=10000"):  # not measured
+        assert (rows[name].ours, rows[name].met) == ("unavailable", None)
     del ring["10000"]
     rows = {r.measurement.split(" (")[0]: r for r in run._target_rows(targets)}
     assert rows["ms/step ring N=1000"].met is None  # no target below 10,000 robots

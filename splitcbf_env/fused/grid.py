@@ -64,8 +64,9 @@ class Near(NamedTuple):
 
 
 @kernel()
-def _first_at_least(a: IntArray, v: int) -> int:
-    """Index of the first entry of the sorted ``a`` that is >= ``v`` (binary search)."""
+def _first_at_least(a: np.ndarray, v: float) -> int:
+    """Index of the first entry of the ascending ``a`` (keys or coordinates) that is >= ``v``
+    (binary search)."""
     lo, hi = 0, a.shape[0]
     while lo < hi:
         mid = (lo + hi) // 2

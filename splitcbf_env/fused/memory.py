@@ -22,24 +22,11 @@ import numpy as np
 from ..core.compiled import kernel
 from ..types import BoolArray, FloatArray
 from .advance import _links, contact_reach
-from .grid import neighbourhood
+from .grid import _first_at_least, neighbourhood
 from .layout import Consts, State, Step
 from .observe import _DIST, _UNCOVERED, _W_UNCOVERED, _nearest, coverage_copy, observe_copy
 
 __all__ = ["mark_copy", "mark_start", "memory_observe_copy", "observe_all"]
-
-
-@kernel(error_model="numpy")
-def _first_above(a: FloatArray, v: float) -> int:
-    """Index of the first entry of the ascending ``a`` that is >= ``v`` (binary search)."""
-    lo, hi = 0, a.shape[0]
-    while lo < hi:
-        mid = (lo + hi) // 2
-        if a[mid] < v:
-            lo = mid + 1
-        else:
-            hi = mid
-    return lo
 
 
 @kernel(error_model="numpy")
@@ -53,10 +40,10 @@ def _mark(cells: FloatArray, nx: int, x0: float, x1: float, sense: float, grid: 
     if not (np.isfinite(x0) and np.isfinite(x1)):
         return  # no cell is within a finite distance
     columns, rows = cells[:nx, 0], cells[::nx, 1]
-    c0 = max(_first_above(columns, x0 - sense) - 1, 0)
-    c1 = min(_first_above(columns, x0 + sense) + 1, nx)
-    r0 = max(_first_above(rows, x1 - sense) - 1, 0)
-    r1 = min(_first_above(rows, x1 + sense) + 1, rows.shape[0])
+    c0 = max(_first_at_least(columns, x0 - sense) - 1, 0)
+    c1 = min(_first_at_least(columns, x0 + sense) + 1, nx)
+    r0 = max(_first_at_least(rows, x1 - sense) - 1, 0)
+    r1 = min(_first_at_least(rows, x1 + sense) + 1, rows.shape[0])
     reach = sense * sense
     for row in range(r0, r1):
         for col in range(c0, c1):

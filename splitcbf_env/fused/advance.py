@@ -101,10 +101,10 @@ def contact_reach(c: Consts) -> float:
 
 
 @kernel(error_model="numpy")
-def _events(c: Consts, s: State, e: int, t: float, out: Step, new: State, near: Near) -> None:
+def _events(c: Consts, s: State, e: int, t: float, out: Step, new: State, around: Near) -> None:
     """The outcome rules at the new centres and time t (docs/model.md §8, §9.1, §9.3).
 
-    ``near``: the new centres' neighbours within :func:`contact_reach`.
+    ``around``: the new centres' neighbours within :func:`contact_reach`.
 
     Writes h (eq. 6 at the filtered points), failures, satisfied/missed tasks (ties to the lowest
     robot index; a failed robot never satisfies), the early warning, detections, and the events
@@ -166,7 +166,7 @@ def _events(c: Consts, s: State, e: int, t: float, out: Step, new: State, near: 
     rmax, finite = np.max(radius), True
     for i in range(n):
         finite = finite and np.isfinite(x[i, 0]) and np.isfinite(x[i, 1])
-    cutoff, start, nbr = near.reach, near.start, near.nbr  # holds every contact
+    cutoff, start, nbr = around.reach, around.start, around.nbr  # holds every contact
     gap_robot, gap_obstacle = np.inf, np.inf
     for i in range(n):  # contacts and clearances: one loop over the near pairs
         x0, x1 = x[i, 0], x[i, 1]

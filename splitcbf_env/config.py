@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from .core.classk import CLASS_K
+from .core.segments import segment_distance
 from .core.unicycle import point_speed
 
 __all__ = [
@@ -44,6 +45,7 @@ __all__ = [
     "Target",
     "Task",
     "UnreachableTaskWarning",
+    "Wall",
     "builtin_toml",
     "check_randomize",
     "load_scenario",
@@ -61,6 +63,7 @@ BUILTIN_SCENARIOS = (
     "crossing",
     "paper_s1_unicycle",
     "failure",
+    "corridor",
 )
 
 
@@ -121,7 +124,9 @@ RANGES: dict[str, Range] = {
     "dt": Range(1e-6, 10.0, "`dt` (s)"),
     "duration": Range(1e-6, 1e6, "`horizon`, `tasks.deadline` (s)"),
     "time": Range(0.0, 1e6, "`deadline_margin`, `failures.at` (s)"),
-    "coordinate": Range(-1e6, 1e6, "each coordinate of a `position` or `center`"),
+    "coordinate": Range(
+        -1e6, 1e6, "each coordinate of a `position`, `center`, `walls.start` or `walls.end`"
+    ),
     "length": Range(1e-6, 1e6, "every `radius`, `lookahead`, `sensing.*`, `communication.range`"),
     "randomize": Range(0.0, 1e6, "the start perturbation radius `randomize` (`--randomize`)"),
     "speed": Range(1e-6, 1e6, "`v_max`"),
@@ -311,6 +316,21 @@ class Obstacle(_Disc):
 
 
 @dataclass(frozen=True, slots=True)
+class Wall:
+    """A still line-segment obstacle from ``start`` to ``end``, known to a robot only within
+    sensing range of its centre (docs/model.md §9.6); a closed polygon is several walls."""
+
+    start: tuple[float, float]
+    end: tuple[float, float]
+
+    def __post_init__(self) -> None:
+        _set(self, "start", _point("start", self.start))
+        _set(self, "end", _point("end", self.end))
+        if self.start == self.end:
+            raise ScenarioError(f"end must differ from start (a wall of length 0), got {self.end}")
+
+
+@dataclass(frozen=True, slots=True)
 class Target:
     """A point to detect; it enters the coverage utility H once sensed (paper III-B-3)."""
 
@@ -456,6 +476,7 @@ class Scenario:
     targets: tuple[Target, ...] = ()
     failures: tuple[Failure, ...] = ()
     communication: Communication | None = None
+    walls: tuple[Wall, ...] = ()
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not 0 < len(self.name) <= MAX_NAME:
@@ -482,6 +503,7 @@ class Scenario:
             ("obstacles", Obstacle),
             ("targets", Target),
             ("failures", Failure),
+            ("walls", Wall),
         ):
             items = tuple(getattr(self, key))
             if any(not isinstance(item, kind) for item in items):
@@ -583,6 +605,9 @@ class Scenario:
                 for k, obs in enumerate(self.obstacles):
                     if math.dist(centre[i], obs.center) < reach[i] + obs.radius:
                         raise ScenarioError(f"robots[{i}] starts inside obstacles[{k}]{where}")
+                for w, wall in enumerate(self.walls):
+                    if segment_distance(centre[i], wall.start, wall.end) < reach[i]:
+                        raise ScenarioError(f"robots[{i}] overlaps walls[{w}] at the start{where}")
         conn = self.connectivity
         for i, a in enumerate(robots):
             if conn is not None and math.dist(a.position, conn.center) >= conn.radius:
@@ -636,6 +661,7 @@ _LISTS: dict[str, type] = {
     "obstacles": Obstacle,
     "targets": Target,
     "failures": Failure,
+    "walls": Wall,
 }
 _TOP = ("name", "dt", "horizon", "deadline_margin")
 

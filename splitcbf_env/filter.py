@@ -107,7 +107,7 @@ def _per_copy(name: str, value: object, batch: int) -> FloatArray:
 
 
 def _check_no_overlap(world: World, state: WorldState) -> None:
-    """Refuse starts where two robots overlap or a robot is inside an obstacle at o(t).
+    """Refuse starts where two robots overlap or a robot is inside an obstacle at o(t) or a wall.
 
     Bodies, and for unicycles also the filtered discs (radius + look-ahead about the look-ahead
     point, docs/dynamics.md), as the scenario's own starts are checked.
@@ -125,8 +125,10 @@ def _check_no_overlap(world: World, state: WorldState) -> None:
             )
         if np.any(gap_ro < 0.0):
             env, i, k = np.argwhere(gap_ro < 0.0)[0]
+            n_obs = world.obstacle_radius.shape[0]
+            what = f"obstacle {k}" if k < n_obs else f"wall {k - n_obs}"
             raise UsageError(
-                f"positions: robot {i} is inside obstacle {k}{where} at t = {state.t[env]:.6g} "
+                f"positions: robot {i} is inside {what}{where} at t = {state.t[env]:.6g} "
                 f"(batch {env}): surface gap {gap_ro[env, i, k]:.6g}"
             )
 

@@ -12,6 +12,7 @@ Layout of one robot's vector (float32, every entry clipped to [-1, 1]); L is the
 | per teammate slot (3 each, K nearest) | relative position / L, present (1) or padding (0) |
 | per obstacle slot (4 each, sensed, nearest) | relative centre o(t) - x / L, radius / L, present |
 | per target slot (3 each, sensed and not detected, nearest) | relative position / L, present |
+| per lidar ray (1 each, ``lidar_rays``) | distance to the first wall, obstacle or robot / range |
 | per uncovered-cell slot (3 each, ``coverage_memory`` nearest) | relative cell centre / L, present |
 
 The uncovered-cell slots (docs/model.md §9.5) come from the compiled engine only (:mod:`.fused`).
@@ -19,6 +20,7 @@ The uncovered-cell slots (docs/model.md §9.5) come from the compiled engine onl
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -35,18 +37,34 @@ class ObservationConfig:
 
     ``coverage_memory``: slots for the nearest cells its coverage grid has not covered yet
     (docs/model.md §9.5); 0 (the default) leaves the observation without them.
+
+    ``lidar_rays``: a range sensor of that many rays (0, the default: none), spread evenly over
+    ``lidar_fov`` radians about the robot's heading (the world +x axis for a single integrator),
+    each reading the distance from the robot's centre to the first wall, obstacle or other
+    robot along it over ``lidar_range`` (1 when nothing is that close; docs/model.md §7). An
+    alternative to the nearest-object slots: set ``obstacles = teammates = 0`` to drop them.
     """
 
     teammates: int = 4
     obstacles: int = 3
     targets: int = 4
     coverage_memory: int = 0
+    lidar_rays: int = 0
+    lidar_range: float = 100.0
+    lidar_fov: float = 2.0 * math.pi
 
     def __post_init__(self) -> None:
-        for name in ("teammates", "obstacles", "targets", "coverage_memory"):
+        for name in ("teammates", "obstacles", "targets", "coverage_memory", "lidar_rays"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 0:
                 raise ValueError(f"ObservationConfig.{name} must be an int >= 0, got {value!r}")
+        for name, high in (("lidar_range", 1e6), ("lidar_fov", 2.0 * math.pi)):
+            value = getattr(self, name)
+            number = isinstance(value, int | float) and not isinstance(value, bool)
+            if not (number and 0.0 < value <= high):
+                raise ValueError(
+                    f"ObservationConfig.{name} must be in (0, {high:g}], got {value!r}"
+                )
 
 
 def world_frame(world: World) -> tuple[FloatArray, float]:
@@ -77,6 +95,7 @@ FIELDS: dict[str, tuple[str, ...]] = {
     "teammates": ("dx", "dy", "present"),
     "obstacles": ("dx", "dy", "radius", "present"),
     "targets": ("dx", "dy", "present"),
+    "rays": ("range",),
     "uncovered": ("dx", "dy", "present"),
 }
 """Field names of each group of the observation vector, in order (module docstring)."""
@@ -97,7 +116,7 @@ class ObservationLayout:
         """The layout of ``world``'s observations with ``cfg``'s neighbour slots."""
         counts = {"position": 1, "velocity": 1, "time_left": 1, "tasks": world.n_tasks}
         counts |= {"teammates": cfg.teammates, "obstacles": cfg.obstacles, "targets": cfg.targets}
-        counts["uncovered"] = cfg.coverage_memory
+        counts |= {"uncovered": cfg.coverage_memory, "rays": cfg.lidar_rays}
         return cls(counts)
 
     @property

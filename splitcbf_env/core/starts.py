@@ -14,7 +14,8 @@ _TRIES = 1000
 
 def _valid(world: World, x: FloatArray) -> bool:
     """No overlap at t = 0 of the filtered discs (radius + look-ahead about each filtered point,
-    which contain the bodies; docs/dynamics.md) and the robots start in the connectivity region."""
+    which contain the bodies; docs/dynamics.md), none touches a wall, and the robots start in
+    the connectivity region."""
     p = world.control_points(x[None], world.heading0[None])[0]
     reach = world.radius + world.lookahead
     gap = np.linalg.norm(p[:, None] - p[None], axis=-1) + np.eye(len(x)) * 1e9
@@ -22,6 +23,8 @@ def _valid(world: World, x: FloatArray) -> bool:
         return False
     d_obs = np.linalg.norm(p[:, None] - world.obstacle_centers(np.zeros(1)), axis=-1)
     if np.any(d_obs <= reach[:, None] + world.obstacle_radius[None]):
+        return False
+    if np.any(world.wall_gaps(p[None], reach) <= 0.0):
         return False
     conn = world.scenario.connectivity
     return conn is None or bool(np.all(np.linalg.norm(x - conn.center, axis=-1) < conn.radius))

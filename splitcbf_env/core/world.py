@@ -14,6 +14,7 @@ from ..config import Scenario
 from ..types import BoolArray, FloatArray, IntArray
 from .barriers import deadline_barrier, sq_norm
 from .neighbours import near_pairs, use_grid
+from .segments import closest_point
 from .splitting import init_alpha
 from .unicycle import (
     heading_vector,
@@ -38,7 +39,7 @@ def _arr(values: list[tuple[float, float]] | list[float], shape: tuple[int, ...]
 
 @dataclass(frozen=True, slots=True, eq=False)
 class World:
-    """A scenario as arrays (N robots, M tasks, K obstacles, T targets).
+    """A scenario as arrays (N robots, M tasks, K obstacles, T targets, W walls).
 
     Unicycle robots (docs/dynamics.md) are filtered at their look-ahead point p = x + l e(theta);
     single integrators have l = 0, so p = x. ``speed`` is eq. 6's v (the speed at which the
@@ -65,6 +66,8 @@ class World:
     speed: FloatArray  # (N,) eq. 6's v
     disc: FloatArray  # (N,) speed-disc radius of the filter
     fail_at: FloatArray  # (N,) scheduled failure times (s), inf = never
+    wall_start: FloatArray  # (W, 2) the walls' first ends
+    wall_end: FloatArray  # (W, 2) and their second ends
 
     @classmethod
     def from_scenario(cls, scenario: Scenario) -> World:
@@ -98,6 +101,8 @@ class World:
             speed=speed,
             disc=disc,
             fail_at=fail_at,
+            wall_start=_arr([w.start for w in s.walls], (-1, 2)),
+            wall_end=_arr([w.end for w in s.walls], (-1, 2)),
         )
 
     @property
@@ -146,7 +151,7 @@ class World:
         """Surface gaps of the bodies at centres ``(B, N, 2)`` and times ``(B,)``.
 
         Returns robot-robot gaps ``(B, N, N)`` (inf on the diagonal) and robot-obstacle gaps
-        ``(B, N, K)`` to the obstacles at o(t). With ``heading`` ``(B, N)``, the gaps of the
+        ``(B, N, K + W)`` to the obstacles at o(t), then the walls. With ``heading`` ``(B, N)``, the gaps of the
         filtered discs instead (radius + l about the look-ahead point, docs/dynamics.md).
         """
         if heading is None:
@@ -163,10 +168,21 @@ class World:
         return np.where(np.eye(self.n_robots, dtype=bool), np.inf, gap_rr)
 
     def obstacle_gaps(self, p: FloatArray, t: FloatArray, reach: FloatArray) -> FloatArray:
-        """Surface gaps ``(B, N, K)`` of discs of radii ``reach`` ``(N,)`` at ``p`` to o(t)."""
+        """Surface gaps ``(B, N, K + W)`` of discs of radii ``reach`` ``(N,)`` at ``p`` to o(t),
+        then to the walls (walls count as obstacles, docs/model.md §9.6)."""
         o = self.obstacle_centers(t)
         d_ro = np.sqrt(sq_norm(p[:, :, None, :] - o[:, None, :, :]))
-        return d_ro - (reach[:, None] + self.obstacle_radius)
+        return np.concatenate(
+            [d_ro - (reach[:, None] + self.obstacle_radius), self.wall_gaps(p, reach)], axis=-1
+        )
+
+    def wall_gaps(self, p: FloatArray, reach: FloatArray) -> FloatArray:
+        """Gaps ``(B, N, W)`` of discs of radii ``reach`` ``(N,)`` at ``p`` to the walls:
+        distance to the segment less the radius."""
+        a, b = self.wall_start, self.wall_end
+        px, py = p[..., None, 0], p[..., None, 1]
+        cx, cy = closest_point(px, py, a[:, 0], a[:, 1], b[:, 0], b[:, 1])
+        return np.sqrt((px - cx) ** 2 + (py - cy) ** 2) - reach[:, None]
 
     def near_gaps(
         self, x: FloatArray, cutoff: float

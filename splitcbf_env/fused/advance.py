@@ -26,6 +26,7 @@ from ..types import BoolArray, FloatArray, IntArray
 from .grid import DENSE_MAX, build, neighbours, ring
 from .layout import Consts, State, Step
 from .sums import np_sum
+from .walls import wall_distance
 
 __all__ = ["advance_at", "advance_copy", "move_copy", "update_copy"]
 
@@ -155,7 +156,7 @@ def _events(c: Consts, s: State, e: int, t: float, out: Step, new: State) -> Non
     Writes h (eq. 6 at the filtered points), failures, satisfied/missed tasks (ties to the lowest
     robot index; a failed robot never satisfies), the early warning, detections, and the events
     of :class:`~splitcbf_env.core.world.Events`: contacts and smallest surface gaps of the bodies
-    (robots and obstacles at o(t)), robots outside the connectivity disc, new failures.
+    (robots, obstacles at o(t) and walls, which count as obstacles), robots outside the connectivity disc, new failures.
     """
     radius, look, speed, task_radius, deadline = (
         c.radius,
@@ -235,6 +236,10 @@ def _events(c: Consts, s: State, e: int, t: float, out: Step, new: State) -> Non
             d0 = x0 - (o_centre[k, 0] + o_velocity[k, 0] * t)
             d1 = x1 - (o_centre[k, 1] + o_velocity[k, 1] * t)
             gap = np.sqrt(d0 * d0 + d1 * d1) - (radius[i] + o_radius[k])
+            obstacle = obstacle or gap < 0.0
+            gap_obstacle = _minimum(gap_obstacle, gap)
+        for w in range(c.wall_start.shape[0]):  # walls count as obstacles (docs/model.md §9.6)
+            gap = wall_distance(c, w, x0, x1) - radius[i]
             obstacle = obstacle or gap < 0.0
             gap_obstacle = _minimum(gap_obstacle, gap)
         out.robot_collision[e, i], out.obstacle_collision[e, i] = robot, obstacle

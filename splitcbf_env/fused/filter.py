@@ -23,6 +23,7 @@ from ..safety.problem import FilterProblem, FilterStatus, RowKind
 from ..types import BoolArray, FloatArray, IntArray
 from .grid import neighbours
 from .layout import Consts, State, Step
+from .walls import wall_count, wall_jet
 
 __all__ = [
     "NO_SOLVE",
@@ -47,6 +48,22 @@ _CONNECTIVITY, _DEADLINE, _INPUT = (
 _LEVEL_OBSTACLE, _LEVEL_ROBOT = RowKind.OBSTACLE.level, RowKind.ROBOT.level
 _LEVEL_CONNECTIVITY, _LEVEL_DEADLINE = RowKind.CONNECTIVITY.level, RowKind.DEADLINE.level
 _LEVEL_INPUT = RowKind.INPUT.level
+_WALL = int(RowKind.WALL)
+
+
+class Context(NamedTuple):
+    """What every robot's rows of a copy read (:func:`_context`)."""
+
+    pending: BoolArray
+    p: FloatArray
+    h_task: FloatArray
+    unit: FloatArray
+    obs: FloatArray
+    rank: IntArray
+    start: IntArray
+    near: IntArray
+
+
 _INVALID, _OFF = int(FilterStatus.INVALID_INPUT), int(FilterStatus.OFF)
 
 NO_SOLVE, SOLVE, ROWS, OFF = 0, 1, 2, 3
@@ -73,10 +90,12 @@ class Rows(NamedTuple):
 
 
 def row_width(c: Consts) -> int:
-    """The most rows a robot can have: obstacles, other robots, connectivity, input, tasks."""
+    """The most rows a robot can have: obstacles, walls, other robots, connectivity, input,
+    tasks."""
     n = c.radius.shape[0]
     return (
         c.obstacle_radius.shape[0]
+        + c.wall_start.shape[0]
         + max(n - 1, 0)
         + int(c.has_conn)
         + 6 * int(c.any_unicycle)
@@ -265,7 +284,7 @@ def robot_rows(
 ) -> int:
     """Write robot ``i``'s rows G u <= b (eq. 17) of copy ``e``; return how many.
 
-    In this order (docs/model.md §4, §9): sensed obstacles, sensed robots,
+    In this order (docs/model.md §4, §9): sensed obstacles, sensed walls, sensed robots,
     connectivity, the unicycle input polygon, pending deadlines with alpha > 0. A failed robot
     has none (§9.1). The context comes from :func:`_context`. Inlined into its caller: a call
     taking the named tuples would pay their reference counts for every robot.
@@ -290,6 +309,16 @@ def robot_rows(
         G[count, 0], G[count, 1] = -gx, -gy
         b[count], weight[count] = _kappa(code, gain, h) + h_t, 1.0
         kind[count], index[count], level[count] = _OBSTACLE, k, _LEVEL_OBSTACLE
+        count += 1
+    # walls (fused/walls.py), until the barrier-kind table: the row of each jet
+    ctx = Context(pending, p, h_task, unit, obs, rank, start, near)
+    for q in range(wall_count(c, s, e, i, ctx)):
+        ok, h, h_px, h_py, h_t, share, w, lv, idx = wall_jet(c, s, e, i, q, ctx)
+        if not ok:
+            continue
+        G[count, 0], G[count, 1] = -h_px, -h_py
+        b[count], weight[count] = share * _kappa(code, gain, h) + h_t, w
+        kind[count], index[count], level[count] = _WALL, idx, lv
         count += 1
     for q in range(start[i], start[i + 1]):  # kappa(h) / 2, in full against a failed robot
         j = near[q]  # (§9.1); the robots beyond the sensing range have no row

@@ -55,7 +55,8 @@ def check_input(status: IntArray, u_ref: np.ndarray, state: WorldState) -> None:
 
 
 class Consts(NamedTuple):
-    """A world's constants and the env's options (N robots, M tasks, K obstacles, T targets)."""
+    """A world's constants and the env's options (N robots, M tasks, K obstacles, T targets,
+    W walls)."""
 
     radius: np.ndarray  # (N,)
     v_max: np.ndarray  # (N,)
@@ -72,6 +73,8 @@ class Consts(NamedTuple):
     obstacle_center: np.ndarray  # (K, 2) at t = 0
     obstacle_radius: np.ndarray  # (K,)
     obstacle_velocity: np.ndarray  # (K, 2)
+    wall_start: np.ndarray  # (W, 2)
+    wall_end: np.ndarray  # (W, 2)
     targets: np.ndarray  # (T, 2)
     dt: float
     horizon: float
@@ -107,6 +110,9 @@ class Consts(NamedTuple):
     turn_ymax: np.ndarray  # (N,) the input polygon's Y_max
     cell_center: np.ndarray  # (G, 2) the coverage grid's cells (core/search.py)
     memory_slots: int  # uncovered-cell observation slots (ObservationConfig.coverage_memory)
+    lidar_rays: int  # range-sensor rays (ObservationConfig.lidar_rays, 0: none)
+    lidar_range: float
+    lidar_fov: float  # rad
 
 
 class State(NamedTuple):
@@ -149,9 +155,9 @@ class Step(NamedTuple):
     detected: np.ndarray  # (B, T) bool: detected this step
     collision: np.ndarray  # (B, N) bool: robot or obstacle contact after the step
     robot_collision: np.ndarray  # (B, N) bool: contact with another robot (Events')
-    obstacle_collision: np.ndarray  # (B, N) bool: contact with an obstacle
+    obstacle_collision: np.ndarray  # (B, N) bool: contact with an obstacle or a wall
     robot_clearance: np.ndarray  # (B,) smallest robot-robot surface gap (inf if none)
-    obstacle_clearance: np.ndarray  # (B,) smallest robot-obstacle surface gap (inf if none)
+    obstacle_clearance: np.ndarray  # (B,) smallest robot-obstacle or -wall gap (inf if none)
     connectivity_lost: np.ndarray  # (B, N) bool: outside the connectivity disc
     failed_now: np.ndarray  # (B, N) bool: robots that failed this step (Events.failed)
     reward: np.ndarray  # (B, N)
@@ -189,6 +195,8 @@ def pack(
         obstacle_center=world.obstacle_center,
         obstacle_radius=world.obstacle_radius,
         obstacle_velocity=world.obstacle_velocity,
+        wall_start=world.wall_start,
+        wall_end=world.wall_end,
         targets=world.targets,
         dt=float(s.dt),
         horizon=float(s.horizon),
@@ -224,6 +232,9 @@ def pack(
         turn_ymax=np.ascontiguousarray(turn_ymax, dtype=np.float64),
         cell_center=cell_centers(world),
         memory_slots=observation.coverage_memory,
+        lidar_rays=observation.lidar_rays,
+        lidar_range=float(observation.lidar_range),
+        lidar_fov=float(observation.lidar_fov),
     )
 
 

@@ -33,6 +33,7 @@ from ..core.compiled import kernel
 from ..types import FloatArray, IntArray
 from .grid import DENSE_MAX, Grid, build, ring
 from .layout import Consts, State, Step
+from .lidar import rays
 from .sums import pairwise_sum
 
 __all__ = ["coverage_copy", "observe_copy", "reward_copy"]
@@ -279,6 +280,7 @@ def _observe(
     warning: np.ndarray,
     detected: np.ndarray,
     targets: FloatArray,
+    heading: FloatArray,
     obs: np.ndarray,
 ) -> None:
     """:func:`observe_copy` on one copy's arrays (``c``'s fields read once, not per robot)."""
@@ -300,6 +302,8 @@ def _observe(
         if k_targets:
             _target_rows(targets, detected, x0, x1, scale, sense, rows)
         _nearest(rows, p, 2, k_targets, obs, i, col, best)
+    if c.lidar_rays:  # the rays group, before the uncovered-cell slots (fused/lidar.py)
+        rays(c, x, heading, t, obs, c.obs_dim - 3 * c.memory_slots - c.lidar_rays)
 
 
 @kernel(error_model="numpy")
@@ -307,7 +311,7 @@ def observe_copy(c: Consts, s: State, e: int, out: Step) -> None:
     """``out.obs[e]`` ``(N, D)`` float32 at state ``s`` with ``out.u[e]`` as the last velocities.
 
     The layout of :mod:`splitcbf_env.core.observations` (own state, tasks, teammate, obstacle
-    and target slots, padding zeros), clipped to [-1, 1]; the caller zeroes ``out.u[e]`` at a
+    and target slots, padding zeros, lidar rays), clipped to [-1, 1]; the caller zeroes ``out.u[e]`` at a
     reset.
     """
     _observe(
@@ -321,6 +325,7 @@ def observe_copy(c: Consts, s: State, e: int, out: Step) -> None:
         s.warning[e],
         s.detected[e],
         s.targets[e],
+        s.heading[e],
         out.obs[e],
     )
 

@@ -10,8 +10,8 @@ robots (all robots of all environments) with ``R`` rows each; unused rows have `
 
 Row kinds and their relaxation priority (docs/model.md §6, highest first; the speed disc is never relaxed):
 ``input`` (level -1: a unicycle's input polygon, docs/dynamics.md; like the disc never relaxed,
-since both solvers relax levels 0, 1, ... and keep every lower level as it is), ``obstacle`` and
-``robot`` (level 0), ``connectivity`` (level 1), ``deadline`` (level 2).
+since both solvers relax levels 0, 1, ... and keep every lower level as it is), ``obstacle``,
+``wall`` and ``robot`` (level 0), ``connectivity`` (level 1), ``deadline`` (level 2).
 """
 
 from __future__ import annotations
@@ -43,10 +43,11 @@ class RowKind(IntEnum):
     CONNECTIVITY = 2
     DEADLINE = 3
     INPUT = 4  # a unicycle's input bounds (docs/dynamics.md): level -1, never relaxed
+    WALL = 5  # a wall segment (docs/model.md §9.6): level 0, as obstacles
 
     @property
     def level(self) -> int:
-        """Base relaxation level: input rows -1 (never relaxed), obstacle and robot rows 0,
+        """Base relaxation level: input rows -1 (never relaxed), obstacle, wall and robot rows 0,
         connectivity 1, deadline rows 2."""
         return _LEVELS[self]
 
@@ -62,6 +63,7 @@ _LEVELS = {
     RowKind.CONNECTIVITY: 1,
     RowKind.DEADLINE: 2,
     RowKind.INPUT: -1,
+    RowKind.WALL: 0,
 }
 
 

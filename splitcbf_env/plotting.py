@@ -35,6 +35,7 @@ from .render import (
     MISSED_COLOR,
     OBSTACLE_STYLE,
     TARGET_STYLE,
+    draw_walls,
     legend_marker,
     robot_colors,
     task_colors,
@@ -113,8 +114,10 @@ def _listed(items: list[int], most: int = 8) -> str:
 
 
 def _view(scenario: Scenario, traj: Trajectory) -> tuple[np.ndarray, np.ndarray]:
-    """The plotted region: every finite path point and obstacle centre, padded, and [0, 500]²."""
-    pts = np.concatenate([traj.x.reshape(-1, 2), traj.obstacles.reshape(-1, 2)])
+    """The plotted region: every finite path point, obstacle centre and wall end, padded, and
+    [0, 500]²."""
+    ends = np.reshape([e for w in scenario.walls for e in (w.start, w.end)], (-1, 2))
+    pts = np.concatenate([traj.x.reshape(-1, 2), traj.obstacles.reshape(-1, 2), ends])
     pts = pts[np.all(np.isfinite(pts), axis=1)]
     if not len(pts):
         return np.zeros(2), np.full(2, 500.0)
@@ -223,7 +226,7 @@ def plot_trajectories(
 
     Start (hollow) and end (filled) discs, targets (crosses; detected ones as grey diamonds),
     each task's colour, its outcome (a missed task red, with ``summary``'s early-warning time),
-    obstacles (moving ones at their start, pale, with their path), the connectivity circle,
+    obstacles (moving ones at their start, pale, with their path), walls, the connectivity circle,
     unicycle headings (arrows every ``HEADING_EVERY`` s) and failures (crosses) are named in the
     legend beside the axes.
     """
@@ -310,6 +313,7 @@ def plot_trajectories(
         )
         handles["safe set at t=t_m/2"] = Line2D([], [], color="0.3", **SAFE_SET_RINGS[0.5])
     _obstacles(ax, scenario, traj, handles)
+    draw_walls(ax, scenario, handles)
     if scenario.targets:
         tp = np.array([t.position for t in scenario.targets], dtype=np.float64)
         found = traj.detected[-1].astype(bool)

@@ -6,7 +6,7 @@ connectivity circle, still obstacles, the legend) is drawn once and reused. The 
 ratio matches the drawn extent, so the axes fill the frame above the legend. Drawn: robots (one colour each, never
 grey), task discs in one colour per task with their state ("12.3 s left", "done at 14.45 s", or
 red "missed"), each task's shrinking safe-set circle (radius r_m + v (t_m - t), docs/model.md §2)
-in the task's colour and labelled, obstacles at their current centres (dark grey, hatched),
+in the task's colour and labelled, obstacles at their current centres (dark grey, hatched), walls (thick dark grey),
 targets (black crosses; grey diamonds once detected), the connectivity circle, a unicycle's
 heading (a line from its centre to its rim), u_nominal (wide grey arrow) under u_safe (black
 arrow), and a label per robot placed clear of the others: its index and its non-zero
@@ -42,8 +42,10 @@ __all__ = [
     "MISSED_COLOR",
     "OBSTACLE_STYLE",
     "TARGET_STYLE",
+    "WALL_STYLE",
     "Renderer",
     "draw_recorded",
+    "draw_walls",
     "gif_frames",
     "legend_marker",
     "robot_colors",
@@ -54,6 +56,7 @@ __all__ = [
 MISSED_COLOR = "tab:red"
 DETECTED_COLOR = "0.6"
 OBSTACLE_STYLE: dict[str, Any] = {"facecolor": "0.3", "edgecolor": "k", "hatch": "///"}
+WALL_STYLE: dict[str, Any] = {"color": "0.3", "lw": 3.0, "solid_capstyle": "butt"}
 TARGET_STYLE: dict[str, Any] = {"marker": "x", "c": "k", "s": 30}  # scatter keywords
 DETECTED_STYLE: dict[str, Any] = {"marker": "D", "c": DETECTED_COLOR, "s": 20}
 CONNECTIVITY_STYLE: dict[str, Any] = {"color": "0.35", "ls": "-.", "lw": 0.8}  # not a robot hue
@@ -94,11 +97,20 @@ def _disc(ax: Any, center: Any, radius: float, **style: Any) -> Circle:
     return circle
 
 
+def draw_walls(ax: Any, scenario: Scenario, legend: dict[str, Any]) -> None:
+    """The walls as thick dark-grey segments, and their legend entry."""
+    for wall in scenario.walls:
+        ax.plot(*zip(wall.start, wall.end, strict=True), **WALL_STYLE, zorder=2)
+    if scenario.walls:
+        legend["wall"] = Line2D([], [], **WALL_STYLE)
+
+
 def _extent(scenario: Scenario, points: FloatArray | None) -> tuple[FloatArray, FloatArray]:
     """Lower-left and upper-right corners that hold every disc, target and extra point."""
     s = scenario
     discs = [(r.position, r.radius) for r in s.robots] + [(t.center, t.radius) for t in s.tasks]
     discs += [(o.center, o.radius) for o in s.obstacles] + [(p.position, 0.0) for p in s.targets]
+    discs += [(end, 0.0) for w in s.walls for end in (w.start, w.end)]
     discs += [
         (tuple(np.add(o.center, np.multiply(o.velocity, s.horizon))), o.radius) for o in s.obstacles
     ]
@@ -199,6 +211,7 @@ class Renderer:
         ]
         if scenario.obstacles:
             legend["obstacle"] = Patch(**OBSTACLE_STYLE)
+        draw_walls(ax, scenario, legend)
         self.task_colors = task_colors(len(scenario.tasks))
         self.tasks: list[Circle] = []
         self.safe: list[Circle] = []

@@ -23,6 +23,7 @@ CASES = {
     "paper_s1_unicycle": lambda: load_scenario("paper_s1_unicycle"),
     "crossing": lambda: load_scenario("crossing"),
     "failure": lambda: load_scenario("failure"),
+    "corridor": lambda: load_scenario("corridor"),
     "failure_comm": lambda: replace(
         load_scenario("failure"), communication=Communication(range=150.0, dropout=0.3)
     ),

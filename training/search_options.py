@@ -1,8 +1,9 @@
-"""The env's search options on the command line: ``--coverage-memory`` and ``--randomize-targets``.
+"""The env's search options on the command line: ``--coverage-memory``, the lidar
+(``--lidar-rays``, ``--lidar-range``, ``--lidar-fov``) and ``--randomize-targets``.
 
-``train``, ``evaluate`` and ``compare`` take both, ``sweep`` the second (docs/model.md §9.5); a
-training run records them in ``config.json``. A model trained with coverage memory observes
-more than one trained without, so it refuses an env without the same memory slots.
+``train``, ``evaluate`` and ``compare`` take all, ``sweep`` the last (docs/model.md §7, §9.5); a
+training run records them in ``config.json``. A model trained with coverage memory or lidar rays
+observes more than one trained without, so it refuses an env without the same slots.
 """
 
 from __future__ import annotations
@@ -13,28 +14,45 @@ from dataclasses import dataclass
 from typing import Any
 
 from splitcbf_env.core.observations import ObservationConfig
-from splitcbf_env.errors import non_negative_int
+from splitcbf_env.errors import checked_float, non_negative_int
 
 __all__ = ["NO_SEARCH", "Search", "add_search_args"]
+
+_PLAIN = ObservationConfig()  # the default lidar range and field of view
 
 
 @dataclass(frozen=True, slots=True)
 class Search:
-    """Coverage memory slots (0: none) and random target layouts."""
+    """Coverage memory slots (0: none), lidar rays (0: none, their range and field of view) and
+    random target layouts."""
 
     coverage_memory: int = 0
     randomize_targets: bool = False
+    lidar_rays: int = 0
+    lidar_range: float = _PLAIN.lidar_range
+    lidar_fov: float = _PLAIN.lidar_fov
 
     @classmethod
     def of(cls, values: Mapping[str, Any] | argparse.Namespace) -> Search:
         """From parsed arguments or a ``config.json`` (missing entries: off)."""
         get = values.get if isinstance(values, Mapping) else vars(values).get
-        return cls(int(get("coverage_memory", 0) or 0), bool(get("randomize_targets", False)))
+        return cls(
+            int(get("coverage_memory", 0) or 0),
+            bool(get("randomize_targets", False)),
+            int(get("lidar_rays", 0) or 0),
+            float(get("lidar_range", _PLAIN.lidar_range)),
+            float(get("lidar_fov", _PLAIN.lidar_fov)),
+        )
 
     def env_options(self) -> dict[str, Any]:
         """The matching :class:`~splitcbf_env.envs.batched.BatchedEnv` keywords."""
         return {
-            "observation": ObservationConfig(coverage_memory=self.coverage_memory),
+            "observation": ObservationConfig(
+                coverage_memory=self.coverage_memory,
+                lidar_rays=self.lidar_rays,
+                lidar_range=self.lidar_range,
+                lidar_fov=self.lidar_fov,
+            ),
             "randomize_targets": self.randomize_targets,
         }
 
@@ -43,6 +61,9 @@ class Search:
         return {
             "coverage_memory": self.coverage_memory,
             "randomize_targets": self.randomize_targets,
+            "lidar_rays": self.lidar_rays,
+            "lidar_range": self.lidar_range,
+            "lidar_fov": self.lidar_fov,
         }
 
 
@@ -60,6 +81,28 @@ def add_search_args(p: argparse.ArgumentParser, memory: bool = True) -> None:
             metavar="K",
             help="observe the K nearest cells the team's coverage grid has not covered "
             "(docs/model.md §9.5; default 0: no coverage memory)",
+        )
+        p.add_argument(
+            "--lidar-rays",
+            type=non_negative_int,
+            default=0,
+            metavar="N",
+            help="observe N range-sensor rays: the distance to the first wall, obstacle or "
+            "robot along each (docs/model.md §7; default 0: no lidar)",
+        )
+        p.add_argument(
+            "--lidar-range",
+            type=checked_float(lambda v: ObservationConfig(lidar_range=v).lidar_range),
+            default=_PLAIN.lidar_range,
+            metavar="R",
+            help=f"the rays' range (default {_PLAIN.lidar_range:g})",
+        )
+        p.add_argument(
+            "--lidar-fov",
+            type=checked_float(lambda v: ObservationConfig(lidar_fov=v).lidar_fov),
+            default=_PLAIN.lidar_fov,
+            metavar="RAD",
+            help="the rays' field of view about the heading, in radians (default 2 pi)",
         )
     p.add_argument(
         "--randomize-targets",

@@ -1,5 +1,6 @@
-"""Walls (docs/model.md §9.6) and the lidar observation (docs/model.md §7)."""
+"""Walls (docs/model.md §9.6) and the lidar observation (docs/model.md §9.7)."""
 
+import argparse
 import math
 from dataclasses import replace
 
@@ -30,6 +31,7 @@ from splitcbf_env.fused.lidar import ray_disc, ray_segment
 from splitcbf_env.fused.walls import closest, wall_jet
 from splitcbf_env.safety.problem import RowKind
 from splitcbf_env.simulate import simulate
+from splitcbf_env.training.search_options import NO_SEARCH, Search, add_search_args
 
 
 def _scenario(x=(0.0, 0.0), walls=((50.0, -100.0), (50.0, 100.0)), deadline=30.0, **kw) -> Scenario:
@@ -172,3 +174,16 @@ def test_bad_lidar_options_are_refused():
         ObservationConfig(lidar_rays=-1)
     with pytest.raises(ValueError, match="lidar_fov must be in"):
         ObservationConfig(lidar_fov=7.0)
+
+
+def test_lidar_flags_reach_the_env_options(capsys):
+    p = argparse.ArgumentParser()
+    add_search_args(p)
+    args = p.parse_args(["--lidar-rays", "8", "--lidar-range", "50", "--lidar-fov", "3"])
+    search = Search.of(args)
+    want = ObservationConfig(lidar_rays=8, lidar_range=50.0, lidar_fov=3.0)
+    assert search.env_options()["observation"] == want
+    assert Search.of(search.config()) == search and Search.of({}) == NO_SEARCH
+    with pytest.raises(SystemExit):
+        p.parse_args(["--lidar-range", "0"])
+    assert "lidar_range must be in (0, 1e+06], got 0.0" in capsys.readouterr().err

@@ -1,7 +1,7 @@
 """The env's search options on the command line: ``--coverage-memory``, the lidar
 (``--lidar-rays``, ``--lidar-range``, ``--lidar-fov``) and ``--randomize-targets``.
 
-``train``, ``evaluate`` and ``compare`` take all, ``sweep`` the last (docs/model.md §7, §9.5); a
+``train``, ``evaluate`` and ``compare`` take all, ``sweep`` the last (docs/model.md §9.5, §9.7); a
 training run records them in ``config.json``. A model trained with coverage memory or lidar rays
 observes more than one trained without, so it refuses an env without the same slots.
 """
@@ -88,7 +88,7 @@ def add_search_args(p: argparse.ArgumentParser, memory: bool = True) -> None:
             default=0,
             metavar="N",
             help="observe N range-sensor rays: the distance to the first wall, obstacle or "
-            "robot along each (docs/model.md §7; default 0: no lidar)",
+            "robot along each (docs/model.md §9.7; default 0: no lidar)",
         )
         p.add_argument(
             "--lidar-range",

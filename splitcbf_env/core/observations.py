@@ -41,7 +41,7 @@ class ObservationConfig:
     ``lidar_rays``: a range sensor of that many rays (0, the default: none), spread evenly over
     ``lidar_fov`` radians about the robot's heading (the world +x axis for a single integrator),
     each reading the distance from the robot's centre to the first wall, obstacle or other
-    robot along it over ``lidar_range`` (1 when nothing is that close; docs/model.md §7). An
+    robot along it over ``lidar_range`` (1 when nothing is that close; docs/model.md §9.7). An
     alternative to the nearest-object slots: set ``obstacles = teammates = 0`` to drop them.
     """
 

@@ -5,7 +5,7 @@ r = 0 .. n - 1 (evenly over the field of view, centred on its heading theta_i; a
 integrator's heading stays 0, the world +x axis). Each ray reads the distance to the first wall,
 obstacle disc at o(t) or other robot's body disc along it, over the range R, and 1 when nothing
 lies within R (0 from inside a disc). Written in the ``rays`` group of the observation
-(:class:`~splitcbf_env.core.observations.ObservationLayout`, docs/model.md §7).
+(:class:`~splitcbf_env.core.observations.ObservationLayout`, docs/model.md §9.7).
 """
 
 from __future__ import annotations

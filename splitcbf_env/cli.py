@@ -238,6 +238,7 @@ def _scenarios(_: argparse.Namespace) -> int:
             _plural(len(s.tasks), "task"),
             _plural(len(s.obstacles), "obstacle"),
             _plural(len(s.targets), "target"),
+            *([_plural(len(s.walls), "wall")] if s.walls else []),
         )
         print(f"{name:18s} {', '.join(counts)}, horizon {s.horizon:g} s")
     return 0

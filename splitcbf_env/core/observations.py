@@ -70,11 +70,11 @@ class ObservationConfig:
 def world_frame(world: World) -> tuple[FloatArray, float]:
     """World centre c0 and scale L: everything of the scenario lies within L of c0.
 
-    Moving obstacles count at their positions at t = 0 and at the horizon.
+    Moving obstacles count at their positions at t = 0 and at the horizon, walls by their ends.
     """
     s = world.scenario
     ends = world.obstacle_centers(np.array([0.0, s.horizon]))
-    pts = [world.x0, world.task_center, ends, world.targets]
+    pts = [world.x0, world.task_center, ends, world.targets, world.wall_start, world.wall_end]
     allp = np.concatenate([p.reshape(-1, 2) for p in pts])
     centre = (
         np.asarray(s.connectivity.center)

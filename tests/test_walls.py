@@ -25,10 +25,10 @@ from splitcbf_env.core.starts import random_start
 from splitcbf_env.core.world import World, initial_state
 from splitcbf_env.errors import UsageError
 from splitcbf_env.filter import SafetyFilter
-from splitcbf_env.fused.filter import Context, _context
+from splitcbf_env.fused.barriers import BARRIERS, context
 from splitcbf_env.fused.layout import pack, to_state
 from splitcbf_env.fused.lidar import ray_disc, ray_segment
-from splitcbf_env.fused.walls import closest, wall_jet
+from splitcbf_env.fused.walls import Walls, closest
 from splitcbf_env.safety.problem import RowKind
 from splitcbf_env.simulate import simulate
 from splitcbf_env.training.search_options import NO_SEARCH, Search, add_search_args
@@ -88,13 +88,14 @@ def test_closest_point_and_the_wall_barrier():
     world = World.from_scenario(_scenario(x=(20.0, 30.0)))
     c = pack(world, velocity_mode=True, observation=ObservationConfig(), reward=RewardConfig())
     s = to_state(initial_state(world, world.x0[None]))
-    ctx = Context(*_context(c, s, 0))
-    ok, h, gx, gy, h_t, share, weight, level, index = wall_jet(c, s, 0, 0, 0, ctx)
+    walls = next(entry for entry in BARRIERS if isinstance(entry, Walls))
+    ok, h, gx, gy, h_t, share, weight, level, index = walls.jet(c, s, 0, 0, 0, context(c, s, 0))
     assert ok and (h, gx, gy, h_t) == (30.0**2 - 10.0**2, -60.0, 0.0, 0.0)
     assert (share, weight, level, index) == (1.0, 1.0, RowKind.OBSTACLE.level, 0)
     far = World.from_scenario(_scenario(x=(-60.0, 0.0)))  # 110 from the wall, sensing 100
     s = to_state(initial_state(far, far.x0[None]))
-    assert not wall_jet(c, s, 0, 0, 0, Context(*_context(c, s, 0)))[0]
+    assert walls.candidates(c, s, 0, 0, None) == 1
+    assert not walls.jet(c, s, 0, 0, 0, context(c, s, 0))[0]
 
 
 def test_a_robot_driven_at_a_wall_stops_before_it():

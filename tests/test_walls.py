@@ -188,3 +188,15 @@ def test_lidar_flags_reach_the_env_options(capsys):
     with pytest.raises(SystemExit):
         p.parse_args(["--lidar-range", "0"])
     assert "lidar_range must be in (0, 1e+06], got 0.0" in capsys.readouterr().err
+
+
+def test_unicycles_keep_their_look_ahead_discs_off_the_walls():
+    """Walls filter a unicycle at its look-ahead point with radius + l (docs/model.md §9.4)."""
+    s = load_scenario("corridor")
+    robots = tuple(replace(r, dynamics="unicycle", omega_max=3.0) for r in s.robots)
+    s = replace(s, robots=robots)
+    traj, summary = simulate(s)
+    world = World.from_scenario(s)
+    p = world.control_points(traj.x, traj.heading)
+    assert np.all(world.wall_gaps(p, world.radius + world.lookahead) >= 0.0)
+    assert summary["obstacle_collisions"] == 0 and summary["relaxed_by_kind"]["wall"] == 0

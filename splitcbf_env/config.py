@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from .core.classk import CLASS_K
+from .core.segments import segment_distance
 from .core.unicycle import point_speed
 
 __all__ = [
@@ -46,6 +47,7 @@ __all__ = [
     "Target",
     "Task",
     "UnreachableTaskWarning",
+    "Wall",
     "builtin_toml",
     "check_randomize",
     "load_scenario",
@@ -63,6 +65,7 @@ BUILTIN_SCENARIOS = (
     "crossing",
     "paper_s1_unicycle",
     "failure",
+    "corridor",
 )
 
 
@@ -123,7 +126,9 @@ RANGES: dict[str, Range] = {
     "dt": Range(1e-6, 10.0, "`dt` (s)"),
     "duration": Range(1e-6, 1e6, "`horizon`, `tasks.deadline` (s)"),
     "time": Range(0.0, 1e6, "`deadline_margin`, `failures.at` (s)"),
-    "coordinate": Range(-1e6, 1e6, "each coordinate of a `position` or `center`"),
+    "coordinate": Range(
+        -1e6, 1e6, "each coordinate of a `position`, `center`, `walls.start` or `walls.end`"
+    ),
     "length": Range(1e-6, 1e6, "every `radius`, `lookahead`, `sensing.*`, `communication.range`"),
     "randomize": Range(0.0, 1e6, "the start perturbation radius `randomize` (`--randomize`)"),
     "speed": Range(1e-6, 1e6, "`v_max`"),
@@ -197,7 +202,7 @@ def _warn(message: str, category: type[ScenarioWarning]) -> None:
     warnings.warn(message, category, stacklevel=level)
 
 
-_ROBOT_PAIR, _OBSTACLE = 0, 1  # what :func:`_first_overlap` found
+_ROBOT_PAIR, _OBSTACLE, _WALL = 0, 1, 2  # what :func:`_first_overlap` (or the wall check) found
 _CELLS = 1 << 20  # cells per axis at most in :func:`_first_overlap` (coarser for spread teams)
 _BLOCK = 1 << 20  # candidate pairs checked at once by :func:`_first_overlap`
 
@@ -373,6 +378,21 @@ class Obstacle(_Disc):
 
 
 @dataclass(frozen=True, slots=True)
+class Wall:
+    """A still line-segment obstacle from ``start`` to ``end``, known to a robot only within
+    sensing range of its centre (docs/model.md §9.6); a closed polygon is several walls."""
+
+    start: tuple[float, float]
+    end: tuple[float, float]
+
+    def __post_init__(self) -> None:
+        _set(self, "start", _point("start", self.start))
+        _set(self, "end", _point("end", self.end))
+        if self.start == self.end:
+            raise ScenarioError(f"end must differ from start (a wall of length 0), got {self.end}")
+
+
+@dataclass(frozen=True, slots=True)
 class Target:
     """A point to detect; it enters the coverage utility H once sensed (paper III-B-3)."""
 
@@ -518,6 +538,7 @@ class Scenario:
     targets: tuple[Target, ...] = ()
     failures: tuple[Failure, ...] = ()
     communication: Communication | None = None
+    walls: tuple[Wall, ...] = ()
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not 0 < len(self.name) <= MAX_NAME:
@@ -544,6 +565,7 @@ class Scenario:
             ("obstacles", Obstacle),
             ("targets", Target),
             ("failures", Failure),
+            ("walls", Wall),
         ):
             items = tuple(getattr(self, key))
             if any(not isinstance(item, kind) for item in items):
@@ -640,13 +662,24 @@ class Scenario:
         obstacles = [(o.center, o.radius) for o in self.obstacles]
         for where, centre, reach in views:
             found = _first_overlap(centre, reach, obstacles)
+            on_wall = (
+                (i, _WALL, w)
+                for i in range(len(robots))
+                for w, wall in enumerate(self.walls)
+                if segment_distance(centre[i], wall.start, wall.end) < reach[i]
+            )
+            found = min((f for f in (found, next(on_wall, None)) if f is not None), default=None)
             if found is not None and found[1] == _ROBOT_PAIR:
                 raise ScenarioError(
                     f"robots[{found[0]}] and robots[{found[2]}] overlap at the start{where}"
                 )
-            if found is not None:
+            if found is not None and found[1] == _OBSTACLE:
                 raise ScenarioError(
                     f"robots[{found[0]}] starts inside obstacles[{found[2]}]{where}"
+                )
+            if found is not None:
+                raise ScenarioError(
+                    f"robots[{found[0]}] overlaps walls[{found[2]}] at the start{where}"
                 )
         conn = self.connectivity
         for i, a in enumerate(robots):
@@ -701,6 +734,7 @@ _LISTS: dict[str, type] = {
     "obstacles": Obstacle,
     "targets": Target,
     "failures": Failure,
+    "walls": Wall,
 }
 _TOP = ("name", "dt", "horizon", "deadline_margin")
 

@@ -22,6 +22,7 @@ from ..types import BoolArray, FloatArray, IntArray
 from . import models, tables
 from .grid import neighbours
 from .layout import Consts, State
+from .walls import Walls
 
 __all__ = ["BARRIERS", "Context", "context", "deadline_value", "robot_rows"]
 
@@ -220,7 +221,7 @@ class Deadlines(NamedTuple):
         return True, h, gx, gy, -a, 1.0, 1.0 / a, level, q
 
 
-BARRIERS = (Obstacles(), Robots(), Connectivity(), Inputs(), Deadlines())
+BARRIERS = (Obstacles(), Walls(), Robots(), Connectivity(), Inputs(), Deadlines())
 """The entries, in the order a robot's rows are written."""
 
 

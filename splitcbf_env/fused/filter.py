@@ -62,11 +62,12 @@ class Rows(NamedTuple):
 
 
 def row_width(c: Consts) -> int:
-    """The most rows a robot can have: obstacles, other robots, connectivity, its model's input
-    rows, tasks."""
+    """The most rows a robot can have: obstacles, walls, other robots, connectivity, its
+    model's input rows, tasks."""
     n = c.radius.shape[0]
     return (
         c.obstacle_radius.shape[0]
+        + c.wall_start.shape[0]
         + max(n - 1, 0)
         + int(c.has_conn)
         + max((MODELS[code].inputs for code in set(c.model.tolist())), default=0)

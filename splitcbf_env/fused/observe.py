@@ -35,6 +35,7 @@ from ..core.observations import FIELDS
 from ..types import FloatArray, IntArray
 from .grid import DENSE_MAX, Near, ring
 from .layout import Consts, State, Step
+from .lidar import rays
 from .sums import pairwise_sum
 
 __all__ = ["coverage_copy", "observe_copy", "reward_copy"]
@@ -138,6 +139,7 @@ _GROUPS = tuple(FIELDS)
 _POSITION, _VELOCITY, _TIME_LEFT = (_GROUPS.index(g) for g in ("position", "velocity", "time_left"))
 _TASKS, _TEAMMATES = _GROUPS.index("tasks"), _GROUPS.index("teammates")
 _OBSTACLES, _TARGETS = _GROUPS.index("obstacles"), _GROUPS.index("targets")
+_RAYS = _GROUPS.index("rays")
 _UNCOVERED = _GROUPS.index("uncovered")
 _W_TEAMMATES, _W_OBSTACLES = len(FIELDS["teammates"]), len(FIELDS["obstacles"])
 _W_TARGETS, _W_UNCOVERED = len(FIELDS["targets"]), len(FIELDS["uncovered"])
@@ -312,6 +314,7 @@ def _observe(
     warning: np.ndarray,
     detected: np.ndarray,
     targets: FloatArray,
+    heading: FloatArray,
     obs: np.ndarray,
     near: Near,
 ) -> None:
@@ -335,6 +338,8 @@ def _observe(
         if k_targets:
             _target_rows(targets, detected, x0, x1, scale, sense, rows)
         _nearest(rows, p, _W_TARGETS - 1, k_targets, obs, i, start[_TARGETS], best)
+    if c.lidar_rays:  # the rays group (fused/lidar.py)
+        rays(c, x, heading, t, obs, start[_RAYS])
 
 
 @kernel(error_model="numpy")
@@ -342,9 +347,9 @@ def observe_copy(c: Consts, s: State, e: int, out: Step, near: Near) -> None:
     """``out.obs[e]`` ``(N, D)`` float32 at state ``s`` with ``out.u[e]`` as the last velocities.
 
     The layout of :mod:`splitcbf_env.core.observations` (own state, tasks, teammate, obstacle
-    and target slots, padding zeros), clipped to [-1, 1]; the caller zeroes ``out.u[e]`` at a
-    reset. ``near``: the robots' cells and neighbours at ``s.x[e]`` (:func:`.grid.neighbourhood`,
-    any reach).
+    and target slots, padding zeros, lidar rays), clipped to [-1, 1]; the caller zeroes
+    ``out.u[e]`` at a reset. ``near``: the robots' cells and neighbours at ``s.x[e]``
+    (:func:`.grid.neighbourhood`, any reach).
     """
     _observe(
         c,
@@ -357,6 +362,7 @@ def observe_copy(c: Consts, s: State, e: int, out: Step, near: Near) -> None:
         s.warning[e],
         s.detected[e],
         s.targets[e],
+        s.heading[e],
         out.obs[e],
         near,
     )

@@ -35,7 +35,11 @@ def map_bounds(world: World) -> tuple[FloatArray, FloatArray]:
 
 
 def cell_centers(world: World) -> FloatArray:
-    """The coverage grid's cell centres ``(G, 2)``, row by row from the lower corner."""
+    """The coverage grid's cell centres ``(G, 2)``, row by row from the lower corner; none
+    (G = 0) in a world without targets: there is nothing to search, and every robot's grid
+    would cost N x G cells (a 10,000-robot ring's map has 2.5 million)."""
+    if not len(world.targets):
+        return np.zeros((0, 2))
     lo, hi = map_bounds(world)
     side = world.scenario.sensing.range
     nx, ny = (max(1, math.ceil(float(w) / side)) for w in hi - lo)

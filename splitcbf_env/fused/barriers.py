@@ -2,9 +2,10 @@
 
 An entry (a :class:`~typing.NamedTuple` class, see :mod:`.tables`) has ``code`` (its
 :class:`~splitcbf_env.safety.problem.RowKind`, whose name and relaxation level infos, summaries
-and docs read) and two kernels: ``candidates`` (how many objects it may constrain robot i
+and docs read), two kernels, ``candidates`` (how many objects it may constrain robot i
 against) and ``jet`` (the barrier's value and gradient at robot i's control point p for one of
-them, see :func:`.tables.jet`). :func:`robot_rows` writes, per entry in table order, one row
+them, see :func:`.tables.jet`), and ``most`` (plain Python: the most candidates any robot of a
+world has, which sizes the row buffers, :func:`.filter.row_width`). :func:`robot_rows` writes, per entry in table order, one row
 G u <= b (eq. 17) for every candidate whose jet is ``ok``: G = -dh/dp, b = share kappa(h) + dh/dt.
 """
 
@@ -120,6 +121,10 @@ class Obstacles(NamedTuple):
         """Every obstacle."""
         return c.obstacle_radius.shape[0]
 
+    def most(kind, c: Consts) -> int:
+        """Every obstacle."""
+        return c.obstacle_radius.shape[0]
+
     def jet(kind, c: Consts, s: State, e: int, i: int, q: int, ctx: Context) -> Jet:
         """Obstacle q, if its surface is within the sensing range."""
         x, obs, p, r_k = s.x[e], ctx.obs, ctx.p, c.obstacle_radius[q]
@@ -147,6 +152,10 @@ class Robots(NamedTuple):
         """The robots near i on the grid."""
         return ctx.start[i + 1] - ctx.start[i]
 
+    def most(kind, c: Consts) -> int:
+        """Every other robot."""
+        return max(c.radius.shape[0] - 1, 0)
+
     def jet(kind, c: Consts, s: State, e: int, i: int, q: int, ctx: Context) -> Jet:
         """The q-th robot near i, if its surface is within the sensing range."""
         x, p, j = s.x[e], ctx.p, ctx.near[ctx.start[i] + q]
@@ -171,6 +180,10 @@ class Connectivity(NamedTuple):
         """One with a connectivity disc, else none."""
         return 1 if c.has_conn else 0
 
+    def most(kind, c: Consts) -> int:
+        """One with a connectivity disc, else none."""
+        return int(c.has_conn)
+
     def jet(kind, c: Consts, s: State, e: int, i: int, q: int, ctx: Context) -> Jet:
         """The disc's barrier."""
         dx, dy = ctx.p[i, 0] - c.conn_center[0], ctx.p[i, 1] - c.conn_center[1]
@@ -190,6 +203,10 @@ class Inputs(NamedTuple):
         """The model's input rows."""
         return models.inputs(c, i)
 
+    def most(kind, c: Consts) -> int:
+        """The most input rows of the team's models."""
+        return max((models.MODELS[code].inputs for code in set(c.model.tolist())), default=0)
+
     def jet(kind, c: Consts, s: State, e: int, i: int, q: int, ctx: Context) -> Jet:
         """Input row q as G u <= bound."""
         gx, gy, bound = models.input_row(c, s.heading[e], i, q)
@@ -205,6 +222,10 @@ class Deadlines(NamedTuple):
     level: int = RowKind.DEADLINE.level
 
     def candidates(kind, c: Consts, s: State, e: int, i: int, ctx: Context) -> int:
+        """Every task."""
+        return c.deadline.shape[0]
+
+    def most(kind, c: Consts) -> int:
         """Every task."""
         return c.deadline.shape[0]
 

@@ -20,9 +20,9 @@ from ..core.compiled import kernel
 from ..safety.exact import candidates, solve_robot
 from ..safety.problem import FilterProblem, FilterStatus, RowKind
 from ..types import BoolArray, FloatArray
+from . import barriers
 from .barriers import context, robot_rows
 from .layout import Consts, State, Step
-from .models import MODELS
 
 __all__ = [
     "NO_SOLVE",
@@ -62,16 +62,8 @@ class Rows(NamedTuple):
 
 
 def row_width(c: Consts) -> int:
-    """The most rows a robot can have: obstacles, other robots, connectivity, its model's input
-    rows, tasks."""
-    n = c.radius.shape[0]
-    return (
-        c.obstacle_radius.shape[0]
-        + max(n - 1, 0)
-        + int(c.has_conn)
-        + max((MODELS[code].inputs for code in set(c.model.tolist())), default=0)
-        + c.deadline.shape[0]
-    )
+    """The most rows a robot can have: the sum of every barrier kind's ``most``."""
+    return sum(entry.most(c) for entry in barriers.BARRIERS)
 
 
 def row_buffers(c: Consts, batch: int) -> Rows:

@@ -13,7 +13,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..config import DYNAMICS
+from .. import config
 from ..core.classk import CLASS_K
 from ..core.observations import FIELDS, ObservationConfig, ObservationLayout, world_frame
 from ..core.rewards import RewardConfig
@@ -182,7 +182,7 @@ def pack(
         disc=world.disc,
         lookahead=world.lookahead,
         omega_max=world.omega_max,
-        model=np.array([DYNAMICS.index(r.dynamics) for r in s.robots], dtype=np.int64),
+        model=np.array([config.DYNAMICS.index(r.dynamics) for r in s.robots], dtype=np.int64),
         task_center=world.task_center,
         task_radius=world.task_radius,
         deadline=world.deadline,

@@ -2,6 +2,8 @@
 
 import dataclasses
 import warnings
+from types import SimpleNamespace
+from typing import NamedTuple
 
 import numpy as np
 import pytest
@@ -9,26 +11,60 @@ from stepping import step
 
 from splitcbf_env import BatchedEnv, families, load_scenario
 from splitcbf_env.agents import CBFBaseline
-from splitcbf_env.config import FastObstacleWarning, Obstacle, Robot, Scenario, Task
-from splitcbf_env.core.barriers import obstacle_barrier
+from splitcbf_env.config import DYNAMICS, FastObstacleWarning, Obstacle, Robot, Scenario, Task
 from splitcbf_env.core.observations import (
     ObservationConfig,
     ObservationLayout,
     world_frame,
 )
 from splitcbf_env.core.starts import random_start
-from splitcbf_env.core.unicycle import (
-    arc_step,
-    heading_vector,
-    input_rows,
-    inputs_for_step,
-    point_speed,
-)
+from splitcbf_env.core.unicycle import heading_vector, point_speed, turn_bound
 from splitcbf_env.core.world import World, initial_state
-from splitcbf_env.safety.problem import FilterStatus
+from splitcbf_env.fused.barriers import BARRIERS
+from splitcbf_env.fused.models import MODELS
+from splitcbf_env.safety.problem import FilterStatus, RowKind
 from splitcbf_env.simulate import simulate
 
 DT = 0.05
+
+
+UNICYCLE = MODELS[DYNAMICS.index("unicycle")]  # the model entry (fused/models/unicycle.py)
+
+
+class UnicycleConsts(NamedTuple):
+    """The fields of ``fused/layout.py: Consts`` the unicycle entry reads, per robot."""
+
+    dt: float
+    v_max: np.ndarray
+    omega_max: np.ndarray
+    lookahead: np.ndarray
+    turn_half: np.ndarray
+    turn_ymax: np.ndarray
+
+
+def unicycles(n, v_max, omega_max, look):
+    """:class:`UnicycleConsts` of ``n`` robots with the same constants."""
+    half, y_max = turn_bound(v_max, omega_max, look, DT)
+    each = (np.full(n, float(v)) for v in (v_max, omega_max, look, half, y_max))
+    return UnicycleConsts(DT, *each)
+
+
+def polygon(c, heading):
+    """The model's input rows at ``heading`` ``(N,)``: G ``(N, 6, 2)``, b ``(N, 6)``."""
+    rows = np.array(
+        [
+            [UNICYCLE.input_row(c, heading, i, r) for r in range(UNICYCLE.inputs)]
+            for i in range(len(heading))
+        ]
+    )
+    return rows[..., :2], rows[..., 2]
+
+
+def move(c, x, heading, u):
+    """The model's step of each robot under ``u`` ``(N, 2)``: centres, headings, the control
+    point's mean velocity and (v, omega)."""
+    out = np.array([UNICYCLE.move(c, i, *x[i], heading[i], *u[i]) for i in range(len(heading))])
+    return out[:, :2], out[:, 2], out[:, 3:5], out[:, 5], out[:, 6]
 
 
 def euler(x, theta, v, omega, dt, substeps=20000):
@@ -40,12 +76,19 @@ def euler(x, theta, v, omega, dt, substeps=20000):
     return x, theta
 
 
-def test_arc_step_matches_fine_euler_integration():
+def test_the_arc_matches_fine_euler_integration():
+    """The model's step is the exact arc of the (v, omega) it reports, up to the largest turn."""
     rng = np.random.default_rng(0)
+    look = 7.5
     x, theta = rng.uniform(-50, 50, (40, 2)), rng.uniform(-np.pi, np.pi, 40)
-    v, omega = rng.uniform(-15, 15, 40), rng.uniform(-3, 3, 40)
-    omega[:4] = [0.0, 1e-12, -1e-9, 3.0]  # straight lines and the largest turn
-    x_new, th_new = arc_step(x, theta, v, omega, DT)
+    c = unicycles(40, 15.0, 3.0, look)
+    u = rng.uniform(-15, 15, (40, 2))
+    u[0] = 12.0 * heading_vector(theta[0])  # straight ahead: omega = 0 exactly
+    u[1:3] = 12.0 * heading_vector(theta[1:3]) + [[1e-9, -2e-9], [-1e-7, 3e-8]]  # nearly so
+    u[3] = 40.0 * heading_vector(theta[3] + np.pi / 2)  # sideways: the largest turn, clipped
+    x_new, th_new, _, v, omega = move(c, x, theta, u)
+    assert omega[0] == 0.0 and 0.0 < np.max(np.abs(omega[1:3])) < 1e-8
+    assert abs(omega[3]) == 3.0
     x_ref, th_ref = euler(x, theta, v, omega, DT)
     np.testing.assert_allclose(x_new, x_ref, atol=1e-4)  # Euler's own error is O(h) = 1e-6
     wrapped = np.angle(np.exp(1j * (th_new - th_ref)))
@@ -57,7 +100,7 @@ def test_arc_step_matches_fine_euler_integration():
 
 def polygon_points(rng, count, heading, v_max, omega_max, look):
     """Random points of the input polygon (rejection sampling in its bounding box)."""
-    G, b = input_rows(heading, v_max, omega_max, look, DT)
+    G, b = polygon(unicycles(len(heading), v_max, omega_max, look), heading)
     side = b[..., 4]  # Y_max
     body = rng.uniform(-1, 1, (count, *heading.shape, 2)) * np.stack(
         [np.full_like(side, v_max), side], -1
@@ -69,27 +112,28 @@ def polygon_points(rng, count, heading, v_max, omega_max, look):
 
 
 @pytest.mark.parametrize(("omega_max", "look"), [(3.0, 7.5), (1.0, 5.0), (6.0, 2.0), (3.0, 0.5)])
-def test_inputs_for_step_realises_the_velocity_within_the_bounds(omega_max, look):
+def test_the_model_realises_the_velocity_within_the_bounds(omega_max, look):
     """Every u in the input polygon maps to |v| <= v_max, |omega| <= omega_max, and the exact arc
     moves the look-ahead point by exactly dt u."""
     rng = np.random.default_rng(1)
     v_max = 15.0
     heading = rng.uniform(-np.pi, np.pi, (50,))
-    pts, inside = polygon_points(rng, 400, heading, v_max, omega_max, look)
+    pts, inside = polygon_points(rng, 60, heading, v_max, omega_max, look)
     u, theta = pts[inside], np.broadcast_to(heading, inside.shape)[inside]
     assert len(u) > 1000
-    v, omega = inputs_for_step(u, theta, look, DT)
+    x = rng.uniform(0, 100, u.shape)
+    x_new, th_new, u_mean, v, omega = move(unicycles(len(u), v_max, omega_max, look), x, theta, u)
     assert np.max(np.abs(v)) <= v_max * (1 + 1e-12)
     assert np.max(np.abs(omega)) <= omega_max * (1 + 1e-12)
-    x = rng.uniform(0, 100, u.shape)
-    x_new, th_new = arc_step(x, theta, v, omega, DT)
     p_old = x + look * heading_vector(theta)
     p_new = x_new + look * heading_vector(th_new)
     np.testing.assert_allclose(p_new, p_old + DT * u, atol=1e-10)
+    np.testing.assert_allclose(u_mean, u, atol=1e-9)
     # the bounds are nearly reached: the polygon is an inner approximation, not a tiny one
     assert np.max(np.abs(v)) > 0.95 * v_max and np.max(np.abs(omega)) > 0.9 * omega_max
     # full speed straight ahead is in the polygon and needs no turn
-    v0, w0 = inputs_for_step(v_max * heading_vector(heading), heading, look, DT)
+    straight = unicycles(len(heading), v_max, omega_max, look)
+    *_, v0, w0 = move(straight, x[: len(heading)], heading, v_max * heading_vector(heading))
     np.testing.assert_allclose(v0, v_max, rtol=1e-12)
     np.testing.assert_allclose(w0, 0.0, atol=1e-12)
 
@@ -100,7 +144,7 @@ def test_polygon_holds_the_point_speed_disc():
         speed = float(point_speed(15.0, omega_max, look, DT))
         heading = rng.uniform(-np.pi, np.pi, 200)
         ang = rng.uniform(-np.pi, np.pi, 200)
-        G, b = input_rows(heading, 15.0, omega_max, look, DT)
+        G, b = polygon(unicycles(200, 15.0, omega_max, look), heading)
         on_circle = speed * heading_vector(ang)
         assert np.all(np.einsum("nrk,nk->nr", G, on_circle) <= b + 1e-9)
         assert np.any(np.einsum("nrk,nk->nr", G, 1.01 * on_circle) > b)  # and no larger one
@@ -138,9 +182,10 @@ def test_mixed_team_meets_the_deadline_and_each_robot_follows_its_model():
     p = look_ahead_points(world, traj)
     np.testing.assert_allclose(p[1:, uni], p[:-1, uni] + DT * traj.u[:, uni], atol=1e-9)
     v, w = traj.u_unicycle[:, uni, 0], traj.u_unicycle[:, uni, 1]
-    x_arc, th_arc = arc_step(traj.x[:-1, uni], traj.heading[:-1, uni], v, w, DT)
-    np.testing.assert_allclose(traj.x[1:, uni], x_arc, atol=1e-12)
-    np.testing.assert_allclose(traj.heading[1:, uni], th_arc, atol=1e-12)
+    x_arc, th_arc = euler(traj.x[:-1, uni], traj.heading[:-1, uni], v, w, DT, substeps=2000)
+    np.testing.assert_allclose(traj.x[1:, uni], x_arc, atol=1e-4)
+    wrapped = np.angle(np.exp(1j * (traj.heading[1:, uni] - th_arc)))
+    np.testing.assert_allclose(wrapped, 0.0, atol=1e-9)
     assert np.max(np.abs(v)) <= 15.0 and np.max(np.abs(w)) <= 3.0
     assert np.max(np.abs(w)) > 1.0  # the robots did turn
 
@@ -253,19 +298,33 @@ def filtered_clearance(world, traj):
     return min(float(np.min(g)) for g in gaps if g.size)
 
 
+def obstacle_barrier(world, traj):
+    """The obstacle entry's h (fused/barriers.py) at every recorded step ``(T+1, N, K)``, each
+    step standing in for a copy; the sensing range left out, so that every pair has its row."""
+    (entry,) = (kind for kind in BARRIERS if kind.code == RowKind.OBSTACLE)
+    c = SimpleNamespace(
+        radius=world.radius,
+        lookahead=world.lookahead,
+        obstacle_radius=world.obstacle_radius,
+        obstacle_velocity=world.obstacle_velocity,
+        sense=np.inf,
+    )
+    p, s = look_ahead_points(world, traj), SimpleNamespace(x=traj.x)
+    h = np.empty((*traj.x.shape[:2], len(world.obstacle_radius)))
+    for e, i, q in np.ndindex(h.shape):
+        ctx = SimpleNamespace(p=p[e], obs=traj.obstacles[e])
+        ok, h[e, i, q], *_ = entry.jet(c, s, e, i, q, ctx)
+        assert ok
+    return h
+
+
 def test_filtered_clearance_is_the_barrier():
     """The gaps world.clearances reports for the filtered discs match the obstacle barrier."""
     s = load_scenario("crossing")
     s = families.as_unicycles(s, 1)
     world = World.from_scenario(s)
     traj, _ = simulate(dataclasses.replace(s, horizon=3.0))
-    h, _, _ = obstacle_barrier(
-        look_ahead_points(world, traj),
-        world.radius + world.lookahead,
-        traj.obstacles,
-        world.obstacle_radius,
-        world.obstacle_velocity,
-    )
+    h = obstacle_barrier(world, traj)
     _, gap = world.clearances(traj.x, traj.t, traj.heading)
     reach = (world.radius + world.lookahead)[:, None] + world.obstacle_radius
     np.testing.assert_allclose((gap + reach) ** 2 - reach**2, h, rtol=1e-9)

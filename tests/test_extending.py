@@ -8,13 +8,11 @@ supported debugging mode), so the patched tables take effect without a compile a
 cache is never touched.
 """
 
-import os
-import subprocess
-import sys
 from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
+from test_plain_python import run_plain
 
 from splitcbf_env.safety.problem import RowKind
 
@@ -199,14 +197,5 @@ def follow_the_guide() -> None:
 
 
 def test_a_toy_barrier_and_a_toy_model_added_as_the_guide_says_reach_every_entry_point(tmp_path):
-    code = f"import sys; sys.path.insert(0, {str(TESTS)!r}); import test_extending as t; t.follow_the_guide()"
-    done = subprocess.run(
-        [sys.executable, "-c", code],
-        env={**os.environ, "NUMBA_DISABLE_JIT": "1"},
-        cwd=tmp_path,
-        capture_output=True,
-        text=True,
-        timeout=300,
-        check=False,
-    )
-    assert done.returncode == 0, done.stderr[-3000:]
+    code = "import sys; sys.path.insert(0, sys.argv[1]); import test_extending; "
+    run_plain(code + "test_extending.follow_the_guide()", str(TESTS), cwd=tmp_path)

@@ -20,9 +20,9 @@ from splitcbf_env import families
 from splitcbf_env.config import Communication, load_scenario
 from splitcbf_env.core.observations import ObservationConfig
 from splitcbf_env.core.rewards import RewardConfig
-from splitcbf_env.core.unicycle import input_rows
 from splitcbf_env.envs.actions import clip_actions
 from splitcbf_env.envs.batched import BatchedEnv
+from splitcbf_env.fused.models import MODELS
 from splitcbf_env.fused.step import FusedStep
 from splitcbf_env.safety.exact import solve_exact
 from splitcbf_env.safety.problem import FilterStatus, RowKind
@@ -120,8 +120,9 @@ def _expected_rows(world, state, e, i):
     return rows, p[i], t
 
 
-def _check_robot(world, state, problem, e, i, rng):
-    """Robot i's kept rows against :func:`_expected_rows` (finite differences for G and b)."""
+def _check_robot(world, c, state, problem, e, i, rng):
+    """Robot i's kept rows against :func:`_expected_rows` (finite differences for G and b; input
+    rows against the robot's model entry, called as plain Python on the step's ``Consts`` c)."""
     n = state.x.shape[1]
     row = e * n + i
     valid = np.flatnonzero(problem.valid[row])
@@ -136,15 +137,13 @@ def _check_robot(world, state, problem, e, i, rng):
     np.testing.assert_allclose(
         problem.weight[row, valid], [w for _, _, _, w, *_ in rows], rtol=1e-15
     )
-    ctrl = world.scenario.controller
-    G_in, b_in = input_rows(
-        state.heading[e : e + 1], world.v_max, world.omega_max, world.lookahead, world.scenario.dt
-    )
+    ctrl, model = world.scenario.controller, MODELS[c.model[i]]
     for r, (kind, idx, _, _, share, h, shift) in zip(valid, rows, strict=True):
         G, b = problem.G[row, r], problem.b[row, r]
         if kind == RowKind.INPUT:
-            np.testing.assert_allclose(G, G_in[0, i, idx], rtol=0, atol=1e-12)
-            np.testing.assert_allclose(b, b_in[0, i, idx], rtol=0, atol=1e-12)
+            gx, gy, bound = model.input_row(c, state.heading[e], i, idx)
+            np.testing.assert_allclose(G, [gx, gy], rtol=0, atol=1e-12)
+            np.testing.assert_allclose(b, bound, rtol=0, atol=1e-12)
             continue
         u = rng.normal(size=2)
         fd = (h(p + EPS * u, t) - h(p - EPS * u, t)) / (2 * EPS)
@@ -170,7 +169,7 @@ def test_full_rows_are_the_barriers_derivatives(name):
         np.testing.assert_array_equal(full.problem.v_max, np.tile(env.world.disc, len(state.t)))
         for e in range(len(state.t)):
             for i in range(env.n_robots):
-                kinds |= _check_robot(env.world, state, full.problem, e, i, rng)
+                kinds |= _check_robot(env.world, step.consts, state, full.problem, e, i, rng)
         # the kernel's inline solve is the one exact solver on the same rows
         res = solve_exact(full.problem)
         np.testing.assert_allclose(full.u, res.u, rtol=0, atol=1e-12)

@@ -44,19 +44,24 @@ def filter_call():
     return f(f.world.x0 + 0.5, np.full((5, 2), 10.0), 0.05)
 
 
-def test_plain_python_mode_reproduces_the_pinned_outputs(tmp_path):
-    env = {**os.environ, "NUMBA_DISABLE_JIT": "1"}
+def run_plain(code: str, *args: str, cwd: Path) -> str:
+    """Run ``code`` (``sys.argv[1:]`` = ``args``) in a fresh interpreter in plain-Python mode,
+    in ``cwd``; assert that it succeeds and return its stdout."""
     done = subprocess.run(
-        [sys.executable, "-c", CODE, str(TESTS)],
-        env=env,
-        cwd=tmp_path,
+        [sys.executable, "-c", code, *args],
+        env={**os.environ, "NUMBA_DISABLE_JIT": "1"},
+        cwd=cwd,
         capture_output=True,
         text=True,
         timeout=600,
         check=False,
     )
     assert done.returncode == 0, done.stderr[-3000:]
-    worst = json.loads(done.stdout.strip().splitlines()[-1])
+    return done.stdout
+
+
+def test_plain_python_mode_reproduces_the_pinned_outputs(tmp_path):
+    worst = json.loads(run_plain(CODE, str(TESTS), cwd=tmp_path).strip().splitlines()[-1])
     u, alpha = (np.array(v) for v in worst.pop("filter"))
     assert set(worst) == {"paper_s1", "failure_comm", "paper_s1_unicycle", "simulate"}
     assert all(value <= 1e-6 for value in worst.values()), worst

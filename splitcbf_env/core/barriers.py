@@ -12,7 +12,6 @@ from ..types import FloatArray
 
 __all__ = [
     "deadline_barrier",
-    "obstacle_barrier",
     "sq_norm",
 ]
 
@@ -55,28 +54,3 @@ def deadline_barrier(
     reach = radii.reshape(radii.shape[0], -1)[None]  # (1, M, 1) or (1, M, N)
     h = (deadlines[None, :, None] - t[:, None, None]) - (dist - reach) / v_max
     return h, n, -n / v_max[:, None]
-
-
-def obstacle_barrier(
-    x: FloatArray,
-    robot_radius: FloatArray,
-    centers: FloatArray,
-    radii: FloatArray,
-    velocities: FloatArray,
-) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """docs/model.md §4, §9: h = |x - o_k(t)|^2 - (rho_i + r_k)^2 ``(B, N, K)``.
-
-    Args:
-        x: positions ``(B, N, 2)``; robot_radius ``(N,)``.
-        centers: obstacle centres o_k(t) ``(B, K, 2)``; radii ``(K,)``; velocities o_k' ``(K, 2)``.
-
-    Returns:
-        ``h``, the gradient ``dh/dx = 2 (x - o_k)`` ``(B, N, K, 2)`` and the time derivative
-        ``dh/dt = -2 (x - o_k)^T o_k'`` ``(B, N, K)`` (0 for a still obstacle), so that
-        h' = dh/dx u + dh/dt.
-    """
-    diff = x[:, :, None, :] - centers[:, None, :, :]
-    grad = 2.0 * diff
-    reach = robot_radius[:, None] + radii[None, :]
-    h_t = -(grad[..., 0] * velocities[:, 0] + grad[..., 1] * velocities[:, 1])
-    return sq_norm(diff) - reach**2, grad, h_t

@@ -49,7 +49,7 @@ class Unicycle(NamedTuple):
     def move(
         model, c: Consts, i: int, x0: float, x1: float, theta: float, ux: float, uy: float
     ) -> tuple[float, float, float, float, float, float, float]:
-        """The (v, omega) whose exact arc moves p by dt u (core/unicycle.py: inputs_for_step),
+        """The (v, omega) whose exact arc moves p by dt u (core/unicycle.py, "Exact step"),
         clipped to the input bounds, the arc, and p's mean velocity over it."""
         dt, look = c.dt, c.lookahead[i]
         cos, sin = np.cos(theta), np.sin(theta)
@@ -71,7 +71,7 @@ class Unicycle(NamedTuple):
         model, c: Consts, heading: FloatArray, i: int, r: int
     ) -> tuple[float, float, float]:
         """Row r of the input polygon |X| + h_m |Y| <= v_max (r < 4), |Y| <= Y_max
-        (core/unicycle.py: input_rows): the body normal turned by theta."""
+        (core/unicycle.py, "Input polygon"): the body normal turned by theta."""
         cos, sin = math.cos(heading[i]), math.sin(heading[i])
         half = c.turn_half[i]
         bx = (1.0, 1.0, -1.0, -1.0, 0.0, 0.0)[r]

@@ -49,6 +49,10 @@ class Walls(NamedTuple):
         """Every wall."""
         return c.wall_start.shape[0]
 
+    def most(kind, c: Consts) -> int:
+        """Every wall."""
+        return c.wall_start.shape[0]
+
     def jet(kind, c: Consts, s: State, e: int, i: int, q: int, ctx: Context) -> Jet:
         """Wall q, if it is within the sensing range of robot i's centre."""
         x, p = s.x[e], ctx.p

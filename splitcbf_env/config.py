@@ -52,7 +52,7 @@ __all__ = [
 ]
 
 PROTOCOLS = ("handover", "paper")
-DYNAMICS = ("single_integrator", "unicycle")
+DYNAMICS = ("single_integrator", "unicycle", "double_integrator")
 BUILTIN_SCENARIOS = (
     "paper_s1",
     "paper_s2",
@@ -61,6 +61,7 @@ BUILTIN_SCENARIOS = (
     "crossing",
     "paper_s1_unicycle",
     "failure",
+    "paper_s1_double",
 )
 
 
@@ -128,6 +129,8 @@ RANGES: dict[str, Range] = {
     "velocity": Range(-1e6, 1e6, "each component of `obstacles.velocity`"),
     "heading": Range(-1e3, 1e3, "`heading` (rad)"),
     "turn_rate": Range(1e-6, 1e6, "`omega_max` (rad/s)"),
+    "acceleration": Range(1e-6, 1e6, "`a_max`"),
+    "rate": Range(1e-6, 1e3, "`controller.hocbf_k1`, `hocbf_k2`, `tracking_gain` (1/s)"),
     "gain": Range(1e-6, 1e6, "`controller.p1`, `controller.gain`"),
     "weight": Range(0.0, 1e6, "`controller.p2`, `controller.p3`"),
     "beta": Range(0.0, 1e3, "`controller.beta`"),
@@ -207,6 +210,8 @@ class Robot:
         omega_max: turn-rate limit (rad/s, required for unicycles, unicycles only).
         lookahead: distance l of the filtered point ahead of the centre (unicycles only;
             default half the radius).
+        a_max: acceleration limit (required for double integrators, x'' = a, |a| <= a_max,
+            |x'| <= v_max; docs/model.md §9.6; double integrators only).
     """
 
     position: tuple[float, float]
@@ -216,6 +221,7 @@ class Robot:
     heading: float | None = None
     omega_max: float | None = None
     lookahead: float | None = None
+    a_max: float | None = None
 
     def __post_init__(self) -> None:
         _set(self, "position", _point("position", self.position))
@@ -223,12 +229,21 @@ class Robot:
         _set(self, "v_max", _number("v_max", self.v_max, "speed"))
         if self.dynamics not in DYNAMICS:
             raise ScenarioError(f"dynamics must be one of {DYNAMICS}, got {self.dynamics!r}")
+        if self.dynamics == "double_integrator":
+            if self.a_max is None:
+                raise ScenarioError("a_max is required for a double integrator")
+            _set(self, "a_max", _number("a_max", self.a_max, "acceleration"))
+        elif self.a_max is not None:
+            raise ScenarioError(
+                'a_max is for double integrators only (dynamics = "double_integrator"), got '
+                f"{self.a_max!r} for a {self.dynamics.replace('_', ' ')}"
+            )
         if not self.is_unicycle:
             for name in ("heading", "omega_max", "lookahead"):
                 if getattr(self, name) is not None:
                     raise ScenarioError(
                         f'{name} is for unicycles only (dynamics = "unicycle"), got '
-                        f"{getattr(self, name)!r} for a single integrator"
+                        f"{getattr(self, name)!r} for a {self.dynamics.replace('_', ' ')}"
                     )
             return
         _set(
@@ -251,6 +266,11 @@ class Robot:
     def look(self) -> float:
         """The look-ahead distance l (0 for a single integrator)."""
         return 0.0 if self.lookahead is None else self.lookahead
+
+    @property
+    def accel_limit(self) -> float:
+        """a_max (0 for robots other than double integrators)."""
+        return 0.0 if self.a_max is None else self.a_max
 
     @property
     def omega_limit(self) -> float:
@@ -403,6 +423,9 @@ class ControllerConfig:
         protocol: ``handover`` (default, docs/model.md §3 "Hand-over") or ``paper`` (eq. 9-10 with the
             invariant fixes only).
         floor_share: share kept by the two robots with the largest h under ``handover``.
+        hocbf_k1, hocbf_k2: the high-order CBF gains of double integrators (psi_1 = dh/dt +
+            k_1 h, d(psi_1)/dt + k_2 psi_1 >= 0; docs/model.md §9.6).
+        tracking_gain: k_v of a double integrator's reference a_ref = k_v (u_ref - v).
     """
 
     p1: float = 0.5
@@ -413,6 +436,9 @@ class ControllerConfig:
     gain: float = 1.0
     protocol: str = "handover"
     floor_share: float = 0.05
+    hocbf_k1: float = 2.0
+    hocbf_k2: float = 2.0
+    tracking_gain: float = 4.0
 
     def __post_init__(self) -> None:
         _set(self, "p1", _number("p1", self.p1, "gain"))
@@ -425,6 +451,8 @@ class ControllerConfig:
         if self.protocol not in PROTOCOLS:
             raise ScenarioError(f"protocol must be one of {PROTOCOLS}, got {self.protocol!r}")
         _set(self, "floor_share", _number("floor_share", self.floor_share, "floor_share"))
+        for name in ("hocbf_k1", "hocbf_k2", "tracking_gain"):
+            _set(self, name, _number(name, getattr(self, name), "rate"))
 
 
 @dataclass(frozen=True, slots=True)
@@ -514,8 +542,14 @@ class Scenario:
         return max(1, round(self.horizon / self.dt))
 
     def _check_unicycles(self) -> None:
-        """The look-ahead map's conditions (docs/dynamics.md): 2 l / dt > v_max, omega dt < pi."""
+        """The look-ahead map's conditions (docs/dynamics.md): 2 l / dt > v_max, omega dt < pi;
+        a double integrator's speed row (docs/model.md §9.6): a_max dt < v_max."""
         for i, r in enumerate(self.robots):
+            if r.accel_limit * self.dt >= r.v_max:
+                raise ScenarioError(
+                    f"robots[{i}].a_max * dt must be < v_max = {r.v_max}, got "
+                    f"{r.accel_limit} * {self.dt}"
+                )
             if not r.is_unicycle:
                 continue
             if r.omega_limit * self.dt >= math.pi:

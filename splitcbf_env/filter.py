@@ -145,6 +145,8 @@ class SafetyFilter:
     ) -> None:
         """Validate the scenario and the backend once."""
         self.world = World.from_scenario(load_scenario(scenario))
+        if np.any(self.world.accel > 0.0):
+            raise UsageError("SafetyFilter does not filter double integrators (no velocity state)")
         self.backend = FilterBackend.coerce(backend)
         self.state: WorldState | None = None
         self._compiled: _Compiled | None = None

@@ -48,8 +48,11 @@ class Trajectory:
     (T+1, M, N) eq. 6 without margin, the task and target outcomes at every recorded state:
     ``satisfied`` and ``missed`` (T+1, M), ``detected`` (T+1, K); ``heading`` (T+1, N) (constant
     for single integrators), ``u_unicycle`` (T, N, 2) the inputs (v, omega) held over each step
-    (NaN for single integrators), ``obstacles`` (T+1, K, 2) obstacle centres (docs/dynamics.md),
-    ``failed`` (T+1, N) bools (docs/model.md §9.1).
+    (NaN for other models), ``obstacles`` (T+1, K, 2) obstacle centres (docs/dynamics.md),
+    ``failed`` (T+1, N) bools (docs/model.md §9.1); for double integrators (docs/model.md §9.6)
+    ``v`` (T+1, N, 2) the velocities and ``a`` (T, N, 2) the accelerations held over each step
+    (``u`` is then the mean velocity v + dt a / 2; ``v`` 0 and ``a`` NaN for other models),
+    written to ``trajectory.npz`` only for a team with a double integrator.
     """
 
     t: FloatArray
@@ -65,10 +68,19 @@ class Trajectory:
     u_unicycle: FloatArray
     obstacles: FloatArray
     failed: BoolArray
+    v: FloatArray
+    a: FloatArray
 
     def arrays(self) -> dict[str, np.ndarray]:
-        """The arrays by name, as written to ``trajectory.npz``."""
-        return {name: getattr(self, name) for name in self.__dataclass_fields__}
+        """The arrays by name, as written to ``trajectory.npz`` (``v`` and ``a`` only for a team
+        with a double integrator)."""
+        skip = () if self.double.any() else ("v", "a")
+        return {name: getattr(self, name) for name in self.__dataclass_fields__ if name not in skip}
+
+    @property
+    def double(self) -> BoolArray:
+        """Which robots are double integrators ``(N,)`` (those with recorded accelerations)."""
+        return ~np.all(np.isnan(self.a), axis=(0, 2))
 
     def failed_at(self) -> list[float | None]:
         """Per robot, the time of the first recorded state in which it is failed (None: never)."""
@@ -80,8 +92,7 @@ def _failure_times(t: FloatArray, failed: BoolArray) -> list[float | None]:
     return [float(t[k]) if failed[k, i] else None for i, k in enumerate(first.tolist())]
 
 
-_STATE_SERIES = ("x", "alpha", "h", "satisfied", "missed", "detected", "heading", "failed")
-_STEP_SERIES = {"u": "u", "u_unicycle": "u_unicycle"}  # name: Step field
+_STATE_SERIES = ("x", "alpha", "h", "satisfied", "missed", "detected", "heading", "failed", "v")
 
 
 @dataclass
@@ -124,8 +135,10 @@ class Recorder:
         c = self.counts
         was_failed = self.series["failed"][-1]  # a failed robot's reference is recorded as 0
         self.series["u_nominal"].append(np.where(was_failed[:, None], 0.0, out.u_ref[0]))
-        for name, attr in _STEP_SERIES.items():
-            self.series[name].append(getattr(out, attr)[0].copy())
+        self.series["u"].append(out.u[0].copy())
+        double = (self.world.accel > 0.0)[:, None]  # the model inputs: (v, omega) or a
+        self.series["u_unicycle"].append(np.where(double, np.nan, out.u_unicycle[0]))
+        self.series["a"].append(np.where(double, out.u_unicycle[0], np.nan))
         self._record(state)
         c["robot_collisions"] += int(np.sum(out.robot_collision[0]))
         c["obstacle_collisions"] += int(np.sum(out.obstacle_collision[0]))
@@ -161,6 +174,9 @@ class Recorder:
         for some robot (docs/model.md §2, §6): only then can the margin be lost.
         """
         s = self.world.scenario
+        traj = self.trajectory()
+        speeds = np.max(np.linalg.norm(traj.v, axis=-1), axis=0).tolist()
+        accels = np.max(np.linalg.norm(np.nan_to_num(traj.a), axis=-1), axis=0).tolist()
         tasks = []
         for m, task in enumerate(s.tasks):
             sat = bool(state.satisfied[0, m])
@@ -196,9 +212,8 @@ class Recorder:
             "tasks": tasks,
             "robots": [
                 {"failed_at": at}
-                for at in _failure_times(
-                    np.array(self.series["t"]), np.array(self.series["failed"])
-                )
+                | ({"max_speed": speeds[i], "max_accel": accels[i]} if traj.double[i] else {})
+                for i, at in enumerate(traj.failed_at())
             ],
             **counts,
         }

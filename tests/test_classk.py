@@ -5,7 +5,7 @@ import pytest
 
 from splitcbf_env.config import ControllerConfig, ScenarioError
 from splitcbf_env.core.classk import CLASS_K, kappa
-from splitcbf_env.fused.barriers import _kappa
+from splitcbf_env.fused.scalars import kappa as _kappa
 
 
 @pytest.mark.parametrize("code", range(len(CLASS_K)))

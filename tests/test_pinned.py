@@ -23,6 +23,7 @@ CASES = {
     "paper_s1_unicycle": lambda: load_scenario("paper_s1_unicycle"),
     "crossing": lambda: load_scenario("crossing"),
     "failure": lambda: load_scenario("failure"),
+    "paper_s1_double": lambda: load_scenario("paper_s1_double"),
     "failure_comm": lambda: replace(
         load_scenario("failure"), communication=Communication(range=150.0, dropout=0.3)
     ),
@@ -39,6 +40,7 @@ ENV_CASES = {
     "paper_s1_unicycle": ("paper_s1_unicycle", {"randomize": 10.0}),
     "crossing": ("crossing", {"action_mode": "velocity"}),
     "failure": ("failure", {"failure_rate": 0.05}),
+    "paper_s1_double": ("paper_s1_double", {"randomize": 10.0}),
     "failure_comm": (CASES["failure_comm"], {"randomize": 20.0}),
 }
 """Env episodes pinned through ``BatchedEnv`` (observations, rewards, infos): name -> scenario
@@ -68,7 +70,7 @@ def test_simulate_matches_recorded_trajectory(name):
     ref = np.load(REF / f"{name}.npz")
     traj, summary = simulate(CASES[name]())
     arrays = traj.arrays()
-    for key in ("t", "x", "u", "alpha", "h"):
+    for key in ref.files:  # t, x, u, alpha, h; v and a for double integrators
         np.testing.assert_allclose(arrays[key], ref[key], rtol=0, atol=1e-9, err_msg=key)
     recorded = json.loads((REF / "summaries.json").read_text())[name]
     for got, want in zip(summary["tasks"], recorded["tasks"], strict=True):

@@ -44,7 +44,9 @@ class World:
     single integrators have l = 0, so p = x. ``speed`` is eq. 6's v (the speed at which the
     filtered point can move in every direction) and ``disc`` the filter's speed-disc radius:
     both v_max for a single integrator; for a unicycle the input polygon's inscribed radius and
-    a bound on its circumradius (its six rows then bound the input, the disc never binds).
+    a bound on its circumradius (its six rows then bound the input, the disc never binds). A
+    double integrator (docs/model.md §9.6) is filtered at its centre in its acceleration: its
+    disc is a_max, its speed v_max.
     """
 
     scenario: Scenario
@@ -64,6 +66,7 @@ class World:
     lookahead: FloatArray  # (N,) l (0 for single integrators)
     speed: FloatArray  # (N,) eq. 6's v
     disc: FloatArray  # (N,) speed-disc radius of the filter
+    accel: FloatArray  # (N,) a_max (0 for robots other than double integrators)
     fail_at: FloatArray  # (N,) scheduled failure times (s), inf = never
 
     @classmethod
@@ -75,7 +78,9 @@ class World:
         omega = _arr([r.omega_limit for r in s.robots], (-1,))
         look = _arr([r.look for r in s.robots], (-1,))
         speed = np.where(uni, point_speed(v_max, omega, look, s.dt), v_max)
+        accel = _arr([r.accel_limit for r in s.robots], (-1,))
         disc = np.where(uni, polygon_radius(v_max, omega, look, s.dt), v_max)
+        disc = np.where(accel > 0.0, accel, disc)
         fail_at = np.full(len(s.robots), np.inf)
         for failure in s.failures:
             fail_at[failure.robot] = failure.at
@@ -97,6 +102,7 @@ class World:
             lookahead=look,
             speed=speed,
             disc=disc,
+            accel=accel,
             fail_at=fail_at,
         )
 
@@ -225,6 +231,8 @@ class WorldState:
             ``(B, M, N)``; warning: pending tasks no robot can still make, even at full speed
             ``(B, M)``.
         heading: headings ``(B, N)`` (rad; constant for single integrators).
+        v: velocities ``(B, N, 2)`` of double integrators (docs/model.md §9.6; 0 for the other
+            models, whose velocity is their input).
         failed: robots that have failed ``(B, N)`` (docs/model.md §9.1): they never move again,
         hold no share and never satisfy a task; fail_at: their failure times ``(B, N)`` (s, inf
         = never), scheduled or drawn at reset; a robot is failed from the first step with
@@ -251,6 +259,7 @@ class WorldState:
     h: FloatArray
     warning: BoolArray
     heading: FloatArray
+    v: FloatArray
     failed: BoolArray
     fail_at: FloatArray
     held: FloatArray
@@ -316,6 +325,7 @@ def initial_state(
         h=h,
         warning=early_warning(np.ones((batch, m), dtype=bool), h, failed),
         heading=np.array(theta, dtype=np.float64),
+        v=np.zeros((batch, n, 2)),
         failed=failed,
         fail_at=np.array(times, dtype=np.float64),
         held=np.zeros((batch, m, n)),

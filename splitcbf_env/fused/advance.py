@@ -35,17 +35,21 @@ __all__ = ["advance_at", "advance_copy", "move_copy", "update_copy"]
 
 @kernel(error_model="numpy")
 def move_copy(c: Consts, s: State, e: int, out: Step, new: State) -> None:
-    """One step of motion (docs/model.md §1, §9.4): each robot's model moves it under
-    ``out.u_filter[e]`` (:func:`.models.move`): new centres, headings, applied velocities (the
-    control point's mean velocity) and the model's inputs (a unicycle's (v, omega))."""
-    u_in, x, theta = out.u_filter[e], s.x[e], s.heading[e]
+    """One step of motion (docs/model.md §1, §9.4, §9.6): each robot's model moves it under
+    ``out.u_filter[e]`` (:func:`.models.move`): new centres, headings, velocities, applied
+    velocities (the control point's mean velocity) and the model's inputs (a unicycle's
+    (v, omega), a double integrator's acceleration). A failed robot's velocity is 0: it stays."""
+    u_in, x, theta, vel, failed = out.u_filter[e], s.x[e], s.heading[e], s.v[e], s.failed[e]
     x_new, theta_new, u_out, inputs = new.x[e], new.heading[e], out.u[e], out.u_unicycle[e]
+    v_new = new.v[e]
     for i in range(x.shape[0]):
-        n0, n1, heading, u0, u1, in0, in1 = models.move(
-            c, i, x[i, 0], x[i, 1], theta[i], u_in[i, 0], u_in[i, 1]
+        v0, v1 = (0.0, 0.0) if failed[i] else (vel[i, 0], vel[i, 1])
+        n0, n1, heading, u0, u1, in0, in1, w0, w1 = models.move(
+            c, i, x[i, 0], x[i, 1], theta[i], v0, v1, u_in[i, 0], u_in[i, 1]
         )
         x_new[i, 0], x_new[i, 1], theta_new[i] = n0, n1, heading
         u_out[i, 0], u_out[i, 1], inputs[i, 0], inputs[i, 1] = u0, u1, in0, in1
+        v_new[i, 0], v_new[i, 1] = w0, w1
 
 
 @kernel(inline="always", error_model="numpy")
@@ -552,5 +556,6 @@ def advance_at(
     for e in range(x.shape[0]):
         new.x[e] = x[e]
         new.heading[e] = heading[e]
+        new.v[e] = s.v[e]
         new.covered[e] = s.covered[e]  # no sensing step here: the grids carry over (§9.5)
         update_copy(c, s, e, t[e], dt[e], out, new)

@@ -5,7 +5,9 @@ An entry (a :class:`~typing.NamedTuple` class, see :mod:`.tables`) has ``code`` 
 and docs read) and two kernels: ``candidates`` (how many objects it may constrain robot i
 against) and ``jet`` (the barrier's value and gradient at robot i's control point p for one of
 them, see :func:`.tables.jet`). :func:`robot_rows` writes, per entry in table order, one row
-G u <= b (eq. 17) for every candidate whose jet is ``ok``: G = -dh/dp, b = share kappa(h) + dh/dt.
+G u <= b for every candidate whose jet is ``ok``, as robot i's model makes it (:func:`.models.row`):
+eq. 17's G = -dh/dp, b = share kappa(h) + dh/dt for single integrators and unicycles, the
+high-order row of docs/model.md §9.6 for double integrators.
 """
 
 from __future__ import annotations
@@ -15,7 +17,6 @@ from typing import NamedTuple
 import numpy as np
 from numba import literal_unroll
 
-from ..core.classk import kappa as class_k
 from ..core.compiled import kernel
 from ..safety.problem import RowKind
 from ..types import BoolArray, FloatArray, IntArray
@@ -25,12 +26,11 @@ from .layout import Consts, State
 
 __all__ = ["BARRIERS", "Context", "context", "deadline_value", "robot_rows"]
 
-_kappa = kernel(error_model="numpy")(class_k)  # the class-K function (core/classk.py)
+Jet = tuple[bool, float, float, float, float, float, float, float, float, int, int]
+"""``(ok, h, dh/dp_x, dh/dp_y, dh/dt, d1, d2, share, weight, level, index)``, see
+:func:`.tables.jet`."""
 
-Jet = tuple[bool, float, float, float, float, float, float, int, int]
-"""``(ok, h, dh/dp_x, dh/dp_y, dh/dt, share, weight, level, index)``, see :func:`.tables.jet`."""
-
-_NO_ROW: Jet = (False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0, 0)
+_NO_ROW: Jet = (False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0, 0)
 
 
 class Context(NamedTuple):
@@ -132,7 +132,9 @@ class Obstacles(NamedTuple):
         reach = c.radius[i] + c.lookahead[i] + r_k
         h = dx * dx + dy * dy - reach * reach
         h_t = -(gx * c.obstacle_velocity[q, 0] + gy * c.obstacle_velocity[q, 1])
-        return True, h, gx, gy, h_t, 1.0, 1.0, kind.level, q
+        wx, wy = s.v[e, i, 0] - c.obstacle_velocity[q, 0], s.v[e, i, 1] - c.obstacle_velocity[q, 1]
+        d1, d2 = gx * wx + gy * wy, 2.0 * (wx * wx + wy * wy)
+        return True, h, gx, gy, h_t, d1, d2, 1.0, 1.0, kind.level, q
 
 
 class Robots(NamedTuple):
@@ -158,7 +160,9 @@ class Robots(NamedTuple):
         reach = c.radius[i] + c.lookahead[i] + (c.radius[j] + c.lookahead[j])
         h = dx * dx + dy * dy - reach * reach
         share = 1.0 if s.failed[e, j] else 0.5
-        return True, h, 2.0 * dx, 2.0 * dy, 0.0, share, 1.0, kind.level, j
+        wx, wy = s.v[e, i, 0] - s.v[e, j, 0], s.v[e, i, 1] - s.v[e, j, 1]
+        d1, d2 = 2.0 * (dx * wx + dy * wy), share * 2.0 * (wx * wx + wy * wy)
+        return True, h, 2.0 * dx, 2.0 * dy, 0.0, d1, d2, share, 1.0, kind.level, j
 
 
 class Connectivity(NamedTuple):
@@ -176,12 +180,15 @@ class Connectivity(NamedTuple):
         dx, dy = ctx.p[i, 0] - c.conn_center[0], ctx.p[i, 1] - c.conn_center[1]
         r0 = c.conn_radius - c.lookahead[i]
         h = r0 * r0 - (dx * dx + dy * dy)
-        return True, h, -2.0 * dx, -2.0 * dy, 0.0, 1.0, 1.0, kind.level, 0
+        vx, vy = s.v[e, i, 0], s.v[e, i, 1]
+        d1, d2 = -2.0 * (dx * vx + dy * vy), -2.0 * (vx * vx + vy * vy)
+        return True, h, -2.0 * dx, -2.0 * dy, 0.0, d1, d2, 1.0, 1.0, kind.level, 0
 
 
 class Inputs(NamedTuple):
-    """The robot model's input rows (a unicycle's polygon, docs/model.md §9.4; the model table's
-    ``input_row``), never relaxed: not barriers, so no class-K term (share 0, dh/dt the bound)."""
+    """The robot model's input rows (a unicycle's polygon, docs/model.md §9.4, a double
+    integrator's speed row, §9.6; the model table's ``input_row``), never relaxed: not barriers,
+    so no class-K or high-order term (share 0, dh/dt and d2 the bound)."""
 
     code: int = int(RowKind.INPUT)
     level: int = RowKind.INPUT.level
@@ -192,8 +199,8 @@ class Inputs(NamedTuple):
 
     def jet(kind, c: Consts, s: State, e: int, i: int, q: int, ctx: Context) -> Jet:
         """Input row q as G u <= bound."""
-        gx, gy, bound = models.input_row(c, s.heading[e], i, q)
-        return True, 0.0, -gx, -gy, bound, 0.0, 1.0, kind.level, q
+        gx, gy, bound = models.input_row(c, s.heading[e], s.v[e], i, q)
+        return True, 0.0, -gx, -gy, bound, 0.0, bound, 0.0, 1.0, kind.level, q
 
 
 class Deadlines(NamedTuple):
@@ -209,15 +216,22 @@ class Deadlines(NamedTuple):
         return c.deadline.shape[0]
 
     def jet(kind, c: Consts, s: State, e: int, i: int, q: int, ctx: Context) -> Jet:
-        """Task q's split barrier alpha (h - eps - dt) (dh/dp = -n / v, dh/dt = -1)."""
+        """Task q's split barrier alpha (h - eps - dt) (dh/dp = -n / v, dh/dt = -1), alpha held
+        over the step; its Hessian in p is -alpha (I - n n^T) / (v |p - c_m|) (§9.6)."""
         a = s.alpha[e, q, i]
         if not (ctx.pending[q] and a > 0.0):
             return _NO_ROW
-        gx = -(a * ctx.unit[q, i, 0] / c.speed[i])
-        gy = -(a * ctx.unit[q, i, 1] / c.speed[i])
+        nx, ny, speed = ctx.unit[q, i, 0], ctx.unit[q, i, 1], c.speed[i]
+        gx, gy = -(a * nx / speed), -(a * ny / speed)
         h = a * (ctx.h_task[q, i] - c.margin - c.dt)
         level = kind.level + ctx.rank[i, q]
-        return True, h, gx, gy, -a, 1.0, 1.0 / a, level, q
+        vx, vy = s.v[e, i, 0], s.v[e, i, 1]
+        along = nx * vx + ny * vy
+        dx, dy = ctx.p[i, 0] - c.task_center[q, 0], ctx.p[i, 1] - c.task_center[q, 1]
+        dist = np.sqrt(dx * dx + dy * dy)
+        across = vx * vx + vy * vy - along * along
+        d2 = -(a * across / (speed * dist)) if dist > 0.0 else 0.0
+        return True, h, gx, gy, -a, gx * vx + gy * vy - a, d2, 1.0, 1.0 / a, level, q
 
 
 BARRIERS = (Obstacles(), Robots(), Connectivity(), Inputs(), Deadlines())
@@ -244,14 +258,13 @@ def robot_rows(
     robot."""
     if s.failed[e, i]:
         return 0
-    code, gain = c.class_k, c.gain
     count = 0
     for entry in literal_unroll(BARRIERS):
         for q in range(tables.candidates(entry, c, s, e, i, ctx)):
-            ok, h, gx, gy, h_t, share, w, lvl, idx = tables.jet(entry, c, s, e, i, q, ctx)
+            ok, h, gx, gy, h_t, d1, d2, share, w, lvl, idx = tables.jet(entry, c, s, e, i, q, ctx)
             if ok:
-                G[count, 0], G[count, 1] = -gx, -gy
-                b[count], weight[count] = share * _kappa(code, gain, h) + h_t, w
+                G[count, 0], G[count, 1], b[count] = models.row(c, i, h, gx, gy, h_t, d1, d2, share)
+                weight[count] = w
                 kind[count], index[count], level[count] = entry.code, idx, lvl
                 count += 1
     return count

@@ -7,7 +7,9 @@ robot-model tables. :func:`filter_copy` runs it for every
 robot of copy ``e`` and then, per ``solver``, solves the rows with the one exact solver
 (:func:`~splitcbf_env.safety.exact.solve_robot`, docs/model.md §6), only keeps them in
 :class:`Rows` buffers (for the ``qpsolvers`` backend or a full filter result), or applies the
-reference clipped to the speed disc (the ``off`` backend: no rows).
+reference clipped to the speed disc (the ``off`` backend: no rows). The filter's reference of
+a robot is its model's (:func:`.models.reference`): the reference velocity, or a double
+integrator's tracking acceleration (docs/model.md §9.6), whose disc is then a_max.
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ from ..types import BoolArray, FloatArray
 from .barriers import context, robot_rows
 from .layout import Consts, State, Step
 from .models import MODELS
+from .models import reference as model_reference
 
 __all__ = [
     "NO_SOLVE",
@@ -192,6 +195,7 @@ def filter_copy(
     cands = np.empty((1, 2))
     for i in range(n):
         ux, uy = (0.0, 0.0) if failed[i] else (u_ref[i, 0], u_ref[i, 1])
+        ux, uy = model_reference(c, i, ux, uy, s.v[e, i, 0], s.v[e, i, 1])
         v = c.disc[i]
         out.relaxed[e, i, :] = False
         out.deadline_relaxed[e, i, :] = False

@@ -108,6 +108,9 @@ class Consts(NamedTuple):
     turn_ymax: np.ndarray  # (N,) the input polygon's Y_max
     cell_center: np.ndarray  # (G, 2) the coverage grid's cells (core/search.py)
     memory_slots: int  # uncovered-cell observation slots (ObservationConfig.coverage_memory)
+    hocbf_k1: float  # double integrators' HOCBF gains (docs/model.md §9.6)
+    hocbf_k2: float
+    tracking_gain: float  # k_v of a_ref = k_v (u_ref - v)
 
 
 class State(NamedTuple):
@@ -125,6 +128,7 @@ class State(NamedTuple):
     h: np.ndarray  # (B, M, N)
     warning: np.ndarray  # (B, M) bool
     heading: np.ndarray  # (B, N)
+    v: np.ndarray  # (B, N, 2) double integrators' velocities (0 for the other models)
     failed: np.ndarray  # (B, N) bool
     fail_at: np.ndarray  # (B, N)
     held: np.ndarray  # (B, M, N)
@@ -144,7 +148,8 @@ class Step(NamedTuple):
     relaxed: np.ndarray  # (B, N, len(RowKind)) bool
     deadline_relaxed: np.ndarray  # (B, N, M) bool
     u: np.ndarray  # (B, N, 2) the applied velocities (Motion.u)
-    u_unicycle: np.ndarray  # (B, N, 2) (v, omega), NaN for single integrators
+    u_unicycle: np.ndarray  # (B, N, 2) the model's inputs: (v, omega), a double integrator's
+    # acceleration, NaN for single integrators
     satisfied: np.ndarray  # (B, M) bool: satisfied this step (Events.satisfied)
     missed: np.ndarray  # (B, M) bool: missed this step
     detected: np.ndarray  # (B, T) bool: detected this step
@@ -226,6 +231,9 @@ def pack(
         turn_ymax=np.ascontiguousarray(turn_ymax, dtype=np.float64),
         cell_center=cell_centers(world),
         memory_slots=observation.coverage_memory,
+        hocbf_k1=float(ctrl.hocbf_k1),
+        hocbf_k2=float(ctrl.hocbf_k2),
+        tracking_gain=float(ctrl.tracking_gain),
     )
 
 
@@ -256,6 +264,7 @@ def allocate(c: Consts, batch: int) -> tuple[State, Step]:
         h=np.empty((batch, m, n), f8),
         warning=np.empty((batch, m), b1),
         heading=np.empty((batch, n), f8),
+        v=np.empty((batch, n, 2), f8),
         failed=np.empty((batch, n), b1),
         fail_at=np.empty((batch, n), f8),
         held=np.empty((batch, m, n), f8),

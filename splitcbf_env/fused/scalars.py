@@ -1,12 +1,16 @@
-"""numpy's scalar maximum, minimum and clip of floats, NaN propagating, for the kernels."""
+"""numpy's scalar maximum, minimum and clip of floats, NaN propagating, and the class-K function,
+for the kernels."""
 
 from __future__ import annotations
 
 import numpy as np
 
+from ..core.classk import kappa as class_k
 from ..core.compiled import kernel
 
-__all__ = ["clip", "maximum", "minimum"]
+__all__ = ["clip", "kappa", "maximum", "minimum"]
+
+kappa = kernel(error_model="numpy")(class_k)  # the class-K function (core/classk.py)
 
 
 @kernel(error_model="numpy")

@@ -23,6 +23,7 @@ from ..core.compiled import kernel, notify_first_compile
 from ..core.observations import ObservationConfig
 from ..core.rewards import RewardConfig
 from ..core.world import World, WorldState
+from ..errors import UsageError
 from ..safety.backend import FilterBackend
 from ..safety.problem import FilterProblem, FilterResult, RowKind
 from ..types import FloatArray
@@ -30,6 +31,7 @@ from .advance import advance_copy
 from .filter import NO_SOLVE, OFF, ROWS, SOLVE, Rows, as_problem, filter_copy, row_buffers
 from .layout import Consts, State, Step, allocate, check_input, pack, to_state, to_world_state
 from .memory import mark_copy, mark_start, memory_observe_copy, observe_all
+from .models.double_integrator import DoubleIntegrator
 from .observe import coverage_copy, observe_copy, reward_copy
 
 __all__ = ["PARALLEL_MIN_COPIES", "FusedStep"]
@@ -117,6 +119,8 @@ class FusedStep:
         )
         self._no_rows = row_buffers(self.consts, 0)
         self._solver = {"exact": SOLVE, "qpsolvers": ROWS, "off": OFF}[self.backend.name]
+        if self._solver == ROWS and bool(np.any(self.consts.model == DoubleIntegrator.code)):
+            raise UsageError("the qpsolvers backend does not filter double integrators")
 
     def _launch(self, args: tuple[Any, ...], batch: int, *phases: Any) -> None:
         """``_run`` over every copy, in threads for large batches (``phases``: its last args)."""

@@ -18,7 +18,7 @@ from typing import Any
 
 from numba.extending import overload
 
-__all__ = ["candidates", "control_point", "input_row", "jet", "move"]
+__all__ = ["candidates", "control_point", "input_row", "jet", "move", "reference", "row"]
 
 _OPTIONS = {"error_model": "numpy"}
 
@@ -53,7 +53,9 @@ def candidates(kind: Any, c: Any, s: Any, e: int, i: int, ctx: Any) -> int:
 
 def jet(kind: Any, c: Any, s: Any, e: int, i: int, q: int, ctx: Any) -> Any:
     """Barrier ``kind``'s candidate ``q`` at robot ``i``: ``(ok, h, dh/dp_x, dh/dp_y, dh/dt,
-    share, weight, level, index)`` (its row: G = -dh/dp, b = share kappa(h) + dh/dt)."""
+    d1, d2, share, weight, level, index)``; d1 is h's total rate at the velocities ``State.v``
+    (zero acceleration) and d2 robot i's share of its second derivative there, the high-order
+    terms (docs/model.md §9.6). Robot i's model turns it into a row (:func:`row`)."""
     return kind.jet(c, s, e, i, q, ctx)
 
 
@@ -63,17 +65,47 @@ def control_point(model: Any, c: Any, x: Any, heading: Any, i: int) -> Any:
 
 
 def move(
-    model: Any, c: Any, i: int, x0: float, x1: float, theta: float, ux: float, uy: float
+    model: Any,
+    c: Any,
+    i: int,
+    x0: float,
+    x1: float,
+    theta: float,
+    v0: float,
+    v1: float,
+    ux: float,
+    uy: float,
 ) -> Any:
-    """One step of ``model`` from centre (x0, x1), heading theta under the filtered velocity u:
-    ``(x0', x1', theta', mean velocity of the control point (2), the model's inputs (2))``."""
-    return model.move(c, i, x0, x1, theta, ux, uy)
+    """One step of ``model`` from centre (x0, x1), heading theta, velocity v under the filter's
+    u: ``(x0', x1', theta', mean velocity of the control point (2), the model's inputs (2),
+    v' (2))``."""
+    return model.move(c, i, x0, x1, theta, v0, v1, ux, uy)
 
 
-def input_row(model: Any, c: Any, heading: Any, i: int, r: int) -> Any:
+def input_row(model: Any, c: Any, heading: Any, v: Any, i: int, r: int) -> Any:
     """Input row ``r`` of robot ``i`` of ``model``: ``(G_x, G_y, bound)`` of G u <= bound."""
-    return model.input_row(c, heading, i, r)
+    return model.input_row(c, heading, v, i, r)
 
 
-for _stub in (candidates, jet, control_point, move, input_row):
+def reference(model: Any, c: Any, i: int, ux: float, uy: float, v0: float, v1: float) -> Any:
+    """The filter's reference of robot ``i`` for the reference velocity u at velocity v."""
+    return model.reference(c, i, ux, uy, v0, v1)
+
+
+def row(
+    model: Any,
+    c: Any,
+    h: float,
+    gx: float,
+    gy: float,
+    h_t: float,
+    d1: float,
+    d2: float,
+    share: float,
+) -> Any:
+    """A jet's row ``(G_x, G_y, b)`` of G u <= b for ``model`` (see :func:`jet`)."""
+    return model.row(c, h, gx, gy, h_t, d1, d2, share)
+
+
+for _stub in (candidates, jet, control_point, move, input_row, reference, row):
     overload(_stub, inline="always", jit_options=_OPTIONS)(_method(_stub))

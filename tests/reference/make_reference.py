@@ -19,7 +19,7 @@ from test_pinned import CASES, ENV_CASES, REF, env_episode
 
 from splitcbf_env.simulate import simulate
 
-PINNED = ("t", "x", "u", "alpha", "h")
+PINNED = ("t", "x", "u", "alpha", "h", "v", "a")  # v and a: double integrators only
 names = [n for n in sys.argv[1:] if n in CASES] if sys.argv[1:] else list(CASES)
 env_names = (
     [n[4:] for n in sys.argv[1:] if n.startswith("env_")] if sys.argv[1:] else list(ENV_CASES)
@@ -29,7 +29,9 @@ summaries = json.loads(path.read_text()) if sys.argv[1:] else {}
 for name in names:
     traj, summaries[name] = simulate(CASES[name]())
     arrays = traj.arrays()
-    np.savez_compressed(REF / f"{name}.npz", **{key: arrays[key] for key in PINNED})
+    np.savez_compressed(
+        REF / f"{name}.npz", **{key: arrays[key] for key in PINNED if key in arrays}
+    )
 path.write_text(json.dumps(summaries, indent=1) + "\n")
 for name in env_names:
     np.savez_compressed(REF / f"env_{name}.npz", **env_episode(name))

@@ -8,6 +8,7 @@ import numpy as np
 
 from ...types import FloatArray
 from ..layout import Consts
+from ..scalars import kappa
 
 
 class SingleIntegrator(NamedTuple):
@@ -24,14 +25,43 @@ class SingleIntegrator(NamedTuple):
         """p = x."""
         return x[i, 0], x[i, 1]
 
+    def reference(
+        model, c: Consts, i: int, ux: float, uy: float, v0: float, v1: float
+    ) -> tuple[float, float]:
+        """The reference velocity itself."""
+        return ux, uy
+
+    def row(
+        model,
+        c: Consts,
+        h: float,
+        gx: float,
+        gy: float,
+        h_t: float,
+        d1: float,
+        d2: float,
+        share: float,
+    ) -> tuple[float, float, float]:
+        """Eq. 17: G = -dh/dp, b = share kappa(h) + dh/dt."""
+        return -gx, -gy, share * kappa(c.class_k, c.gain, h) + h_t
+
     def move(
-        model, c: Consts, i: int, x0: float, x1: float, theta: float, ux: float, uy: float
-    ) -> tuple[float, float, float, float, float, float, float]:
-        """x + dt u; the heading kept; u applied as is; no model inputs (NaN)."""
-        return x0 + c.dt * ux, x1 + c.dt * uy, theta, ux, uy, np.nan, np.nan
+        model,
+        c: Consts,
+        i: int,
+        x0: float,
+        x1: float,
+        theta: float,
+        v0: float,
+        v1: float,
+        ux: float,
+        uy: float,
+    ) -> tuple[float, float, float, float, float, float, float, float, float]:
+        """x + dt u; the heading kept; u applied as is; no model inputs (NaN), no state v."""
+        return x0 + c.dt * ux, x1 + c.dt * uy, theta, ux, uy, np.nan, np.nan, 0.0, 0.0
 
     def input_row(
-        model, c: Consts, heading: FloatArray, i: int, r: int
+        model, c: Consts, heading: FloatArray, v: FloatArray, i: int, r: int
     ) -> tuple[float, float, float]:
         """None (``inputs`` is 0): never called."""
         return 0.0, 0.0, 0.0

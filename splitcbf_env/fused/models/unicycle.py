@@ -12,6 +12,7 @@ from ...core.compiled import kernel
 from ...types import FloatArray
 from ..layout import Consts
 from ..scalars import clip
+from .single_integrator import SingleIntegrator
 
 _EPS = float(np.finfo(np.float64).eps)  # np.sinc's stand-in for 0
 
@@ -46,9 +47,21 @@ class Unicycle(NamedTuple):
         look = c.lookahead[i]
         return x[i, 0] + look * math.cos(heading[i]), x[i, 1] + look * math.sin(heading[i])
 
+    reference = SingleIntegrator.reference  # p's reference velocity itself
+    row = SingleIntegrator.row  # eq. 17 at p
+
     def move(
-        model, c: Consts, i: int, x0: float, x1: float, theta: float, ux: float, uy: float
-    ) -> tuple[float, float, float, float, float, float, float]:
+        model,
+        c: Consts,
+        i: int,
+        x0: float,
+        x1: float,
+        theta: float,
+        v0: float,
+        v1: float,
+        ux: float,
+        uy: float,
+    ) -> tuple[float, float, float, float, float, float, float, float, float]:
         """The (v, omega) whose exact arc moves p by dt u (core/unicycle.py: inputs_for_step),
         clipped to the input bounds, the arc, and p's mean velocity over it."""
         dt, look = c.dt, c.lookahead[i]
@@ -65,10 +78,10 @@ class Unicycle(NamedTuple):
         heading = np.arctan2(np.sin(turned), np.cos(turned))
         p0, p1 = x0 + look * cos, x1 + look * sin
         q0, q1 = n0 + look * np.cos(heading), n1 + look * np.sin(heading)
-        return n0, n1, heading, (q0 - p0) / dt, (q1 - p1) / dt, v, omega
+        return n0, n1, heading, (q0 - p0) / dt, (q1 - p1) / dt, v, omega, 0.0, 0.0
 
     def input_row(
-        model, c: Consts, heading: FloatArray, i: int, r: int
+        model, c: Consts, heading: FloatArray, v: FloatArray, i: int, r: int
     ) -> tuple[float, float, float]:
         """Row r of the input polygon |X| + h_m |Y| <= v_max (r < 4), |Y| <= Y_max
         (core/unicycle.py: input_rows): the body normal turned by theta."""

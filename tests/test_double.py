@@ -1,0 +1,184 @@
+"""Double integrators (docs/model.md §9.6): exact integration, the HOCBF rows against finite
+differences of psi, the acceleration and speed bounds, a mixed team, the built-in and its
+PettingZoo check."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from test_fused_rows import EPS, _expected_rows, _fused
+
+from splitcbf_env import families, load_scenario
+from splitcbf_env.config import Robot, ScenarioError
+from splitcbf_env.envs.actions import clip_actions
+from splitcbf_env.envs.batched import BatchedEnv
+from splitcbf_env.errors import UsageError
+from splitcbf_env.filter import SafetyFilter
+from splitcbf_env.safety.problem import RowKind
+from splitcbf_env.simulate import simulate
+
+A_MAX = 30.0
+
+
+def _double(scenario, robots=None):
+    """``scenario`` with robots ``robots`` (all by default) made double integrators."""
+    pick = range(len(scenario.robots)) if robots is None else robots
+    team = [
+        replace(r, dynamics="double_integrator", a_max=A_MAX) if i in pick else r
+        for i, r in enumerate(scenario.robots)
+    ]
+    return replace(scenario, name=f"{scenario.name}_double", robots=tuple(team))
+
+
+SCENARIOS = {
+    "paper_s1_double": lambda: load_scenario("paper_s1_double"),
+    "paper_s2": lambda: _double(load_scenario("paper_s2")),
+    "moving_obstacle": lambda: _double(families.crossing_paths(1)),
+    "mixed": lambda: _double(load_scenario("paper_s1"), robots=(0, 2, 4)),
+}
+
+
+def _rollout(scenario, steps=40, batch=3, seed=3):
+    """(env, transition) of a rollout under seeded random actions."""
+    env = BatchedEnv(scenario, batch, randomize=15.0)
+    tr = env.reset(seed=seed)
+    rng = np.random.default_rng(seed + 1)
+    yield env, tr
+    for _ in range(steps):
+        action, _ = clip_actions(rng.uniform(-1.2, 1.2, (batch, env.n_robots, 2)))
+        tr = env.step(action)
+        yield env, tr
+
+
+def test_a_max_is_validated():
+    with pytest.raises(ScenarioError, match="a_max is required"):
+        Robot(position=(0.0, 0.0), dynamics="double_integrator")
+    with pytest.raises(ScenarioError, match="a_max is for double integrators only"):
+        Robot(position=(0.0, 0.0), a_max=3.0)
+    with pytest.raises(ScenarioError, match="a_max must be"):
+        Robot(position=(0.0, 0.0), dynamics="double_integrator", a_max=-1.0)
+    s = load_scenario("paper_s1_double")
+    with pytest.raises(ScenarioError, match=r"robots\[0\].a_max \* dt must be < v_max"):
+        replace(s, robots=(replace(s.robots[0], a_max=400.0), *s.robots[1:]))
+
+
+def test_unsupported_paths_say_so():
+    with pytest.raises(UsageError, match="double integrators"):
+        SafetyFilter("paper_s1_double")
+    env = BatchedEnv(load_scenario("paper_s1_double"), 1)
+    with pytest.raises(UsageError, match="qpsolvers"):
+        _fused(env, backend="qpsolvers")
+
+
+def test_built_in_meets_its_deadline_and_integrates_exactly():
+    scenario = load_scenario("paper_s1_double")
+    traj, summary = simulate(scenario)
+    assert all(task["satisfied"] and task["margin_met"] for task in summary["tasks"])
+    assert summary["robot_collisions"] == summary["obstacle_collisions"] == 0
+    dt = scenario.dt
+    x, v, a = traj.x, traj.v, traj.a
+    np.testing.assert_allclose(x[1:], x[:-1] + dt * v[:-1] + 0.5 * dt**2 * a, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(v[1:], v[:-1] + dt * a, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(traj.u, v[:-1] + 0.5 * dt * a, rtol=0, atol=1e-12)
+    assert set(traj.arrays()) >= {"v", "a"} and traj.double.all()
+    for robot, speed, accel in zip(
+        summary["robots"],
+        np.linalg.norm(v, axis=-1).max(0),
+        np.linalg.norm(a, axis=-1).max(0),
+        strict=True,
+    ):
+        assert robot["max_speed"] == speed <= 15.0 + 1e-9
+        assert robot["max_accel"] == accel <= A_MAX + 1e-9
+    assert "v" not in simulate(load_scenario("paper_s1"))[0].arrays()
+
+
+def test_one_step_by_hand():
+    env = BatchedEnv(load_scenario("paper_s1_double"), 1, action_mode="velocity")
+    tr = env.reset(seed=0)
+    x0 = tr.state.x[0].copy()
+    for k in range(2):  # the second step starts from a velocity
+        v0 = tr.state.v[0].copy()
+        tr = env.step(np.full((1, 5, 2), 0.5))
+        a = (tr.state.v[0] - v0) / 0.05  # the held acceleration
+        np.testing.assert_allclose(tr.state.x[0], x0 + 0.05 * v0 + 0.00125 * a, atol=1e-9)
+        np.testing.assert_allclose(tr.info["u_safe"][0], v0 + 0.025 * a, atol=1e-9)
+        x0 = tr.state.x[0].copy()
+    # far from everything the filter passes the tracking law a = k_v (u_ref - v) untouched
+    np.testing.assert_allclose(a, 4.0 * (7.5 - v0), atol=1e-9)
+
+
+@pytest.mark.parametrize("name", sorted(SCENARIOS))
+def test_bounds_hold_over_seeded_episodes(name):
+    scenario = SCENARIOS[name]()
+    double = np.array([r.dynamics == "double_integrator" for r in scenario.robots])
+    v_max = np.array([r.v_max for r in scenario.robots])
+    v_old = None
+    for _, tr in _rollout(scenario, steps=60):
+        speed = np.linalg.norm(tr.state.v, axis=-1)
+        assert np.all(speed <= v_max + 1e-9)
+        assert np.all(speed[:, ~double] == 0.0)
+        if v_old is not None:  # the held acceleration (v' - v) / dt
+            accel = np.linalg.norm(tr.state.v - v_old, axis=-1) / scenario.dt
+            assert np.all(accel <= A_MAX * (1 + 1e-9))
+        v_old = tr.state.v.copy()
+
+
+def _flow(q, w, a, tau):
+    return q + tau * w + 0.5 * tau**2 * a
+
+
+@pytest.mark.parametrize("name", sorted(SCENARIOS))
+def test_hocbf_rows_are_psi_derivatives(name):
+    """b - G a = psi_1' + k_2 psi_1 (one robot's barriers, its share for a pair) along the exact
+    flow, from finite differences of h; G = -dh/dp."""
+    rng = np.random.default_rng(5)
+    step, kinds = None, set()
+    scenario = SCENARIOS[name]()
+    k1, k2 = scenario.controller.hocbf_k1, scenario.controller.hocbf_k2
+    for n_state, (env, tr) in enumerate(_rollout(scenario, steps=24)):
+        if n_state % 6:
+            continue
+        state = tr.state
+        step = step or _fused(env)
+        u_ref = rng.uniform(-20.0, 20.0, state.x.shape)
+        problem = step.filter(state, u_ref, full=True).problem
+        n = env.n_robots
+        for e in range(len(state.t)):
+            for i in np.flatnonzero(env.world.accel > 0.0):
+                expected = _expected_rows(env.world, state, e, i)
+                if not expected:
+                    continue
+                rows, p, t = expected
+                r_ = e * n + i
+                valid = np.flatnonzero(problem.valid[r_])
+                speed_rows = valid[problem.kind[r_, valid] == RowKind.INPUT]
+                assert len(speed_rows) == 1  # the model's speed row, before the deadlines
+                valid = valid[problem.kind[r_, valid] != RowKind.INPUT]
+                w = state.v[e, i]
+                for r, (kind, idx, _, _, share, h, shift) in zip(valid, rows, strict=True):
+                    kinds.add(int(kind))
+                    G, b = problem.G[r_, r], problem.b[r_, r]
+                    a = rng.normal(size=2) * A_MAX if kind != RowKind.ROBOT else np.zeros(2)
+                    w_j = state.v[e, idx] if kind == RowKind.ROBOT else np.zeros(2)
+
+                    def along(tau, h=h, a=a, w_j=w_j):  # robot j drifts with v_j
+                        return h(_flow(p, w - w_j, a, tau), t + tau) - shift
+
+                    eps = 1e-3
+                    d1 = (along(eps) - along(-eps)) / (2 * eps)
+                    d2 = (along(eps) - 2 * along(0.0) + along(-eps)) / eps**2
+                    want = d2 + (k1 + k2) * d1 + k1 * k2 * along(0.0)
+                    got = (b - G @ a) / share
+                    assert abs(got - want) <= 1e-4 * (1.0 + abs(want)), (kind, idx, got, want)
+                    u = rng.normal(size=2)
+                    fd = (h(p + EPS * u, t) - h(p - EPS * u, t)) / (2 * EPS)
+                    assert abs(-G @ u - fd) <= 1e-6 * (1.0 + np.linalg.norm(G)), (kind, idx)
+    assert {int(RowKind.DEADLINE)} <= kinds
+
+
+def test_pettingzoo_parallel_api():
+    from pettingzoo.test import parallel_api_test
+
+    from splitcbf_env import parallel_env
+
+    parallel_api_test(parallel_env("paper_s1_double"), num_cycles=40)

@@ -96,7 +96,7 @@ def test_one_step_by_hand():
     env = BatchedEnv(load_scenario("paper_s1_double"), 1, action_mode="velocity")
     tr = env.reset(seed=0)
     x0 = tr.state.x[0].copy()
-    for k in range(2):  # the second step starts from a velocity
+    for _ in range(2):  # the second step starts from a velocity
         v0 = tr.state.v[0].copy()
         tr = env.step(np.full((1, 5, 2), 0.5))
         a = (tr.state.v[0] - v0) / 0.05  # the held acceleration
@@ -161,8 +161,8 @@ def test_hocbf_rows_are_psi_derivatives(name):
                     a = rng.normal(size=2) * A_MAX if kind != RowKind.ROBOT else np.zeros(2)
                     w_j = state.v[e, idx] if kind == RowKind.ROBOT else np.zeros(2)
 
-                    def along(tau, h=h, a=a, w_j=w_j):  # robot j drifts with v_j
-                        return h(_flow(p, w - w_j, a, tau), t + tau) - shift
+                    def along(tau, h=h, a=a, rel=w - w_j, p=p, t=t, shift=shift):
+                        return h(_flow(p, rel, a, tau), t + tau) - shift  # j drifts with v_j
 
                     eps = 1e-3
                     d1 = (along(eps) - along(-eps)) / (2 * eps)

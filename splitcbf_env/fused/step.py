@@ -119,7 +119,7 @@ class FusedStep:
         )
         self._no_rows = row_buffers(self.consts, 0)
         self._solver = {"exact": SOLVE, "qpsolvers": ROWS, "off": OFF}[self.backend.name]
-        if self._solver == ROWS and bool(np.any(self.consts.model == DoubleIntegrator.code)):
+        if self._solver == ROWS and bool(np.any(self.consts.model == DoubleIntegrator().code)):
             raise UsageError("the qpsolvers backend does not filter double integrators")
 
     def _launch(self, args: tuple[Any, ...], batch: int, *phases: Any) -> None:

@@ -98,13 +98,13 @@ def test_one_step_by_hand():
     x0 = tr.state.x[0].copy()
     for _ in range(2):  # the second step starts from a velocity
         v0 = tr.state.v[0].copy()
-        tr = env.step(np.full((1, 5, 2), 0.5))
+        tr = env.step(np.full((1, 5, 2), 0.2))
         a = (tr.state.v[0] - v0) / 0.05  # the held acceleration
         np.testing.assert_allclose(tr.state.x[0], x0 + 0.05 * v0 + 0.00125 * a, atol=1e-9)
         np.testing.assert_allclose(tr.info["u_safe"][0], v0 + 0.025 * a, atol=1e-9)
         x0 = tr.state.x[0].copy()
     # far from everything the filter passes the tracking law a = k_v (u_ref - v) untouched
-    np.testing.assert_allclose(a, 4.0 * (7.5 - v0), atol=1e-9)
+    np.testing.assert_allclose(a, 4.0 * (3.0 - v0), atol=1e-9)
 
 
 @pytest.mark.parametrize("name", sorted(SCENARIOS))

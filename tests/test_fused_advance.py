@@ -211,7 +211,12 @@ def test_np_sum_is_numpys_sum():
             assert _sum(a) == np.sum(rows, axis=-1)[0, 0], n
 
 
-@pytest.mark.parametrize("name", BUILTIN_SCENARIOS)
+@pytest.mark.parametrize(
+    "name",
+    [
+        n for n in BUILTIN_SCENARIOS if n != "paper_s1_double"
+    ],  # its motion is checked in test_double.py
+)
 def test_built_ins(name):
     mode = "velocity" if BUILTIN_SCENARIOS.index(name) % 2 else "coverage"
     seen = _sweep(name, seed=1, mode=mode)

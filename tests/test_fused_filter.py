@@ -131,7 +131,12 @@ def _sweep(scenario, steps=30, *, failure_rate=0.0, batch=4, randomize=15.0, ato
     return np.concatenate([s.reshape(-1) for s in statuses])
 
 
-@pytest.mark.parametrize("name", BUILTIN_SCENARIOS)
+@pytest.mark.parametrize(
+    "name",
+    [
+        n for n in BUILTIN_SCENARIOS if n != "paper_s1_double"
+    ],  # its rows are checked in test_double.py (the problem's u_ref is the velocity)
+)
 def test_built_ins(name):
     _sweep(name, failure_rate=0.05 if name == "paper_s2" else 0.0)
 

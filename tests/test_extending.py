@@ -39,7 +39,7 @@ class Fence(NamedTuple):
 
     def jet(kind, c, s, e, i, q, ctx):
         """The half-plane's barrier, every robot's in full."""
-        return True, FENCE - ctx.p[i, 0], -1.0, 0.0, 0.0, 1.0, 1.0, kind.level, 0
+        return True, FENCE - ctx.p[i, 0], -1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 1.0, kind.level, 0
 
     def most(kind, c):
         """One fence."""
@@ -51,15 +51,25 @@ class Sluggish(NamedTuple):
     centre, moved by x[k+1] = x[k] + SLOW dt u, no input rows."""
 
     NAME = "sluggish"
-    code: int = 2
+    code: int = 3  # after single_integrator, unicycle and double_integrator
     inputs: int = 0
 
     def control_point(model, c, x, heading, i):
         """p = x."""
         return x[i, 0], x[i, 1]
 
-    def move(model, c, i, x0, x1, theta, ux, uy):
-        """x + SLOW dt u, moving at SLOW u; no model inputs (NaN)."""
+    def reference(model, c, i, ux, uy, v0, v1):
+        """The reference velocity itself."""
+        return ux, uy
+
+    def row(model, c, h, gx, gy, h_t, d1, d2, share):
+        """Eq. 17, as the single integrator writes it."""
+        from splitcbf_env.fused.models.single_integrator import SingleIntegrator
+
+        return SingleIntegrator().row(c, h, gx, gy, h_t, d1, d2, share)
+
+    def move(model, c, i, x0, x1, theta, v0, v1, ux, uy):
+        """x + SLOW dt u, moving at SLOW u; no model inputs (NaN), no state v."""
         return (
             x0 + SLOW * c.dt * ux,
             x1 + SLOW * c.dt * uy,
@@ -68,9 +78,11 @@ class Sluggish(NamedTuple):
             SLOW * uy,
             np.nan,
             np.nan,
+            0.0,
+            0.0,
         )
 
-    def input_row(model, c, heading, i, r):
+    def input_row(model, c, heading, v, i, r):
         """None (``inputs`` is 0): never called."""
         return 0.0, 0.0, 0.0
 

@@ -89,7 +89,9 @@ def test_closest_point_and_the_wall_barrier():
     c = pack(world, velocity_mode=True, observation=ObservationConfig(), reward=RewardConfig())
     s = to_state(initial_state(world, world.x0[None]))
     walls = next(entry for entry in BARRIERS if isinstance(entry, Walls))
-    ok, h, gx, gy, h_t, share, weight, level, index = walls.jet(c, s, 0, 0, 0, context(c, s, 0))
+    ok, h, gx, gy, h_t, _d1, _d2, share, weight, level, index = walls.jet(
+        c, s, 0, 0, 0, context(c, s, 0)
+    )
     assert ok and (h, gx, gy, h_t) == (30.0**2 - 10.0**2, -60.0, 0.0, 0.0)
     assert (share, weight, level, index) == (1.0, 1.0, RowKind.OBSTACLE.level, 0)
     far = World.from_scenario(_scenario(x=(-60.0, 0.0)))  # 110 from the wall, sensing 100

@@ -5,6 +5,9 @@ A wall is the segment from a to b. Robot i's barrier is
 
     h = d(p, [a, b])^2 - (rho + l)^2,    dh/dp = 2 (p - c),    dh/dt = 0,
 
+and, for double integrators' high-order rows (docs/model.md §9.8), h' = 2 (p - c)^T v and
+d2 = v^T H v with H = 2 (I - t t^T) beside the segment (t its direction), 2 I past its ends.
+
 with c the closest point of the segment to the control point p (:func:`closest`). The squared
 distance to a convex set is continuously differentiable everywhere with this gradient; at d = 0
 (p on the wall, a penetration already) the gradient vanishes, the row reads 0 <= kappa(h) < 0 and
@@ -57,10 +60,17 @@ class Walls(NamedTuple):
         """Wall q, if it is within the sensing range of robot i's centre."""
         x, p = s.x[e], ctx.p
         if not wall_distance(c, q, x[i, 0], x[i, 1]) <= c.sense:
-            return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0, 0
+            return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0, 0
         a, b = c.wall_start[q], c.wall_end[q]
         cx, cy = closest(p[i, 0], p[i, 1], a[0], a[1], b[0], b[1])
         dx, dy = p[i, 0] - cx, p[i, 1] - cy
         reach = c.radius[i] + c.lookahead[i]
         h = dx * dx + dy * dy - reach * reach
-        return True, h, 2.0 * dx, 2.0 * dy, 0.0, 1.0, 1.0, kind.level, q
+        vx, vy = s.v[e, i, 0], s.v[e, i, 1]
+        d1, d2 = 2.0 * (dx * vx + dy * vy), 2.0 * (vx * vx + vy * vy)
+        tx, ty = b[0] - a[0], b[1] - a[1]
+        along = ((p[i, 0] - a[0]) * tx + (p[i, 1] - a[1]) * ty) / (tx * tx + ty * ty)
+        if 0.0 < along < 1.0:  # beside the segment: H = 2 (I - t t^T), t its unit direction
+            tv = (tx * vx + ty * vy) / math.sqrt(tx * tx + ty * ty)
+            d2 -= 2.0 * tv * tv
+        return True, h, 2.0 * dx, 2.0 * dy, 0.0, d1, d2, 1.0, 1.0, kind.level, q

@@ -50,7 +50,6 @@ class Sluggish(NamedTuple):
     """A toy robot model in the style of ``fused/models/single_integrator.py``: filtered at its
     centre, moved by x[k+1] = x[k] + SLOW dt u, no input rows."""
 
-    NAME = "sluggish"
     code: int = 3  # after single_integrator, unicycle and double_integrator
     inputs: int = 0
 
@@ -97,7 +96,7 @@ def extend() -> None:
     assert toy.code == len(models.MODELS) == len(config.DYNAMICS)  # its index in both
     barriers.BARRIERS = (*barriers.BARRIERS, Fence())
     models.MODELS = (*models.MODELS, toy)
-    config.DYNAMICS = (*config.DYNAMICS, Sluggish.NAME)
+    config.DYNAMICS = (*config.DYNAMICS, "sluggish")
 
 
 def fenced(deadline: float):
@@ -109,7 +108,7 @@ def fenced(deadline: float):
         name="fenced",
         dt=DT,
         horizon=STEPS * DT,
-        robots=(Robot((18.0, 10.0), 5.0, 15.0, Sluggish.NAME), Robot((0.0, 60.0), 5.0, 15.0)),
+        robots=(Robot((18.0, 10.0), 5.0, 15.0, "sluggish"), Robot((0.0, 60.0), 5.0, 15.0)),
         tasks=(Task((100.0, 10.0), 10.0, deadline), Task((100.0, 60.0), 10.0, deadline)),
         controller=ControllerConfig(gain=GAIN),
     )

@@ -1,5 +1,7 @@
 """The kernels' tables (splitcbf_env/fused/tables.py): robot models and barrier kinds."""
 
+import re
+
 from splitcbf_env.config import DYNAMICS
 from splitcbf_env.fused.barriers import BARRIERS
 from splitcbf_env.fused.models import MODELS
@@ -7,8 +9,11 @@ from splitcbf_env.safety.problem import RowKind
 
 
 def test_model_table_follows_the_scenario_names():
-    """Consts.model[i] is robot i's index in config.DYNAMICS: the entry at that index."""
-    assert tuple(m.NAME for m in MODELS) == DYNAMICS
+    """Consts.model[i] is robot i's index in config.DYNAMICS: the entry at that index, whose
+    class is the name in CamelCase."""
+    assert tuple(re.sub(r"(?<!^)([A-Z])", r"_\1", type(m).__name__).lower() for m in MODELS) == (
+        DYNAMICS
+    )
     assert [m.code for m in MODELS] == list(range(len(MODELS)))
     assert len({type(m) for m in MODELS}) == len(MODELS)  # one class each: compiled per entry
 

@@ -20,7 +20,7 @@ from numba.extending import overload
 
 __all__ = ["candidates", "control_point", "input_row", "jet", "move", "reference", "row"]
 
-_OPTIONS = {"error_model": "numpy"}
+_OPTIONS: Any = {"error_model": "numpy"}
 
 
 def _bare(fn: Any) -> inspect.Signature:

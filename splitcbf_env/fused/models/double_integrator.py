@@ -17,7 +17,6 @@ from ..layout import Consts
 class DoubleIntegrator(NamedTuple):
     """Filtered at its centre in its acceleration; one input row, the speed bound."""
 
-    NAME = "double_integrator"  # its name in scenario files (config.DYNAMICS)
     code: int = 2  # its index in the model table (config.DYNAMICS)
     inputs: int = 1  # input rows per robot: the speed row
 

@@ -6,16 +6,24 @@ from typing import NamedTuple
 
 import numpy as np
 
+from ...core.compiled import kernel
 from ...types import FloatArray
 from ..layout import Consts
 from ..scalars import kappa
+
+
+@kernel(inline="always", error_model="numpy")
+def first_order_row(
+    c: Consts, h: float, gx: float, gy: float, h_t: float, share: float
+) -> tuple[float, float, float]:
+    """Eq. 17's row of a barrier jet: G = -dh/dp, b = share kappa(h) + dh/dt."""
+    return -gx, -gy, share * kappa(c.class_k, c.gain, h) + h_t
 
 
 class SingleIntegrator(NamedTuple):
     """Filtered at its centre, moved by x[k+1] = x[k] + dt u; no input rows (the speed disc
     bounds u)."""
 
-    NAME = "single_integrator"  # its name in scenario files (config.DYNAMICS)
     code: int = 0  # its index in the model table (config.DYNAMICS)
     inputs: int = 0  # input rows per robot
 
@@ -42,8 +50,8 @@ class SingleIntegrator(NamedTuple):
         d2: float,
         share: float,
     ) -> tuple[float, float, float]:
-        """Eq. 17: G = -dh/dp, b = share kappa(h) + dh/dt."""
-        return -gx, -gy, share * kappa(c.class_k, c.gain, h) + h_t
+        """Eq. 17 (:func:`first_order_row`)."""
+        return first_order_row(c, h, gx, gy, h_t, share)
 
     def move(
         model,

@@ -12,7 +12,7 @@ from ...core.compiled import kernel
 from ...types import FloatArray
 from ..layout import Consts
 from ..scalars import clip
-from .single_integrator import SingleIntegrator
+from .single_integrator import first_order_row
 
 _EPS = float(np.finfo(np.float64).eps)  # np.sinc's stand-in for 0
 
@@ -36,7 +36,6 @@ class Unicycle(NamedTuple):
     """Centre x, heading theta, inputs (v, omega) held over a step, |v| <= v_max,
     |omega| <= omega_max; filtered at p = x + l e(theta)."""
 
-    NAME = "unicycle"  # its name in scenario files (config.DYNAMICS)
     code: int = 1  # its index in the model table (config.DYNAMICS)
     inputs: int = 6  # input rows per robot (the polygon of core/unicycle.py)
 
@@ -47,8 +46,25 @@ class Unicycle(NamedTuple):
         look = c.lookahead[i]
         return x[i, 0] + look * math.cos(heading[i]), x[i, 1] + look * math.sin(heading[i])
 
-    reference = SingleIntegrator.reference  # p's reference velocity itself
-    row = SingleIntegrator.row  # eq. 17 at p
+    def reference(
+        model, c: Consts, i: int, ux: float, uy: float, v0: float, v1: float
+    ) -> tuple[float, float]:
+        """p's reference velocity itself."""
+        return ux, uy
+
+    def row(
+        model,
+        c: Consts,
+        h: float,
+        gx: float,
+        gy: float,
+        h_t: float,
+        d1: float,
+        d2: float,
+        share: float,
+    ) -> tuple[float, float, float]:
+        """Eq. 17 at p (:func:`.single_integrator.first_order_row`)."""
+        return first_order_row(c, h, gx, gy, h_t, share)
 
     def move(
         model,

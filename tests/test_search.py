@@ -1,6 +1,7 @@
 """Coverage memory and random target layouts (docs/model.md §9.5), and the frontier baseline."""
 
 import json
+import math
 from dataclasses import replace
 
 import numpy as np
@@ -13,6 +14,7 @@ from splitcbf_env.agents import make_policy
 from splitcbf_env.cli import main
 from splitcbf_env.config import Communication
 from splitcbf_env.core.observations import ObservationConfig
+from splitcbf_env.core.rewards import RewardConfig
 from splitcbf_env.core.search import cell_centers, map_bounds
 
 MEMORY = ObservationConfig(coverage_memory=3)
@@ -154,3 +156,41 @@ def test_frames_draw_each_copys_random_layout():
     np.testing.assert_array_equal(drawn, env.core.state.targets[0])
     assert not np.array_equal(drawn, env.core.world.targets)
     env.close()
+
+
+def _fresh_cells(world, state, new):
+    """Team and per-robot counts of cells newly covered from ``state`` to ``new`` (copy 0)."""
+    old, disc = state.covered[0], _disc_cells(world, new.x[0])
+    return int(np.sum(np.any(disc, axis=0) & ~np.any(old, axis=0))), np.sum(disc & ~old, axis=1)
+
+
+@pytest.mark.parametrize("team", [True, False])
+def test_coverage_reward_pays_the_newly_covered_cells(team):
+    """Robot 0 heads into new ground, the others stand still (search: no [communication])."""
+    w = 0.25
+    base = BatchedEnv("search", 1, action_mode="velocity", reward=RewardConfig(team=team))
+    paid = BatchedEnv(
+        "search", 1, action_mode="velocity", reward=RewardConfig(team=team, coverage=w)
+    )
+    a, b = base.reset(seed=0), paid.reset(seed=0)
+    act = np.zeros((1, 4, 2))
+    act[0, 0] = [0.0, 1.0]
+    total = 0
+    for _ in range(20):
+        state = b.state
+        a, b = base.step(act), paid.step(act)
+        np.testing.assert_array_equal(b.state.x, a.state.x)
+        shared, own = _fresh_cells(paid.world, state, b.state)
+        expect = np.full(4, shared) if team else own
+        np.testing.assert_allclose(b.reward[0] - a.reward[0], w * expect, atol=1e-12)
+        if not team:
+            assert np.all(own[1:] == 0)  # standing still earns nothing, from the first step
+        total += shared
+    assert total > 0
+
+
+def test_coverage_reward_is_off_by_default_and_validated():
+    assert RewardConfig().coverage == 0.0
+    for bad in (-0.1, math.inf, math.nan, True, "1"):
+        with pytest.raises(ValueError, match=r"RewardConfig\.coverage"):
+            RewardConfig(coverage=bad)

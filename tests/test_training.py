@@ -435,3 +435,20 @@ def test_help_says_that_loading_a_model_is_loading_code(command, capsys):
     out = " ".join(capsys.readouterr().out.split())
     assert "Loading a model is loading code" in out and "--trust-model" in out
     assert "never the current folder" in out
+
+
+def test_coverage_reward_option_is_recorded_and_resumed(tmp_path, capsys):
+    from splitcbf_env.core.rewards import RewardConfig
+    from splitcbf_env.training.train import build_parser, resume_settings
+
+    search = Search.of(build_parser().parse_args(["--coverage-reward", "0.05"]))
+    assert search.env_options()["reward"] == RewardConfig(coverage=0.05)
+    assert Search.of(build_parser().parse_args([])).env_options()["reward"] == RewardConfig()
+    config = {"algo": "ppo", "seed": 0, "action_mode": "velocity", "randomize": 30.0}
+    config |= {"num_envs": 1, "hyperparameters": {}, **search.config()}
+    (tmp_path / "config.json").write_text(json.dumps(config))
+    args = build_parser().parse_args(["--resume"])
+    resume_settings(args, tmp_path)
+    assert Search.of(args) == search
+    assert main(["train", "--coverage-reward", "-1"]) == 2
+    assert "--coverage-reward" in capsys.readouterr().err

@@ -1,8 +1,10 @@
-"""The env's search options on the command line: ``--coverage-memory`` and ``--randomize-targets``.
+"""The env's search options on the command line: ``--coverage-memory``, ``--randomize-targets``
+and ``--coverage-reward``.
 
-``train``, ``evaluate`` and ``compare`` take both, ``sweep`` the second (docs/model.md §9.5); a
-training run records them in ``config.json``. A model trained with coverage memory observes
-more than one trained without, so it refuses an env without the same memory slots.
+``train``, ``evaluate`` and ``compare`` take the first two, ``sweep`` the second, ``train`` alone
+the reward weight for newly covered cells (docs/model.md §8, §9.5); a training run records them
+in ``config.json`` and a resumed run takes them from there. A model trained with coverage memory
+observes more than one trained without, so it refuses an env without the same memory slots.
 """
 
 from __future__ import annotations
@@ -13,29 +15,36 @@ from dataclasses import dataclass
 from typing import Any
 
 from splitcbf_env.core.observations import ObservationConfig
-from splitcbf_env.errors import non_negative_int
+from splitcbf_env.core.rewards import RewardConfig
+from splitcbf_env.errors import non_negative_float, non_negative_int
 
 __all__ = ["NO_SEARCH", "Search", "add_search_args"]
 
 
 @dataclass(frozen=True, slots=True)
 class Search:
-    """Coverage memory slots (0: none) and random target layouts."""
+    """Coverage memory slots (0: none), random target layouts and the coverage reward weight."""
 
     coverage_memory: int = 0
     randomize_targets: bool = False
+    coverage_reward: float = 0.0
 
     @classmethod
     def of(cls, values: Mapping[str, Any] | argparse.Namespace) -> Search:
         """From parsed arguments or a ``config.json`` (missing entries: off)."""
         get = values.get if isinstance(values, Mapping) else vars(values).get
-        return cls(int(get("coverage_memory", 0) or 0), bool(get("randomize_targets", False)))
+        return cls(
+            int(get("coverage_memory", 0) or 0),
+            bool(get("randomize_targets", False)),
+            float(get("coverage_reward", 0.0) or 0.0),
+        )
 
     def env_options(self) -> dict[str, Any]:
         """The matching :class:`~splitcbf_env.envs.batched.BatchedEnv` keywords."""
         return {
             "observation": ObservationConfig(coverage_memory=self.coverage_memory),
             "randomize_targets": self.randomize_targets,
+            "reward": RewardConfig(coverage=self.coverage_reward),
         }
 
     def config(self) -> dict[str, Any]:
@@ -43,15 +52,17 @@ class Search:
         return {
             "coverage_memory": self.coverage_memory,
             "randomize_targets": self.randomize_targets,
+            "coverage_reward": self.coverage_reward,
         }
 
 
 NO_SEARCH = Search()
-"""Both options off (the default)."""
+"""Every option off (the default)."""
 
 
-def add_search_args(p: argparse.ArgumentParser, memory: bool = True) -> None:
-    """``--randomize-targets`` and (with ``memory``) ``--coverage-memory K``."""
+def add_search_args(p: argparse.ArgumentParser, memory: bool = True, reward: bool = False) -> None:
+    """``--randomize-targets``, with ``memory`` ``--coverage-memory K``, with ``reward``
+    ``--coverage-reward W``."""
     if memory:
         p.add_argument(
             "--coverage-memory",
@@ -66,3 +77,11 @@ def add_search_args(p: argparse.ArgumentParser, memory: bool = True) -> None:
         action="store_true",
         help="draw the targets uniformly over the map at every reset from the episode's seed",
     )
+    if reward:
+        p.add_argument(
+            "--coverage-reward",
+            type=non_negative_float,
+            default=0.0,
+            metavar="W",
+            help="reward W per coverage-grid cell newly covered (docs/model.md §8; default 0)",
+        )

@@ -467,7 +467,7 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
         default=30.0,
         help="radius of the seeded start perturbation at every reset (default 30)",
     )
-    add_search_args(p)
+    add_search_args(p, reward=True)
     p.add_argument(
         "--set",
         action="append",

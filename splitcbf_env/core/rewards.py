@@ -4,11 +4,17 @@ Per robot i, with the weights of :class:`RewardConfig`:
 
     r_i = target * (targets detected) - energy * |u_i|^2 / v_i^2 * dt
           + task_bonus * (tasks satisfied) - miss_penalty * (deadlines missed)
+          + coverage * (coverage-grid cells newly covered)
 
 With ``team = True`` (default) the detection, task and miss terms count the whole team's events
 and the energy term is the team mean, so every robot receives the same reward. With
 ``team = False`` a robot is credited with the targets within its own detection radius and the
 tasks it satisfied, pays its own energy, and every robot pays for a missed deadline.
+
+The coverage term counts cells of the coverage grid (:mod:`splitcbf_env.core.search`, docs/model.md
+§9.5) whose centres a sensing disc covers at the new positions: with ``team = True`` the cells no
+robot's grid held before the step (the team's first visits), with ``team = False`` the cells of
+robot i's own disc that its own grid did not hold before the step (``fused/memory.py``).
 """
 
 from __future__ import annotations
@@ -28,9 +34,10 @@ class RewardConfig:
     task_bonus: float = 10.0
     miss_penalty: float = 10.0
     team: bool = True
+    coverage: float = 0.0
 
     def __post_init__(self) -> None:
-        for name in ("target", "energy", "task_bonus", "miss_penalty"):
+        for name in ("target", "energy", "task_bonus", "miss_penalty", "coverage"):
             value = getattr(self, name)
             if (
                 isinstance(value, bool)

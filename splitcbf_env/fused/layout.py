@@ -103,6 +103,7 @@ class Consts(NamedTuple):
     r_energy: float
     r_task: float
     r_miss: float
+    r_coverage: float
     r_team: bool
     turn_half: np.ndarray  # (N,) the input polygon's h_m (core/unicycle.py: turn_bound)
     turn_ymax: np.ndarray  # (N,) the input polygon's Y_max
@@ -221,6 +222,7 @@ def pack(
         r_energy=float(reward.energy),
         r_task=float(reward.task_bonus),
         r_miss=float(reward.miss_penalty),
+        r_coverage=float(reward.coverage),
         r_team=bool(reward.team),
         turn_half=np.ascontiguousarray(turn_half, dtype=np.float64),
         turn_ymax=np.ascontiguousarray(turn_ymax, dtype=np.float64),

@@ -9,6 +9,9 @@ hop a step. Failed robots keep sensing and talking, as they keep detecting.
 
 - :func:`mark_copy`: ``new.covered[e]`` from ``s.covered[e]`` at the new centres;
 - :func:`mark_start`: the grids of a fresh state, in place;
+- :func:`reward_coverage_copy`: the coverage term of ``out.reward[e]``
+  (:class:`~splitcbf_env.core.rewards.RewardConfig` ``coverage``): the cells newly covered,
+  the grids before the step against the discs at the new centres;
 - :func:`memory_observe_copy`: the uncovered-cell slots of ``out.obs[e]`` (the last
   ``3 * memory_slots`` columns): each robot's nearest unmarked cell centres of its own grid,
   relative to it over L, with a present flag, padded with zeros;
@@ -25,7 +28,14 @@ from .advance import _links
 from .layout import Consts, State, Step
 from .observe import _DIST, _UNCOVERED, _W_UNCOVERED, _nearest, coverage_copy, observe_copy
 
-__all__ = ["mark_copy", "mark_start", "memory_observe_copy", "observe_all"]
+__all__ = ["mark_copy", "mark_start", "memory_observe_copy", "observe_all", "reward_coverage_copy"]
+
+
+@kernel(inline="always", error_model="numpy")
+def _in_disc(cells: FloatArray, q: int, x: FloatArray, i: int, reach: float) -> bool:
+    """Robot i's sensing disc (``reach``: its range squared) covers cell q's centre."""
+    d0, d1 = cells[q, 0] - x[i, 0], cells[q, 1] - x[i, 1]
+    return d0 * d0 + d1 * d1 <= reach
 
 
 @kernel(error_model="numpy")
@@ -40,8 +50,7 @@ def _share(c: Consts, x: FloatArray, seed: int, k: int, old: BoolArray, new: Boo
     own = np.empty((n, g), np.bool_)
     for i in range(n):
         for q in range(g):
-            d0, d1 = cells[q, 0] - x[i, 0], cells[q, 1] - x[i, 1]
-            own[i, q] = old[i, q] or d0 * d0 + d1 * d1 <= reach
+            own[i, q] = old[i, q] or _in_disc(cells, q, x, i, reach)
     if not c.has_comm:  # one team grid
         for q in range(g):
             hit = False
@@ -70,6 +79,41 @@ def mark_start(c: Consts, s: State) -> None:
     """Every copy's grids at its state (a reset's: the grids are empty), in place."""
     for e in range(s.x.shape[0]):
         _share(c, s.x[e], s.link_seed[e], s.k[e], s.covered[e], s.covered[e])
+
+
+@kernel(error_model="numpy")
+def reward_coverage_copy(c: Consts, s: State, e: int, new: State, out: Step) -> None:
+    """Add ``c.r_coverage`` x the cells newly covered by the step from ``s`` to ``new`` to
+    ``out.reward[e]`` (nothing with a zero weight).
+
+    Team (``c.r_team``): the cells some disc covers at ``new.x`` that no robot's grid held in
+    ``s`` (the union of the grids: every cell a disc covered since the reset, whatever was
+    shared), the same count for every robot. Per robot: the cells robot i's own disc covers that
+    its own grid in ``s`` did not hold (under ``[communication]`` a cell it heard of earns it
+    nothing; two robots entering one cell at one step are both paid).
+    """
+    w = c.r_coverage
+    if w == 0.0:
+        return
+    cells, old, x, reward = c.cell_center, s.covered[e], new.x[e], out.reward[e]
+    n, g = x.shape[0], cells.shape[0]
+    reach = c.sense * c.sense
+    if c.r_team:
+        fresh = 0
+        for q in range(g):
+            seen, hit = False, False
+            for i in range(n):
+                seen = seen or old[i, q]
+                hit = hit or _in_disc(cells, q, x, i, reach)
+            fresh += hit and not seen
+        for i in range(n):
+            reward[i] += w * fresh
+        return
+    for i in range(n):
+        fresh = 0
+        for q in range(g):
+            fresh += not old[i, q] and _in_disc(cells, q, x, i, reach)
+        reward[i] += w * fresh
 
 
 @kernel(error_model="numpy")

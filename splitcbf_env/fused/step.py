@@ -29,7 +29,13 @@ from ..types import FloatArray
 from .advance import advance_copy
 from .filter import NO_SOLVE, OFF, ROWS, SOLVE, Rows, as_problem, filter_copy, row_buffers
 from .layout import Consts, State, Step, allocate, check_input, pack, to_state, to_world_state
-from .memory import mark_copy, mark_start, memory_observe_copy, observe_all
+from .memory import (
+    mark_copy,
+    mark_start,
+    memory_observe_copy,
+    observe_all,
+    reward_coverage_copy,
+)
 from .observe import coverage_copy, observe_copy, reward_copy
 
 __all__ = ["PARALLEL_MIN_COPIES", "FusedStep"]
@@ -82,6 +88,7 @@ def _run(
             observe_copy(c, new, e, out)
             memory_observe_copy(c, new, e, out)
             reward_copy(c, new, e, out)
+            reward_coverage_copy(c, s, e, new, out)
             coverage_copy(c, new, e, out)
 
 

@@ -165,18 +165,22 @@ def _fresh_cells(world, state, new):
 
 
 @pytest.mark.parametrize("team", [True, False])
-def test_coverage_reward_pays_the_newly_covered_cells(team):
-    """Robot 0 heads into new ground, the others stand still (search: no [communication])."""
+@pytest.mark.parametrize(("reach", "heading"), [(None, [0.0, 1.0]), (50.0, [1.0, 0.0])])
+def test_coverage_reward_pays_the_newly_covered_cells(team, reach, heading):
+    """Robot 0 moves, the others stand still. One team grid: robot 0 heads into new ground.
+    Linked to nobody (range 50, starts 100 apart): it heads into the cells robot 1's disc covered
+    at the reset, new to its own grid (per robot: paid), not to the team's (team: nothing)."""
     w = 0.25
-    base = BatchedEnv("search", 1, action_mode="velocity", reward=RewardConfig(team=team))
-    paid = BatchedEnv(
-        "search", 1, action_mode="velocity", reward=RewardConfig(team=team, coverage=w)
-    )
+    sc = load_scenario("search")
+    if reach is not None:
+        sc = replace(sc, communication=Communication(range=reach))
+    base = BatchedEnv(sc, 1, action_mode="velocity", reward=RewardConfig(team=team))
+    paid = BatchedEnv(sc, 1, action_mode="velocity", reward=RewardConfig(team=team, coverage=w))
     a, b = base.reset(seed=0), paid.reset(seed=0)
     act = np.zeros((1, 4, 2))
-    act[0, 0] = [0.0, 1.0]
-    total = 0
-    for _ in range(20):
+    act[0, 0] = heading
+    totals = np.zeros(2, np.int64)  # the team's new cells, robot 0's own
+    for _ in range(40):
         state = b.state
         a, b = base.step(act), paid.step(act)
         np.testing.assert_array_equal(b.state.x, a.state.x)
@@ -185,8 +189,11 @@ def test_coverage_reward_pays_the_newly_covered_cells(team):
         np.testing.assert_allclose(b.reward[0] - a.reward[0], w * expect, atol=1e-12)
         if not team:
             assert np.all(own[1:] == 0)  # standing still earns nothing, from the first step
-        total += shared
-    assert total > 0
+        totals += shared, own[0]
+    if reach is None:
+        assert totals[0] == totals[1] > 0
+    else:
+        assert totals[0] == 0 < totals[1]
 
 
 def test_coverage_reward_is_off_by_default_and_validated():

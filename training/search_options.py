@@ -1,9 +1,12 @@
 """The env's search options on the command line: ``--coverage-memory``, the lidar
-(``--lidar-rays``, ``--lidar-range``, ``--lidar-fov``) and ``--randomize-targets``.
+(``--lidar-rays``, ``--lidar-range``, ``--lidar-fov``), ``--randomize-targets`` and
+``--coverage-reward``.
 
-``train``, ``evaluate`` and ``compare`` take all, ``sweep`` the last (docs/model.md §9.5, §9.7); a
-training run records them in ``config.json``. A model trained with coverage memory or lidar rays
-observes more than one trained without, so it refuses an env without the same slots.
+``train``, ``evaluate`` and ``compare`` take the first four, ``sweep`` ``--randomize-targets``,
+``train`` alone the reward weight for newly covered cells (docs/model.md §8, §9.5, §9.7); a
+training run records them in ``config.json`` and a resumed run takes them from there. A model
+trained with coverage memory or lidar rays observes more than one trained without, so it refuses
+an env without the same slots.
 """
 
 from __future__ import annotations
@@ -14,7 +17,8 @@ from dataclasses import dataclass
 from typing import Any
 
 from splitcbf_env.core.observations import ObservationConfig
-from splitcbf_env.errors import checked_float, non_negative_int
+from splitcbf_env.core.rewards import RewardConfig
+from splitcbf_env.errors import checked_float, non_negative_float, non_negative_int
 
 __all__ = ["NO_SEARCH", "Search", "add_search_args"]
 
@@ -23,14 +27,15 @@ _PLAIN = ObservationConfig()  # the default lidar range and field of view
 
 @dataclass(frozen=True, slots=True)
 class Search:
-    """Coverage memory slots (0: none), lidar rays (0: none, their range and field of view) and
-    random target layouts."""
+    """Coverage memory slots (0: none), lidar rays (0: none, their range and field of view),
+    random target layouts and the coverage reward weight."""
 
     coverage_memory: int = 0
     randomize_targets: bool = False
     lidar_rays: int = 0
     lidar_range: float = _PLAIN.lidar_range
     lidar_fov: float = _PLAIN.lidar_fov
+    coverage_reward: float = 0.0
 
     @classmethod
     def of(cls, values: Mapping[str, Any] | argparse.Namespace) -> Search:
@@ -42,6 +47,7 @@ class Search:
             int(get("lidar_rays", 0) or 0),
             float(get("lidar_range", _PLAIN.lidar_range)),
             float(get("lidar_fov", _PLAIN.lidar_fov)),
+            float(get("coverage_reward", 0.0) or 0.0),
         )
 
     def env_options(self) -> dict[str, Any]:
@@ -54,6 +60,7 @@ class Search:
                 lidar_fov=self.lidar_fov,
             ),
             "randomize_targets": self.randomize_targets,
+            "reward": RewardConfig(coverage=self.coverage_reward),
         }
 
     def config(self) -> dict[str, Any]:
@@ -64,15 +71,17 @@ class Search:
             "lidar_rays": self.lidar_rays,
             "lidar_range": self.lidar_range,
             "lidar_fov": self.lidar_fov,
+            "coverage_reward": self.coverage_reward,
         }
 
 
 NO_SEARCH = Search()
-"""Both options off (the default)."""
+"""Every option off (the default)."""
 
 
-def add_search_args(p: argparse.ArgumentParser, memory: bool = True) -> None:
-    """``--randomize-targets`` and (with ``memory``) ``--coverage-memory K``."""
+def add_search_args(p: argparse.ArgumentParser, memory: bool = True, reward: bool = False) -> None:
+    """``--randomize-targets``, with ``memory`` ``--coverage-memory K``, with ``reward``
+    ``--coverage-reward W``."""
     if memory:
         p.add_argument(
             "--coverage-memory",
@@ -109,3 +118,11 @@ def add_search_args(p: argparse.ArgumentParser, memory: bool = True) -> None:
         action="store_true",
         help="draw the targets uniformly over the map at every reset from the episode's seed",
     )
+    if reward:
+        p.add_argument(
+            "--coverage-reward",
+            type=non_negative_float,
+            default=0.0,
+            metavar="W",
+            help="reward W per coverage-grid cell newly covered (docs/model.md §8; default 0)",
+        )

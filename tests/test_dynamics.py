@@ -53,7 +53,7 @@ def polygon(c, heading):
     """The model's input rows at ``heading`` ``(N,)``: G ``(N, 6, 2)``, b ``(N, 6)``."""
     rows = np.array(
         [
-            [UNICYCLE.input_row(c, heading, i, r) for r in range(UNICYCLE.inputs)]
+            [UNICYCLE.input_row(c, heading, None, i, r) for r in range(UNICYCLE.inputs)]
             for i in range(len(heading))
         ]
     )
@@ -63,7 +63,9 @@ def polygon(c, heading):
 def move(c, x, heading, u):
     """The model's step of each robot under ``u`` ``(N, 2)``: centres, headings, the control
     point's mean velocity and (v, omega)."""
-    out = np.array([UNICYCLE.move(c, i, *x[i], heading[i], *u[i]) for i in range(len(heading))])
+    out = np.array(
+        [UNICYCLE.move(c, i, *x[i], heading[i], 0.0, 0.0, *u[i]) for i in range(len(heading))]
+    )
     return out[:, :2], out[:, 2], out[:, 3:5], out[:, 5], out[:, 6]
 
 
@@ -309,7 +311,7 @@ def obstacle_barrier(world, traj):
         obstacle_velocity=world.obstacle_velocity,
         sense=np.inf,
     )
-    p, s = look_ahead_points(world, traj), SimpleNamespace(x=traj.x)
+    p, s = look_ahead_points(world, traj), SimpleNamespace(x=traj.x, v=np.zeros_like(traj.x))
     h = np.empty((*traj.x.shape[:2], len(world.obstacle_radius)))
     for e, i, q in np.ndindex(h.shape):
         ctx = SimpleNamespace(p=p[e], obs=traj.obstacles[e])

@@ -141,7 +141,7 @@ def _check_robot(world, c, state, problem, e, i, rng):
     for r, (kind, idx, _, _, share, h, shift) in zip(valid, rows, strict=True):
         G, b = problem.G[row, r], problem.b[row, r]
         if kind == RowKind.INPUT:
-            gx, gy, bound = model.input_row(c, state.heading[e], i, idx)
+            gx, gy, bound = model.input_row(c, state.heading[e], state.v[e], i, idx)
             np.testing.assert_allclose(G, [gx, gy], rtol=0, atol=1e-12)
             np.testing.assert_allclose(b, bound, rtol=0, atol=1e-12)
             continue

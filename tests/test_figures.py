@@ -60,6 +60,8 @@ def _trajectory(scenario, steps=None, satisfied=None, detected=None):
             len(t), -1, 2
         ),
         failed=np.zeros((len(t), n), bool),
+        v=np.zeros((len(t), n, 2)),
+        a=np.full((len(t) - 1, n, 2), np.nan),
     )
 
 

@@ -22,7 +22,8 @@ that robot passes there, never across the task disc. ``moving=False`` gives the 
 with every obstacle still at its t = 0 position (docs/dynamics.md).
 
 ``as_unicycles(scenario, seed)``: the same scenario with every robot a unicycle (a random
-heading, omega_max 3 rad/s, the default look-ahead).
+heading, omega_max 3 rad/s, the default look-ahead). ``as_double_integrators(scenario)``: every
+robot a double integrator at rest, a_max 30 (docs/model.md §9.8; ``benchmarks/double.py``).
 
 Run ``python -m splitcbf_env.families`` for the table in docs/dynamics.md.
 """
@@ -38,7 +39,15 @@ import numpy as np
 
 from .config import ControllerConfig, Failure, Obstacle, Robot, Scenario, Sensing, Task
 
-__all__ = ["as_unicycles", "blocked", "crossing_paths", "failure", "measure", "unblocked"]
+__all__ = [
+    "as_double_integrators",
+    "as_unicycles",
+    "blocked",
+    "crossing_paths",
+    "failure",
+    "measure",
+    "unblocked",
+]
 
 _RHO, _V = 10.0, 15.0
 
@@ -275,6 +284,16 @@ def as_unicycles(scenario: Scenario, seed: int, omega_max: float = 3.0) -> Scena
         for r in scenario.robots
     )
     return replace(scenario, name=f"{scenario.name}_unicycle", robots=robots)
+
+
+def as_double_integrators(scenario: Scenario, a_max: float = 30.0) -> Scenario:
+    """The same scenario with double-integrator robots (at rest at t = 0, |a| <= ``a_max``;
+    docs/model.md §9.8)."""
+    robots = tuple(
+        Robot(r.position, r.radius, r.v_max, dynamics="double_integrator", a_max=a_max)
+        for r in scenario.robots
+    )
+    return replace(scenario, name=f"{scenario.name}_double", robots=robots)
 
 
 def measure(scenarios: Iterable[Scenario]) -> dict[str, Any]:

@@ -182,3 +182,19 @@ def test_pettingzoo_parallel_api():
     from splitcbf_env import parallel_env
 
     parallel_api_test(parallel_env("paper_s1_double"), num_cycles=40)
+
+
+def test_family_transform_and_its_benchmark():
+    """``families.as_double_integrators`` changes the dynamics alone; ``benchmarks/double.py``
+    measures its bounds from the recorded v and a (docs/results.md, "Double integrators")."""
+    from benchmarks.double import measure
+
+    s = families.unblocked(3)
+    d = families.as_double_integrators(s, a_max=A_MAX)
+    assert d.name == "unblocked_3_double" and d.tasks == s.tasks and d.obstacles == s.obstacles
+    for r, q in zip(s.robots, d.robots, strict=True):
+        assert (q.position, q.radius, q.v_max) == (r.position, r.radius, r.v_max)
+        assert q.dynamics == "double_integrator" and q.a_max == A_MAX
+    r = measure("unblocked", 2, double=True)
+    assert r["scenarios"] == 2 and r["robot_collisions"] == r["obstacle_collisions"] == 0
+    assert 0.9 < r["max_speed_ratio"] <= 1.0 + 1e-9 and 0.9 < r["max_accel_ratio"] <= 1.0 + 1e-9

@@ -7,7 +7,7 @@ tests/test_plain_python.py runs the same kernels as plain Python against them).
 
 from __future__ import annotations
 
-from dataclasses import replace
+from dataclasses import fields, replace
 
 import numpy as np
 import pytest
@@ -187,6 +187,27 @@ def test_a_pickled_fused_env_continues_identically() -> None:
     twin = pickle.loads(pickle.dumps(env))
     for a in act[10:]:
         _agree(env.step(a), twin.step(a), "pickled copy")
+
+
+def test_states_of_other_array_flags_step_through_their_own_compiled_entry() -> None:
+    """The step keeps one compiled entry per state-array type (``FusedStep._entry``): a state
+    whose arrays are read-only, or the same state again, steps exactly as the first."""
+    env = BatchedEnv("multi_task", 2, randomize=5.0)
+    tr = env.reset(seed=1)
+    action = np.random.default_rng(2).uniform(-1, 1, (2, env.n_robots, 2))
+    fused, names = env._fused, [f.name for f in fields(WorldState)]
+    writable = replace(tr.state, **{k: np.array(getattr(tr.state, k)) for k in names})
+    frozen = replace(tr.state, **{k: getattr(writable, k).view() for k in names})
+    for k in names:
+        getattr(frozen, k).flags.writeable = False
+    first = fused(writable, action)
+    assert len(fused._entries) == 1
+    for state in (frozen, writable):
+        again = fused(state, action)
+        for k in names:
+            np.testing.assert_array_equal(getattr(first[0], k), getattr(again[0], k))
+        np.testing.assert_array_equal(first[1].obs, again[1].obs)
+    assert len(fused._entries) == 2  # read-only arrays are another type; writable ones reuse
 
 
 def _threaded_step_sum(queue: object) -> None:

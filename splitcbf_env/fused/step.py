@@ -126,13 +126,46 @@ class FusedStep:
         )
         self._no_rows = row_buffers(self.consts, 0)
         self._solver = {"exact": SOLVE, "qpsolvers": ROWS, "off": OFF}[self.backend.name]
+        self._entries: dict[tuple[Any, ...], Callable[..., None]] = {}
         if self._solver == ROWS and bool(np.any(self.consts.model == DoubleIntegrator().code)):
             raise UsageError("the qpsolvers backend does not filter double integrators")
 
+    def __getstate__(self) -> dict[str, Any]:
+        """Pickled without the compiled entries (the first step finds them again)."""
+        return {k: v for k, v in self.__dict__.items() if k != "_entries"}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self._entries = {}
+
+    def _entry(self, args: tuple[Any, ...], phases: tuple[Any, ...]) -> Callable[..., None]:
+        """``_run``'s compiled code for these arguments' types.
+
+        The dispatcher types every argument at every call, about 250 us at B = 1 for the ~100
+        arrays of ``Consts``, ``State`` and ``Step``; only the state's arrays (``args[1]``, from
+        the caller's :class:`WorldState`) can differ in type between calls of one step object,
+        so their dtypes, dimensions and flags key the entry (``to_state`` makes them C-ordered).
+        Plain Python (``NUMBA_DISABLE_JIT=1``) runs ``_run`` itself.
+        """
+        key = (
+            tuple(type(p) for p in phases),
+            *((a.dtype.num, a.ndim, a.flags.writeable, a.flags.aligned) for a in args[1]),
+        )
+        run = self._entries.get(key)
+        if run is None:
+            notify_first_compile(_run, COMPILING)
+            dispatcher: Any = _run
+            if hasattr(dispatcher, "compile"):
+                types = tuple(dispatcher.typeof_pyval(a) for a in (*args, 0, 1, *phases))
+                run = dispatcher.compile(types)
+            else:
+                run = _run
+            self._entries[key] = run
+        return run
+
     def _launch(self, args: tuple[Any, ...], batch: int, *phases: Any) -> None:
         """``_run`` over every copy, in threads for large batches (``phases``: its last args)."""
-        notify_first_compile(_run, COMPILING)
-        run: Callable[..., None] = _run  # its arguments come as tuples of any length
+        run = self._entry(args, phases)
         chunks = min(THREADS, batch // PARALLEL_MIN_COPIES)
         if chunks < 2:
             run(*args, 0, batch, *phases)

@@ -48,7 +48,9 @@ PARALLEL_MIN_COPIES = 64
 THREADS = int(numba.config.NUMBA_NUM_THREADS)  # type: ignore[attr-defined]
 """Threads for large batches: numba's thread count (the CPUs, or ``NUMBA_NUM_THREADS``)."""
 
-COMPILING = "the fused env step with numba: about 25 s on an idle machine, minutes on a busy one"
+COMPILING = (
+    "the fused env step with numba: 2-3 minutes on an idle 2-core machine, more on a busy one"
+)
 """What the first step compiles, for the notice on stderr before a cold compile."""
 
 _POOL: tuple[int, ThreadPoolExecutor] | None = None

@@ -12,7 +12,7 @@ from gymnasium.utils.env_checker import check_env, data_equivalence
 import splitcbf_env
 from splitcbf_env.envs.inputs import EnvInputError
 
-SCENARIOS = ["paper_s1", "failure"]
+SCENARIOS = ["paper_s1", "failure", "corridor", "paper_s1_double"]
 # check_env's only remark on a directly constructed env (no gymnasium.make, so no spec)
 ALLOWED_WARNINGS = ()
 

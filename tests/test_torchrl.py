@@ -18,7 +18,14 @@ SEARCH = {"observation": ObservationConfig(coverage_memory=3), "randomize_target
 
 
 @pytest.mark.parametrize(
-    ("scenario", "options"), [("paper_s2", {}), ("search", SEARCH)], ids=["paper_s2", "search"]
+    ("scenario", "options"),
+    [
+        ("paper_s2", {}),
+        ("search", SEARCH),
+        ("corridor", {"observation": ObservationConfig(lidar_rays=8)}),
+        ("paper_s1_double", {}),
+    ],
+    ids=["paper_s2", "search", "corridor_lidar", "paper_s1_double"],
 )
 def test_torchrl_pettingzoo_wrapper_checks_and_rolls_out_an_episode(scenario, options):
     pz = splitcbf_env.parallel_env(scenario=scenario, **options)

@@ -12,7 +12,9 @@ from splitcbf_env.agents import RandomPolicy
 from splitcbf_env.core.observations import ObservationConfig
 
 
-@pytest.mark.parametrize("scenario", ["paper_s1", "paper_s2", "multi_task"])
+@pytest.mark.parametrize(
+    "scenario", ["paper_s1", "paper_s2", "multi_task", "corridor", "paper_s1_double"]
+)
 @pytest.mark.parametrize("mode", ["coverage", "velocity"])
 def test_vec_env_equals_pettingzoo_env(scenario, mode):
     _equal_to_pettingzoo(scenario, {"action_mode": mode})

@@ -115,7 +115,8 @@ def filter_call(calls: int) -> dict[str, Any]:
         x = x + dt * out.u
     compiled = f._compiled
     assert compiled is not None and compiled.last is not None
-    entry, args = compiled.entry, compiled.last
+    args = compiled.last
+    entry = compiled.entry.point(args)
     bare = []
     for _ in range(calls):
         start = time.perf_counter()

@@ -18,15 +18,15 @@ solved outside between two. The full filter result (every robot's rows,
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Hashable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from .config import Scenario, load_scenario
-from .core.compiled import notify_first_compile
+from .core.compiled import Entry, array_types
 from .core.observations import ObservationConfig
 from .core.rewards import RewardConfig
 from .core.world import World, WorldState, initial_state
@@ -270,6 +270,12 @@ def _once(compute: Callable[[], FilterResult]) -> Callable[[], FilterResult]:
     return result
 
 
+def _filter_key(args: tuple[Any, ...]) -> Hashable:
+    """The :class:`~splitcbf_env.core.compiled.Entry` key of ``filter_at``'s arguments: the
+    state's arrays, the caller's positions, headings, times and steps, and the reference."""
+    return array_types((*args[1], *args[2:6], args[8].u_ref))
+
+
 class _Compiled:
     """The compiled call of one world and backend: its constants, and the state arrays it last
     returned."""
@@ -277,9 +283,8 @@ class _Compiled:
     def __init__(self, world: World, backend: FilterBackend) -> None:
         """Pack the world (the env's options do not matter to the filter)."""
         from .fused.filter import NO_SOLVE, OFF, ROWS, SOLVE, row_buffers  # compiled on first use
-        from .fused.user import COMPILING, Entry, filter_at
+        from .fused.user import COMPILING, filter_at
 
-        notify_first_compile(filter_at, COMPILING)
         self.world, self.backend = world, backend
         self.consts = pack(
             world, velocity_mode=True, observation=ObservationConfig(), reward=RewardConfig()
@@ -288,8 +293,7 @@ class _Compiled:
         self.outside = self.solver == ROWS  # qpsolvers: the rows are solved outside the kernel
         self.no_solve, self.row_buffers = NO_SOLVE, row_buffers
         self.rows = row_buffers(self.consts, 0)  # none kept: the velocities only
-        self.entry = Entry(filter_at)
-        self.typed = filter_at
+        self.entry = Entry(filter_at, COMPILING, _filter_key)
         self.mine: tuple[WorldState, State] | None = None
         self.spare: tuple[State, Step] | None = None  # scratch kept across calls (see __call__)
         self.last: tuple[object, ...] = ()  # the last kernel call's arguments (to time it alone)
@@ -341,9 +345,8 @@ class _Compiled:
             status=np.empty_like(spare.status),
             slack=np.empty_like(spare.slack),
         )
-        call: Callable[..., None] = self.typed
-        if self.mine is not None and self.mine[0] is state:  # arrays of the types entry knows
-            s, call = self.mine[1], self.entry
+        if self.mine is not None and self.mine[0] is state:  # the arrays the kernel wrote
+            s = self.mine[1]
         else:  # a state the kernels did not write (reset's, or the user's)
             s = State(*(np.array(a, order="C") for a in to_state(state)))
         advance = euler is not None
@@ -355,11 +358,11 @@ class _Compiled:
         )
         rows = self.row_buffers(self.consts, batch) if self.outside else self.rows
         self.last = (self.consts, s, *args, advance, self.solver, out, new, rows, scratch)
-        call(*self.last)
+        self.entry(*self.last)
         if advance:
             state, s = to_world_state(new), new
         if self.outside:  # the backend solves the rows, then the same motion kernel runs
             self.step().solve_rows(state, out, rows)
-            self.typed(self.consts, s, *args, False, self.no_solve, out, new, rows, scratch)
+            self.entry(self.consts, s, *args, False, self.no_solve, out, new, rows, scratch)
         self.mine = (state, s)
         return state, out

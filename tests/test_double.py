@@ -65,9 +65,26 @@ def test_a_max_is_validated():
 def test_unsupported_paths_say_so():
     with pytest.raises(UsageError, match="double integrators"):
         SafetyFilter("paper_s1_double")
-    env = BatchedEnv(load_scenario("paper_s1_double"), 1)
-    with pytest.raises(UsageError, match="qpsolvers"):
-        _fused(env, backend="qpsolvers")
+
+
+@pytest.mark.parametrize("name", ["paper_s1_double", "mixed"])
+def test_the_qpsolvers_backend_solves_the_high_order_rows_as_the_exact_solver_does(name):
+    """qpsolvers (OSQP) solves the same HOCBF and speed rows for the same tracking-law reference
+    as the exact solver: the same statuses, and accelerations equal to the error of its 128-gon
+    disc of radius a_max (single integrators of the mixed team: of v_max)."""
+    from test_fused import TOL_QP, _same_answer
+
+    rng = np.random.default_rng(6)
+    step = osqp = None
+    for n_state, (env, tr) in enumerate(_rollout(SCENARIOS[name](), steps=30)):
+        if n_state % 5:
+            continue
+        step, osqp = step or _fused(env), osqp or _fused(env, backend="qpsolvers")
+        u_ref = rng.uniform(-20.0, 20.0, tr.state.x.shape)
+        a, b = step.filter(tr.state, u_ref), osqp.filter(tr.state, u_ref)
+        _same_answer(a.status, b.status)
+        tol = TOL_QP * np.broadcast_to(env.world.disc, tr.state.failed.shape).reshape(-1, 1)
+        assert np.all(np.abs(b.u - a.u) <= tol), np.max(np.abs(b.u - a.u))
 
 
 def test_built_in_meets_its_deadline_and_integrates_exactly():
@@ -174,6 +191,20 @@ def test_hocbf_rows_are_psi_derivatives(name):
                     fd = (h(p + EPS * u, t) - h(p - EPS * u, t)) / (2 * EPS)
                     assert abs(-G @ u - fd) <= 1e-6 * (1.0 + np.linalg.norm(G)), (kind, idx)
     assert {int(RowKind.DEADLINE)} <= kinds
+
+
+@pytest.mark.parametrize("seed", [0, 15])
+def test_double_integrators_in_single_file_keep_apart(seed):
+    """The corridor variants where double integrators in single file touched (gap down to
+    -1.3e-3) under the unpadded HOCBF rows: with the pad a_max dt^2 / 2 (docs/model.md §9.8)
+    no robot-step has a body overlapping a teammate, an obstacle or a wall."""
+    from benchmarks.walls import START, variant
+
+    scenario = families.as_double_integrators(variant(seed), a_max=A_MAX)
+    _, summary = simulate(scenario, seed=seed, randomize=START)
+    assert summary["robot_collisions"] == summary["obstacle_collisions"] == 0
+    assert summary["min_robot_clearance"] > 0.0 and summary["min_obstacle_clearance"] > 0.0
+    assert all(t["satisfied"] for t in summary["tasks"])
 
 
 def test_pettingzoo_parallel_api():

@@ -307,6 +307,7 @@ def obstacle_barrier(world, traj):
     c = SimpleNamespace(
         radius=world.radius,
         lookahead=world.lookahead,
+        pad=np.zeros(world.n_robots),
         obstacle_radius=world.obstacle_radius,
         obstacle_velocity=world.obstacle_velocity,
         sense=np.inf,

@@ -1,5 +1,6 @@
 """SafetyFilter: the filter as an object in a user's own loop, the same implementation as the env."""
 
+import pickle
 import subprocess
 import sys
 from dataclasses import replace
@@ -39,6 +40,24 @@ def test_user_loop_with_exact_integration_reproduces_simulate():
         np.testing.assert_allclose(out.alpha, traj.alpha[k], rtol=0, atol=1e-9)
         x, t = x + scenario.dt * out.u, (k + 1) * scenario.dt
     np.testing.assert_allclose(x, traj.x[-1], rtol=0, atol=1e-9)
+
+
+def test_a_pickled_filter_goes_on_as_the_original():
+    """Mid-loop, a pickled ``SafetyFilter`` (its compiled entry points are not pickled, found
+    again on the next call) answers every later call as the original does, bit for bit."""
+    f = SafetyFilter("paper_s1")
+    f.reset()
+    x, dt = f.world.x0.copy(), f.world.dt
+    rng = np.random.default_rng(3)
+    for k in range(5):
+        x = x + dt * f(x, rng.uniform(-20.0, 20.0, x.shape), k * dt).u
+    twin = pickle.loads(pickle.dumps(f))
+    for k in range(5, 15):
+        u_nom = rng.uniform(-20.0, 20.0, x.shape)
+        a, b = f(x, u_nom, k * dt), twin(x, u_nom, k * dt)
+        np.testing.assert_array_equal(a.u, b.u)
+        np.testing.assert_array_equal(a.alpha, b.alpha)
+        x = x + dt * a.u
 
 
 def test_batched_calls_and_shapes():

@@ -76,6 +76,7 @@ def _expected_rows(world, state, e, i):
         return []
     theta = state.heading[e]
     lk = world.lookahead
+    grow = lk + 0.5 * world.accel * s.dt**2  # l, plus a double integrator's pad (§9.8)
     p = x + lk[:, None] * np.stack([np.cos(theta), np.sin(theta)], -1)
     sense, rho = s.sensing.range, world.radius
     rows = []
@@ -84,18 +85,18 @@ def _expected_rows(world, state, e, i):
         if np.linalg.norm(x[i] - (o + v * t)) - r <= sense:
 
             def h(q, tau, o=o, v=v, r=r):
-                return np.sum((q - (o + v * tau)) ** 2) - (rho[i] + lk[i] + r) ** 2
+                return np.sum((q - (o + v * tau)) ** 2) - (rho[i] + grow[i] + r) ** 2
 
             rows.append((RowKind.OBSTACLE, k, 0, 1.0, 1.0, h, 0.0))
     for j in range(len(rho)):
         if j != i and np.linalg.norm(x[i] - x[j]) - rho[j] <= sense:
 
             def h(q, tau, j=j):
-                return np.sum((q - p[j]) ** 2) - (rho[i] + lk[i] + rho[j] + lk[j]) ** 2
+                return np.sum((q - p[j]) ** 2) - (rho[i] + grow[i] + rho[j] + grow[j]) ** 2
 
             rows.append((RowKind.ROBOT, j, 0, 1.0, 1.0 if failed[j] else 0.5, h, 0.0))
     if s.connectivity is not None:
-        centre, r0 = np.asarray(s.connectivity.center), s.connectivity.radius - lk[i]
+        centre, r0 = np.asarray(s.connectivity.center), s.connectivity.radius - grow[i]
 
         def h(q, tau):
             return r0**2 - np.sum((q - centre) ** 2)

@@ -17,7 +17,7 @@ from __future__ import annotations
 import hashlib
 import os
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Hashable, Iterable
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -28,6 +28,8 @@ __all__ = [
     "KERNEL_FOLDERS",
     "PACKAGE",
     "SOURCES",
+    "Entry",
+    "array_types",
     "cache_writable",
     "kernel",
     "notify_first_compile",
@@ -155,3 +157,65 @@ def notify_first_compile(dispatcher: Any, what: str) -> None:
 
 
 _NOTIFIED: set[str] = set()  # the notices this process printed
+
+
+def array_types(arrays: Iterable[Any]) -> tuple[tuple[int, int, bool, bool, bool], ...]:
+    """What of each array numba's type depends on: dtype, dimensions, writeable, aligned,
+    C-contiguous (a part of an :class:`Entry` key)."""
+    return tuple(
+        (a.dtype.num, a.ndim, a.flags.writeable, a.flags.aligned, a.flags.c_contiguous)
+        for a in arrays
+    )
+
+
+def _one_key(args: tuple[Any, ...]) -> Hashable:
+    """Every call has the first call's argument types."""
+    return ()
+
+
+class Entry:
+    """A kernel called through its compiled entry points, without numba's per-call typing.
+
+    numba's dispatcher types every argument at every call (about 2 us an array: for the ~100
+    arrays of a step's named tuples, more than the kernel itself at small batches). An entry
+    point is compiled (or loaded from the cache) for the argument types of the first call with
+    each ``key(args)``, then called directly: ``key`` must tell apart every argument type that
+    can differ between calls (:func:`array_types` of the arrays a caller supplies). ``what`` is
+    the first-compile notice (:func:`notify_first_compile`). Under ``NUMBA_DISABLE_JIT=1`` the
+    plain function runs. Pickled without its entry points (found again on the next call).
+    """
+
+    def __init__(
+        self,
+        dispatcher: Any,
+        what: str,
+        key: Callable[[tuple[Any, ...]], Hashable] = _one_key,
+    ) -> None:
+        """Wrap a ``kernel``-decorated function."""
+        self.dispatcher, self.what, self.key = dispatcher, what, key
+        self._points: dict[Hashable, Callable[..., Any]] = {}
+
+    def __getstate__(self) -> dict[str, Any]:
+        """Everything but the entry points."""
+        return {k: v for k, v in self.__dict__.items() if k != "_points"}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state, _points={})
+
+    def point(self, args: tuple[Any, ...]) -> Callable[..., Any]:
+        """The compiled entry point for ``args`` (compiled or loaded on first use of its key)."""
+        key = self.key(args)
+        point = self._points.get(key)
+        if point is None:
+            if hasattr(self.dispatcher, "compile"):
+                notify_first_compile(self.dispatcher, self.what)
+                types = tuple(self.dispatcher.typeof_pyval(a) for a in args)
+                point = self.dispatcher.compile(types)
+            else:  # plain Python
+                point = self.dispatcher
+            self._points[key] = point
+        return point
+
+    def __call__(self, *args: Any) -> Any:
+        """Call the kernel with ``args``."""
+        return self.point(args)(*args)

@@ -62,6 +62,7 @@ class Rows(NamedTuple):
     slack: np.ndarray  # (B, N, R)
     relaxed: np.ndarray  # (B, N, R) bool
     count: np.ndarray  # type: ignore[assignment]  # (B, N) int64 rows used
+    target: np.ndarray  # (B, N, 2) the filter's reference (its model's, 0 for a failed robot)
 
 
 def row_width(c: Consts) -> int:
@@ -83,12 +84,13 @@ def row_buffers(c: Consts, batch: int) -> Rows:
         slack=np.zeros((batch, n, width), f8),
         relaxed=np.zeros((batch, n, width), np.bool_),
         count=np.zeros((batch, n), i8),
+        target=np.zeros((batch, n, 2), f8),
     )
 
 
-def as_problem(rows: Rows, u_ref: FloatArray, failed: BoolArray, disc: FloatArray) -> FilterProblem:
-    """The kept rows as a :class:`~splitcbf_env.safety.problem.FilterProblem` over ``B * N``
-    robots with R = the largest row count (a failed robot's reference counts as zero)."""
+def as_problem(rows: Rows, disc: FloatArray) -> FilterProblem:
+    """The kept rows and references as a :class:`~splitcbf_env.safety.problem.FilterProblem`
+    over ``B * N`` robots with R = the largest row count."""
     batch, n = rows.count.shape
     width = int(np.max(rows.count, initial=0))
 
@@ -96,7 +98,7 @@ def as_problem(rows: Rows, u_ref: FloatArray, failed: BoolArray, disc: FloatArra
         return a[:, :, :width].reshape(batch * n, width, *a.shape[3:])
 
     return FilterProblem(
-        u_ref=np.where(failed[..., None], 0.0, u_ref).reshape(-1, 2),
+        u_ref=rows.target.reshape(-1, 2),
         v_max=np.broadcast_to(disc, (batch, n)).reshape(-1),
         G=flat(rows.G),
         b=flat(rows.b),
@@ -217,6 +219,8 @@ def filter_copy(
             out.status[e, i], out.slack[e, i] = status, largest
         if keep:
             rows.count[e, i] = count
+            rows.target[e, i, 0] = 0.0 if failed[i] else ux
+            rows.target[e, i, 1] = 0.0 if failed[i] else uy
             for r in range(count):
                 rows.G[e, i, r, 0], rows.G[e, i, r, 1], rows.b[e, i, r] = G[r, 0], G[r, 1], b[r]
                 rows.kind[e, i, r], rows.level[e, i, r] = kind[r], level[r]

@@ -67,6 +67,7 @@ class Consts(NamedTuple):
     speed: np.ndarray  # (N,) eq. 6's v
     disc: np.ndarray  # (N,) the filter's speed-disc radius
     lookahead: np.ndarray  # (N,) l (0 for single integrators)
+    pad: np.ndarray  # (N,) a double integrator's barrier pad a_max dt^2 / 2 (§9.8), else 0
     omega_max: np.ndarray  # (N,)
     model: np.ndarray  # (N,) int64 robot-model codes (fused/models: MODELS, config.DYNAMICS)
     task_center: np.ndarray  # (M, 2)
@@ -196,6 +197,7 @@ def pack(
         speed=world.speed,
         disc=world.disc,
         lookahead=world.lookahead,
+        pad=0.5 * world.accel * s.dt * s.dt,
         omega_max=world.omega_max,
         model=np.array([config.DYNAMICS.index(r.dynamics) for r in s.robots], dtype=np.int64),
         task_center=world.task_center,

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import itertools
 import os
-from collections.abc import Callable
+from collections.abc import Hashable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import replace
 from typing import Any
@@ -19,11 +19,10 @@ from typing import Any
 import numba
 import numpy as np
 
-from ..core.compiled import kernel, notify_first_compile
+from ..core.compiled import Entry, array_types, kernel, notify_first_compile
 from ..core.observations import ObservationConfig
 from ..core.rewards import RewardConfig
 from ..core.world import World, WorldState
-from ..errors import UsageError
 from ..safety.backend import FilterBackend
 from ..safety.problem import FilterProblem, FilterResult, RowKind
 from ..types import FloatArray
@@ -37,7 +36,6 @@ from .memory import (
     observe_all,
     reward_coverage_copy,
 )
-from .models.double_integrator import DoubleIntegrator
 from .observe import coverage_copy, observe_copy, reward_copy
 
 __all__ = ["PARALLEL_MIN_COPIES", "FusedStep"]
@@ -96,6 +94,13 @@ def _run(
             coverage_copy(c, new, e, out)
 
 
+def _step_key(args: tuple[Any, ...]) -> Hashable:
+    """The :class:`Entry` key of ``_run``'s arguments: within one step object only the state's
+    arrays (``args[1]``, from the caller's :class:`WorldState`; ``to_state`` makes them
+    C-ordered) and the phase flags can differ in type between calls."""
+    return (*(type(p) for p in args[-3:]), *array_types(args[1]))
+
+
 class FusedStep:
     """The compiled step of one world with the env's options, for any filter backend.
 
@@ -128,46 +133,11 @@ class FusedStep:
         )
         self._no_rows = row_buffers(self.consts, 0)
         self._solver = {"exact": SOLVE, "qpsolvers": ROWS, "off": OFF}[self.backend.name]
-        self._entries: dict[tuple[Any, ...], Callable[..., None]] = {}
-        if self._solver == ROWS and bool(np.any(self.consts.model == DoubleIntegrator().code)):
-            raise UsageError("the qpsolvers backend does not filter double integrators")
-
-    def __getstate__(self) -> dict[str, Any]:
-        """Pickled without the compiled entries (the first step finds them again)."""
-        return {k: v for k, v in self.__dict__.items() if k != "_entries"}
-
-    def __setstate__(self, state: dict[str, Any]) -> None:
-        self.__dict__.update(state)
-        self._entries = {}
-
-    def _entry(self, args: tuple[Any, ...], phases: tuple[Any, ...]) -> Callable[..., None]:
-        """``_run``'s compiled code for these arguments' types.
-
-        The dispatcher types every argument at every call, about 250 us at B = 1 for the ~100
-        arrays of ``Consts``, ``State`` and ``Step``; only the state's arrays (``args[1]``, from
-        the caller's :class:`WorldState`) can differ in type between calls of one step object,
-        so their dtypes, dimensions and flags key the entry (``to_state`` makes them C-ordered).
-        Plain Python (``NUMBA_DISABLE_JIT=1``) runs ``_run`` itself.
-        """
-        key = (
-            tuple(type(p) for p in phases),
-            *((a.dtype.num, a.ndim, a.flags.writeable, a.flags.aligned) for a in args[1]),
-        )
-        run = self._entries.get(key)
-        if run is None:
-            notify_first_compile(_run, COMPILING)
-            dispatcher: Any = _run
-            if hasattr(dispatcher, "compile"):
-                types = tuple(dispatcher.typeof_pyval(a) for a in (*args, 0, 1, *phases))
-                run = dispatcher.compile(types)
-            else:
-                run = _run
-            self._entries[key] = run
-        return run
+        self._run = Entry(_run, COMPILING, _step_key)
 
     def _launch(self, args: tuple[Any, ...], batch: int, *phases: Any) -> None:
         """``_run`` over every copy, in threads for large batches (``phases``: its last args)."""
-        run = self._entry(args, phases)
+        run = self._run.point((*args, 0, batch, *phases))
         chunks = min(THREADS, batch // PARALLEL_MIN_COPIES)
         if chunks < 2:
             run(*args, 0, batch, *phases)
@@ -183,7 +153,7 @@ class FusedStep:
 
     def solve_rows(self, state: WorldState, out: Step, rows: Rows) -> FilterResult:
         """The kept rows as a :class:`FilterProblem`, solved by the backend; fills ``out``."""
-        result = self.backend.solve(as_problem(rows, out.u_ref, state.failed, self.world.disc))
+        result = self.backend.solve(as_problem(rows, self.world.disc))
         batch, n = state.failed.shape
         u = result.u.reshape(batch, n, 2)
         out.u_filter[...] = np.where(state.failed[..., None], 0.0, u)
@@ -250,7 +220,7 @@ class FusedStep:
         if self._solver == OFF:
             return replace(FilterResult.switched_off(u, disc), status=status)
         if full:
-            problem = as_problem(rows, out.u_ref, state.failed, self.world.disc)
+            problem = as_problem(rows, self.world.disc)
             width = problem.b.shape[1]
             slack = rows.slack[:, :, :width].reshape(-1, width)
             relaxed = rows.relaxed[:, :, :width].reshape(-1, width)

@@ -12,14 +12,16 @@ one dt, to rounding, after the previous one; or the call's ``dt``), then solves 
 (eq. 19) for ``u_nominal``. A call runs the env step's own kernels (:mod:`splitcbf_env.fused.user`):
 one compiled call with the exact and ``off`` backends; with ``qpsolvers`` the compiled rows are
 solved outside between two. The full filter result (every robot's rows,
-:attr:`FilterOutput.result`) is built only when it is read (``FusedStep.filter``).
+:attr:`FilterOutput.result`) is built only when it is read (``FusedStep.filter``). A team with
+double integrators passes their measured velocities (``velocity=``) at every call; their ``u``
+is the safe acceleration (docs/model.md §9.8).
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable, Hashable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -47,12 +49,12 @@ class FilterOutput:
     """One filter call's answer; leading ``B`` axis only when the call was batched.
 
     Attributes:
-        u: safe velocities ``(B, N, 2)``; status: :class:`~splitcbf_env.FilterStatus` codes
+        u: safe velocities ``(B, N, 2)`` (a double integrator's safe acceleration); status: :class:`~splitcbf_env.FilterStatus` codes
             ``(B, N)``; slack: each robot's largest row slack, speed units ``(B, N)``.
         alpha: splitting coefficients ``(B, M, N)``; h: eq. 6 barrier values ``(B, M, N)``.
         u_unicycle: for unicycles the inputs (v, omega) ``(B, N, 2)`` that move the look-ahead
-            point by ``dt * u`` over the scenario's dt (docs/dynamics.md); NaN for single
-            integrators.
+            point by ``dt * u`` over the scenario's dt (docs/dynamics.md), for double
+            integrators their acceleration; NaN for single integrators.
         state: the world state the filter keeps (task outcomes, coefficients).
     ``result`` (a property): the full filter result, built when first read.
     """
@@ -153,8 +155,6 @@ class SafetyFilter:
     ) -> None:
         """Validate the scenario and the backend once."""
         self.world = World.from_scenario(load_scenario(scenario))
-        if np.any(self.world.accel > 0.0):
-            raise UsageError("SafetyFilter does not filter double integrators (no velocity state)")
         self.backend = FilterBackend.coerce(backend)
         self.state: WorldState | None = None
         self._compiled: _Compiled | None = None
@@ -164,12 +164,15 @@ class SafetyFilter:
         positions: FloatArray | None = None,
         t: float | FloatArray = 0.0,
         heading: FloatArray | None = None,
+        velocity: FloatArray | None = None,
     ) -> None:
         """Start tracking robots at ``positions`` (the scenario's starts if None) at time ``t``.
 
         ``t``: one time or one per copy ``(B,)``; ``heading`` ``(N,)`` or ``(B, N)``: unicycle
-        headings (the scenario's if None). Raises :class:`~splitcbf_env.errors.UsageError`
-        naming the robots when two overlap or one is inside an obstacle at o(t).
+        headings (the scenario's if None); ``velocity`` ``(N, 2)`` or ``(B, N, 2)``: double
+        integrators' velocities (at rest if None). Raises
+        :class:`~splitcbf_env.errors.UsageError` naming the robots when two overlap or one is
+        inside an obstacle at o(t).
         """
         x, _ = _batched(
             "positions", self.world.x0 if positions is None else positions, self.world.n_robots
@@ -177,6 +180,8 @@ class SafetyFilter:
         times = _per_copy("t", t, x.shape[0])
         theta = self.world.heading0 if heading is None else self._heading(heading, x)
         state = initial_state(self.world, x, times, theta)
+        if velocity is not None:
+            state = replace(state, v=self._velocity(velocity, x))
         _check_no_overlap(self.world, state)
         self.state = state
 
@@ -190,6 +195,21 @@ class SafetyFilter:
             raise UsageError(f"heading is not finite: {theta.tolist()}")
         return np.broadcast_to(theta, x.shape[:2])
 
+    def _velocity(self, velocity: object, x: FloatArray) -> FloatArray:
+        """``velocity`` as ``(B, N, 2)`` finite float64 for positions ``x``: a double
+        integrator's state; every other robot's must be 0 (its velocity is its filtered input)."""
+        v, _ = _batched("velocity", velocity, self.world.n_robots)
+        if v.shape[0] not in (1, x.shape[0]):
+            raise UsageError(f"velocity has shape {v.shape}, positions {x.shape}")
+        v = np.broadcast_to(v, x.shape)
+        moving = np.any(v != 0.0, axis=(0, 2)) & ~(self.world.accel > 0.0)
+        if np.any(moving):
+            raise UsageError(
+                f"velocity: robots {np.flatnonzero(moving).tolist()} are not double integrators "
+                "(their velocity is their filtered input): give them 0"
+            )
+        return np.array(v)
+
     def __call__(
         self,
         positions: FloatArray,
@@ -197,6 +217,7 @@ class SafetyFilter:
         t: float | FloatArray,
         heading: FloatArray | None = None,
         dt: float | FloatArray | None = None,
+        velocity: FloatArray | None = None,
     ) -> FilterOutput:
         """Safe velocities for ``u_nominal`` at ``positions`` and time ``t`` (see module doc).
 
@@ -204,8 +225,12 @@ class SafetyFilter:
         robots pass their ``heading`` ``(N,)`` or ``(B, N)`` (kept from the last call if None);
         ``u`` is then the look-ahead point's velocity and ``u_unicycle`` the (v, omega) that
         realise it. ``dt`` (s, > 0; one or one per copy): the Euler step of eq. 9-10 for the
-        copies whose time advanced, instead of the elapsed time. Raises ``RuntimeError`` before
-        :meth:`reset` and :class:`~splitcbf_env.errors.UsageError` naming a bad argument.
+        copies whose time advanced, instead of the elapsed time. A team with double integrators
+        passes their measured ``velocity`` ``(N, 2)`` or ``(B, N, 2)`` at every call (0 for its
+        other robots); ``u`` is then their safe acceleration (docs/model.md §9.8: the tracking
+        law's reference from ``u_nominal``, filtered) and ``u_unicycle`` that acceleration too.
+        Raises ``RuntimeError`` before :meth:`reset` and
+        :class:`~splitcbf_env.errors.UsageError` naming a bad argument.
         """
         if self.state is None:
             raise RuntimeError("SafetyFilter: call reset(positions, t) before the first call")
@@ -219,6 +244,12 @@ class SafetyFilter:
             raise UsageError(f"u_nominal has shape {u_nom.shape}, positions {x.shape}")
         times = _per_copy("t", t, x.shape[0])
         theta = state.heading if heading is None else self._heading(heading, x)
+        if velocity is not None:
+            vel = self._velocity(velocity, x)
+        elif np.any(self.world.accel > 0.0):
+            raise UsageError("velocity is required: the team has double integrators")
+        else:
+            vel = state.v
         step_dt = None if dt is None else _per_copy("dt", dt, x.shape[0])
         if step_dt is not None and any(d <= 0.0 for d in step_dt.tolist()):
             raise UsageError(f"dt must be > 0, got {step_dt.tolist()}")
@@ -235,10 +266,16 @@ class SafetyFilter:
                 euler = np.array(
                     [d if e > 0.0 else 0.0 for e, d in zip(elapsed, steps, strict=True)]
                 )
+        if euler is None and not (
+            np.array_equal(x, state.x)
+            and np.array_equal(theta, state.heading)
+            and np.array_equal(vel, state.v)
+        ):  # moved without time passing: events at the new state, eq. 10 with a zero step
+            euler = np.zeros(x.shape[0])
         if self._compiled is None:
             self._compiled = _Compiled(self.world, self.backend)
         compiled = self._compiled
-        new_state, out = compiled(state, x, theta, times, euler, u_nom)
+        new_state, out = compiled(state, x, theta, vel, times, euler, u_nom)
         check_input(out.status, out.u_ref, new_state)
         self.state = new_state
         u_ref = out.u_ref  # the call's own copy of u_nominal, for the full result
@@ -272,8 +309,9 @@ def _once(compute: Callable[[], FilterResult]) -> Callable[[], FilterResult]:
 
 def _filter_key(args: tuple[Any, ...]) -> Hashable:
     """The :class:`~splitcbf_env.core.compiled.Entry` key of ``filter_at``'s arguments: the
-    state's arrays, the caller's positions, headings, times and steps, and the reference."""
-    return array_types((*args[1], *args[2:6], args[8].u_ref))
+    state's arrays, the caller's positions, headings, velocities, times and steps, and the
+    reference."""
+    return array_types((*args[1], *args[2:7], args[9].u_ref))
 
 
 class _Compiled:
@@ -322,6 +360,7 @@ class _Compiled:
         state: WorldState,
         x: FloatArray,
         theta: FloatArray,
+        v: FloatArray,
         times: FloatArray,
         euler: FloatArray | None,
         u_nom: FloatArray,
@@ -353,6 +392,7 @@ class _Compiled:
         args = (
             np.ascontiguousarray(x),
             np.ascontiguousarray(theta),
+            np.ascontiguousarray(v),
             times,
             np.zeros(batch) if euler is None else euler,
         )

@@ -62,9 +62,52 @@ def test_a_max_is_validated():
         replace(s, robots=(replace(s.robots[0], a_max=400.0), *s.robots[1:]))
 
 
-def test_unsupported_paths_say_so():
-    with pytest.raises(UsageError, match="double integrators"):
-        SafetyFilter("paper_s1_double")
+def test_safety_filter_in_a_user_loop_reproduces_simulate():
+    """x <- x + dt v + dt^2/2 a, v <- v + dt a and t = k dt in the user's loop, with the
+    measured velocities passed at every call, give the pinned trajectory of `simulate`: the
+    filter's ``u`` is the safe acceleration."""
+    from splitcbf_env.simulate import baseline_reference
+
+    scenario = load_scenario("paper_s1_double")
+    traj, _ = simulate(scenario)
+    f = SafetyFilter(scenario)
+    x, v, dt = traj.x[0].copy(), np.zeros_like(traj.x[0]), scenario.dt
+    f.reset(x)
+    for k in range(scenario.steps):
+        probe = f(x, np.zeros_like(x), k * dt, velocity=v)
+        out = f(x, baseline_reference(f.world, probe.state), k * dt, velocity=v)
+        np.testing.assert_allclose(out.u, traj.a[k], rtol=0, atol=1e-9)
+        np.testing.assert_array_equal(out.u_unicycle, out.u)
+        x, v = x + dt * v + 0.5 * dt * dt * out.u, v + dt * out.u
+    np.testing.assert_allclose(x, traj.x[-1], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(v, traj.v[-1], rtol=0, atol=1e-9)
+
+
+def test_safety_filter_velocities_are_checked():
+    f = SafetyFilter(SCENARIOS["mixed"]())  # robots 0, 2, 4 double integrators
+    f.reset()
+    x, u = f.world.x0, np.zeros_like(f.world.x0)
+    with pytest.raises(UsageError, match="velocity is required"):
+        f(x, u, 0.05)
+    moving = np.zeros_like(x)
+    moving[1] = (1.0, 0.0)
+    with pytest.raises(UsageError, match=r"robots \[1\] are not double integrators"):
+        f(x, u, 0.05, velocity=moving)
+    with pytest.raises(UsageError, match="velocity must have shape"):
+        f(x, u, 0.05, velocity=np.zeros(3))
+    bad = np.zeros_like(x)
+    bad[2, 1] = np.nan
+    with pytest.raises(UsageError, match=r"velocity of robot 2 .* not finite"):
+        f(x, u, 0.05, velocity=bad)
+    with pytest.raises(UsageError, match="velocity has shape"):
+        f.reset(np.stack([x, x]), velocity=np.zeros((3, 5, 2)))
+    with pytest.raises(UsageError, match="not double integrators"):
+        SafetyFilter("paper_s1").reset(velocity=np.ones((5, 2)))
+    v = np.zeros_like(x)
+    v[0] = (5.0, 0.0)
+    f.reset(velocity=v)  # a double integrator already moving
+    out = f(x + 0.05 * v, u, 0.05, velocity=v)
+    assert out.u[0, 0] < 0.0  # the tracking law brakes it towards u_nominal = 0
 
 
 @pytest.mark.parametrize("name", ["paper_s1_double", "mixed"])

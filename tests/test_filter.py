@@ -60,6 +60,22 @@ def test_a_pickled_filter_goes_on_as_the_original():
         x = x + dt * a.u
 
 
+def test_positions_moved_at_the_same_time_are_filtered_where_they_are():
+    """A call whose time did not advance but whose positions moved filters at the new positions
+    (events there, eq. 10 with a zero step), as a copy of a batch whose time did not advance."""
+    f = SafetyFilter("paper_s1")
+    f.reset()
+    x, u = f.world.x0.copy(), np.tile([[15.0, 0.0]], (5, 1))
+    before = f(x, u, 0.0)
+    np.testing.assert_array_equal(before.u, u)  # nothing near: the nominal passes
+    moved = x.copy()
+    moved[1] = x[0] + (21.0, 0.0)  # robot 1 just ahead of robot 0, both heading east
+    out = f(moved, u, 0.0)
+    np.testing.assert_array_equal(out.state.x[0], moved)
+    assert out.u[0, 0] < 15.0  # robot 0 brakes behind robot 1
+    np.testing.assert_allclose(out.alpha, before.alpha, rtol=0, atol=1e-12)  # no time: no update
+
+
 def test_batched_calls_and_shapes():
     f = SafetyFilter("paper_s1")
     x0 = f.world.x0
@@ -240,7 +256,9 @@ def test_explicit_step_length():
     )
     new, out = allocate(consts, 1)  # the kernels' update with one Euler step of 0.05
     state = to_state(start.state)
-    advance_at(consts, state, x[None], state.heading, np.array([0.5]), np.array([0.05]), out, new)
+    advance_at(
+        consts, state, x[None], state.heading, state.v, np.array([0.5]), np.array([0.05]), out, new
+    )
     np.testing.assert_array_equal(short, new.alpha[0])
     assert not np.allclose(short, g(x, u, 0.5).alpha)
     np.testing.assert_array_equal(h(x, u, 0.5, dt=1.0).alpha, short)  # same t: no update
@@ -327,4 +345,5 @@ def test_batched_calls_equal_calls_per_copy(make):
         seen += [np.sum(changed & ~a.state.failed), a.state.satisfied.sum(), a.state.failed.sum()]
         x = x + scenario.dt * a.u + rng.normal(0.0, 0.05, x.shape)
         heading = heading + scenario.dt * np.nan_to_num(a.u_unicycle[..., 1])
-    assert seen[0] > 100 and a.state.k.min() < 100  # the filter acted; some times repeated
+    # the filter acted; at a repeated time the positions had moved, so every call updated there
+    assert seen[0] > 100 and a.state.k.min() == 100

@@ -563,17 +563,19 @@ def advance_at(
     s: State,
     x: FloatArray,
     heading: FloatArray,
+    v: FloatArray,
     t: FloatArray,
     dt: FloatArray,
     out: Step,
     new: State,
 ) -> None:
     """Every copy's events and coefficient update at the caller's centres ``x`` ``(B, N, 2)``,
-    headings ``(B, N)`` and times ``t`` ``(B,)``, with Euler steps ``dt`` ``(B,)`` for eq. 10
-    (a user's own clock, :class:`~splitcbf_env.filter.SafetyFilter`)."""
+    headings ``(B, N)``, velocities ``v`` ``(B, N, 2)`` (double integrators; 0 for the others)
+    and times ``t`` ``(B,)``, with Euler steps ``dt`` ``(B,)`` for eq. 10 (a user's own clock,
+    :class:`~splitcbf_env.filter.SafetyFilter`)."""
     for e in range(x.shape[0]):
         new.x[e] = x[e]
         new.heading[e] = heading[e]
-        new.v[e] = s.v[e]
+        new.v[e] = v[e]
         new.covered[e] = s.covered[e]  # no sensing step here: the grids carry over (§9.5)
         update_copy(c, s, e, t[e], dt[e], out, new)

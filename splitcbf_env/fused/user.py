@@ -1,7 +1,7 @@
 """The compiled filter call on a user's clock (:class:`~splitcbf_env.filter.SafetyFilter`).
 
 :func:`filter_at` runs, in one compiled call, the second half of Algorithm 1 at the positions,
-headings and times the caller measured (:func:`.advance.advance_at`, eq. 9-10 with the caller's
+headings, velocities and times the caller measured (:func:`.advance.advance_at`, eq. 9-10 with the caller's
 Euler steps), then the filter of every robot for the caller's reference velocities
 (:func:`.filter.filter_copy`) and the unicycle inputs that realise its answer over the scenario's
 dt (:func:`.advance.move_copy`): the same kernels as the env's step.
@@ -30,6 +30,7 @@ def filter_at(
     s: State,
     x: FloatArray,
     heading: FloatArray,
+    v: FloatArray,
     t: FloatArray,
     dt: FloatArray,
     advance: bool,
@@ -40,7 +41,7 @@ def filter_at(
     scratch: State,
 ) -> None:
     """Filter ``out.u_ref`` ``(B, N, 2)`` at ``new`` (``advance``: ``s`` advanced to ``x``,
-    ``heading``, ``t`` with Euler steps ``dt``) or at ``s``.
+    ``heading``, ``v``, ``t`` with Euler steps ``dt``) or at ``s``.
 
     Writes ``new`` (when ``advance``) with the events of :func:`.advance.update_copy`, and
     ``out.u_filter``, ``status``, ``slack``, ``relaxed``, ``deadline_relaxed``, ``u`` and
@@ -50,7 +51,7 @@ def filter_at(
     (not read back).
     """
     if advance:
-        advance_at(c, s, x, heading, t, dt, out, new)
+        advance_at(c, s, x, heading, v, t, dt, out, new)
     at = new if advance else s
     for e in range(x.shape[0]):
         filter_copy(c, at, e, out, rows, False, solver)

@@ -74,6 +74,7 @@ class Sizes:
             is compared with the one before it).
         ppo_timesteps: robot-steps of the PPO run (rounded up to whole rollouts by SB3).
         filter_calls: timed ``SafetyFilter`` calls (and bare kernel calls).
+        cold_start: also time a start with an empty numba cache (a whole compile, minutes).
     """
 
     problems: int
@@ -90,13 +91,15 @@ class Sizes:
     ring_steps: int = 20
     ppo_timesteps: int = 3 * 128 * 128
     filter_calls: int = 2000
+    cold_start: bool = True
 
 
 FULL = Sizes(4000, 500, 100_000, 7, 3.0, (1, 64, 1024), (10, 50, 100), 50, 1024, 100)
 QUICK = Sizes(200, 50, 10_000, 2, 0.3, (1, 8), (10,), 10, 8, 20, (10, 40), 3, 128 * 128, 200)
 # every measurement once on the least work (a rate is its 3 warm-up + 3 timed calls; PPO one
-# rollout): numbers are meaningless, the run checks that everything runs and is recorded
-SMOKE = Sizes(20, 5, 100, 1, 0.0, (1, 8), (10,), 1, 2, 2, (10, 40), 1, 1, 3)
+# rollout; no cold start): numbers are meaningless, the run checks that everything runs and is
+# recorded
+SMOKE = Sizes(20, 5, 100, 1, 0.0, (1, 8), (10,), 1, 2, 2, (10, 40), 1, 1, 3, False)
 
 
 def repeat_times(fn: Callable[[], object], repeats: int) -> list[float]:

@@ -139,7 +139,7 @@ def run(sizes: Sizes, seed: int, torch_threads: int) -> dict[str, Any]:
         "ppo": _try(ppo_share, sizes.ppo_timesteps, seed),
         "ring": ring_scaling(sizes.ring_robots, sizes.ring_steps),
         "filter": filter_call(sizes.filter_calls),
-        "startup": startup(),
+        "startup": startup(sizes.cold_start),
     }
     out["wall_seconds"] = time.perf_counter() - start
     out["table"] = [asdict(row) for row in table(out)]

@@ -168,12 +168,13 @@ _STARTUP = (
 )
 
 
-def startup() -> dict[str, Any]:
-    """Seconds from ``import splitcbf_env`` to the first step, cold and warm numba cache."""
+def startup(cold: bool = True) -> dict[str, Any]:
+    """Seconds from ``import splitcbf_env`` to the first step, with a cold (empty, then filled)
+    numba cache and warm; without ``cold``, warm with this process's cache only (cold: None)."""
     with tempfile.TemporaryDirectory() as cache:
-        env = {**os.environ, "NUMBA_CACHE_DIR": cache}
-        out = {}
-        for label in ("cold", "warm"):
+        env = {**os.environ, "NUMBA_CACHE_DIR": cache} if cold else None
+        out: dict[str, Any] = {"cold_seconds": None}
+        for label in ("cold", "warm") if cold else ("warm",):
             proc = subprocess.run(
                 [sys.executable, "-c", _STARTUP],
                 env=env,

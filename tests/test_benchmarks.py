@@ -20,7 +20,6 @@ import pytest
 from benchmarks import envs, run
 from benchmarks import targets as target_runs
 from benchmarks.common import SMOKE, Unavailable, optional_import
-from splitcbf_env.fused.step import COMPILING
 
 
 def _has(module: str) -> bool:
@@ -79,12 +78,12 @@ def test_smoke_benchmark_writes_expected_json(tmp_path, capsys, monkeypatch):
     _check(targets["ppo"], "env_share", _has("stable_baselines3"))
     assert set(targets["ring"]) == {"10", "40"}
     assert all(isinstance(r["ms_per_step"], float) for r in targets["ring"].values())
-    assert {"cold_seconds", "warm_seconds"} <= set(targets["startup"])
+    boot = targets["startup"]  # --smoke times no cold start (a whole compile)
+    assert boot["cold_seconds"] is None and isinstance(boot["warm_seconds"], float)
     assert all(
         isinstance(targets["filter"][k], float) for k in ("us_per_call", "kernel_us_per_call")
     )
-    notice = f"splitcbf-env: compiling {COMPILING} (once per install)\n"
-    assert [proc.stderr for proc in started] == [notice, ""]  # cold, then warm
+    assert [proc.stderr for proc in started] == [""]  # warm: no compile notice
 
     row_keys = {"measurement", "ours", "baseline", "ratio", "target", "met"}
     assert data["table"] and all(set(row) == row_keys for row in data["table"])

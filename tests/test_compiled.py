@@ -83,17 +83,24 @@ from splitcbf_env.core.compiled import kernel, notify_first_compile
 @kernel(error_model="numpy")
 def twice(x: float) -> float:
     return 2.0 * x
+
+@kernel(error_model="numpy")
+def thrice(x: float) -> float:
+    return 3.0 * x
 """
 
 
 def test_the_first_compile_is_announced_once_per_cache(tmp_path):
-    """A fresh cache: one line before the compile; the next process (cache warm) is silent."""
+    """A fresh cache: one line before the compile, said once for two kernels of one notice (a
+    reset's and a step's entries); the next process (cache warm) is silent."""
     (tmp_path / "tiny.py").write_text(_TINY)
     code = (
-        "from tiny import notify_first_compile, twice\n"
+        "from tiny import notify_first_compile, thrice, twice\n"
         "for _ in range(2):\n"
         "    notify_first_compile(twice, 'the tiny kernel')\n"
         "    assert twice(1.5) == 3.0\n"
+        "    notify_first_compile(thrice, 'the tiny kernel')\n"
+        "    assert thrice(1.5) == 4.5\n"
     )
     assert _cold_then_warm(code, tmp_path) == (
         "splitcbf-env: compiling the tiny kernel (once per install)\n",

@@ -155,6 +155,7 @@ class SafetyFilter:
     ) -> None:
         """Validate the scenario and the backend once."""
         self.world = World.from_scenario(load_scenario(scenario))
+        self._double = bool(np.any(self.world.accel > 0.0))
         self.backend = FilterBackend.coerce(backend)
         self.state: WorldState | None = None
         self._compiled: _Compiled | None = None
@@ -246,7 +247,7 @@ class SafetyFilter:
         theta = state.heading if heading is None else self._heading(heading, x)
         if velocity is not None:
             vel = self._velocity(velocity, x)
-        elif np.any(self.world.accel > 0.0):
+        elif self._double:
             raise UsageError("velocity is required: the team has double integrators")
         else:
             vel = state.v
@@ -309,9 +310,10 @@ def _once(compute: Callable[[], FilterResult]) -> Callable[[], FilterResult]:
 
 def _filter_key(args: tuple[Any, ...]) -> Hashable:
     """The :class:`~splitcbf_env.core.compiled.Entry` key of ``filter_at``'s arguments: the
-    state's arrays, the caller's positions, headings, velocities, times and steps, and the
-    reference."""
-    return array_types((*args[1], *args[2:7], args[9].u_ref))
+    arrays from the caller (positions, headings, velocities, times, steps, the reference); the
+    state's are the kernel's own or C-ordered copies (:meth:`_Compiled.__call__`), always of
+    one type."""
+    return array_types((*args[2:7], args[9].u_ref))
 
 
 class _Compiled:

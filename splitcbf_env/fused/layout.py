@@ -48,10 +48,9 @@ def check_input(status: IntArray, u_ref: np.ndarray, state: WorldState) -> None:
 
     ``status`` is ``(B, N)`` or flat; ``u_ref`` the references the filter saw ``(B, N, 2)``.
     """
-    n = state.x.shape[1]
-    bad = np.flatnonzero(status == _INVALID)
-    if bad.size:
-        env, robot = divmod(int(bad[0]), n)
+    invalid = status == _INVALID
+    if invalid.any():
+        env, robot = divmod(int(np.flatnonzero(invalid)[0]), state.x.shape[1])
         raise FilterInputError(
             f"non-finite filter input for robot {robot} of env {env} at step {state.k[env]}: "
             f"u_ref={u_ref[env, robot].tolist()}, x={state.x[env, robot].tolist()}"

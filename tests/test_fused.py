@@ -189,9 +189,10 @@ def test_a_pickled_fused_env_continues_identically() -> None:
         _agree(env.step(a), twin.step(a), "pickled copy")
 
 
-def test_states_of_other_array_flags_step_through_their_own_compiled_entry() -> None:
-    """The step keeps one compiled entry per state-array type (``FusedStep._run``, a ``core.compiled.Entry``): a state
-    whose arrays are read-only, or the same state again, steps exactly as the first."""
+def test_read_only_states_step_through_the_same_compiled_entry() -> None:
+    """A state whose arrays are read-only (a ``Transition``'s) is copied to the kernels' one
+    array type (``to_state``): it steps exactly as the writable state, through the one compiled
+    entry (``FusedStep._run``, a ``core.compiled.Entry``), so no second compile."""
     env = BatchedEnv("multi_task", 2, randomize=5.0)
     tr = env.reset(seed=1)
     action = np.random.default_rng(2).uniform(-1, 1, (2, env.n_robots, 2))
@@ -201,13 +202,12 @@ def test_states_of_other_array_flags_step_through_their_own_compiled_entry() -> 
     for k in names:
         getattr(frozen, k).flags.writeable = False
     first = fused(writable, action)
-    assert len(fused._run._points) == 1
     for state in (frozen, writable):
         again = fused(state, action)
         for k in names:
             np.testing.assert_array_equal(getattr(first[0], k), getattr(again[0], k))
         np.testing.assert_array_equal(first[1].obs, again[1].obs)
-    assert len(fused._run._points) == 2  # read-only arrays are another type; writable ones reuse
+    assert len(fused._run._points) == 1
 
 
 def _threaded_step_sum(queue: object) -> None:

@@ -10,7 +10,6 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from numba import njit
 
 from splitcbf_env import families
 from splitcbf_env.config import (
@@ -30,29 +29,26 @@ from splitcbf_env.core.rewards import RewardConfig
 from splitcbf_env.envs.actions import clip_actions
 from splitcbf_env.envs.batched import BatchedEnv
 from splitcbf_env.fused.barriers import _ranks
-from splitcbf_env.fused.filter import SOLVE, filter_copy, row_buffers
-from splitcbf_env.fused.layout import allocate, pack, to_state
+from splitcbf_env.fused.filter import SOLVE, row_buffers
+from splitcbf_env.fused.layout import allocate, to_state
 from splitcbf_env.fused.step import FusedStep
 from splitcbf_env.safety.exact import solve_exact
 from splitcbf_env.safety.problem import FilterStatus, RowKind
 
 
-@njit  # not cached: a cached caller would keep a stale filter_copy
-def _drive(c, s, out, rows):
-    for e in range(s.x.shape[0]):
-        filter_copy(c, s, e, out, rows, True, SOLVE)
-
-
 def _fused(env, state, action):
-    c = pack(
+    """The reference and filter phases of the env's compiled step (``filter_copy`` for every
+    copy, nothing moves): the step's own cached kernel, so this file compiles nothing."""
+    step = FusedStep(
         env.world,
         velocity_mode=env.action_mode == "velocity",
         observation=ObservationConfig(),
         reward=RewardConfig(),
     )
-    _, out = allocate(c, state.x.shape[0])
+    new, out = allocate(step.consts, state.x.shape[0])
     out.action[:] = action
-    _drive(c, to_state(state), out, row_buffers(c, 0))
+    args = (step.consts, to_state(state), out, new, row_buffers(step.consts, 0))
+    step._launch(args, state.x.shape[0], True, SOLVE, False)
     return out
 
 

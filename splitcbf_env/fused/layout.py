@@ -255,8 +255,10 @@ def pack(
 
 
 def to_state(state: WorldState) -> State:
-    """A world state's arrays (contiguous, in the dtypes the kernels expect)."""
-    return State(*(np.ascontiguousarray(getattr(state, f)) for f in State._fields))
+    """A world state's arrays, C-contiguous and writeable (a read-only array, such as a
+    ``Transition``'s, is copied): one array type per field, so the kernels compile once."""
+    arrays = (np.ascontiguousarray(getattr(state, f)) for f in State._fields)
+    return State(*(a if a.flags.writeable else a.copy() for a in arrays))
 
 
 def to_world_state(arrays: State) -> WorldState:

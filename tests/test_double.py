@@ -250,6 +250,36 @@ def test_double_integrators_in_single_file_keep_apart(seed):
     assert all(t["satisfied"] for t in summary["tasks"])
 
 
+def test_a_robot_too_fast_to_stop_before_a_wall_is_reported_as_relaxed():
+    """An infeasible start (issue 18's "must hold"): a double integrator 2 from a wall at full
+    speed towards it needs v^2 / (2 a_max) = 3.75 to stop; the wall row yields to |a| <= a_max,
+    and every step at which it is relaxed says so (status ``relaxed``, the row named) before and
+    while the body crosses the wall: never a silent penetration."""
+    from splitcbf_env.config import Wall
+    from splitcbf_env.safety.problem import FilterStatus
+
+    base = load_scenario("paper_s1_double")
+    wall_x = base.robots[0].position[0] + base.robots[0].radius + 2.0
+    f = SafetyFilter(replace(base, walls=(Wall(start=(wall_x, 300.0), end=(wall_x, 400.0)),)))
+    x, v, dt = f.world.x0.copy(), np.zeros_like(f.world.x0), base.dt
+    v[0] = (base.robots[0].v_max, 0.0)
+    f.reset(x, velocity=v)
+    u_nom = np.zeros_like(x)
+    u_nom[0] = v[0]  # keep pushing into the wall
+    gaps, relaxed = [], []
+    for k in range(1, 30):
+        out = f(x, u_nom, k * dt, velocity=v)
+        relaxed.append(out.status[0] == FilterStatus.RELAXED)
+        if relaxed[-1]:
+            assert "wall[0]" in out.result.relaxed_rows(0)
+        x, v = x + dt * v + 0.5 * dt * dt * out.u, v + dt * out.u
+        gaps.append(wall_x - x[0, 0] - base.robots[0].radius)
+    crossed = np.flatnonzero(np.array(gaps) < 0.0)
+    assert crossed.size  # it cannot stop in time
+    assert all(relaxed[k] for k in range(crossed[0] + 1))  # every step until it crossed
+    assert min(gaps) > -2.0 and v[0, 0] <= 1e-9  # it braked at a_max: stopped, past the wall
+
+
 def test_pettingzoo_parallel_api():
     from pettingzoo.test import parallel_api_test
 

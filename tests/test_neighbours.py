@@ -115,7 +115,8 @@ def _events_at(world, x, t=0.0):
     state = initial_state(world, np.broadcast_to(world.x0, x.shape).copy())
     new, out = allocate(c, b)
     times = np.full(b, float(t))
-    advance_at(c, to_state(state), x, state.heading.copy(), times, np.full(b, world.dt), out, new)
+    s = to_state(state)
+    advance_at(c, s, x, state.heading.copy(), s.v, times, np.full(b, world.dt), out, new)
     return out
 
 

@@ -83,6 +83,26 @@ def test_safety_filter_in_a_user_loop_reproduces_simulate():
     np.testing.assert_allclose(v, traj.v[-1], rtol=0, atol=1e-9)
 
 
+def test_safety_filter_with_qpsolvers_answers_as_the_exact_backend():
+    """``SafetyFilter`` on double integrators with qpsolvers (the kept rows and their
+    tracking-law references solved outside, then the same motion kernel): the exact backend's
+    accelerations to the error of its 128-gon disc of radius a_max, the same statuses."""
+    from test_fused import TOL_QP, _same_answer
+
+    filters = [SafetyFilter("paper_s1_double", backend) for backend in ("exact", "qpsolvers")]
+    for f in filters:
+        f.reset()
+    world, rng = filters[0].world, np.random.default_rng(4)
+    x, v, dt = world.x0.copy(), np.zeros_like(world.x0), world.dt
+    for k in range(1, 40):
+        u_nom = rng.uniform(-20.0, 20.0, x.shape)
+        a, b = (f(x, u_nom, k * dt, velocity=v) for f in filters)
+        _same_answer(a.status, b.status)
+        np.testing.assert_allclose(b.u, a.u, rtol=0, atol=TOL_QP * A_MAX)
+        np.testing.assert_allclose(b.alpha, a.alpha, rtol=0, atol=1e-9)
+        x, v = x + dt * v + 0.5 * dt * dt * a.u, v + dt * a.u
+
+
 def test_safety_filter_velocities_are_checked():
     f = SafetyFilter(SCENARIOS["mixed"]())  # robots 0, 2, 4 double integrators
     f.reset()

@@ -300,6 +300,22 @@ def test_a_robot_too_fast_to_stop_before_a_wall_is_reported_as_relaxed():
     assert min(gaps) > -2.0 and v[0, 0] <= 1e-9  # it braked at a_max: stopped, past the wall
 
 
+def test_a_double_integrator_observes_its_current_velocity():
+    """The observation's velocity group: a double integrator's state v[k+1] / v_max (which
+    differs from the step's applied mean velocity by dt a / 2), the others' applied velocity."""
+    double = np.array([r.dynamics == "double_integrator" for r in SCENARIOS["mixed"]().robots])
+    apart = 0
+    for env, tr in _rollout(SCENARIOS["mixed"](), steps=15):
+        if tr.step is None:
+            continue
+        seen = env.layout.group(tr.obs, "velocity")[..., 0, :]  # (B, N, 2)
+        want = np.where(double[None, :, None], tr.state.v, tr.step.u)
+        want = np.clip(want / env.world.v_max[None, :, None], -1.0, 1.0).astype(np.float32)
+        np.testing.assert_allclose(seen, want, rtol=0, atol=1e-6)
+        apart += np.sum(np.abs(tr.state.v - tr.step.u)[:, double] > 1e-3)
+    assert apart > 0  # the two velocities differ, so the test tells them apart
+
+
 def test_pettingzoo_parallel_api():
     from pettingzoo.test import parallel_api_test
 

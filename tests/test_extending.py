@@ -52,6 +52,7 @@ class Sluggish(NamedTuple):
 
     code: int = 3  # after single_integrator, unicycle and double_integrator
     inputs: int = 0
+    velocity_state: bool = False
 
     def control_point(model, c, x, heading, i):
         """p = x."""

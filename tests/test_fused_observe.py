@@ -50,7 +50,8 @@ def _by_hand(env, state, u_prev):
         o_centre = world.obstacle_centers(state.t[e : e + 1])[0]
         for i in range(n):
             x = state.x[e, i]
-            parts = [(x - centre) / scale, u_prev[e, i] / world.v_max[i]]
+            seen_v = state.v[e, i] if world.accel[i] > 0.0 else u_prev[e, i]  # §9.8's state v
+            parts = [(x - centre) / scale, seen_v / world.v_max[i]]
             parts.append([(s.horizon - state.t[e]) / s.horizon])
             for m in range(world.n_tasks):
                 parts.append((world.task_center[m] - x) / scale)

@@ -6,7 +6,7 @@ Layout of one robot's vector (float32, every entry clipped to [-1, 1]); L is the
 | slice | content |
 |---|---|
 | 0:2 | own position (x - c0) / L |
-| 2:4 | own velocity applied last step / v_max |
+| 2:4 | own velocity / v_max: applied last step (a double integrator's current velocity) |
 | 4 | time left (horizon - t) / horizon |
 | per task (6 each) | task centre - x (/ L), h / deadline, own alpha, satisfied, warning |
 | per teammate slot (3 each, K nearest) | relative position / L, present (1) or padding (0) |

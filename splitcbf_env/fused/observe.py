@@ -36,6 +36,7 @@ from ..types import FloatArray, IntArray
 from .grid import DENSE_MAX, Near, ring
 from .layout import Consts, State, Step
 from .lidar import rays
+from .models import observed_velocity
 from .sums import pairwise_sum
 
 __all__ = ["coverage_copy", "observe_copy", "reward_copy"]
@@ -88,22 +89,23 @@ def _pad(obs: np.ndarray, i: int, col: int, count: int, slots: int, width: int) 
 
 @kernel(inline="always", error_model="numpy")
 def _own(
+    c: Consts,
     x: FloatArray,
     u: FloatArray,
-    v_max: FloatArray,
-    centre: FloatArray,
-    scale: float,
+    v: FloatArray,
     left: float,
-    start: IntArray,
     obs: np.ndarray,
 ) -> None:
-    """The groups position ((x - c0) / L), velocity (u / v_max) and time left of every robot,
-    each from its ``start`` column."""
+    """The groups position ((x - c0) / L), velocity (u / v_max, or a double integrator's state
+    v / v_max: :func:`.models.observed_velocity`) and time left of every robot, each from its
+    first column."""
+    centre, scale, v_max, start = c.frame_center, c.frame_scale, c.v_max, c.obs_start
     for i in range(x.shape[0]):
         col = _put(obs, i, start[_POSITION], (x[i, 0] - centre[0]) / scale)
         _put(obs, i, col, (x[i, 1] - centre[1]) / scale)
-        col = _put(obs, i, start[_VELOCITY], u[i, 0] / v_max[i])
-        _put(obs, i, col, u[i, 1] / v_max[i])
+        wx, wy = observed_velocity(c, i, u[i, 0], u[i, 1], v[i, 0], v[i, 1])
+        col = _put(obs, i, start[_VELOCITY], wx / v_max[i])
+        _put(obs, i, col, wy / v_max[i])
         _put(obs, i, start[_TIME_LEFT], left)
 
 
@@ -307,6 +309,7 @@ def _observe(
     c: Consts,
     x: FloatArray,
     u: FloatArray,
+    v: FloatArray,
     t: float,
     h: FloatArray,
     alpha: FloatArray,
@@ -323,7 +326,7 @@ def _observe(
     centre, velocity, radius = c.obstacle_center, c.obstacle_velocity, c.obstacle_radius
     k_mates, k_obstacles, k_targets = c.teammates, c.obstacles, c.targets_slots
     start = c.obs_start
-    _own(x, u, c.v_max, c.frame_center, scale, (c.horizon - t) / c.horizon, start, obs)
+    _own(c, x, u, v, (c.horizon - t) / c.horizon, obs)
     _tasks(x, c.task_center, c.deadline, h, alpha, satisfied, warning, scale, obs, start[_TASKS])
     n, k, p = x.shape[0], radius.shape[0], targets.shape[0]
     rows = np.empty((max(k, p), 4))  # one kind's entries at a time
@@ -355,6 +358,7 @@ def observe_copy(c: Consts, s: State, e: int, out: Step, near: Near) -> None:
         c,
         s.x[e],
         out.u[e],
+        s.v[e],
         s.t[e],
         s.h[e],
         s.alpha[e],

@@ -2,7 +2,8 @@
 
 An entry (a :class:`~typing.NamedTuple` class, see :mod:`..tables`) has ``code`` (its index
 here, the index of its name in ``config.DYNAMICS``), ``inputs`` (input rows per robot) and the
-kernels ``control_point``, ``reference``, ``row``, ``move`` and ``input_row``. The kernels below walk the table and run
+kernels ``control_point``, ``reference``, ``row``, ``move`` and ``input_row``; ``velocity_state``
+says whether its velocity is a state (``State.v``, observed as such) rather than its last input. The kernels below walk the table and run
 robot ``i``'s entry, chosen by ``Consts.model[i]``.
 """
 
@@ -18,7 +19,16 @@ from .double_integrator import DoubleIntegrator
 from .single_integrator import SingleIntegrator
 from .unicycle import Unicycle
 
-__all__ = ["MODELS", "control_point", "input_row", "inputs", "move", "reference", "row"]
+__all__ = [
+    "MODELS",
+    "control_point",
+    "input_row",
+    "inputs",
+    "move",
+    "observed_velocity",
+    "reference",
+    "row",
+]
 
 MODELS = (SingleIntegrator(), Unicycle(), DoubleIntegrator())
 """The entries, in the order of ``config.DYNAMICS``."""
@@ -83,6 +93,19 @@ def row(
     for model in literal_unroll(MODELS):
         if c.model[i] == model.code:
             out = tables.row(model, c, h, gx, gy, h_t, d1, d2, share)
+    return out
+
+
+@kernel(inline="always", error_model="numpy")
+def observed_velocity(
+    c: Consts, i: int, u0: float, u1: float, v0: float, v1: float
+) -> tuple[float, float]:
+    """Robot ``i``'s velocity as observed: its state velocity v for a model with one
+    (``velocity_state``), else its last applied velocity u."""
+    out = (u0, u1)
+    for model in literal_unroll(MODELS):
+        if c.model[i] == model.code and model.velocity_state:
+            out = (v0, v1)
     return out
 
 

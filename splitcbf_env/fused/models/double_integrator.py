@@ -19,6 +19,7 @@ class DoubleIntegrator(NamedTuple):
 
     code: int = 2  # its index in the model table (config.DYNAMICS)
     inputs: int = 1  # input rows per robot: the speed row
+    velocity_state: bool = True  # State.v, observed as the velocity
 
     def control_point(
         model, c: Consts, x: FloatArray, heading: FloatArray, i: int

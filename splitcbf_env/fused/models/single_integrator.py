@@ -26,6 +26,7 @@ class SingleIntegrator(NamedTuple):
 
     code: int = 0  # its index in the model table (config.DYNAMICS)
     inputs: int = 0  # input rows per robot
+    velocity_state: bool = False  # its velocity is its input
 
     def control_point(
         model, c: Consts, x: FloatArray, heading: FloatArray, i: int

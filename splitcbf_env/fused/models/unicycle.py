@@ -38,6 +38,7 @@ class Unicycle(NamedTuple):
 
     code: int = 1  # its index in the model table (config.DYNAMICS)
     inputs: int = 6  # input rows per robot (the polygon of core/unicycle.py)
+    velocity_state: bool = False  # its point's velocity is its input
 
     def control_point(
         model, c: Consts, x: FloatArray, heading: FloatArray, i: int

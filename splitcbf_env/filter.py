@@ -311,8 +311,7 @@ def _once(compute: Callable[[], FilterResult]) -> Callable[[], FilterResult]:
 def _filter_key(args: tuple[Any, ...]) -> Hashable:
     """The :class:`~splitcbf_env.core.compiled.Entry` key of ``filter_at``'s arguments: the
     arrays from the caller (positions, headings, velocities, times, steps, the reference); the
-    state's are the kernel's own or C-ordered copies (:meth:`_Compiled.__call__`), always of
-    one type."""
+    state's are the kernel's own or ``to_state``'s, always of one type."""
     return array_types((*args[2:7], args[9].u_ref))
 
 
@@ -386,10 +385,8 @@ class _Compiled:
             status=np.empty_like(spare.status),
             slack=np.empty_like(spare.slack),
         )
-        if self.mine is not None and self.mine[0] is state:  # the arrays the kernel wrote
-            s = self.mine[1]
-        else:  # a state the kernels did not write (reset's, or the user's)
-            s = State(*(np.array(a, order="C") for a in to_state(state)))
+        mine = self.mine  # the state the kernel wrote last, and its arrays
+        s = mine[1] if mine is not None and mine[0] is state else to_state(state)
         advance = euler is not None
         args = (
             np.ascontiguousarray(x),

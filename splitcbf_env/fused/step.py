@@ -191,7 +191,7 @@ class FusedStep:
         out = allocate(self.consts, state.x.shape[0])[1]
         out.u[...] = u
         notify_first_compile(observe_all, COMPILING)
-        observe_all(self.consts, State(*(np.array(a, order="C") for a in to_state(state))), out)
+        observe_all(self.consts, to_state(state), out)
         return out
 
     def filter(self, state: WorldState, u_ref: FloatArray, full: bool = False) -> FilterResult:

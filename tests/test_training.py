@@ -441,8 +441,8 @@ def test_coverage_reward_option_is_recorded_and_resumed(tmp_path, capsys):
     from splitcbf_env.core.rewards import RewardConfig
     from splitcbf_env.training.train import build_parser, resume_settings
 
-    search = Search.of(build_parser().parse_args(["--coverage-reward", "0.05"]))
-    assert search.env_options()["reward"] == RewardConfig(coverage=0.05)
+    search = Search.of(build_parser().parse_args(["--coverage-reward", "0.05", "--robot-reward"]))
+    assert search.env_options()["reward"] == RewardConfig(coverage=0.05, team=False)
     assert Search.of(build_parser().parse_args([])).env_options()["reward"] == RewardConfig()
     config = {"algo": "ppo", "seed": 0, "action_mode": "velocity", "randomize": 30.0}
     config |= {"num_envs": 1, "hyperparameters": {}, **search.config()}

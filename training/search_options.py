@@ -3,7 +3,8 @@
 ``--coverage-reward``.
 
 ``train``, ``evaluate`` and ``compare`` take the first four, ``sweep`` ``--randomize-targets``,
-``train`` alone the reward weight for newly covered cells (docs/model.md §8, §9.5, §9.7); a
+``train`` alone the reward weight for newly covered cells and ``--robot-reward`` (per-robot
+instead of team rewards) (docs/model.md §8, §9.5, §9.7); a
 training run records them in ``config.json`` and a resumed run takes them from there. A model
 trained with coverage memory or lidar rays observes more than one trained without, so it refuses
 an env without the same slots.
@@ -28,7 +29,7 @@ _PLAIN = ObservationConfig()  # the default lidar range and field of view
 @dataclass(frozen=True, slots=True)
 class Search:
     """Coverage memory slots (0: none), lidar rays (0: none, their range and field of view),
-    random target layouts and the coverage reward weight."""
+    random target layouts, the coverage reward weight and per-robot (not team) rewards."""
 
     coverage_memory: int = 0
     randomize_targets: bool = False
@@ -36,6 +37,7 @@ class Search:
     lidar_range: float = _PLAIN.lidar_range
     lidar_fov: float = _PLAIN.lidar_fov
     coverage_reward: float = 0.0
+    robot_reward: bool = False
 
     @classmethod
     def of(cls, values: Mapping[str, Any] | argparse.Namespace) -> Search:
@@ -48,6 +50,7 @@ class Search:
             float(get("lidar_range", _PLAIN.lidar_range)),
             float(get("lidar_fov", _PLAIN.lidar_fov)),
             float(get("coverage_reward", 0.0) or 0.0),
+            bool(get("robot_reward", False)),
         )
 
     def env_options(self) -> dict[str, Any]:
@@ -60,7 +63,7 @@ class Search:
                 lidar_fov=self.lidar_fov,
             ),
             "randomize_targets": self.randomize_targets,
-            "reward": RewardConfig(coverage=self.coverage_reward),
+            "reward": RewardConfig(coverage=self.coverage_reward, team=not self.robot_reward),
         }
 
     def config(self) -> dict[str, Any]:
@@ -72,6 +75,7 @@ class Search:
             "lidar_range": self.lidar_range,
             "lidar_fov": self.lidar_fov,
             "coverage_reward": self.coverage_reward,
+            "robot_reward": self.robot_reward,
         }
 
 
@@ -80,8 +84,8 @@ NO_SEARCH = Search()
 
 
 def add_search_args(p: argparse.ArgumentParser, memory: bool = True, reward: bool = False) -> None:
-    """``--randomize-targets``, with ``memory`` ``--coverage-memory K``, with ``reward``
-    ``--coverage-reward W``."""
+    """``--randomize-targets``, with ``memory`` ``--coverage-memory K`` and the lidar, with
+    ``reward`` ``--coverage-reward W`` and ``--robot-reward``."""
     if memory:
         p.add_argument(
             "--coverage-memory",
@@ -125,4 +129,10 @@ def add_search_args(p: argparse.ArgumentParser, memory: bool = True, reward: boo
             default=0.0,
             metavar="W",
             help="reward W per coverage-grid cell newly covered (docs/model.md §8; default 0)",
+        )
+        p.add_argument(
+            "--robot-reward",
+            action="store_true",
+            help="per-robot rewards: each robot is paid for its own detections, tasks, energy "
+            "and newly covered cells (docs/model.md §8; default: team rewards)",
         )

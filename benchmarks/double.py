@@ -20,11 +20,10 @@ from typing import Any
 import numpy as np
 
 from splitcbf_env.config import Scenario
-from splitcbf_env.core.world import World
 from splitcbf_env.families import as_double_integrators, blocked, unblocked
 from splitcbf_env.simulate import simulate
 
-from .walls import START, variant
+from .walls import START, tally, variant
 
 __all__ = ["FAMILIES", "measure"]
 
@@ -48,13 +47,10 @@ def measure(family: str, seeds: int, double: bool) -> dict[str, Any]:
         s = as_double_integrators(s) if double else s
         traj, summary = simulate(s, seed=seed, randomize=randomize)
         out["all_met"] += all(t["satisfied"] for t in summary["tasks"])
-        for key in ("robot_collisions", "obstacle_collisions"):
-            out[key] += summary[key]
+        tally(out, s, traj, summary)
         for key in ("min_robot_clearance", "min_obstacle_clearance"):
             if summary[key] is not None:
                 out[key] = min(out[key], summary[key])
-        for kind, steps in summary["relaxed_by_kind"].items():
-            out["relaxed_by_kind"][kind] = out["relaxed_by_kind"].get(kind, 0) + steps
         v_max = np.array([r.v_max for r in s.robots])
         speed = np.linalg.norm(traj.v if double else traj.u, axis=-1)  # (T(+1), N)
         out["max_speed_ratio"] = max(out["max_speed_ratio"], float(np.max(speed / v_max)))
@@ -62,10 +58,6 @@ def measure(family: str, seeds: int, double: bool) -> dict[str, Any]:
             a_max = np.array([r.a_max for r in s.robots], dtype=float)
             accel = np.linalg.norm(traj.a, axis=-1) / a_max
             out["max_accel_ratio"] = max(out["max_accel_ratio"], float(np.max(accel)))
-        world = World.from_scenario(s)
-        if s.walls:
-            gaps = world.wall_gaps(traj.x, world.radius)  # (T + 1, N, W)
-            out["penetration_steps"] += int(np.sum(np.any(gaps < 0.0, axis=(1, 2))))
     return out
 
 

@@ -171,16 +171,16 @@ _STARTUP = (
 def startup(cold: bool = True) -> dict[str, Any]:
     """Seconds from ``import splitcbf_env`` to the first step, with a cold (empty, then filled)
     numba cache and warm; without ``cold``, warm with this process's cache only (cold: None)."""
+    if not cold:
+        return {"cold_seconds": None, "warm_seconds": _first_step(None)}
     with tempfile.TemporaryDirectory() as cache:
-        env = {**os.environ, "NUMBA_CACHE_DIR": cache} if cold else None
-        out: dict[str, Any] = {"cold_seconds": None}
-        for label in ("cold", "warm") if cold else ("warm",):
-            proc = subprocess.run(
-                [sys.executable, "-c", _STARTUP],
-                env=env,
-                capture_output=True,
-                text=True,
-                check=True,
-            )
-            out[f"{label}_seconds"] = float(proc.stdout.strip().splitlines()[-1])
-    return out
+        env = {**os.environ, "NUMBA_CACHE_DIR": cache}
+        return {"cold_seconds": _first_step(env), "warm_seconds": _first_step(env)}
+
+
+def _first_step(env: dict[str, str] | None) -> float:
+    """Seconds to the first step in a fresh interpreter with the environment ``env``."""
+    proc = subprocess.run(
+        [sys.executable, "-c", _STARTUP], env=env, capture_output=True, text=True, check=True
+    )
+    return float(proc.stdout.strip().splitlines()[-1])

@@ -23,7 +23,7 @@ from splitcbf_env.config import Scenario, Wall
 from splitcbf_env.core.world import World
 from splitcbf_env.simulate import simulate
 
-__all__ = ["SHIFT", "START", "measure", "variant"]
+__all__ = ["SHIFT", "START", "measure", "tally", "variant"]
 
 SHIFT = 40.0
 """The largest shift of the corridor across the map."""
@@ -41,6 +41,19 @@ def variant(seed: int) -> Scenario:
     return replace(base, name=f"corridor_{seed}", walls=walls)
 
 
+def tally(out: dict[str, Any], s: Scenario, traj: Any, summary: dict[str, Any]) -> np.ndarray:
+    """Add one run's contacts, relaxed steps by kind and wall penetrations to ``out``; return its
+    wall gaps ``(T + 1, N, W)`` (from the recorded positions)."""
+    for key in ("robot_collisions", "obstacle_collisions"):
+        out[key] += summary[key]
+    for kind, steps in summary["relaxed_by_kind"].items():
+        out["relaxed_by_kind"][kind] = out["relaxed_by_kind"].get(kind, 0) + steps
+    world = World.from_scenario(s)
+    gaps = world.wall_gaps(traj.x, world.radius)
+    out["penetration_steps"] += int(np.sum(np.any(gaps < 0.0, axis=(1, 2))))
+    return gaps
+
+
 def measure(seeds: int) -> dict[str, Any]:
     """The family's totals over ``seeds`` variants (module docstring)."""
     out: dict[str, Any] = {"scenarios": seeds, "all_met": 0, "tasks": 0, "met": 0}
@@ -53,13 +66,8 @@ def measure(seeds: int) -> dict[str, Any]:
         out["tasks"] += len(s.tasks)
         out["met"] += met
         out["all_met"] += met == len(s.tasks)
-        for key in ("robot_collisions", "obstacle_collisions", "relaxed_steps"):
-            out[key] += summary[key]
-        for kind, steps in summary["relaxed_by_kind"].items():
-            out["relaxed_by_kind"][kind] = out["relaxed_by_kind"].get(kind, 0) + steps
-        world = World.from_scenario(s)
-        gaps = world.wall_gaps(traj.x, world.radius)  # (T + 1, N, W)
-        out["penetration_steps"] += int(np.sum(np.any(gaps < 0.0, axis=(1, 2))))
+        out["relaxed_steps"] += summary["relaxed_steps"]
+        gaps = tally(out, s, traj, summary)
         out["min_wall_clearance"] = min(out["min_wall_clearance"], float(gaps.min()))
     return out
 

@@ -286,14 +286,19 @@ def as_unicycles(scenario: Scenario, seed: int, omega_max: float = 3.0) -> Scena
     return replace(scenario, name=f"{scenario.name}_unicycle", robots=robots)
 
 
-def as_double_integrators(scenario: Scenario, a_max: float = 30.0) -> Scenario:
-    """The same scenario with double-integrator robots (at rest at t = 0, |a| <= ``a_max``;
-    docs/model.md §9.8)."""
-    robots = tuple(
+def as_double_integrators(
+    scenario: Scenario, a_max: float = 30.0, robots: Iterable[int] | None = None
+) -> Scenario:
+    """The same scenario with double-integrator robots (every robot, or those of ``robots``;
+    at rest at t = 0, |a| <= ``a_max``; docs/model.md §9.8)."""
+    pick = range(len(scenario.robots)) if robots is None else frozenset(robots)
+    team = tuple(
         Robot(r.position, r.radius, r.v_max, dynamics="double_integrator", a_max=a_max)
-        for r in scenario.robots
+        if i in pick
+        else r
+        for i, r in enumerate(scenario.robots)
     )
-    return replace(scenario, name=f"{scenario.name}_double", robots=robots)
+    return replace(scenario, name=f"{scenario.name}_double", robots=team)
 
 
 def measure(scenarios: Iterable[Scenario]) -> dict[str, Any]:

@@ -20,21 +20,11 @@ from splitcbf_env.simulate import simulate
 A_MAX = 30.0
 
 
-def _double(scenario, robots=None):
-    """``scenario`` with robots ``robots`` (all by default) made double integrators."""
-    pick = range(len(scenario.robots)) if robots is None else robots
-    team = [
-        replace(r, dynamics="double_integrator", a_max=A_MAX) if i in pick else r
-        for i, r in enumerate(scenario.robots)
-    ]
-    return replace(scenario, name=f"{scenario.name}_double", robots=tuple(team))
-
-
 SCENARIOS = {
     "paper_s1_double": lambda: load_scenario("paper_s1_double"),
-    "paper_s2": lambda: _double(load_scenario("paper_s2")),
-    "moving_obstacle": lambda: _double(families.crossing_paths(1)),
-    "mixed": lambda: _double(load_scenario("paper_s1"), robots=(0, 2, 4)),
+    "paper_s2": lambda: families.as_double_integrators(load_scenario("paper_s2"), A_MAX),
+    "moving_obstacle": lambda: families.as_double_integrators(families.crossing_paths(1), A_MAX),
+    "mixed": lambda: families.as_double_integrators(load_scenario("paper_s1"), A_MAX, (0, 2, 4)),
 }
 
 
@@ -335,6 +325,13 @@ def test_family_transform_and_its_benchmark():
     for r, q in zip(s.robots, d.robots, strict=True):
         assert (q.position, q.radius, q.v_max) == (r.position, r.radius, r.v_max)
         assert q.dynamics == "double_integrator" and q.a_max == A_MAX
+    mixed = families.as_double_integrators(s, A_MAX, robots=(1,))
+    assert [r.dynamics for r in mixed.robots][:3] == [
+        "single_integrator",
+        "double_integrator",
+        "single_integrator",
+    ]
+    assert mixed.robots[0] is s.robots[0] and mixed.robots[1] == d.robots[1]
     r = measure("unblocked", 2, double=True)
     assert r["scenarios"] == 2 and r["robot_collisions"] == r["obstacle_collisions"] == 0
     assert 0.9 < r["max_speed_ratio"] <= 1.0 + 1e-9 and 0.9 < r["max_accel_ratio"] <= 1.0 + 1e-9

@@ -306,8 +306,7 @@ def obstacle_barrier(world, traj):
     (entry,) = (kind for kind in BARRIERS if kind.code == RowKind.OBSTACLE)
     c = SimpleNamespace(
         radius=world.radius,
-        lookahead=world.lookahead,
-        pad=np.zeros(world.n_robots),
+        reach=world.radius + world.lookahead,
         obstacle_radius=world.obstacle_radius,
         obstacle_velocity=world.obstacle_velocity,
         sense=np.inf,

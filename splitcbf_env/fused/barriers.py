@@ -135,7 +135,7 @@ class Obstacles(NamedTuple):
             return _NO_ROW
         dx, dy = p[i, 0] - obs[q, 0], p[i, 1] - obs[q, 1]
         gx, gy = 2.0 * dx, 2.0 * dy
-        reach = c.radius[i] + c.lookahead[i] + c.pad[i] + r_k
+        reach = c.reach[i] + r_k
         h = dx * dx + dy * dy - reach * reach
         h_t = -(gx * c.obstacle_velocity[q, 0] + gy * c.obstacle_velocity[q, 1])
         wx, wy = s.v[e, i, 0] - c.obstacle_velocity[q, 0], s.v[e, i, 1] - c.obstacle_velocity[q, 1]
@@ -167,7 +167,7 @@ class Robots(NamedTuple):
         if not gap + c.radius[i] <= c.sense:
             return _NO_ROW
         dx, dy = p[i, 0] - p[j, 0], p[i, 1] - p[j, 1]
-        reach = c.radius[i] + c.lookahead[i] + c.pad[i] + (c.radius[j] + c.lookahead[j] + c.pad[j])
+        reach = c.reach[i] + c.reach[j]
         h = dx * dx + dy * dy - reach * reach
         share = 1.0 if s.failed[e, j] else 0.5
         wx, wy = s.v[e, i, 0] - s.v[e, j, 0], s.v[e, i, 1] - s.v[e, j, 1]
@@ -192,7 +192,7 @@ class Connectivity(NamedTuple):
     def jet(kind, c: Consts, s: State, e: int, i: int, q: int, ctx: Context) -> Jet:
         """The disc's barrier."""
         dx, dy = ctx.p[i, 0] - c.conn_center[0], ctx.p[i, 1] - c.conn_center[1]
-        r0 = c.conn_radius - c.lookahead[i] - c.pad[i]
+        r0 = c.conn_radius - c.grow[i]
         h = r0 * r0 - (dx * dx + dy * dy)
         vx, vy = s.v[e, i, 0], s.v[e, i, 1]
         d1, d2 = -2.0 * (dx * vx + dy * vy), -2.0 * (vx * vx + vy * vy)

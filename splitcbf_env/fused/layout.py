@@ -66,7 +66,8 @@ class Consts(NamedTuple):
     speed: np.ndarray  # (N,) eq. 6's v
     disc: np.ndarray  # (N,) the filter's speed-disc radius
     lookahead: np.ndarray  # (N,) l (0 for single integrators)
-    pad: np.ndarray  # (N,) a double integrator's barrier pad a_max dt^2 / 2 (§9.8), else 0
+    grow: np.ndarray  # (N,) the filtered disc beyond the body: l, or the pad a_max dt^2 / 2 (§9.8)
+    reach: np.ndarray  # (N,) the filtered disc's radius, radius + grow
     omega_max: np.ndarray  # (N,)
     model: np.ndarray  # (N,) int64 robot-model codes (fused/models: MODELS, config.DYNAMICS)
     task_center: np.ndarray  # (M, 2)
@@ -190,13 +191,15 @@ def pack(
     deadline_max = float(np.max(world.deadline)) if world.n_tasks else 1.0
     layout = ObservationLayout.of(world, observation)
     turn_half, turn_ymax = turn_bound(world.v_max, world.omega_max, world.lookahead, world.dt)
+    grow = world.lookahead + 0.5 * world.accel * s.dt * s.dt  # one of the two is 0 per model
     return Consts(
         radius=world.radius,
         v_max=world.v_max,
         speed=world.speed,
         disc=world.disc,
         lookahead=world.lookahead,
-        pad=0.5 * world.accel * s.dt * s.dt,
+        grow=grow,
+        reach=world.radius + grow,
         omega_max=world.omega_max,
         model=np.array([config.DYNAMICS.index(r.dynamics) for r in s.robots], dtype=np.int64),
         task_center=world.task_center,

@@ -64,7 +64,7 @@ class Walls(NamedTuple):
         a, b = c.wall_start[q], c.wall_end[q]
         cx, cy = closest(p[i, 0], p[i, 1], a[0], a[1], b[0], b[1])
         dx, dy = p[i, 0] - cx, p[i, 1] - cy
-        reach = c.radius[i] + c.lookahead[i] + c.pad[i]
+        reach = c.reach[i]
         h = dx * dx + dy * dy - reach * reach
         vx, vy = s.v[e, i, 0], s.v[e, i, 1]
         d1, d2 = 2.0 * (dx * vx + dy * vy), 2.0 * (vx * vx + vy * vy)

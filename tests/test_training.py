@@ -441,8 +441,9 @@ def test_coverage_reward_option_is_recorded_and_resumed(tmp_path, capsys):
     from splitcbf_env.core.rewards import RewardConfig
     from splitcbf_env.training.train import build_parser, resume_settings
 
-    search = Search.of(build_parser().parse_args(["--coverage-reward", "0.05", "--robot-reward"]))
-    assert search.env_options()["reward"] == RewardConfig(coverage=0.05, team=False)
+    argv = ["--coverage-reward", "0.05", "--robot-reward", "--target-reward", "3"]
+    search = Search.of(build_parser().parse_args(argv))
+    assert search.env_options()["reward"] == RewardConfig(target=3.0, coverage=0.05, team=False)
     assert Search.of(build_parser().parse_args([])).env_options()["reward"] == RewardConfig()
     config = {"algo": "ppo", "seed": 0, "action_mode": "velocity", "randomize": 30.0}
     config |= {"num_envs": 1, "hyperparameters": {}, **search.config()}
@@ -450,5 +451,6 @@ def test_coverage_reward_option_is_recorded_and_resumed(tmp_path, capsys):
     args = build_parser().parse_args(["--resume"])
     resume_settings(args, tmp_path)
     assert Search.of(args) == search
-    assert main(["train", "--coverage-reward", "-1"]) == 2
-    assert "--coverage-reward" in capsys.readouterr().err
+    for flag in ("--coverage-reward", "--target-reward"):
+        assert main(["train", flag, "-1"]) == 2
+        assert flag in capsys.readouterr().err

@@ -3,8 +3,8 @@
 ``--coverage-reward``.
 
 ``train``, ``evaluate`` and ``compare`` take the first four, ``sweep`` ``--randomize-targets``,
-``train`` alone the reward weight for newly covered cells and ``--robot-reward`` (per-robot
-instead of team rewards) (docs/model.md §8, §9.5, §9.7); a
+``train`` alone the reward weights for newly covered cells and for detected targets and
+``--robot-reward`` (per-robot instead of team rewards) (docs/model.md §8, §9.5, §9.7); a
 training run records them in ``config.json`` and a resumed run takes them from there. A model
 trained with coverage memory or lidar rays observes more than one trained without, so it refuses
 an env without the same slots.
@@ -24,12 +24,14 @@ from splitcbf_env.errors import checked_float, non_negative_float, non_negative_
 __all__ = ["NO_SEARCH", "Search", "add_search_args"]
 
 _PLAIN = ObservationConfig()  # the default lidar range and field of view
+_REWARD = RewardConfig()  # the default reward weights
 
 
 @dataclass(frozen=True, slots=True)
 class Search:
     """Coverage memory slots (0: none), lidar rays (0: none, their range and field of view),
-    random target layouts, the coverage reward weight and per-robot (not team) rewards."""
+    random target layouts, the coverage and detection reward weights and per-robot (not team)
+    rewards."""
 
     coverage_memory: int = 0
     randomize_targets: bool = False
@@ -38,6 +40,7 @@ class Search:
     lidar_fov: float = _PLAIN.lidar_fov
     coverage_reward: float = 0.0
     robot_reward: bool = False
+    target_reward: float = _REWARD.target
 
     @classmethod
     def of(cls, values: Mapping[str, Any] | argparse.Namespace) -> Search:
@@ -51,6 +54,7 @@ class Search:
             float(get("lidar_fov", _PLAIN.lidar_fov)),
             float(get("coverage_reward", 0.0) or 0.0),
             bool(get("robot_reward", False)),
+            float(get("target_reward", _REWARD.target)),
         )
 
     def env_options(self) -> dict[str, Any]:
@@ -63,7 +67,9 @@ class Search:
                 lidar_fov=self.lidar_fov,
             ),
             "randomize_targets": self.randomize_targets,
-            "reward": RewardConfig(coverage=self.coverage_reward, team=not self.robot_reward),
+            "reward": RewardConfig(
+                target=self.target_reward, coverage=self.coverage_reward, team=not self.robot_reward
+            ),
         }
 
     def config(self) -> dict[str, Any]:
@@ -76,6 +82,7 @@ class Search:
             "lidar_fov": self.lidar_fov,
             "coverage_reward": self.coverage_reward,
             "robot_reward": self.robot_reward,
+            "target_reward": self.target_reward,
         }
 
 
@@ -85,7 +92,7 @@ NO_SEARCH = Search()
 
 def add_search_args(p: argparse.ArgumentParser, memory: bool = True, reward: bool = False) -> None:
     """``--randomize-targets``, with ``memory`` ``--coverage-memory K`` and the lidar, with
-    ``reward`` ``--coverage-reward W`` and ``--robot-reward``."""
+    ``reward`` ``--coverage-reward W``, ``--target-reward W`` and ``--robot-reward``."""
     if memory:
         p.add_argument(
             "--coverage-memory",
@@ -129,6 +136,13 @@ def add_search_args(p: argparse.ArgumentParser, memory: bool = True, reward: boo
             default=0.0,
             metavar="W",
             help="reward W per coverage-grid cell newly covered (docs/model.md §8; default 0)",
+        )
+        p.add_argument(
+            "--target-reward",
+            type=non_negative_float,
+            default=_REWARD.target,
+            metavar="W",
+            help=f"reward W per target detected (docs/model.md §8; default {_REWARD.target:g})",
         )
         p.add_argument(
             "--robot-reward",

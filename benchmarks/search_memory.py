@@ -4,11 +4,15 @@
 run's ``progress.csv``, with evaluation results (``evaluation.json`` of ``splitcbf evaluate``)
 as horizontal lines. ``gif``: one evaluation episode of a policy (a training folder or a
 built-in) on a random target layout, drawn as ``splitcbf simulate --gif`` draws its episode.
+``sensing``: where a policy's targets went, per episode on average: detected, sensed (some robot
+centre came within the sensing range) but not detected, and never sensed.
 
     python -m benchmarks.search_memory figure --curve PPO=runs/ppo/progress.csv \\
         --line oracle=runs/eval/oracle/evaluation.json --out docs/figures/search_memory.png
     python -m benchmarks.search_memory gif --policy runs/ppo --coverage-memory 8 --seed 1000 \\
         --out docs/figures/search_memory.gif
+    python -m benchmarks.search_memory sensing --policy runs/ppo --coverage-memory 8 \
+        --randomize-targets --episodes 20
 """
 
 from __future__ import annotations
@@ -20,6 +24,8 @@ import json
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from splitcbf_env.agents import make_policy, rollout
 from splitcbf_env.config import Scenario, Target
@@ -94,6 +100,32 @@ def gif(
     return write_gif(dataclasses.replace(sc, targets=layout), recorder.trajectory(), out)
 
 
+def sensing(
+    policy: str,
+    search: Search,
+    episodes: int,
+    seed: int = 1000,
+    trust_model: bool = False,
+    scenario: str | Path | Scenario | None = None,
+) -> dict[str, float]:
+    """Targets per episode (seeds ``seed`` ..): detected, sensed and not detected, never sensed
+    (a target is sensed when some robot's centre comes within the sensing range of it)."""
+    sc, mode, radius = policy_settings(policy, scenario, None, DEFAULT_RANDOMIZE, trust_model)
+    env = BatchedEnv(sc, 1, action_mode=mode, randomize=radius, **search.env_options())
+    agent = make_policy(policy, env, trust_model)
+    counts = np.zeros(3)
+    for e in range(episodes):
+        steps = rollout(env, agent, seed + e)
+        end = next(k for k, tr in enumerate(steps) if k and tr.done[0])
+        x = np.stack([tr.state.x[0] for tr in steps[: end + 1]])  # (T + 1, N, 2)
+        targets = steps[0].state.targets[0]
+        near = np.linalg.norm(x[:, :, None] - targets, axis=-1).min(axis=(0, 1)) <= sc.sensing.range
+        found = steps[end].state.detected[0]
+        counts += (found.sum(), (near & ~found).sum(), (~near & ~found).sum())
+    detected, sensed, never = (counts / episodes).tolist()
+    return {"detected": detected, "sensed_not_detected": sensed, "never_sensed": never}
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Parse the command line and write the figure or the animation."""
     p = argparse.ArgumentParser(prog="python -m benchmarks.search_memory", description=__doc__)
@@ -109,7 +141,22 @@ def main(argv: Sequence[str] | None = None) -> int:
     anim.add_argument("--seed", type=int, default=1000)
     anim.add_argument("--trust-model", action="store_true")
     anim.add_argument("--out", type=Path, required=True)
+    where = sub.add_parser("sensing", help="targets detected, sensed only, never sensed")
+    where.add_argument("--policy", required=True)
+    where.add_argument("--scenario", help="default: the trained policy's, else search")
+    where.add_argument("--coverage-memory", type=int, default=0, metavar="K")
+    where.add_argument("--randomize-targets", action="store_true")
+    where.add_argument("--episodes", type=int, default=20)
+    where.add_argument("--seed", type=int, default=1000)
+    where.add_argument("--trust-model", action="store_true")
     args = p.parse_args(argv)
+    if args.command == "sensing":
+        search = Search(args.coverage_memory, randomize_targets=args.randomize_targets)
+        found = sensing(
+            args.policy, search, args.episodes, args.seed, args.trust_model, args.scenario
+        )
+        print(json.dumps({k: round(v, 3) for k, v in found.items()}))
+        return 0
     if args.command == "figure":
         path = args.out
         figure(_pairs(args.curve, "--curve"), _pairs(args.line, "--line")).savefig(path, dpi=100)

@@ -52,3 +52,13 @@ def test_gif_draws_the_random_layout_of_the_episode(tmp_path, monkeypatch):
     fixed = [t.position for t in short.targets]
     assert layouts[0] != fixed and layouts[1] != fixed and layouts[0] != layouts[1]
     assert len(layouts[0]) == len(fixed)
+
+
+def test_sensing_sorts_every_target_once():
+    """Detected, sensed only and never sensed add up to the layout's targets in every episode;
+    in one second the team senses only the targets near its starts."""
+    short = dataclasses.replace(load_scenario("search"), horizon=1.0)
+    search = Search(2, randomize_targets=True)
+    found = search_memory.sensing("frontier", search, 2, scenario=short)
+    assert sum(found.values()) == pytest.approx(len(short.targets))
+    assert 0 < found["never_sensed"] < len(short.targets)

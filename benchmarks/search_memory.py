@@ -11,7 +11,7 @@ centre came within the sensing range) but not detected, and never sensed.
         --line oracle=runs/eval/oracle/evaluation.json --out docs/figures/search_memory.png
     python -m benchmarks.search_memory gif --policy runs/ppo --coverage-memory 8 --seed 1000 \\
         --out docs/figures/search_memory.gif
-    python -m benchmarks.search_memory sensing --policy runs/ppo --coverage-memory 8 \
+    python -m benchmarks.search_memory sensing --policy runs/ppo --coverage-memory 8 \\
         --randomize-targets --episodes 20
 """
 
@@ -75,6 +75,16 @@ def figure(curves: list[tuple[str, Path]], lines: list[tuple[str, Path]]) -> Any
     return fig
 
 
+def _policy_env(
+    policy: str, search: Search, trust_model: bool, scenario: str | Path | Scenario | None
+) -> tuple[Scenario, BatchedEnv, Any]:
+    """The scenario (the trained policy's, else ``scenario``, else ``search``), a one-copy env
+    of it in the policy's action mode with ``search``'s options, and the policy."""
+    sc, mode, radius = policy_settings(policy, scenario, None, DEFAULT_RANDOMIZE, trust_model)
+    env = BatchedEnv(sc, 1, action_mode=mode, randomize=radius, **search.env_options())
+    return sc, env, make_policy(policy, env, trust_model)
+
+
 def gif(
     policy: str,
     search: Search,
@@ -85,9 +95,8 @@ def gif(
 ) -> Path:
     """One episode of ``policy`` through the filter with ``seed`` (on the trained policy's
     scenario, else ``scenario``, else ``search``); its animation."""
-    sc, mode, radius = policy_settings(policy, scenario, None, DEFAULT_RANDOMIZE, trust_model)
-    env = BatchedEnv(sc, 1, action_mode=mode, randomize=radius, **search.env_options())
-    steps = rollout(env, make_policy(policy, env, trust_model), seed)
+    sc, env, agent = _policy_env(policy, search, trust_model, scenario)
+    steps = rollout(env, agent, seed)
     recorder = Recorder(env.world)
     recorder.start(steps[0].state)
     for tr in steps[1:]:
@@ -110,45 +119,40 @@ def sensing(
 ) -> dict[str, float]:
     """Targets per episode (seeds ``seed`` ..): detected, sensed and not detected, never sensed
     (a target is sensed when some robot's centre comes within the sensing range of it)."""
-    sc, mode, radius = policy_settings(policy, scenario, None, DEFAULT_RANDOMIZE, trust_model)
-    env = BatchedEnv(sc, 1, action_mode=mode, randomize=radius, **search.env_options())
-    agent = make_policy(policy, env, trust_model)
+    sc, env, agent = _policy_env(policy, search, trust_model, scenario)
     counts = np.zeros(3)
     for e in range(episodes):
-        steps = rollout(env, agent, seed + e)
-        end = next(k for k, tr in enumerate(steps) if k and tr.done[0])
-        x = np.stack([tr.state.x[0] for tr in steps[: end + 1]])  # (T + 1, N, 2)
+        steps = rollout(env, agent, seed + e)  # one copy: it stops at the episode's end
+        x = np.stack([tr.state.x[0] for tr in steps])  # (T + 1, N, 2)
         targets = steps[0].state.targets[0]
         near = np.linalg.norm(x[:, :, None] - targets, axis=-1).min(axis=(0, 1)) <= sc.sensing.range
-        found = steps[end].state.detected[0]
+        found = steps[-1].state.detected[0]
         counts += (found.sum(), (near & ~found).sum(), (~near & ~found).sum())
     detected, sensed, never = (counts / episodes).tolist()
     return {"detected": detected, "sensed_not_detected": sensed, "never_sensed": never}
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Parse the command line and write the figure or the animation."""
+    """Parse the command line: write the figure or the animation, or print the sensing counts."""
     p = argparse.ArgumentParser(prog="python -m benchmarks.search_memory", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
     fig = sub.add_parser("figure", help="the learning curves against the baselines")
     fig.add_argument("--curve", action="append", default=[], metavar="LABEL=PROGRESS_CSV")
     fig.add_argument("--line", action="append", default=[], metavar="LABEL=EVALUATION_JSON")
     fig.add_argument("--out", type=Path, required=True)
-    anim = sub.add_parser("gif", help="one episode of a policy on a random layout")
-    anim.add_argument("--policy", required=True)
-    anim.add_argument("--scenario", help="default: the trained policy's, else search")
-    anim.add_argument("--coverage-memory", type=int, default=0, metavar="K")
-    anim.add_argument("--seed", type=int, default=1000)
-    anim.add_argument("--trust-model", action="store_true")
+    run = argparse.ArgumentParser(add_help=False)  # a policy's episodes: gif and sensing
+    run.add_argument("--policy", required=True)
+    run.add_argument("--scenario", help="default: the trained policy's, else search")
+    run.add_argument("--coverage-memory", type=int, default=0, metavar="K")
+    run.add_argument("--seed", type=int, default=1000)
+    run.add_argument("--trust-model", action="store_true")
+    anim = sub.add_parser("gif", parents=[run], help="one episode of a policy on a random layout")
     anim.add_argument("--out", type=Path, required=True)
-    where = sub.add_parser("sensing", help="targets detected, sensed only, never sensed")
-    where.add_argument("--policy", required=True)
-    where.add_argument("--scenario", help="default: the trained policy's, else search")
-    where.add_argument("--coverage-memory", type=int, default=0, metavar="K")
+    where = sub.add_parser(
+        "sensing", parents=[run], help="targets detected, sensed only, never sensed"
+    )
     where.add_argument("--randomize-targets", action="store_true")
     where.add_argument("--episodes", type=int, default=20)
-    where.add_argument("--seed", type=int, default=1000)
-    where.add_argument("--trust-model", action="store_true")
     args = p.parse_args(argv)
     if args.command == "sensing":
         search = Search(args.coverage_memory, randomize_targets=args.randomize_targets)

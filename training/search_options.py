@@ -1,6 +1,6 @@
 """The env's search options on the command line: ``--coverage-memory``, the lidar
-(``--lidar-rays``, ``--lidar-range``, ``--lidar-fov``), ``--randomize-targets`` and
-``--coverage-reward``.
+(``--lidar-rays``, ``--lidar-range``, ``--lidar-fov``), ``--randomize-targets`` and the
+reward options ``--coverage-reward``, ``--target-reward`` and ``--robot-reward``.
 
 ``train``, ``evaluate`` and ``compare`` take the first four, ``sweep`` ``--randomize-targets``,
 ``train`` alone the reward weights for newly covered cells and for detected targets and
@@ -38,7 +38,7 @@ class Search:
     lidar_rays: int = 0
     lidar_range: float = _PLAIN.lidar_range
     lidar_fov: float = _PLAIN.lidar_fov
-    coverage_reward: float = 0.0
+    coverage_reward: float = _REWARD.coverage
     robot_reward: bool = False
     target_reward: float = _REWARD.target
 
@@ -52,7 +52,7 @@ class Search:
             int(get("lidar_rays", 0) or 0),
             float(get("lidar_range", _PLAIN.lidar_range)),
             float(get("lidar_fov", _PLAIN.lidar_fov)),
-            float(get("coverage_reward", 0.0) or 0.0),
+            float(get("coverage_reward", _REWARD.coverage) or _REWARD.coverage),
             bool(get("robot_reward", False)),
             float(get("target_reward", _REWARD.target)),
         )
@@ -133,9 +133,10 @@ def add_search_args(p: argparse.ArgumentParser, memory: bool = True, reward: boo
         p.add_argument(
             "--coverage-reward",
             type=non_negative_float,
-            default=0.0,
+            default=_REWARD.coverage,
             metavar="W",
-            help="reward W per coverage-grid cell newly covered (docs/model.md §8; default 0)",
+            help="reward W per coverage-grid cell newly covered "
+            f"(docs/model.md §8; default {_REWARD.coverage:g})",
         )
         p.add_argument(
             "--target-reward",

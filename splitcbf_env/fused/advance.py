@@ -34,7 +34,7 @@ from .walls import wall_distance
 __all__ = ["advance_at", "advance_copy", "contact_reach", "move_copy", "update_copy"]
 
 
-@kernel(error_model="numpy")
+@kernel(inline="always", error_model="numpy")
 def move_copy(c: Consts, s: State, e: int, out: Step, new: State) -> None:
     """One step of motion (docs/model.md §1, §9.4, §9.8): each robot's model moves it under
     ``out.u_filter[e]`` (:func:`.models.move`): new centres, headings, velocities, applied
@@ -105,7 +105,7 @@ def contact_reach(c: Consts) -> float:
     return c.sense + 2.0 * np.max(c.radius)
 
 
-@kernel(error_model="numpy")
+@kernel(inline="always", error_model="numpy")
 def _events(c: Consts, s: State, e: int, t: float, out: Step, new: State, around: Near) -> None:
     """The outcome rules at the new centres and time t (docs/model.md §8, §9.1, §9.3).
 
@@ -493,7 +493,7 @@ def _split_local(
                 held[mm, i] = 0.0
 
 
-@kernel(error_model="numpy")
+@kernel(inline="always", error_model="numpy")
 def update_copy(c: Consts, s: State, e: int, t: float, dt: float, out: Step, new: State) -> Near:
     """Copy e's events and coefficient update (eq. 9-10) at the new centres and headings; returns
     the new centres' cells and neighbours within :func:`contact_reach` (for the observations).
@@ -544,7 +544,7 @@ def update_copy(c: Consts, s: State, e: int, t: float, dt: float, out: Step, new
     return near
 
 
-@kernel(error_model="numpy")
+@kernel(inline="always", error_model="numpy")
 def advance_copy(c: Consts, s: State, e: int, out: Step, new: State) -> Near:
     """Copy e's motion, events and coefficient update: :func:`move_copy`, :func:`update_copy`.
 

@@ -81,7 +81,7 @@ def _ranks(key: FloatArray, order: IntArray, rank: IntArray) -> None:
         rank[order[q]] = q
 
 
-@kernel(error_model="numpy")
+@kernel(inline="always", error_model="numpy")
 def context(c: Consts, s: State, e: int) -> Context:
     """The :class:`Context` of copy ``e`` at state ``s``."""
     n, n_tasks, n_obs = c.radius.shape[0], c.deadline.shape[0], c.obstacle_radius.shape[0]

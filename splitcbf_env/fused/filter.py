@@ -139,7 +139,7 @@ def _reference(
             u_ref[i, d] = scaled + -p2 * pull / (2.0 * p1)
 
 
-@kernel(error_model="numpy")
+@kernel(inline="always", error_model="numpy")
 def filter_copy(
     c: Consts, s: State, e: int, out: Step, rows: Rows, reference: bool, solver: int
 ) -> None:

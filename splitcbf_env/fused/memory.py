@@ -62,7 +62,7 @@ def _mark(cells: FloatArray, nx: int, x0: float, x1: float, sense: float, grid: 
                 grid[q] = True
 
 
-@kernel(error_model="numpy")
+@kernel(inline="always", error_model="numpy")
 def _share(c: Consts, x: FloatArray, seed: int, k: int, old: BoolArray, new: BoolArray) -> None:
     """``new[i]`` = robot i's grid ``old[i]`` plus its disc at ``x[i]``, merged with the same of
     every robot it hears at step k (``new`` may be ``old``).
@@ -99,7 +99,7 @@ def _share(c: Consts, x: FloatArray, seed: int, k: int, old: BoolArray, new: Boo
                 row[q] = row[q] or heard[q]
 
 
-@kernel(error_model="numpy")
+@kernel(inline="always", error_model="numpy")
 def mark_copy(c: Consts, s: State, e: int, new: State) -> None:
     """Copy e's grids after the step (module docstring); reads ``new.x``, ``k`` and ``link_seed``."""
     _share(c, new.x[e], new.link_seed[e], new.k[e], s.covered[e], new.covered[e])
@@ -112,7 +112,7 @@ def mark_start(c: Consts, s: State) -> None:
         _share(c, s.x[e], s.link_seed[e], s.k[e], s.covered[e], s.covered[e])
 
 
-@kernel(error_model="numpy")
+@kernel(inline="always", error_model="numpy")
 def reward_coverage_copy(c: Consts, s: State, e: int, new: State, out: Step) -> None:
     """Add ``c.r_coverage`` x the cells newly covered by the step from ``s`` to ``new`` to
     ``out.reward[e]`` (nothing with a zero weight).
@@ -147,7 +147,7 @@ def reward_coverage_copy(c: Consts, s: State, e: int, new: State, out: Step) -> 
         reward[i] += w * fresh
 
 
-@kernel(error_model="numpy")
+@kernel(inline="always", error_model="numpy")
 def memory_observe_copy(c: Consts, s: State, e: int, out: Step) -> None:
     """The uncovered-cell slots of ``out.obs[e]`` at state ``s`` (none without memory slots)."""
     slots = c.memory_slots

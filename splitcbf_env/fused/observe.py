@@ -345,7 +345,7 @@ def _observe(
         rays(c, x, heading, t, obs, start[_RAYS])
 
 
-@kernel(error_model="numpy")
+@kernel(inline="always", error_model="numpy")
 def observe_copy(c: Consts, s: State, e: int, out: Step, near: Near) -> None:
     """``out.obs[e]`` ``(N, D)`` float32 at state ``s`` with ``out.u[e]`` as the last velocities.
 
@@ -461,7 +461,7 @@ def _rewards(
         _robot_rewards(x, targets, reach, satisfied_by, events, weights, reward)
 
 
-@kernel(error_model="numpy")
+@kernel(inline="always", error_model="numpy")
 def reward_copy(c: Consts, s: State, e: int, out: Step) -> None:
     """``out.reward[e]`` ``(N,)`` for the step that applied ``out.u[e]`` with its events.
 
@@ -475,7 +475,7 @@ def reward_copy(c: Consts, s: State, e: int, out: Step) -> None:
     _rewards(c.r_team, out.u[e], c.v_max, c.dt, robot, events, weights, out.reward[e])
 
 
-@kernel(error_model="numpy")
+@kernel(inline="always", error_model="numpy")
 def coverage_copy(c: Consts, s: State, e: int, out: Step) -> None:
     """``out.coverage_grad[e]`` ``(N, 2)``: dH/dx over the sensed, undetected targets (eq. 13).
 

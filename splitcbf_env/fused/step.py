@@ -5,6 +5,12 @@ events and coefficients (:func:`.advance.advance_copy`), then observations, rewa
 coverage gradient at the new state (:mod:`.observe`). With the exact or the ``off`` backend that
 is one compiled call; with ``qpsolvers`` the rows of every copy are solved outside between the
 two phases of the same kernel. The recorded episodes of tests/test_pinned.py guard its numbers.
+
+The per-copy phases (and the per-copy helpers they call: ``context``, ``_events``, ``_share``)
+are inlined into their callers (``inline="always"``): numba increments and decrements the
+reference count of every array of every named-tuple argument at each call, about 100 atomic
+operations for ``(Consts, State, Step, State)``, which cost more than most phases' own work
+(docs/results.md "Where a step's time goes").
 """
 
 from __future__ import annotations

@@ -31,7 +31,7 @@ from splitcbf_env.envs.batched import BatchedEnv
 from splitcbf_env.fused.barriers import _ranks
 from splitcbf_env.fused.filter import SOLVE, row_buffers
 from splitcbf_env.fused.layout import allocate, to_state
-from splitcbf_env.fused.step import FusedStep
+from splitcbf_env.fused.step import FILTER, FusedStep
 from splitcbf_env.safety.exact import solve_exact
 from splitcbf_env.safety.problem import FilterStatus, RowKind
 
@@ -48,7 +48,7 @@ def _fused(env, state, action):
     new, out = allocate(step.consts, state.x.shape[0])
     out.action[:] = action
     args = (step.consts, to_state(state), out, new, row_buffers(step.consts, 0))
-    step._launch(args, state.x.shape[0], True, SOLVE, False)
+    step._launch(args, state.x.shape[0], True, SOLVE, FILTER)
     return out
 
 

@@ -15,7 +15,6 @@ hop a step. Failed robots keep sensing and talking, as they keep detecting.
 - :func:`memory_observe_copy`: the uncovered-cell slots of ``out.obs[e]`` (the last
   ``3 * memory_slots`` columns): each robot's nearest unmarked cell centres of its own grid,
   relative to it over L, with a present flag, padded with zeros;
-- :func:`observe_all`: a reset's observations and coverage gradients, every copy.
 """
 
 from __future__ import annotations
@@ -24,12 +23,12 @@ import numpy as np
 
 from ..core.compiled import kernel
 from ..types import BoolArray, FloatArray
-from .advance import _links, contact_reach
-from .grid import _first_at_least, neighbourhood
+from .advance import _links
+from .grid import _first_at_least
 from .layout import Consts, State, Step
-from .observe import _DIST, _UNCOVERED, _W_UNCOVERED, _nearest, coverage_copy, observe_copy
+from .observe import _DIST, _UNCOVERED, _W_UNCOVERED, _nearest
 
-__all__ = ["mark_copy", "mark_start", "memory_observe_copy", "observe_all", "reward_coverage_copy"]
+__all__ = ["mark_copy", "mark_start", "memory_observe_copy", "reward_coverage_copy"]
 
 
 @kernel(inline="always", error_model="numpy")
@@ -164,13 +163,3 @@ def memory_observe_copy(c: Consts, s: State, e: int, out: Step) -> None:
             d2 = rows[q, 0] * rows[q, 0] + rows[q, 1] * rows[q, 1]
             rows[q, _DIST] = np.inf if covered[i, q] else d2
         _nearest(rows, g, _W_UNCOVERED - 1, slots, obs, i, c.obs_start[_UNCOVERED], best)
-
-
-@kernel(error_model="numpy")
-def observe_all(c: Consts, s: State, out: Step) -> None:
-    """``out.obs`` and ``out.coverage_grad`` of every copy at ``s`` with ``out.u`` as the last
-    velocities (zero at a reset)."""
-    for e in range(s.x.shape[0]):
-        observe_copy(c, s, e, out, neighbourhood(s.x[e], contact_reach(c)))
-        memory_observe_copy(c, s, e, out)
-        coverage_copy(c, s, e, out)

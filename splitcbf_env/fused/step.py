@@ -25,21 +25,21 @@ from typing import Any
 import numba
 import numpy as np
 
-from ..core.compiled import Entry, array_types, kernel, notify_first_compile
+from ..core.compiled import Entry, array_types, kernel
 from ..core.observations import ObservationConfig
 from ..core.rewards import RewardConfig
 from ..core.world import World, WorldState
 from ..safety.backend import FilterBackend
 from ..safety.problem import FilterProblem, FilterResult, RowKind
 from ..types import FloatArray
-from .advance import advance_copy
+from .advance import advance_copy, contact_reach
 from .filter import NO_SOLVE, OFF, ROWS, SOLVE, Rows, as_problem, filter_copy, row_buffers
+from .grid import neighbourhood
 from .layout import Consts, State, Step, allocate, check_input, pack, to_state, to_world_state
 from .memory import (
     mark_copy,
     mark_start,
     memory_observe_copy,
-    observe_all,
     reward_coverage_copy,
 )
 from .observe import coverage_copy, observe_copy, reward_copy
@@ -68,6 +68,10 @@ def _pool() -> ThreadPoolExecutor:
     return _POOL[1]
 
 
+FILTER, STEP, OBSERVE = 0, 1, 2
+"""``_run``'s phases: the reference and filter only; the whole step; a reset's observations."""
+
+
 @kernel(error_model="numpy")
 def _run(
     c: Consts,
@@ -79,25 +83,33 @@ def _run(
     stop: int,
     reference: bool,
     solver: int,
-    finish: bool,
+    phase: int,
 ) -> None:
     """Copies ``start .. stop - 1`` (the GIL is released: threads run chunks at once).
 
     The step's phases, shared by every backend: the reference and the filter
-    (:func:`.filter.filter_copy` with ``reference`` and ``solver``), then with ``finish`` the
+    (:func:`.filter.filter_copy` with ``reference`` and ``solver``), then for ``STEP`` the
     motion, events and coefficients (:func:`.advance.advance_copy`) and the observations,
-    rewards and coverage gradient at the new state (:mod:`.observe`).
+    rewards and coverage gradient at the new state (:mod:`.observe`). ``OBSERVE``: only the
+    observations and coverage gradient at ``s`` (a reset's; ``out.u`` the last velocities),
+    through the same calls, so they are compiled once.
     """
     for e in range(start, stop):
-        filter_copy(c, s, e, out, rows, reference, solver)
-        if finish:
+        if phase == OBSERVE:
+            near, at = neighbourhood(s.x[e], contact_reach(c)), s
+        else:
+            filter_copy(c, s, e, out, rows, reference, solver)
+            if phase == FILTER:
+                continue
             near = advance_copy(c, s, e, out, new)  # the new centres' cells, built once
             mark_copy(c, s, e, new)
-            observe_copy(c, new, e, out, near)
-            memory_observe_copy(c, new, e, out)
+            at = new
+        observe_copy(c, at, e, out, near)
+        memory_observe_copy(c, at, e, out)
+        if phase == STEP:
             reward_copy(c, new, e, out)
             reward_coverage_copy(c, s, e, new, out)
-            coverage_copy(c, new, e, out)
+        coverage_copy(c, at, e, out)
 
 
 def _step_key(args: tuple[Any, ...]) -> Hashable:
@@ -178,11 +190,11 @@ class FusedStep:
         args = (self.consts, to_state(state), out, new)
         if self._solver == ROWS:
             rows = row_buffers(self.consts, batch)
-            self._launch((*args, rows), batch, True, ROWS, False)
+            self._launch((*args, rows), batch, True, ROWS, FILTER)
             self.solve_rows(state, out, rows)
-            self._launch((*args, self._no_rows), batch, False, NO_SOLVE, True)
+            self._launch((*args, self._no_rows), batch, False, NO_SOLVE, STEP)
         else:
-            self._launch((*args, self._no_rows), batch, True, self._solver, True)
+            self._launch((*args, self._no_rows), batch, True, self._solver, STEP)
         check_input(out.status, out.u_ref, state)  # a failed robot is never invalid input
         return to_world_state(new), out
 
@@ -194,10 +206,11 @@ class FusedStep:
     def observe(self, state: WorldState, u: FloatArray) -> Step:
         """Observations and coverage gradients at ``state`` (a reset's, nothing moves) with ``u``
         ``(B, N, 2)`` as the last velocities: the outputs' ``obs``, ``coverage_grad`` and ``u``."""
-        out = allocate(self.consts, state.x.shape[0])[1]
+        batch = state.x.shape[0]
+        new, out = allocate(self.consts, batch)
         out.u[...] = u
-        notify_first_compile(observe_all, COMPILING)
-        observe_all(self.consts, to_state(state), out)
+        args = (self.consts, to_state(state), out, new, self._no_rows)
+        self._launch(args, batch, False, NO_SOLVE, OBSERVE)
         return out
 
     def filter(self, state: WorldState, u_ref: FloatArray, full: bool = False) -> FilterResult:
@@ -217,7 +230,7 @@ class FusedStep:
         keep = full or self._solver == ROWS
         rows = row_buffers(self.consts, batch) if keep else self._no_rows
         self._launch(
-            (self.consts, to_state(state), out, new, rows), batch, False, self._solver, False
+            (self.consts, to_state(state), out, new, rows), batch, False, self._solver, FILTER
         )
         if self._solver == ROWS:
             return self.solve_rows(state, out, rows)

@@ -454,3 +454,42 @@ def test_coverage_reward_option_is_recorded_and_resumed(tmp_path, capsys):
     for flag in ("--coverage-reward", "--target-reward"):
         assert main(["train", flag, "-1"]) == 2
         assert flag in capsys.readouterr().err
+
+
+def test_init_from_copies_the_weights_and_refuses_what_does_not_fit(trained, tmp_path, capsys):
+    import torch
+    from stable_baselines3 import PPO
+
+    from splitcbf_env.envs.vec_env import make_vec_env
+    from splitcbf_env.training.train import warm_start
+
+    earlier = PPO.load(trained / "model.zip", device="cpu").policy.state_dict()
+    fresh = PPO("MlpPolicy", make_vec_env("search", 1), seed=1, device="cpu", use_sde=True)
+    key = "action_net.weight"
+    assert not torch.equal(fresh.policy.state_dict()[key], earlier[key])  # the check can fail
+    warm_start(fresh, trained)  # a run folder: its model.zip
+    for name, tensor in fresh.policy.state_dict().items():
+        assert torch.equal(tensor, earlier[name]), name
+    # through the command: recorded in config.json, taken back by --resume
+    out = tmp_path / "warm"
+    argv = ["train", "--scenario", "search", "--timesteps", "512", "--num-envs", "1"]
+    argv += ["--set", "n_steps=128", "--set", "batch_size=128", "--quiet"]
+    assert main([*argv, "--init-from", str(trained), "--out", str(out)]) == 0
+    assert json.loads((out / "config.json").read_text())["init_from"] == str(trained)
+    from splitcbf_env.training.train import build_parser, resume_settings
+
+    args = build_parser().parse_args(["--resume"])
+    resume_settings(args, out)
+    assert args.init_from == trained
+    # other observations, another network, not a model, another engine: named, nothing trained
+    memory = ["--coverage-memory", "4", "--out", str(tmp_path / "m")]
+    fails_cleanly(
+        capsys, [*argv, "--init-from", str(trained), *memory], "--init-from", "observation space"
+    )
+    wide = ["--set", 'policy_kwargs={"net_arch": [8]}', "--out", str(tmp_path / "w")]
+    fails_cleanly(capsys, [*argv, "--init-from", str(trained), *wide], "do not fit")
+    (tmp_path / "junk.zip").write_text("no zip")
+    junk = ["--init-from", str(tmp_path / "junk.zip"), "--out", str(tmp_path / "j")]
+    fails_cleanly(capsys, [*argv, *junk], "--init-from", "not an SB3 model file")
+    rllib = ["--engine", "rllib", "--init-from", str(trained), "--out", str(tmp_path / "r")]
+    fails_cleanly(capsys, [*argv, *rllib], "--init-from", "SB3 runs only")

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import io
 import json
+import pickle
 import zipfile
 from collections.abc import Mapping
 from pathlib import Path
@@ -24,7 +25,7 @@ from splitcbf_env.agents.registry import PolicyError
 
 from .trained import training_config
 
-__all__ = ["SB3Policy", "load_sb3_weights", "training_config"]
+__all__ = ["SB3Policy", "load_sb3_weights", "sb3_archive", "training_config"]
 
 _PICKLED = ":serialized:"
 
@@ -48,17 +49,36 @@ def _box(model: Path, data: dict[str, Any], key: str) -> Any:
         raise _untrusted(model, f"its {key} is not a Box with scalar bounds") from None
 
 
-def load_sb3_weights(model: Path, algo: str) -> Any:
-    """``algo``'s ``MlpPolicy`` with the weights of ``model``, unpickling nothing."""
+def sb3_archive(model: Path, flag: str = "--policy") -> tuple[dict[str, Any], Any]:
+    """The JSON settings (pickled entries left as text) and the policy weights of an SB3 model
+    file, unpickling nothing (``torch.load(weights_only=True)``); errors name ``flag``."""
     import torch
-    from stable_baselines3 import PPO, SAC
 
     try:
         with zipfile.ZipFile(model) as archive:
             data = json.loads(archive.read("data"))
             weights = archive.read("policy.pth")
-    except (OSError, KeyError, ValueError, zipfile.BadZipFile) as exc:
-        raise PolicyError(f"--policy {model}: not an SB3 model file ({exc})") from None
+        state = torch.load(io.BytesIO(weights), map_location="cpu", weights_only=True)
+    except (
+        OSError,
+        KeyError,
+        ValueError,
+        RuntimeError,
+        pickle.UnpicklingError,
+        zipfile.BadZipFile,
+    ) as exc:
+        reason = " ".join(str(exc).split())[:200]
+        raise PolicyError(f"{flag} {model}: not an SB3 model file ({reason})") from None
+    if not isinstance(data, dict):
+        raise PolicyError(f"{flag} {model}: not an SB3 model file (its data is not a mapping)")
+    return data, state
+
+
+def load_sb3_weights(model: Path, algo: str) -> Any:
+    """``algo``'s ``MlpPolicy`` with the weights of ``model``, unpickling nothing."""
+    from stable_baselines3 import PPO, SAC
+
+    data, state = sb3_archive(model)
     kwargs = data.get("policy_kwargs", {})
     if not isinstance(kwargs, dict) or _PICKLED in kwargs:
         raise _untrusted(model, "its policy_kwargs are pickled")
@@ -68,7 +88,6 @@ def load_sb3_weights(model: Path, algo: str) -> Any:
     obs_space, act_space = (_box(model, data, key) for key in ("observation_space", "action_space"))
     try:
         policy = policy_class(obs_space, act_space, lambda _: 0.0, **kwargs)
-        state = torch.load(io.BytesIO(weights), map_location="cpu", weights_only=True)
         policy.load_state_dict(state)
     except (TypeError, RuntimeError, ValueError, AssertionError) as exc:
         reason = " ".join(str(exc).split())[:200]

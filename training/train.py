@@ -267,6 +267,7 @@ def train(
     resume: bool = False,
     checkpoint_every: int = 1_000_000,
     search: Search = NO_SEARCH,
+    init_from: Path | None = None,
     **hyper: Any,
 ) -> Path:
     """Train and save; return the model path (see module docstring for the outputs).
@@ -276,8 +277,10 @@ def train(
     checkpoint in ``out/checkpoints`` (if any) up to that total (weights, optimizer and step
     count; SAC's replay buffer is not kept, it refills); every file is written atomically
     (:mod:`splitcbf_env.outputs`); a checkpoint is saved every ``checkpoint_every`` robot-steps
-    (0: none); ``search``: coverage memory and random target layouts; ``hyper`` overrides the
-    algorithm's constructor arguments (:func:`check_hyperparameters`).
+    (0: none); ``search``: coverage memory and random target layouts; ``init_from``: a run
+    folder or SB3 model file whose policy weights a new run starts from (:func:`warm_start`;
+    a resumed run's checkpoint comes first); ``hyper`` overrides the algorithm's constructor
+    arguments (:func:`check_hyperparameters`).
     """
     import torch
 
@@ -342,6 +345,8 @@ def train(
             continue
         start_from = checkpoint
         break
+    if init_from is not None and start_from is None:
+        warm_start(model, init_from)
     done = model.num_timesteps
     if resume:
         where = "the beginning (no readable checkpoint)" if start_from is None else start_from
@@ -362,6 +367,7 @@ def train(
         "hyperparameters": params,
         "robots": venv.n,
         "resumed_from": done if start_from is not None else None,
+        "init_from": None if init_from is None else str(init_from),
     }
     atomic_write_json(out / "config.json", config)
     atomic_write_text(out / "scenario.toml", config["scenario_toml"])
@@ -391,6 +397,39 @@ def train(
             "only its header"
         )
     return out / "model.zip"
+
+
+def warm_start(model: BaseAlgorithm, path: Path) -> None:
+    """Give ``model``'s policy the weights of the SB3 model ``path`` (a file, or a run folder's
+    ``model.zip``), unpickling nothing; the optimizer and the step count start afresh.
+
+    Raises :class:`~splitcbf_env.errors.UsageError` naming ``--init-from`` when the file is no
+    SB3 model, its observation or action shape differs from this run's (other observation
+    options or scenario), or its weights do not fit this run's policy (another algorithm or
+    network).
+    """
+    from .sb3_policy import sb3_archive
+
+    file = Path(path) / "model.zip" if Path(path).is_dir() else Path(path)
+    data, state = sb3_archive(file, "--init-from")
+    for key, space in (
+        ("observation_space", model.observation_space),
+        ("action_space", model.action_space),
+    ):
+        entry = data.get(key)
+        shape = tuple(entry["_shape"]) if isinstance(entry, dict) and "_shape" in entry else None
+        if shape != space.shape:
+            raise UsageError(
+                f"--init-from {file}: its {key.replace('_', ' ')} has shape {shape}, this run's "
+                f"{space.shape} (train with the same scenario and observation options)"
+            )
+    try:
+        model.policy.load_state_dict(state)
+    except RuntimeError as exc:
+        reason = " ".join(str(exc).split())[:200]
+        raise UsageError(
+            f"--init-from {file}: its weights do not fit this run's policy ({reason})"
+        ) from None
 
 
 class _AtomicCheckpoints(CheckpointCallback):
@@ -529,6 +568,15 @@ def add_scale_args(p: argparse.ArgumentParser) -> None:
         action="store_true",
         help="continue OUT's run (its config.json settings) from its latest readable checkpoint",
     )
+    p.add_argument(
+        "--init-from",
+        type=Path,
+        default=None,
+        metavar="RUN",
+        help="sb3: start the policy from the weights of an earlier run (its folder or model "
+        "file; the same scenario, observation options and network), e.g. random layouts first, "
+        "then the fixed one; its optimizer and step count start afresh",
+    )
 
 
 def resume_settings(args: argparse.Namespace, out: Path) -> None:
@@ -545,6 +593,8 @@ def resume_settings(args: argparse.Namespace, out: Path) -> None:
     for key, value in Search.of(config).config().items():
         setattr(args, key, value)
     args.checkpoint_every = config.get("checkpoint_every", args.checkpoint_every)
+    init_from = config.get("init_from")
+    args.init_from = None if init_from is None else Path(init_from)
     args.set = [f"{k}={json.dumps(v)}" for k, v in config["hyperparameters"].items()]
     if args.engine == "sb3":
         args.num_envs = config["num_envs"]
@@ -583,6 +633,8 @@ def run(args: argparse.Namespace) -> int:
     hyper = _overrides(args.set)
     if args.engine != "rllib":
         check_hyperparameters(args.algo, hyper)  # before they can collide with train()'s
+    elif args.init_from is not None:
+        raise UsageError("--init-from: SB3 runs only (--engine sb3)")
     folder = RunFolder.of_command(args, "train", sc)
     with folder as run:
         if args.engine == "rllib":
@@ -602,6 +654,7 @@ def run(args: argparse.Namespace) -> int:
             resume=args.resume,
             checkpoint_every=args.checkpoint_every,
             search=Search.of(args),
+            init_from=args.init_from,
             **hyper,
         )
     written = [name for name in OUTPUTS if (path.parent / name).exists()]

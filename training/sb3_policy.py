@@ -25,9 +25,14 @@ from splitcbf_env.agents.registry import PolicyError
 
 from .trained import training_config
 
-__all__ = ["SB3Policy", "load_sb3_weights", "sb3_archive", "training_config"]
+__all__ = ["SB3Policy", "load_sb3_weights", "one_line", "sb3_archive", "training_config"]
 
 _PICKLED = ":serialized:"
+
+
+def one_line(exc: BaseException) -> str:
+    """An exception's message on one line, at most 200 characters (for a one-line error)."""
+    return " ".join(str(exc).split())[:200]
 
 
 def _untrusted(model: Path, what: str) -> PolicyError:
@@ -67,8 +72,7 @@ def sb3_archive(model: Path, flag: str = "--policy") -> tuple[dict[str, Any], An
         pickle.UnpicklingError,
         zipfile.BadZipFile,
     ) as exc:
-        reason = " ".join(str(exc).split())[:200]
-        raise PolicyError(f"{flag} {model}: not an SB3 model file ({reason})") from None
+        raise PolicyError(f"{flag} {model}: not an SB3 model file ({one_line(exc)})") from None
     if not isinstance(data, dict):
         raise PolicyError(f"{flag} {model}: not an SB3 model file (its data is not a mapping)")
     return data, state
@@ -90,9 +94,8 @@ def load_sb3_weights(model: Path, algo: str) -> Any:
         policy = policy_class(obs_space, act_space, lambda _: 0.0, **kwargs)
         policy.load_state_dict(state)
     except (TypeError, RuntimeError, ValueError, AssertionError) as exc:
-        reason = " ".join(str(exc).split())[:200]
         raise _untrusted(
-            model, f"its weights do not fit {algo.upper()}'s MlpPolicy ({reason})"
+            model, f"its weights do not fit {algo.upper()}'s MlpPolicy ({one_line(exc)})"
         ) from None
     policy.set_training_mode(False)
     return policy

@@ -408,9 +408,9 @@ def warm_start(model: BaseAlgorithm, path: Path) -> None:
     options or scenario), or its weights do not fit this run's policy (another algorithm or
     network).
     """
-    from .sb3_policy import sb3_archive
+    from .sb3_policy import one_line, sb3_archive
 
-    file = Path(path) / "model.zip" if Path(path).is_dir() else Path(path)
+    file = path / "model.zip" if path.is_dir() else path
     data, state = sb3_archive(file, "--init-from")
     for key, space in (
         ("observation_space", model.observation_space),
@@ -426,9 +426,8 @@ def warm_start(model: BaseAlgorithm, path: Path) -> None:
     try:
         model.policy.load_state_dict(state)
     except RuntimeError as exc:
-        reason = " ".join(str(exc).split())[:200]
         raise UsageError(
-            f"--init-from {file}: its weights do not fit this run's policy ({reason})"
+            f"--init-from {file}: its weights do not fit this run's policy ({one_line(exc)})"
         ) from None
 
 
